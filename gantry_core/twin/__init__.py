@@ -1,0 +1,33 @@
+"""The digital twin: a sampled, quantised, filtered, saturated and limited IP02 + SPG."""
+
+from .config import (
+    ConstantVoltage,
+    ControllerSpec,
+    IntegralTracker,
+    Regulator,
+    RigConfig,
+    Scenario,
+    SineVoltage,
+    ZeroVoltage,
+)
+from .simulate import DesignResult, Event, SimulationResult, simulate, simulate_batch
+from .stepper import DigitalController, Twin, TwinPlantCore
+
+__all__ = [
+    "ConstantVoltage",
+    "ControllerSpec",
+    "DesignResult",
+    "DigitalController",
+    "Event",
+    "IntegralTracker",
+    "Regulator",
+    "RigConfig",
+    "Scenario",
+    "SimulationResult",
+    "SineVoltage",
+    "Twin",
+    "TwinPlantCore",
+    "ZeroVoltage",
+    "simulate",
+    "simulate_batch",
+]

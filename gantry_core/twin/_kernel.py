@@ -1,0 +1,236 @@
+"""Compiled (numba) primitives of the digital twin: plant step, measurement, controller.
+
+Why hand-written and compiled: a 1 kHz sampled-data loop is 30,000 ZOH
+intervals for 30 s; calling scipy's ``solve_ivp`` per interval, or numpy on
+4-element arrays, costs tens of microseconds per sample. These scalar kernels
+take well under a microsecond and are checked in ``tests/core/test_twin.py``
+against python-control and scipy. The same functions serve the offline
+simulation, the batch evaluation and the live session (one sample at a time).
+
+Array layouts (float64, all documented here once):
+
+``phys``  M_c, M_p, l_p, I_p, B_eq, B_p, g, force_per_volt, back_emf_damping
+``rig``   dt, res_x, res_a, v_max, x_max, stop_left, stop_right, noise_x, noise_a,
+          seed, use_filter, linear, hold_cart, substeps, coast_time_s
+``w``     scratch, 5 x 4 (RK4 stages), so the loop allocates nothing
+``filt``  Ad00, Ad01, Ad10, Ad11, Bd0, Bd1, Cd0, Cd1, Dd, ss0, ss1 (steady state per unit input)
+``ctrl``  mode, constant_v, amplitude_v, omega_rad_s, t0_s, target_m, K0..K4
+``cs``    xf0, xf1, af0, af1 (filter states), x5 (integral), tripped (1 position, 2 coasting
+          prediction), initialised
+``st``    peak_abs_v, max_abs_x, n_saturated, first_saturation_t, trip_t, end_stop_t, end_stop_side,
+          trip_kind
+``out``   rows of t, x, alpha, x_meas, alpha_meas, v_cmd, v_applied
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+MODE_ZERO, MODE_CONSTANT, MODE_SINE, MODE_REGULATOR, MODE_INTEGRAL = 0, 1, 2, 3, 4
+N_CS, N_ST, N_OUT = 7, 8, 7
+
+
+@njit(cache=True)
+def derivs(x, v, phys, linear, A, B, hold_cart, out):
+    """State derivative for the nonlinear model (report eq. 1) or the linear one (eq. 2)."""
+    M, m, l, I, B_eq, B_p, g, a, b = phys[0], phys[1], phys[2], phys[3], phys[4], phys[5], phys[6], phys[7], phys[8]
+    xd, ad = x[2], x[3]
+    if hold_cart:
+        J = I + m * l * l
+        out[0] = 0.0
+        out[1] = ad
+        out[2] = 0.0
+        if linear:
+            out[3] = -(m * g * l * x[1] + B_p * ad) / J
+        else:
+            out[3] = -(m * g * l * math.sin(x[1]) + B_p * ad) / J
+        return
+    if linear:
+        for i in range(4):
+            acc = B[i] * v
+            for j in range(4):
+                acc += A[i, j] * x[j]
+            out[i] = acc
+        return
+    s, c = math.sin(x[1]), math.cos(x[1])
+    F = a * v - b * xd
+    den = (M + m) * I + M * m * l * l + m * m * l * l * s * s
+    out[0] = xd
+    out[1] = ad
+    out[2] = (-(I + m * l * l) * B_eq * xd + m * l * B_p * c * ad + (m * m * l * l * l + I * m * l) * s * ad * ad
+              + (I + m * l * l) * F + m * m * l * l * g * c * s) / den
+    out[3] = (m * l * c * B_eq * xd - (M + m) * B_p * ad - (M + m) * m * g * l * s
+              - m * m * l * l * s * c * ad * ad - m * l * c * F) / den
+
+
+@njit(cache=True)
+def plant_step(x, v, phys, rig, A, B, w):
+    """Advance the plant state ``x`` in place by one sample with ``v`` held (RK4 substeps).
+
+    Returns 0, or -1 / +1 when the cart hit the left / right end stop.
+    """
+    dt, linear, hold, n_sub = rig[0], rig[11] != 0.0, rig[12] != 0.0, int(rig[13])
+    h = dt / n_sub
+    k1, k2, k3, k4, tmp = w[0], w[1], w[2], w[3], w[4]
+    for _ in range(n_sub):
+        derivs(x, v, phys, linear, A, B, hold, k1)
+        for i in range(4):
+            tmp[i] = x[i] + 0.5 * h * k1[i]
+        derivs(tmp, v, phys, linear, A, B, hold, k2)
+        for i in range(4):
+            tmp[i] = x[i] + 0.5 * h * k2[i]
+        derivs(tmp, v, phys, linear, A, B, hold, k3)
+        for i in range(4):
+            tmp[i] = x[i] + h * k3[i]
+        derivs(tmp, v, phys, linear, A, B, hold, k4)
+        for i in range(4):
+            x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    # the track's end stops: an inelastic stop of the cart
+    if x[0] < rig[5]:
+        x[0] = rig[5]
+        x[2] = max(x[2], 0.0)
+        return -1
+    if x[0] > rig[6]:
+        x[0] = rig[6]
+        x[2] = min(x[2], 0.0)
+        return 1
+    return 0
+
+
+@njit(cache=True)
+def _gauss(seed, stream, k, channel):
+    """A standard normal from a counter-based hash (splitmix64 + Box-Muller).
+
+    Counter-based so that a live session and an offline run with the same seed
+    see the same noise at the same sample, whatever the chunking.
+    """
+    mask = np.uint64(0xFFFFFFFFFFFFFFFF)
+    z = (np.uint64(seed) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(stream) * np.uint64(0xBF58476D1CE4E5B9)
+         + np.uint64(k) * np.uint64(4) + np.uint64(channel)) & mask
+    us = np.empty(2)
+    for r in range(2):
+        z = (z + np.uint64(0x9E3779B97F4A7C15)) & mask
+        y = z
+        y = ((y ^ (y >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)) & mask
+        y = ((y ^ (y >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)) & mask
+        y = y ^ (y >> np.uint64(31))
+        us[r] = (float(y >> np.uint64(11)) + 0.5) / 9007199254740992.0
+    return math.sqrt(-2.0 * math.log(us[0])) * math.cos(2.0 * math.pi * us[1])
+
+
+@njit(cache=True)
+def measure(x, rig, stream, k, meas):
+    """Encoder readings of cart position and angle: optional noise, then quantisation."""
+    xm, am = x[0], x[1]
+    seed = int(rig[9])
+    if rig[7] > 0.0:
+        xm += rig[7] * _gauss(seed, stream, k, 0)
+    if rig[8] > 0.0:
+        am += rig[8] * _gauss(seed, stream, k, 1)
+    if rig[1] > 0.0:
+        xm = math.floor(xm / rig[1] + 0.5) * rig[1]
+    if rig[2] > 0.0:
+        am = math.floor(am / rig[2] + 0.5) * rig[2]
+    meas[0] = xm
+    meas[1] = am
+
+
+@njit(cache=True)
+def _filter(u, f, cs, i0):
+    """One step of the discrete derivative filter on state cs[i0:i0+2]; returns the estimate."""
+    x0, x1 = cs[i0], cs[i0 + 1]
+    y = f[6] * x0 + f[7] * x1 + f[8] * u
+    cs[i0] = f[0] * x0 + f[1] * x1 + f[4] * u
+    cs[i0 + 1] = f[2] * x0 + f[3] * x1 + f[5] * u
+    return y
+
+
+@njit(cache=True)
+def control(xm, am, xd_true, ad_true, t, ctrl, cs, filt, rig, res):
+    """Controller step at time t from measurements: velocity estimates, law, clamp, X_MAX.
+
+    Writes ``res = [v_cmd, v_applied, xd_hat, ad_hat]``; updates ``cs`` in place.
+    With ``use_filter`` off the true velocities are used (an ideal estimator).
+    """
+    if cs[6] == 0.0:  # start the filters at rest on the first measurement
+        cs[0], cs[1] = filt[9] * xm, filt[10] * xm
+        cs[2], cs[3] = filt[9] * am, filt[10] * am
+        cs[6] = 1.0
+    if rig[10] != 0.0:
+        xd_hat = _filter(xm, filt, cs, 0)
+        ad_hat = _filter(am, filt, cs, 2)
+    else:
+        xd_hat, ad_hat = xd_true, ad_true
+    mode = int(ctrl[0])
+    v = 0.0
+    if mode == MODE_CONSTANT:
+        v = ctrl[1]
+    elif mode == MODE_SINE:
+        v = ctrl[2] * math.sin(ctrl[3] * (t - ctrl[4]))
+    elif mode == MODE_REGULATOR:
+        v = -(ctrl[6] * xm + ctrl[7] * am + ctrl[8] * xd_hat + ctrl[9] * ad_hat)
+    elif mode == MODE_INTEGRAL:
+        v = -(ctrl[6] * xm + ctrl[7] * am + ctrl[8] * xd_hat + ctrl[9] * ad_hat + ctrl[10] * cs[4])
+        cs[4] += rig[0] * (ctrl[5] - xm)  # report eq. (18): x5' = u - x_c (forward Euler)
+    if cs[5] == 0.0:
+        # X_MAX, latched until a reset. At 0 V the cart still coasts (back-EMF braking and
+        # B_eq give a time constant coast_time_s): from 1 m/s it runs ~0.1 m on, past the
+        # 0.114 m between X_MAX and the end stop. So the limit also trips when the
+        # predicted coasting stop would cross X_MAX.
+        if abs(xm) > rig[4]:
+            cs[5] = 1.0
+        elif abs(xm + xd_hat * rig[14]) > rig[4]:
+            cs[5] = 2.0
+    vmax = rig[3]
+    va = min(vmax, max(-vmax, v))
+    if cs[5] != 0.0:
+        va = 0.0
+    res[0], res[1], res[2], res[3] = v, va, xd_hat, ad_hat
+
+
+@njit(cache=True)
+def advance(n, k0, x, cs, st, ctrl, phys, rig, filt, A, B, k_tap, tap, stream, rec_every, out):
+    """Run plant and controller for n samples from sample k0; record every rec_every-th."""
+    dt = rig[0]
+    meas = np.empty(2)
+    res = np.empty(4)
+    w = np.empty((5, 4))
+    r = 0
+    for j in range(n):
+        k = k0 + j
+        t = k * dt
+        if k == k_tap:
+            x[3] += tap
+        measure(x, rig, stream, k, meas)
+        control(meas[0], meas[1], x[2], x[3], t, ctrl, cs, filt, rig, res)
+        va = res[1]
+        if j % rec_every == 0 and r < out.shape[0]:
+            out[r, 0], out[r, 1], out[r, 2], out[r, 3] = t, x[0], x[1], meas[0]
+            out[r, 4], out[r, 5], out[r, 6] = meas[1], res[0], va
+            r += 1
+        if abs(va) > st[0]:
+            st[0] = abs(va)
+        if abs(res[0]) > rig[3]:
+            st[2] += 1.0
+            if math.isnan(st[3]):
+                st[3] = t
+        if cs[5] != 0.0 and math.isnan(st[4]):
+            st[4] = t
+            st[7] = cs[5]
+        hit = plant_step(x, va, phys, rig, A, B, w)
+        if abs(x[0]) > st[1]:
+            st[1] = abs(x[0])
+        if hit != 0 and math.isnan(st[5]):
+            st[5] = t + dt
+            st[6] = hit
+    return r
+
+
+@njit(cache=True, parallel=True)
+def advance_batch(n, X, CS, ST, CTRL, phys, rig, filt, A, B, k_tap, tap, rec_every, OUT):
+    """advance() for many designs at once, one design per row, spread over the cores."""
+    for d in prange(X.shape[0]):
+        advance(n, 0, X[d], CS[d], ST[d], CTRL[d], phys, rig, filt, A, B, k_tap, tap, d, rec_every, OUT[d])
