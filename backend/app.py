@@ -1,0 +1,42 @@
+"""The FastAPI application: routers, error mapping, the dashboard, start-up and shutdown."""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI
+
+from . import __version__, errors, static
+from .routers import design, health, model, simulate
+from .settings import Settings
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or Settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        from .lab import Lab
+
+        settings.data_dir.mkdir(parents=True, exist_ok=True)
+        lab = Lab(settings)
+        app.state.lab = lab
+        await lab.start()
+        try:
+            yield
+        finally:
+            await lab.shutdown()  # motor off on every rig before the process goes
+
+    app = FastAPI(title="gantry-lab", version=__version__, lifespan=lifespan,
+                  description="The Quanser IP02 cart-and-pendulum lab: model, design, twin and live sessions.")
+    app.state.settings = settings
+    errors.install(app)
+    for r in (health.router, model.router, design.router, simulate.router):
+        app.include_router(r)
+    from .routers import recordings, sessions
+
+    app.include_router(sessions.router)
+    app.include_router(recordings.router)
+    static.mount(app)
+    return app

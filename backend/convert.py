@@ -1,0 +1,51 @@
+"""Wire controllers and scenarios to gantry_core's twin objects (shared by simulate and sessions)."""
+
+from __future__ import annotations
+
+import math
+
+from gantry_core.twin import ControllerSpec, IntegralTracker, Regulator, RigConfig, Scenario, SineVoltage, ZeroVoltage
+
+from .errors import field_errors, unprocessable
+from .schemas.design import ControllerIn, FreeSwingIn, IntegralIn, RegulatorIn, ScenarioFields, SineIn
+from .settings import Settings
+
+
+def controller_spec(c: ControllerIn, field: str = "controller") -> tuple[ControllerSpec, float, bool]:
+    """The twin controller, the release angle (rad) and whether the cart is held."""
+    with field_errors(f"{field}.K"):
+        if isinstance(c, RegulatorIn):
+            return Regulator(tuple(float(k) for k in c.K)), 0.0, False
+        if isinstance(c, IntegralIn):
+            return IntegralTracker(tuple(float(k) for k in c.K), c.target_m), 0.0, False
+    if isinstance(c, SineIn):
+        return SineVoltage(c.amplitude_v, c.omega_rad_s), 0.0, False
+    if isinstance(c, FreeSwingIn):
+        return ZeroVoltage(), math.radians(c.alpha0_deg), True
+    raise unprocessable(field, "unknown controller type")
+
+
+def rig_config(body: ScenarioFields, settings: Settings) -> RigConfig:
+    return RigConfig(sample_rate_hz=body.sample_rate_hz, v_max=settings.v_max, x_max_m=settings.x_max_m,
+                     plant="linear" if body.plant == "linear" else "nonlinear")
+
+
+def scenario(body: ScenarioFields, alpha0_rad: float, hold_cart: bool) -> Scenario:
+    tap = body.tap
+    if tap is not None and tap.at_s >= body.duration_s:
+        raise unprocessable("tap.at_s", f"the tap at {tap.at_s:g} s falls after the run ends ({body.duration_s:g} s)")
+    return Scenario(duration_s=body.duration_s, alpha0_rad=alpha0_rad,
+                    tap_alpha_dot_rad_s=tap.alpha_dot_rad_s if tap else 0.0, tap_at_s=tap.at_s if tap else 0.0,
+                    hold_cart=hold_cart)
+
+
+def check_budget(body: ScenarioFields, designs: int, settings: Settings) -> None:
+    """Refuse up front what would take more than a few seconds of CPU."""
+    steps = body.duration_s * body.sample_rate_hz * designs
+    if steps > settings.cpu_budget_steps:
+        raise unprocessable(
+            "designs" if designs > 1 else "duration_s",
+            f"{designs} design(s) x {body.duration_s:g} s x {body.sample_rate_hz:g} Hz = {steps:.3g} simulated samples, "
+            f"over the limit of {settings.cpu_budget_steps:.3g} per request (a few seconds of CPU); "
+            "shorten the run, lower the sample rate or send fewer designs",
+        )

@@ -1,0 +1,53 @@
+"""How errors reach the user: domain errors as 422 naming the field, state errors as 409."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+from fastapi import FastAPI, HTTPException, Request
+from fastapi.responses import JSONResponse
+
+from gantry_core import GantryError
+
+
+class SessionStateError(Exception):
+    """A command that the session's current state does not allow (HTTP 409)."""
+
+
+def unprocessable(field: str, message: str) -> HTTPException:
+    """A 422 in FastAPI's own shape: ``detail`` is a list of {loc, msg, type}."""
+    loc: list[str] = ["body", *field.split(".")] if field else ["body"]
+    return HTTPException(422, detail=[{"loc": loc, "msg": message, "type": "value_error"}])
+
+
+@contextmanager
+def field_errors(field: str) -> Iterator[None]:
+    """Turn a gantry_core error into a 422 that names the request field it came from."""
+    try:
+        yield
+    except GantryError as exc:
+        raise unprocessable(field, str(exc)) from None
+
+
+def finite(value: Any) -> Any:
+    """NaN and infinity have no JSON form: send null (the metric's reason says why)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite(v) for v in value]
+    return value
+
+
+def install(app: FastAPI) -> None:
+    @app.exception_handler(GantryError)
+    async def _gantry(_: Request, exc: GantryError) -> JSONResponse:
+        return JSONResponse({"detail": [{"loc": ["body"], "msg": str(exc), "type": "value_error"}]}, status_code=422)
+
+    @app.exception_handler(SessionStateError)
+    async def _state(_: Request, exc: SessionStateError) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=409)

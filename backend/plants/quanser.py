@@ -1,0 +1,101 @@
+"""A Quanser board (Q2-USB by default) as a Plant, through ``quanser.hardware.HIL``.
+
+The SDK is imported only when a QuanserPlant is made: a machine without it can
+run everything else. Encoder 0 is the cart, encoder 1 the pendulum, analog
+output 0 the motor. The board's hardware clock paces the loop
+(``task_read_encoder`` blocks until the next sample) and its watchdog zeroes
+the motor by itself if the loop stops reloading it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import math
+from typing import Any
+
+import numpy as np
+
+from .base import PlantError, Sample
+
+K_EC = 22.75e-6  # m/count, cart encoder
+K_EP = 2 * math.pi / 4096  # rad/count, pendulum encoder
+
+
+def _sdk() -> Any:
+    try:
+        return importlib.import_module("quanser.hardware")
+    except ImportError as exc:
+        raise PlantError(
+            "the Quanser SDK (quanser.hardware) is not installed: it ships with Quanser's QUARC / Quanser SDK, "
+            "not on PyPI; install it on the machine wired to the board, or run with --backend sim"
+        ) from exc
+
+
+class QuanserPlant:
+    """The real rig. Counts become SI; a HIL error sets 0 V and raises PlantError."""
+
+    kind = "quanser"
+
+    def __init__(self, board: str = "q2_usb", board_id: str = "0", sample_rate_hz: float = 1000.0,
+                 watchdog_s: float = 0.1, v_max: float = 10.0) -> None:
+        hw = _sdk()
+        self._hw = hw
+        self.sample_rate_hz = sample_rate_hz
+        self.v_max = v_max
+        self._enc = np.array([0, 1], dtype=np.uint32)
+        self._aout = np.array([0], dtype=np.uint32)
+        self._counts = np.zeros(2, dtype=np.int32)
+        self._volts = np.zeros(1, dtype=np.float64)
+        self._k = 0
+        self._task = None
+        self.closed = False
+        try:
+            self.card = hw.HIL(board, board_id)
+            self.card.set_encoder_counts(self._enc, 2, np.zeros(2, dtype=np.int32))  # x_c = 0 where the cart starts
+            self.card.write_analog(self._aout, 1, self._volts)
+            self.card.watchdog_set_analog_expiration_state(self._aout, 1, np.zeros(1, dtype=np.float64))
+            self.card.watchdog_start(watchdog_s)
+            self._task = self.card.task_create_encoder_reader(int(sample_rate_hz), self._enc, 2)
+            self.card.task_start(self._task, hw.Clock.HARDWARE_CLOCK_0, sample_rate_hz, -1)
+        except hw.HILError as exc:
+            self._fail(exc, "opening the board")
+
+    def _fail(self, exc: Any, doing: str) -> None:
+        self.close()
+        raise PlantError(f"Quanser board error {getattr(exc, 'error_code', '?')} while {doing}: {exc}") from exc
+
+    def read(self) -> Sample:
+        try:
+            self.card.task_read_encoder(self._task, 1, self._counts)  # blocks until the hardware clock ticks
+            if not self.card.watchdog_reload():
+                raise PlantError("the board's watchdog expired: the loop stalled and the motor was cut to 0 V")
+        except self._hw.HILError as exc:
+            self._fail(exc, "reading the encoders")
+        t = self._k / self.sample_rate_hz
+        self._k += 1
+        return Sample(t, float(self._counts[0]) * K_EC, float(self._counts[1]) * K_EP)
+
+    def write(self, volts: float) -> None:
+        self._volts[0] = min(self.v_max, max(-self.v_max, float(volts)))
+        try:
+            self.card.write_analog(self._aout, 1, self._volts)
+        except self._hw.HILError as exc:
+            self._fail(exc, "writing the motor voltage")
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        card = getattr(self, "card", None)
+        if card is None:
+            return
+        for step in (
+            lambda: card.write_analog(self._aout, 1, np.zeros(1, dtype=np.float64)),  # motor off first
+            lambda: self._task is not None and card.task_stop(self._task),
+            lambda: self._task is not None and card.task_delete(self._task),
+            card.watchdog_stop,
+            card.close,
+        ):
+            with contextlib.suppress(self._hw.HILError):  # keep going: every later step makes the rig safer
+                step()

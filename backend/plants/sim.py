@@ -1,0 +1,59 @@
+"""The digital twin as a Plant, paced by the wall clock."""
+
+from __future__ import annotations
+
+import time
+
+from gantry_core import GantryParams
+from gantry_core.twin import RigConfig, TwinPlantCore
+
+from .base import Sample
+
+
+class SimPlant:
+    """gantry_core's twin plant, one sample per read/write, keeping simulated time on the wall clock."""
+
+    kind = "sim"
+
+    def __init__(self, rig: RigConfig, params: GantryParams | None = None, clock=time.monotonic,
+                 sleep=time.sleep) -> None:
+        self.core = TwinPlantCore(params, rig)
+        self.sample_rate_hz = rig.sample_rate_hz
+        self._clock, self._sleep = clock, sleep
+        self._t0 = clock()
+        self.end_stop = 0
+        self.closed = False
+
+    @property
+    def lag_s(self) -> float:
+        """Wall clock minus simulated time, s (positive: the twin is behind)."""
+        return (self._clock() - self._t0) - self.core.t_s
+
+    def read(self) -> Sample:
+        ahead = self.core.t_s - (self._clock() - self._t0)
+        if ahead > 0.002:  # sleep in chunks of a few ms: sub-ms sleeps are not dependable
+            self._sleep(ahead)
+        x, a = self.core.measure()
+        return Sample(self.core.t_s, x, a)
+
+    def write(self, volts: float) -> None:
+        hit = self.core.apply(volts)
+        if hit:
+            self.end_stop = hit
+
+    def close(self) -> None:
+        self.closed = True
+
+    # the twin's own disturbances (a real pendulum is tapped by hand)
+    def tap(self, alpha_dot_rad_s: float) -> None:
+        self.core.tap(alpha_dot_rad_s)
+
+    def release(self, alpha0_rad: float) -> None:
+        self.core.release(alpha0_rad)
+
+    def hold_cart(self, held: bool) -> None:
+        self.core.hold_cart = held
+
+    def state(self) -> tuple[float, float, float, float]:
+        x = self.core.x
+        return (float(x[0]), float(x[1]), float(x[2]), float(x[3]))

@@ -1,0 +1,84 @@
+"""Design services: poles from specifications, gains (placement or LQR), Bode."""
+
+from __future__ import annotations
+
+import numpy as np
+from fastapi import APIRouter
+
+from gantry_core import (
+    AnalysisError,
+    GantryParams,
+    bode,
+    closed_loop_poles,
+    coupled_mode,
+    frequency_response,
+    lqr_gains,
+    place_gains,
+    poles_from_spec,
+)
+from gantry_core.twin import IntegralTracker, Regulator, RigConfig, Scenario, simulate
+
+from ..errors import field_errors
+from ..schemas.common import pair, resolve
+from ..schemas.design import BodeIn, BodeOut, GainsIn, GainsOut, SpecIn, SpecOut
+
+router = APIRouter(prefix="/api", tags=["design"])
+
+
+@router.post("/poles/from-spec")
+def from_spec(body: SpecIn) -> SpecOut:
+    """Dominant pair from % overshoot and 2 % settling time (4 / (zeta omega_n)), plus extra poles."""
+    with field_errors("extra_poles"):
+        spec = poles_from_spec(body.overshoot_pct, body.settling_time_s, body.extra_poles)
+    return SpecOut(zeta=spec.zeta, omega_n_rad_s=spec.omega_n_rad_s, poles=[pair(p) for p in spec.poles])
+
+
+def gain_warnings(model_params: GantryParams | None, K: np.ndarray, controller: str) -> list[str]:
+    """What the twin predicts for the report's test of each controller: saturation, travel."""
+    if model_params is None:
+        return []
+    spec = Regulator(tuple(K)) if controller == "regulator" else IntegralTracker(tuple(K), 0.5)
+    scen = Scenario(8.0, tap_alpha_dot_rad_s=np.pi / 2) if controller == "regulator" else Scenario(8.0)
+    r = simulate(spec, scen, params=model_params, rig=RigConfig(), output_rate_hz=100.0)
+    what = "a pi/2 rad/s tap" if controller == "regulator" else "a 0.5 m step"
+    out = []
+    for e in r.events:
+        out.append(f"twin prediction for {what}: {e.kind.replace('_', ' ')} at {e.t_s:.2f} s ({e.detail})")
+    if r.metrics["voltage_std_last_2s_v"] > 0.5:
+        out.append(f"twin prediction for {what}: the voltage chatters at rest "
+                   f"(std {r.metrics['voltage_std_last_2s_v']:.2f} V): gains this large were erratic on hardware")
+    return out
+
+
+@router.post("/gains")
+def gains(body: GainsIn) -> GainsOut:
+    """State-feedback gains (v = -K x) for the regulator or the integral controller."""
+    with field_errors("model"):
+        model, params = resolve(body.model)
+    if body.method == "place":
+        with field_errors("poles"):
+            K = place_gains(model, body.poles or [], body.controller)
+    else:
+        with field_errors("Q"):
+            K = lqr_gains(model, body.Q or [], 0 if body.R is None else body.R, body.controller)
+    cl = closed_loop_poles(model, K, body.controller)
+    return GainsOut(controller=body.controller, K=K.tolist(), closed_loop_poles=[pair(p) for p in cl],
+                    warnings=gain_warnings(params, K, body.controller) if model.n_states == 4 else [])
+
+
+@router.post("/bode")
+def bode_plot(body: BodeIn) -> BodeOut:
+    """Magnitude (unit/V and dB) and phase (deg) of v -> output."""
+    with field_errors("model"):
+        model, _ = resolve(body.model)
+    with field_errors("output"):
+        if body.omega_rad_s is not None:
+            fr = frequency_response(model, body.omega_rad_s, body.output)
+        else:
+            fr = bode(model, body.omega_min_rad_s or 0.1, body.omega_max_rad_s or 100.0, body.points, body.output)
+    try:
+        wn: float | None = coupled_mode(model)[0]
+    except AnalysisError:
+        wn = None
+    return BodeOut(omega_rad_s=fr.omega_rad_s.tolist(), magnitude=fr.magnitude.tolist(),
+                   magnitude_db=fr.magnitude_db.tolist(), phase_deg=fr.phase_deg.tolist(), omega_n_rad_s=wn)

@@ -1,0 +1,59 @@
+"""Recordings: labelled windows of a session's samples, as JSON, CSV or MATLAB files."""
+
+from __future__ import annotations
+
+import io
+import json
+from typing import Any, Literal
+
+import numpy as np
+from fastapi import APIRouter, HTTPException, Request
+from fastapi.responses import Response
+from scipy.io import savemat
+
+from ..lab import Lab
+
+router = APIRouter(prefix="/api/recordings", tags=["recordings"])
+
+
+def lab_of(request: Request) -> Lab:
+    return request.app.state.lab
+
+
+@router.get("")
+def list_recordings(request: Request, session_id: str | None = None) -> list[dict[str, Any]]:
+    """Every recording (or one session's), oldest first."""
+    storage = lab_of(request).storage
+    assert storage is not None
+    return storage.recordings(session_id)
+
+
+@router.get("/{rid}")
+def get_recording(rid: int, request: Request, format: Literal["json", "csv", "mat"] = "json") -> Response:
+    """The samples at the full loop rate: t (s), x_c (m), alpha (rad), v (V)."""
+    storage = lab_of(request).storage
+    assert storage is not None
+    rec = storage.recording(rid)
+    if rec is None:
+        raise HTTPException(404, detail=f"no recording {rid}")
+    data = storage.recording_samples(rec)
+    name = f"gantry-{rec['session_id']}-{rid}-{rec['label']}".replace(" ", "_")
+    if format == "csv":
+        buf = io.StringIO()
+        buf.write(f"# gantry-lab recording {rid} '{rec['label']}', {rec['backend']}, "
+                  f"{rec['sample_rate_hz']:g} Hz, controller {json.dumps(rec['controller'])}\n")
+        buf.write("t_s,x_m,alpha_rad,v\n")
+        np.savetxt(buf, data, delimiter=",", fmt="%.9g")
+        return Response(buf.getvalue(), media_type="text/csv",
+                        headers={"Content-Disposition": f'attachment; filename="{name}.csv"'})
+    if format == "mat":
+        out = io.BytesIO()
+        savemat(out, {"t": data[:, 0], "x_c": data[:, 1], "alpha": data[:, 2], "v": data[:, 3],
+                      "sample_rate_hz": rec["sample_rate_hz"], "label": rec["label"],
+                      "controller": json.dumps(rec["controller"]),
+                      "K": np.asarray(rec["controller"].get("K", []), dtype=float)}, oned_as="column")
+        return Response(out.getvalue(), media_type="application/x-matlab-data",
+                        headers={"Content-Disposition": f'attachment; filename="{name}.mat"'})
+    body = rec | {"t_s": data[:, 0].tolist(), "x_m": data[:, 1].tolist(), "alpha_rad": data[:, 2].tolist(),
+                  "v": data[:, 3].tolist()}
+    return Response(json.dumps(body), media_type="application/json")

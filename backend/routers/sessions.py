@@ -1,0 +1,142 @@
+"""Live sessions: create, watch (websocket), command (operator only), close."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import secrets
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Body, Header, HTTPException, Request, WebSocket, WebSocketDisconnect
+from starlette.websockets import WebSocketState
+
+from ..errors import field_errors
+from ..lab import Lab
+from ..schemas.common import resolve
+from ..schemas.sessions import Command, SessionIn
+from ..session import Session
+
+router = APIRouter(prefix="/api/sessions", tags=["sessions"])
+
+
+def lab_of(request: Request) -> Lab:
+    return request.app.state.lab
+
+
+def operator(session: Session, authorization: str | None) -> None:
+    """401 without a bearer token, 403 with the wrong one: one operator per rig."""
+    if not authorization or not authorization.lower().startswith("bearer "):
+        raise HTTPException(401, detail="this needs the operator's token: Authorization: Bearer <operator_token>",
+                            headers={"WWW-Authenticate": "Bearer"})
+    if not secrets.compare_digest(authorization[7:].strip(), session.token):
+        raise HTTPException(403, detail="only the session's operator may do this; observers can watch the stream")
+
+
+@router.post("", status_code=201)
+def create(request: Request, body: Annotated[SessionIn | None, Body()] = None) -> dict[str, Any]:
+    """Start a session on the twin ("sim") or the server's Quanser board; you are its operator."""
+    body = body or SessionIn()
+    with field_errors("model"):
+        _, params = resolve(body.model)
+    if params is None:
+        from ..errors import unprocessable
+
+        raise unprocessable("model", "a session runs the physical rig: give pendulum/cart_weight/overrides, not A and B")
+    s = lab_of(request).create(body.backend, params)
+    return {"id": s.id, "operator_token": s.token, "backend": s.backend, "state": s.state.value,
+            "session": s.describe()}
+
+
+@router.get("")
+def list_sessions(request: Request) -> list[dict[str, Any]]:
+    """Every session, open or closed (no tokens)."""
+    return [s.describe() for s in lab_of(request).sessions.values()]
+
+
+@router.get("/{sid}")
+def get_session(sid: str, request: Request) -> dict[str, Any]:
+    s = lab_of(request).get(sid)
+    return s.describe() | {"events": list(s.events)}
+
+
+@router.delete("/{sid}")
+async def delete(sid: str, request: Request, authorization: Annotated[str | None, Header()] = None) -> dict[str, Any]:
+    """Motor off, then close (operator only)."""
+    lab = lab_of(request)
+    s = lab.get(sid)
+    operator(s, authorization)
+    await lab.close(s)
+    return s.describe()
+
+
+@router.post("/{sid}/commands")
+def command(sid: str, cmd: Command, request: Request,
+            authorization: Annotated[str | None, Header()] = None) -> dict[str, Any]:
+    """A command for the rig; 409 if the session's state does not allow it (e.g. tripped: reset first)."""
+    s = lab_of(request).get(sid)
+    operator(s, authorization)
+    if cmd.type == "heartbeat":
+        s.heartbeat()
+        return {"accepted": "heartbeat", "warnings": [], "session": s.describe()}
+    return s.command(cmd.model_dump())
+
+
+@router.post("/{sid}/heartbeat")
+def heartbeat(sid: str, request: Request, authorization: Annotated[str | None, Header()] = None) -> dict[str, str]:
+    """Keeps a REST-only operator alive: the motor stops 0.5 s after the last sign of the operator."""
+    s = lab_of(request).get(sid)
+    operator(s, authorization)
+    s.heartbeat()
+    return {"status": "ok"}
+
+
+@router.websocket("/{sid}/stream")
+async def stream(ws: WebSocket, sid: str, token: str | None = None) -> None:
+    """Samples, state changes and events; with ?token=<operator_token> the socket is the operator's liveness."""
+    lab: Lab = ws.app.state.lab
+    s = lab.sessions.get(sid)
+    if s is None:
+        await ws.close(code=4404, reason="no such session")
+        return
+    is_operator = token is not None and secrets.compare_digest(token, s.token)
+    if token is not None and not is_operator:
+        await ws.close(code=4403, reason="wrong operator token")
+        return
+    await ws.accept()
+    sub = s.hub.subscribe()
+    if is_operator:
+        s.operator_connected()
+    await ws.send_json({"type": "hello", "role": "operator" if is_operator else "observer", **s.describe()})
+
+    async def send() -> None:
+        told = 0
+        while True:
+            msg = await sub.queue.get()
+            if sub.dropped != told:
+                await ws.send_json({"type": "dropped", "frames": sub.dropped - told})
+                told = sub.dropped
+            await ws.send_json(msg)
+
+    async def receive() -> None:
+        while True:
+            msg = await ws.receive_json()
+            if is_operator and isinstance(msg, dict) and msg.get("type") == "heartbeat":
+                s.heartbeat()
+
+    tasks = [asyncio.create_task(send()), asyncio.create_task(receive())]
+    try:
+        await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+    except WebSocketDisconnect:
+        pass
+    finally:
+        for t in tasks:
+            t.cancel()
+        for t in tasks:
+            with contextlib.suppress(asyncio.CancelledError, WebSocketDisconnect, RuntimeError, Exception):
+                await t
+        s.hub.unsubscribe(sub)
+        if is_operator:
+            s.operator_disconnected()
+        if ws.client_state == WebSocketState.CONNECTED:
+            with contextlib.suppress(Exception):
+                await ws.close()

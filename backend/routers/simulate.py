@@ -1,0 +1,57 @@
+"""Predictions of the digital twin: one run, or a batch of designs."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from gantry_core import GantryParams
+from gantry_core.twin import Event, simulate, simulate_batch
+
+from ..convert import check_budget, controller_spec, rig_config, scenario
+from ..deps import SettingsDep
+from ..errors import field_errors, finite, unprocessable
+from ..schemas.common import resolve
+from ..schemas.design import BatchIn, BatchOut, DesignOut, EventOut, SimulateIn, SimulateOut
+
+router = APIRouter(prefix="/api/simulate", tags=["simulate"])
+
+
+def events_out(events: list[Event]) -> list[EventOut]:
+    return [EventOut(kind=e.kind, t_s=e.t_s, detail=e.detail) for e in events]
+
+
+@router.post("")
+def simulate_one(body: SimulateIn, settings: SettingsDep) -> SimulateOut:
+    """One sampled-data run of the twin (quantised, filtered, saturated, limited)."""
+    check_budget(body, 1, settings)
+    params = _model_params(body)
+    spec, alpha0, hold = controller_spec(body.controller)
+    r = simulate(spec, scenario(body, alpha0, hold), params, rig_config(body, settings), body.output_rate_hz,
+                 body.settling_band)
+    return SimulateOut(t_s=r.t_s.tolist(), x_m=r.x_m.tolist(), alpha_rad=r.alpha_rad.tolist(),
+                       voltage_v=r.v_applied_v.tolist(), events=events_out(r.events), metrics=finite(r.metrics),
+                       metric_notes=r.reasons)
+
+
+@router.post("/batch")
+def simulate_many(body: BatchIn, settings: SettingsDep) -> BatchOut:
+    """Many designs on one scenario; feasible means no saturation, no X_MAX trip, no end stop."""
+    check_budget(body, len(body.designs), settings)
+    params = _model_params(body)
+    specs = [controller_spec(d, f"designs.{i}") for i, d in enumerate(body.designs)]
+    if len({(a, h) for _, a, h in specs}) > 1:
+        raise unprocessable("designs", "a batch shares one scenario: free-swing designs cannot be mixed with others")
+    _, alpha0, hold = specs[0]
+    res = simulate_batch([s for s, _, _ in specs], scenario(body, alpha0, hold), params, rig_config(body, settings),
+                         min(body.output_rate_hz, 200.0), body.settling_band)
+    return BatchOut(results=[DesignOut(metrics=finite(r.metrics), events=events_out(r.events), feasible=r.feasible)
+                             for r in res])
+
+
+def _model_params(body: SimulateIn | BatchIn) -> GantryParams:
+    """The twin needs physical parameters: an explicit A, B cannot drive the nonlinear plant."""
+    if body.model is not None and body.model.A is not None:
+        raise unprocessable("model", "the twin simulates the physical rig: give pendulum/cart_weight/overrides, not A and B")
+    with field_errors("model.overrides"):
+        _, params = resolve(body.model)
+    return params or GantryParams()

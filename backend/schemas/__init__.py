@@ -1,0 +1,1 @@
+"""Wire models (pydantic): units in the field names, unknown fields refused."""

@@ -1,0 +1,61 @@
+"""Shared wire types: the model selector, poles, complex numbers."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, StrictFloat, StrictInt, model_validator
+
+from gantry_core import GantryParams, LinearModel
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+Number = StrictFloat | StrictInt
+# a pole: a number, an [re, im] pair or a string such as "-1.82+1.91j" (parsed by gantry_core)
+PoleIn = Number | Annotated[list[Number], Field(min_length=2, max_length=2)] | Annotated[str, Field(max_length=64)]
+Complex = tuple[float, float]
+
+
+def pair(z: complex) -> Complex:
+    return (float(z.real), float(z.imag))
+
+
+class ModelSelector(Strict):
+    """The rig (pendulum preset, cart weight, overrides) or explicit A and B."""
+
+    pendulum: Literal["long", "medium"] | None = None
+    cart_weight: bool | None = None
+    overrides: dict[str, Number] | None = None
+    A: list[list[Number]] | None = Field(None, max_length=20)
+    B: list[list[Number]] | list[Number] | None = Field(None, max_length=20)
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> ModelSelector:
+        explicit = self.A is not None or self.B is not None
+        preset = self.pendulum is not None or self.cart_weight is not None or self.overrides is not None
+        if explicit and preset:
+            raise ValueError("give either explicit A and B, or pendulum/cart_weight/overrides, not both")
+        if explicit and (self.A is None or self.B is None):
+            raise ValueError("an explicit model needs both A and B")
+        return self
+
+    def params(self) -> GantryParams | None:
+        if self.A is not None:
+            return None
+        return GantryParams.preset(self.pendulum or "long", True if self.cart_weight is None else self.cart_weight,
+                                   **(self.overrides or {}))
+
+    def linear(self) -> LinearModel:
+        if self.A is not None:
+            return LinearModel(np.asarray(self.A, dtype=float), np.asarray(self.B, dtype=float))
+        return LinearModel.from_params(self.params())
+
+
+def resolve(model: ModelSelector | None) -> tuple[LinearModel, GantryParams | None]:
+    """The linear model and (unless explicit) the parameters behind it; raises GantryError."""
+    sel = model or ModelSelector()
+    return sel.linear(), sel.params()

@@ -1,0 +1,63 @@
+"""Wire models of live sessions and their commands."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import Field
+
+from .common import ModelSelector, Number, Strict
+
+
+class SessionIn(Strict):
+    backend: Literal["sim", "quanser"] = "sim"
+    model: ModelSelector | None = None
+
+
+class FreeSwingCmd(Strict):
+    type: Literal["free_swing"]
+
+
+class ReleaseCmd(Strict):
+    type: Literal["release"]
+    alpha0_deg: float = Field(ge=-45, le=45)
+
+
+class SineCmd(Strict):
+    type: Literal["sine"]
+    amplitude_v: float = Field(ge=0, le=10)
+    omega_rad_s: float = Field(gt=0, le=200)
+
+
+class RegulateCmd(Strict):
+    type: Literal["regulate"]
+    K: list[Number] = Field(min_length=4, max_length=4)
+
+
+class TrackCmd(Strict):
+    type: Literal["track"]
+    K: list[Number] = Field(min_length=5, max_length=5)
+    target_m: float = Field(0.5, ge=-0.6, le=0.6)
+
+
+class TapCmd(Strict):
+    type: Literal["tap"]
+    alpha_dot_rad_s: float = Field(ge=-5, le=5)
+
+
+class SimpleCmd(Strict):
+    type: Literal["stop", "reset", "record_stop", "heartbeat"]
+
+
+class RecordCmd(Strict):
+    type: Literal["record"]
+    label: str = Field("recording", min_length=1, max_length=100)
+    duration_s: float | None = Field(None, gt=0, le=600)
+
+
+Command = Annotated[FreeSwingCmd | ReleaseCmd | SineCmd | RegulateCmd | TrackCmd | TapCmd | SimpleCmd | RecordCmd,
+                    Field(discriminator="type")]
+
+
+class CommandIn(Strict):
+    command: Command

@@ -1,0 +1,35 @@
+"""All configuration in one pydantic-settings class (environment variables GANTRY_*)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    """Server settings; every field can be set as GANTRY_<NAME> in the environment."""
+
+    model_config = SettingsConfigDict(env_prefix="GANTRY_", extra="ignore")
+
+    host: str = "127.0.0.1"
+    port: int = 8000
+    backend: Literal["sim", "quanser"] = "sim"
+    data_dir: Path = Path("gantry-data")
+    quanser_board: str = "q2_usb"
+    quanser_board_id: str = "0"
+    sample_rate_hz: float = Field(1000.0, gt=0, le=10_000)
+    stream_rate_hz: float = Field(25.0, gt=0, le=200)
+    v_max: float = Field(10.0, gt=0, le=10.0)
+    x_max_m: float = Field(0.6, gt=0)
+    idle_timeout_s: float = Field(900.0, gt=0)
+    liveness_timeout_s: float = Field(0.5, gt=0)
+    max_sessions: int = Field(8, ge=1)
+    recording_default_s: float = Field(30.0, gt=0)
+    cpu_budget_steps: int = Field(30_000_000, ge=1000)
+
+    @property
+    def db_path(self) -> Path:
+        return self.data_dir / "gantry.sqlite3"
