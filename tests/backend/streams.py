@@ -1,0 +1,64 @@
+"""A real websocket client (websockets' sync client) collecting a session's stream in a thread."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import connect
+
+
+class Stream:
+    def __init__(self, base: str, sid: str, token: str | None = None) -> None:
+        url = base.replace("http", "ws", 1) + f"/api/sessions/{sid}/stream" + (f"?token={token}" if token else "")
+        self._cm = connect(url, open_timeout=10)
+        self.ws = self._cm.__enter__()
+        self.messages: list[dict[str, Any]] = []
+        self.t: list[float] = []
+        self.x: list[float] = []
+        self.alpha: list[float] = []
+        self.v: list[float] = []
+        self._lock = threading.RLock()
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self) -> None:
+        try:
+            for raw in self.ws:
+                msg = json.loads(raw)
+                with self._lock:
+                    self.messages.append(msg)
+                    if msg["type"] == "samples":
+                        self.t += msg["t_s"]
+                        self.x += msg["x_m"]
+                        self.alpha += msg["alpha_rad"]
+                        self.v += msg["voltage_v"]
+        except ConnectionClosed:
+            pass
+
+    def of(self, kind: str) -> list[dict[str, Any]]:
+        with self._lock:
+            return [m for m in self.messages if m["type"] == kind]
+
+    def wait(self, predicate: Callable[[Stream], bool], timeout_s: float, what: str) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self._lock:
+                if predicate(self):
+                    return
+            time.sleep(0.02)
+        raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+    def since(self, t0: float) -> tuple[list[float], list[float], list[float], list[float]]:
+        with self._lock:
+            idx = [i for i, t in enumerate(self.t) if t >= t0]
+            return ([self.t[i] for i in idx], [self.x[i] for i in idx], [self.alpha[i] for i in idx],
+                    [self.v[i] for i in idx])
+
+    def close(self) -> None:
+        self._cm.__exit__(None, None, None)
+        self._thread.join(timeout=5)

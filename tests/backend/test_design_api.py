@@ -1,0 +1,192 @@
+"""The design API over httpx: in-process (ASGI transport) and against a real uvicorn server."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections.abc import Iterator
+
+import httpx
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from backend.app import create_app
+from backend.settings import Settings
+
+TABLE5 = {"poles": ["-1.8182+1.9067j", "-1.8182-1.9067i", -10, -20], "K": [40.13, -63.95, 19.30, 2.16]}
+TABLE7 = {"poles": [[-1.8182, 1.9067], [-1.8182, -1.9067], -10, -20, -30], "K": [847.6, 7.2, 237.5, 88.4, -1204.0]}
+TABLE8 = {"poles": ["-2+2j", "-2-2j", "-7+3j", "-7-3j", -10], "K": [112.4, -28.2, 31.3, 9.0, -134.1]}
+
+
+class AsgiClient:
+    """httpx's ASGI transport (async only) driven from sync tests on an event loop of its own."""
+
+    def __init__(self, app: object) -> None:
+        self._loop = asyncio.new_event_loop()
+        self._client = httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url="http://asgi")  # type: ignore[arg-type]
+
+    def get(self, url: str, **kw: object) -> httpx.Response:
+        return self._loop.run_until_complete(self._client.get(url, **kw))  # type: ignore[arg-type]
+
+    def post(self, url: str, **kw: object) -> httpx.Response:
+        return self._loop.run_until_complete(self._client.post(url, **kw))  # type: ignore[arg-type]
+
+    def close(self) -> None:
+        self._loop.run_until_complete(self._client.aclose())
+        self._loop.close()
+
+
+@pytest.fixture(params=["asgi", "uvicorn"], scope="module")
+def api(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[httpx.Client]:
+    if request.param == "asgi":
+        app = create_app(Settings(data_dir=tmp_path_factory.mktemp("asgi")))
+        client = AsgiClient(app)
+        yield client  # type: ignore[misc]
+        client.close()
+    else:
+        yield request.getfixturevalue("client")
+
+
+def gains_ok(K, expected):
+    K, expected = np.asarray(K), np.asarray(expected)
+    assert np.all(np.abs(K - expected) <= np.maximum(0.005 * np.abs(expected), 0.05)), K
+
+
+def test_health(api):
+    r = api.get("/api/health")
+    assert r.status_code == 200 and r.json()["status"] == "ok" and r.json()["version"]
+
+
+def test_model_default_and_selected(api):
+    m = api.get("/api/model").json()
+    assert_allclose(m["A"][3][1], -26.1093, rtol=5e-4)
+    assert_allclose(m["omega_p_rad_s"], 4.7543, rtol=2e-4)
+    assert_allclose([m["omega_n_rad_s"], m["zeta"]], [4.8065, 0.0352], rtol=5e-3)
+    assert_allclose(m["transfer_function"]["den"], [1, 11.74, 26.96, 263.4], rtol=1e-3)
+    assert m["params"]["M_c"]["unit"] == "kg" and "derived" in m["params"]["M_c"]["meaning"]
+    med = api.post("/api/model", json={"pendulum": "medium", "cart_weight": False}).json()
+    assert med["params"]["B_eq"]["value"] == 4.3 and med["omega_p_rad_s"] > 6
+    explicit = api.post("/api/model", json={"A": m["A"], "B": m["B"]}).json()
+    assert explicit["params"] is None and explicit["omega_p_rad_s"] is None
+    assert_allclose(explicit["omega_n_rad_s"], m["omega_n_rad_s"])
+
+
+def test_poles_from_spec(api):
+    r = api.post("/api/poles/from-spec", json={"overshoot_pct": 5, "settling_time_s": 2.2, "extra_poles": [-10, "-20"]})
+    body = r.json()
+    assert_allclose([body["zeta"], body["omega_n_rad_s"]], [0.6901, 2.6346], rtol=2e-4)
+    assert_allclose(body["poles"][0], [-1.8182, 1.9067], atol=1e-4)
+    assert body["poles"][2:] == [[-10, 0], [-20, 0]]
+
+
+@pytest.mark.parametrize(("controller", "table"), [("regulator", TABLE5), ("integral", TABLE7), ("integral", TABLE8)],
+                         ids=["table 5", "table 7", "table 8"])
+def test_gains_reproduce_the_report(api, controller, table):
+    r = api.post("/api/gains", json={"controller": controller, "poles": table["poles"]})
+    assert r.status_code == 200, r.text
+    gains_ok(r.json()["K"], table["K"])
+    assert len(r.json()["closed_loop_poles"]) == len(table["poles"])
+
+
+def test_table7_gains_come_with_the_twins_warning(api):
+    w = api.post("/api/gains", json={"controller": "integral", "poles": TABLE7["poles"]}).json()["warnings"]
+    assert any("saturation" in x for x in w) and any("chatters" in x for x in w)
+    assert api.post("/api/gains", json={"controller": "integral", "poles": TABLE8["poles"]}).json()["warnings"] == []
+
+
+def test_lqr(api):
+    r = api.post("/api/gains", json={"controller": "regulator", "method": "lqr", "Q": np.diag([10, 10, 1, 1]).tolist(),
+                                     "R": [[1]]})
+    assert r.status_code == 200
+    assert all(p[0] < 0 for p in r.json()["closed_loop_poles"])
+
+
+def test_bode_report_points(api):
+    r = api.post("/api/bode", json={"omega_rad_s": [3, 4.8065, 7]}).json()
+    assert_allclose(r["magnitude"], [0.064, 0.842, 0.071], rtol=0.01)
+    assert_allclose(r["magnitude_db"], [-23.95, -1.49, -22.98], atol=0.03)
+    grid = api.post("/api/bode", json={"omega_min_rad_s": 0.1, "omega_max_rad_s": 100, "points": 50}).json()
+    assert len(grid["phase_deg"]) == 50 and grid["omega_rad_s"][0] == pytest.approx(0.1)
+
+
+def test_simulate_tap_and_step(api):
+    reg = api.post("/api/simulate", json={"controller": {"type": "regulator", "K": TABLE5["K"]},
+                                          "tap": {"alpha_dot_rad_s": math.pi / 2, "at_s": 0.0}, "duration_s": 6}).json()
+    assert len(reg["t_s"]) == 6 * 200 and reg["events"] == []
+    assert 1.5 < reg["metrics"]["alpha_settling_time_s"] < 3.0
+    step = api.post("/api/simulate", json={"controller": {"type": "integral", "K": TABLE8["K"], "target_m": 0.5},
+                                           "duration_s": 8}).json()
+    assert abs(step["metrics"]["x_final_m"] - 0.5) < 0.002
+    assert_allclose(step["metrics"]["alpha_settling_time_s"], 2.19, rtol=0.05)
+    assert 0 < step["metrics"]["x_overshoot_pct"] < 10 and step["metrics"]["x_settling_time_s"] > 1
+
+
+def test_simulate_sine_trips_x_max(api):
+    r = api.post("/api/simulate", json={"controller": {"type": "sine", "amplitude_v": 10, "omega_rad_s": 1},
+                                        "duration_s": 5}).json()
+    assert [e["kind"] for e in r["events"]] == ["x_limit"]
+
+
+def test_batch(api):
+    designs = [{"type": "integral", "K": TABLE8["K"]}, {"type": "integral", "K": TABLE7["K"]}]
+    r = api.post("/api/simulate/batch", json={"designs": designs, "duration_s": 8})
+    assert r.status_code == 200
+    assert [d["feasible"] for d in r.json()["results"]] == [True, False]
+
+
+BAD = [
+    ("/api/gains", {"controller": "regulator", "poles": [-1, -2, -3]}, "expected 4 poles"),
+    ("/api/gains", {"controller": "regulator", "poles": ["-1+2j", -2, -3, -4]}, "no partner"),
+    ("/api/gains", {"controller": "regulator", "poles": [1, -2, -3, -4]}, "right half-plane"),
+    ("/api/gains", {"controller": "regulator", "poles": ["2j", "-2j", -3, -4]}, "imaginary axis"),
+    ("/api/gains", {"controller": "regulator", "poles": ["abc", -2, -3, -4]}, "not a complex number"),
+    ("/api/gains", {"controller": "regulator", "poles": ["nan", -2, -3, -4]}, "finite"),
+    ("/api/gains", {"controller": "regulator", "poles": [-1, -2, -3, -4], "model": {"A": [[0, 1], [0, 0]],
+                                                                                   "B": [[0], [0]]}}, "expected 2 poles"),
+    ("/api/gains", {"controller": "regulator", "poles": [-1, -2], "model": {"A": [[0, 1], [0, 0]], "B": [[0], [0]]}},
+     "not controllable"),
+    ("/api/gains", {"controller": "regulator", "poles": [-1], "model": {"A": [[0, 1]], "B": [[1]]}}, "A must be square"),
+    ("/api/gains", {"controller": "regulator", "poles": [-1, -2], "model": {"A": [[0, 1], [0, 0]], "B": [[1]]}},
+     "B must be a column"),
+    ("/api/gains", {"controller": "regulator", "poles": [-1, -2, -3, -4], "colour": "red"}, "Extra inputs"),
+    ("/api/gains", {"controller": "regulator"}, "poles are required"),
+    ("/api/gains", {"controller": "integral", "method": "lqr", "Q": np.eye(4).tolist(), "R": [[1]]}, "Q must be 5x5"),
+    ("/api/model", {"overrides": {"M_p": -1}}, "M_p must be > 0"),
+    ("/api/model", {"overrides": {"mass": 1}}, "unknown parameter"),
+    ("/api/poles/from-spec", {"overshoot_pct": 150, "settling_time_s": 2}, "overshoot_pct"),
+    ("/api/bode", {"omega_min_rad_s": 10, "omega_max_rad_s": 1}, "below omega_max_rad_s"),
+    ("/api/bode", {"omega_rad_s": [-1]}, "greater than 0"),
+    ("/api/simulate", {"controller": {"type": "regulator", "K": [1, 2, 3]}}, "at least 4"),
+    ("/api/simulate", {"controller": {"type": "integral", "K": [1, 2, 3, 4]}}, "at least 5"),
+    ("/api/simulate", {"controller": {"type": "sine", "amplitude_v": 1, "omega_rad_s": 1}, "duration_s": 0},
+     "greater than 0"),
+    ("/api/simulate", {"controller": {"type": "sine", "amplitude_v": 1, "omega_rad_s": 1}, "duration_s": 61},
+     "less than or equal to 60"),
+    ("/api/simulate", {"controller": {"type": "sine", "amplitude_v": 1, "omega_rad_s": 1}, "sample_rate_hz": 20000},
+     "less than or equal to 10000"),
+    ("/api/simulate", {"controller": {"type": "sine", "amplitude_v": 1, "omega_rad_s": 1}, "output_rate_hz": -5},
+     "greater than 0"),
+    ("/api/simulate", {"controller": {"type": "warp"}}, "does not match any of the expected tags"),
+    ("/api/simulate", {"controller": {"type": "sine", "amplitude_v": 1, "omega_rad_s": 1},
+                       "tap": {"alpha_dot_rad_s": 1, "at_s": 20}}, "falls after the run ends"),
+    ("/api/simulate/batch", {"designs": [{"type": "regulator", "K": TABLE5["K"]}] * 10_001}, "at most 10000"),
+    ("/api/simulate/batch", {"designs": [{"type": "regulator", "K": TABLE5["K"]}] * 5000, "duration_s": 60},
+     "over the limit"),
+]
+
+
+@pytest.mark.parametrize(("path", "body", "match"), BAD, ids=[f"{i}-{b[2][:24]}" for i, b in enumerate(BAD)])
+def test_bad_input_is_422_with_a_message(api, path, body, match):
+    r = api.post(path, json=body)
+    assert r.status_code == 422, r.text
+    detail = r.json()["detail"]
+    msgs = " | ".join(f"{'.'.join(map(str, d['loc']))}: {d['msg']}" for d in detail)
+    assert match in msgs, msgs
+    assert all(len(d["loc"]) >= 1 for d in detail)
+
+
+def test_nan_in_json_is_refused(api):
+    r = api.post("/api/gains", content=b'{"controller": "regulator", "poles": [NaN, -2, -3, -4]}',
+                 headers={"content-type": "application/json"})
+    assert r.status_code == 422

@@ -1,0 +1,181 @@
+"""Live sessions against a real uvicorn server with real websocket clients."""
+
+from __future__ import annotations
+
+import io
+import math
+import time
+
+import httpx
+import numpy as np
+import pytest
+from scipy.io import loadmat
+
+from .conftest import running_server
+from .streams import Stream
+
+K5 = [40.13189, -63.95054, 19.30092, 2.16577]
+K8 = [112.42403, -28.21741, 31.30202, 8.97255, -134.13227]
+
+
+def auth(token: str) -> dict[str, str]:
+    return {"Authorization": f"Bearer {token}"}
+
+
+@pytest.fixture
+def session(client: httpx.Client, server: str):
+    r = client.post("/api/sessions", json={"backend": "sim"})
+    assert r.status_code == 201, r.text
+    s = r.json()
+    stream = Stream(server, s["id"], s["operator_token"])
+    stream.wait(lambda st: len(st.t) > 50, 10, "first samples")
+    s["stream"] = stream
+    s["cmd"] = lambda body: client.post(f"/api/sessions/{s['id']}/commands", json=body, headers=auth(s["operator_token"]))
+    yield s
+    stream.close()
+    client.delete(f"/api/sessions/{s['id']}", headers=auth(s["operator_token"]))
+
+
+def test_stream_rate(session):
+    st = session["stream"]
+    n0, t0 = len(st.of("samples")), time.monotonic()
+    time.sleep(2.0)
+    msgs = st.of("samples")[n0:]
+    dt = time.monotonic() - t0
+    assert len(msgs) / dt >= 20, f"{len(msgs) / dt:.1f} messages/s"
+    assert sum(len(m["t_s"]) for m in msgs) / dt >= 200
+    assert st.of("hello")[0]["role"] == "operator"
+
+
+def test_regulate_table5_and_tap_returns_alpha_to_zero(session):
+    st = session["stream"]
+    r = session["cmd"]({"type": "regulate", "K": K5})
+    assert r.status_code == 200, r.text
+    assert r.json()["session"]["state"] == "running"
+    t_tap = st.t[-1]
+    assert session["cmd"]({"type": "tap", "alpha_dot_rad_s": math.pi / 2}).status_code == 200
+    st.wait(lambda s: any(abs(a) > math.radians(5) for a in s.since(t_tap)[2]), 3, "the tap to swing the pendulum")
+    st.wait(lambda s: s.t[-1] > t_tap + 4.0, 8, "4 s after the tap")
+    _, _, alpha, _ = st.since(t_tap + 3.5)
+    assert max(abs(a) for a in alpha) < math.radians(0.5)
+
+
+def test_track_table8_settles_at_half_a_metre(session):
+    st = session["stream"]
+    assert session["cmd"]({"type": "track", "K": K8, "target_m": 0.5}).status_code == 200
+    t0 = st.t[-1]
+    st.wait(lambda s: s.t[-1] > t0 + 5.0, 10, "5 s of tracking")
+    _, x, _, _ = st.since(t0 + 4.0)
+    assert max(abs(v - 0.5) for v in x) < 0.005
+
+
+def test_sine_10v_1rad_s_trips_x_max_then_0v_and_409_until_reset(session):
+    st = session["stream"]
+    assert session["cmd"]({"type": "sine", "amplitude_v": 10, "omega_rad_s": 1}).status_code == 200
+    st.wait(lambda s: any(e["kind"] == "x_limit" for e in s.of("event")), 5, "the X_MAX trip")
+    trip = next(e for e in st.of("event") if e["kind"] == "x_limit")
+    st.wait(lambda s: s.t[-1] > trip["t_s"] + 1.0, 5, "1 s after the trip")
+    t, x, _, v = st.since(trip["t_s"] + 0.002)
+    assert t and all(val == 0.0 for val in v)
+    assert max(x) < 0.714  # short of the right end stop
+    assert not any(e["kind"] == "end_stop" for e in st.of("event"))
+    assert any(m["state"] == "tripped" for m in st.of("state"))
+    refused = session["cmd"]({"type": "regulate", "K": K5})
+    assert refused.status_code == 409 and "reset" in refused.json()["detail"]
+    assert session["cmd"]({"type": "reset"}).json()["session"]["state"] == "idle"
+
+
+def test_observer_watches_but_cannot_command(session, client, server):
+    obs = Stream(server, session["id"])
+    try:
+        obs.wait(lambda s: len(s.t) > 20, 5, "observer samples")
+        assert obs.of("hello")[0]["role"] == "observer"
+        url = f"/api/sessions/{session['id']}/commands"
+        assert client.post(url, json={"type": "stop"}).status_code == 401
+        assert client.post(url, json={"type": "stop"}, headers=auth("not-the-token")).status_code == 403
+        assert client.delete(f"/api/sessions/{session['id']}").status_code == 401
+    finally:
+        obs.close()
+
+
+def test_operator_socket_closing_while_driving_stops_the_motor(client, server):
+    s = client.post("/api/sessions", json={"backend": "sim"}).json()
+    op = Stream(server, s["id"], s["operator_token"])
+    obs = Stream(server, s["id"])
+    try:
+        obs.wait(lambda st: len(st.t) > 20, 5, "samples")
+        client.post(f"/api/sessions/{s['id']}/commands", json={"type": "sine", "amplitude_v": 2, "omega_rad_s": 3},
+                    headers=auth(s["operator_token"]))
+        obs.wait(lambda st: any(abs(v) > 1 for v in st.v[-50:]), 3, "the motor driven")
+        t_close = obs.t[-1]
+        op.close()
+        obs.wait(lambda st: any(e["kind"] == "operator_lost" for e in st.of("event")), 3, "operator_lost")
+        lost = next(e for e in obs.of("event") if e["kind"] == "operator_lost")
+        assert lost["t_s"] - t_close < 0.5
+        obs.wait(lambda st: st.t[-1] > lost["t_s"] + 0.3, 3, "samples after the stop")
+        assert all(v == 0.0 for v in obs.since(lost["t_s"] + 0.002)[3])
+    finally:
+        obs.close()
+        client.delete(f"/api/sessions/{s['id']}", headers=auth(s["operator_token"]))
+
+
+def test_rest_operator_without_heartbeat_is_stopped(client, server):
+    s = client.post("/api/sessions", json={"backend": "sim"}).json()
+    obs = Stream(server, s["id"])
+    try:
+        client.post(f"/api/sessions/{s['id']}/commands", json={"type": "sine", "amplitude_v": 1, "omega_rad_s": 3},
+                    headers=auth(s["operator_token"]))
+        obs.wait(lambda st: any(e["kind"] == "operator_lost" for e in st.of("event")), 3, "operator_lost")
+    finally:
+        obs.close()
+        client.delete(f"/api/sessions/{s['id']}", headers=auth(s["operator_token"]))
+
+
+def test_design_predicted_to_crash_is_refused(session):
+    # Table 8's gains overshoot by ~2.3 %: a 0.6 m target would carry the cart past X_MAX
+    r = session["cmd"]({"type": "track", "K": K8, "target_m": 0.6})
+    assert r.status_code == 422
+    assert "x limit" in r.json()["detail"][0]["msg"] and r.json()["detail"][0]["loc"] == ["body", "K"]
+
+
+@pytest.mark.parametrize(("body", "status"), [
+    ({"type": "regulate", "K": [1, 2, 3]}, 422), ({"type": "track", "K": K8, "target_m": 0.9}, 422),
+    ({"type": "sine", "amplitude_v": 11, "omega_rad_s": 1}, 422), ({"type": "fly"}, 422),
+    ({"type": "stop", "extra": 1}, 422),
+], ids=["K length", "target beyond X_MAX", "voltage", "unknown", "extra field"])
+def test_invalid_commands(session, body, status):
+    assert session["cmd"](body).status_code == status
+
+
+def test_record_download_and_survive_restart(tmp_path):
+    with running_server(tmp_path) as base, httpx.Client(base_url=base, timeout=30) as c:
+        s = c.post("/api/sessions", json={"backend": "sim"}).json()
+        op = Stream(base, s["id"], s["operator_token"])
+        h = auth(s["operator_token"])
+        c.post(f"/api/sessions/{s['id']}/commands", json={"type": "release", "alpha0_deg": 10}, headers=h)
+        r = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "record", "label": "free swing", "duration_s": 5},
+                   headers=h)
+        assert r.status_code == 200
+        op.wait(lambda st: any(m["state"] == "stopped" for m in st.of("recording")), 8, "the 5 s recording to end")
+        op.close()
+        rec = c.get("/api/recordings", params={"session_id": s["id"]}).json()[0]
+        time.sleep(1.5)  # the writer commits at least every 0.5 s
+        csv = c.get(f"/api/recordings/{rec['id']}", params={"format": "csv"})
+        rows = np.loadtxt(io.StringIO(csv.text), delimiter=",", comments="#", skiprows=2)
+        assert abs(len(rows) - 5000) <= 2 and np.allclose(np.diff(rows[:, 0]), 1e-3)
+        assert np.ptp(rows[:, 2]) > math.radians(15)  # the pendulum swung
+        mat = loadmat(io.BytesIO(c.get(f"/api/recordings/{rec['id']}", params={"format": "mat"}).content))
+        assert abs(mat["t"].size - 5000) <= 2 and mat["alpha"].shape == mat["t"].shape
+        c.delete(f"/api/sessions/{s['id']}", headers=h)
+    with running_server(tmp_path) as base, httpx.Client(base_url=base, timeout=30) as c:
+        again = c.get("/api/recordings").json()
+        assert [r["label"] for r in again] == ["free swing"]
+        data = c.get(f"/api/recordings/{rec['id']}").json()
+        assert abs(len(data["t_s"]) - 5000) <= 2 and data["controller"]["mode"] == "free_swing"
+
+
+def test_unknown_session_and_recording(client):
+    assert client.get("/api/sessions/nope").status_code == 404
+    assert client.get("/api/recordings/99999").status_code == 404
+    assert client.get("/api/recordings/1", params={"format": "xls"}).status_code == 422
+    assert client.post("/api/sessions", json={"backend": "quanser"}).status_code == 422
