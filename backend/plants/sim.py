@@ -21,6 +21,8 @@ class SimPlant:
         self.sample_rate_hz = rig.sample_rate_hz
         self._clock, self._sleep = clock, sleep
         self._t0 = clock()
+        self._volts = 0.0
+        self._started = False
         self.end_stop = 0
         self.closed = False
 
@@ -30,6 +32,12 @@ class SimPlant:
         return (self._clock() - self._t0) - self.core.t_s
 
     def read(self) -> Sample:
+        """As the board's clock does: each read after the first is one sample later, the last voltage held."""
+        if self._started:
+            hit = self.core.apply(self._volts)
+            if hit:
+                self.end_stop = hit
+        self._started = True
         ahead = self.core.t_s - (self._clock() - self._t0)
         if ahead > 0.002:  # sleep in chunks of a few ms: sub-ms sleeps are not dependable
             self._sleep(ahead)
@@ -37,9 +45,7 @@ class SimPlant:
         return Sample(self.core.t_s, x, a)
 
     def write(self, volts: float) -> None:
-        hit = self.core.apply(volts)
-        if hit:
-            self.end_stop = hit
+        self._volts = float(volts)
 
     def close(self) -> None:
         self.closed = True

@@ -8,6 +8,8 @@ call raise HILError.
 from __future__ import annotations
 
 import math
+import time
+from typing import ClassVar
 
 import numpy as np
 
@@ -28,9 +30,9 @@ class Clock:
 
 
 class HIL:
-    boards: list[HIL] = []  # every board opened, for the tests to inspect
-    fail_on: dict[str, int] = {}  # method name -> error code to raise
-    stall_after_reads: int | None = None  # the watchdog expires after this many reads
+    boards: ClassVar[list[HIL]] = []  # every board opened, for the tests to inspect
+    fail_on: ClassVar[dict[str, int]] = {}  # method name -> error code to raise
+    stall_after_reads: ClassVar[int | None] = None  # the watchdog expires after this many reads
 
     def __init__(self, card_type: str, card_identifier: str) -> None:
         self._check("open")
@@ -95,7 +97,13 @@ class HIL:
         self.task_running = True
 
     def task_read_encoder(self, task, num_samples, buffer):  # type: ignore[no-untyped-def]
+        """Blocks until the hardware clock's next tick, as the real call does."""
         self._check("task_read_encoder")
+        if self.reads == 0:
+            self._t0 = time.monotonic()
+        ahead = self.reads / self.frequency - (time.monotonic() - self._t0)
+        if ahead > 0.002:
+            time.sleep(ahead)
         if self.reads:
             self.plant.apply(self.analog[0])  # the hardware clock ticks: one sample of motion
         self.reads += 1
