@@ -8,7 +8,7 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 
 from . import __version__, errors, static
-from .routers import design, health, model, simulate
+from .routers import analysis, design, health, model, simulate
 from .settings import Settings
 
 
@@ -32,7 +32,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   description="The Quanser IP02 cart-and-pendulum lab: model, design, twin and live sessions.")
     app.state.settings = settings
     errors.install(app)
-    for r in (health.router, model.router, design.router, simulate.router):
+    for r in (health.router, model.router, design.router, simulate.router, analysis.router):
         app.include_router(r)
     from .routers import recordings, sessions
 

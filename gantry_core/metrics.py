@@ -49,6 +49,11 @@ def _record(t: ArrayLike, y: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np
     return ta, ya
 
 
+def _no_step(span: float, y: NDArray[np.float64], y0: float) -> bool:
+    """A change from y_init to y_final that is nothing beside the signal's swing (e.g. 1e-9 after a tap)."""
+    return abs(span) <= 1e-6 * float(np.max(np.abs(y - y0)))
+
+
 def _settled_after(t: NDArray[np.float64], err: NDArray[np.float64], threshold: float) -> float:
     """First time after which ``err`` stays <= threshold, interpolated between samples."""
     outside = np.nonzero(err > threshold)[0]
@@ -116,7 +121,7 @@ def settling_time_initial_final(t: ArrayLike, y: ArrayLike, y_final: float | Non
         return _NAN_SHORT
     yf = float(ya[-1]) if y_final is None else float(y_final)
     span = abs(yf - float(ya[0]))
-    if span == 0.0:
+    if span == 0.0 or _no_step(span, ya, float(ya[0])):
         return Metric(
             math.nan,
             "y_final equals the initial value (as for a disturbance response that returns to 0), "
@@ -196,7 +201,7 @@ def response_metrics(t: ArrayLike, y: ArrayLike, y_final: float | None = None, b
     ipk = int(np.argmax(np.abs(ya - y0)))
     peak, peak_t = float(ya[ipk]), float(ta[ipk])
 
-    if span == 0.0:
+    if span == 0.0 or _no_step(span, ya, y0):
         overshoot = rise = nan
         reasons["overshoot_pct"] = reasons["rise_time_s"] = "y_final equals the initial value, so there is no step"
     else:

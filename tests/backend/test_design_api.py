@@ -190,3 +190,22 @@ def test_nan_in_json_is_refused(api):
     r = api.post("/api/gains", content=b'{"controller": "regulator", "poles": [NaN, -2, -3, -4]}',
                  headers={"content-type": "application/json"})
     assert r.status_code == 422
+
+
+def test_analysis_of_recorded_data(api):
+    t = np.arange(0, 20, 0.004)
+    alpha = np.round(0.2 * np.cos(4.75 * t) / 0.0015339808) * 0.0015339808
+    fs = api.post("/api/analysis/free-swing", json={"t_s": t.tolist(), "alpha_rad": alpha.tolist()}).json()
+    assert_allclose(fs["omega_p_rad_s"], 4.75, rtol=0.005)
+    assert_allclose(fs["difference_pct"], 100 * (4.75 - 4.7544) / 4.7544, atol=0.5)
+    g = api.post("/api/analysis/sine", json={"t_s": t.tolist(), "alpha_rad": (0.19 * np.sin(3 * t - 1)).tolist(),
+                                             "omega_rad_s": 3, "amplitude_v": 3}).json()
+    assert_allclose([g["gain"], g["phase_deg"]], [0.19 / 3, np.degrees(-1)], rtol=1e-6)
+    assert_allclose(g["model_magnitude"], 0.0635, rtol=0.01)
+    m = api.post("/api/analysis/metrics", json={"t_s": t.tolist(), "y": (np.exp(-t) * np.sin(5 * t)).tolist()}).json()
+    assert m["settling_time_initial_final_s"] is None and "y_final" in m["reasons"]["settling_time_initial_final_s"]
+    assert m["settling_time_disturbance_s"] > 2
+    bad = api.post("/api/analysis/free-swing", json={"t_s": [0, 1, 2], "alpha_rad": [0, 1]})
+    assert bad.status_code == 422 and "as many samples" in bad.text
+    flat = api.post("/api/analysis/free-swing", json={"t_s": t.tolist(), "alpha_rad": [0.0] * t.size})
+    assert flat.status_code == 422 and "no swing" in flat.text

@@ -66,3 +66,12 @@ def test_too_short_and_mismatched():
         settling_time_disturbance([0, 1, 2], [1, 0])
     m = response_metrics(T, np.sin(T), y_final=0.0)
     assert math.isnan(m.overshoot_pct) and "no step" in m.reasons["overshoot_pct"]
+
+
+def test_a_vanishing_step_is_no_step():
+    """After a tap the last sample is ~1e-9, not 0: that must not pass for a step to settle against."""
+    d = np.exp(-T) * np.sin(5 * T)
+    assert abs(d[-1]) < 1e-6 and d[-1] != 0
+    m = response_metrics(T, d)
+    assert math.isnan(m.settling_time_initial_final_s) and math.isnan(m.overshoot_pct)
+    assert math.isfinite(m.settling_time_disturbance_s)
