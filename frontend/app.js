@@ -1,0 +1,98 @@
+// The page: session bar, tabs, events, recordings; parts in parts.js and control.js.
+import { fmt, get, showError } from "./api.js";
+import { ControlPart } from "./control.js";
+import { Live, LiveCharts } from "./live.js";
+import { BodePart, ModelPart } from "./parts.js";
+
+const $ = (id) => document.getElementById(id);
+const live = new Live();
+const state = { model: null, onModel: [] };
+window.gantry = { live, state }; // for notebooks in the browser console and for the browser tests
+
+function operatorControls() {
+  const op = live.isOperator && live.session && live.session.state !== "closed";
+  for (const el of document.querySelectorAll("[data-operator]")) {
+    el.disabled = !op;
+    el.title = op ? "" : live.session ? "observers watch; only the session's operator can command" : "start a session first";
+  }
+  $("stop").disabled = !op;
+  $("reset").disabled = !op || live.session.state !== "tripped";
+}
+
+function sessionBar() {
+  const s = live.session;
+  $("session-info").textContent = s ? `session ${s.id} · ${s.backend === "sim" ? "digital twin" : "Quanser rig"} · ${s.mode}` : "no session";
+  $("role").textContent = live.role ? (live.isOperator ? "you are the operator" : "observer (watching only)") : "";
+  $("state").textContent = s ? s.state : "";
+  $("state").className = `badge state ${s ? s.state : ""}`;
+  operatorControls();
+}
+
+function addEvent(ev) {
+  const li = document.createElement("li");
+  li.className = ev.kind;
+  li.textContent = `t = ${fmt(ev.t_s, 2)} s · ${ev.kind.replace(/_/g, " ")}${ev.detail ? ` — ${ev.detail}` : ""}`;
+  $("events").prepend(li);
+}
+
+live.on((msg) => {
+  if (msg.type === "hello" || msg.type === "state") sessionBar();
+  else if (msg.type === "event") addEvent(msg);
+  else if (msg.type === "recording") { $("rec-status").textContent = `recording ${msg.state}: ${msg.label}`; loadRecordings(); }
+  else if (msg.type === "dropped") $("live-info").textContent = `slow connection: ${msg.frames} frames skipped`;
+  else if (msg.type === "closed") { $("session-error").textContent = msg.reason; }
+  else if (msg.type === "samples") $("live-info").textContent = `t = ${fmt(live.latestT, 1)} s`;
+});
+
+async function start(backend) {
+  showError($("session-error"));
+  try {
+    await live.start(backend);
+    history.replaceState(null, "", `#session=${live.session ? live.session.id : ""}`);
+  } catch (err) { showError($("session-error"), err); }
+}
+
+$("start-sim").addEventListener("click", () => start("sim"));
+$("start-hw").addEventListener("click", () => start("quanser"));
+$("watch").addEventListener("click", () => { if ($("watch-id").value.trim()) live.watch($("watch-id").value.trim()); });
+$("stop").addEventListener("click", () => live.command({ type: "stop" }).catch((e) => showError($("session-error"), e)));
+$("reset").addEventListener("click", () => live.command({ type: "reset" }).catch((e) => showError($("session-error"), e)));
+document.addEventListener("keydown", (e) => { if (e.key === "Escape" && live.isOperator) live.command({ type: "stop" }); });
+$("pause").addEventListener("click", () => {
+  live.paused = !live.paused; live.dirty = true;
+  $("pause").textContent = live.paused ? "Resume" : "Pause";
+  $("pause").setAttribute("aria-pressed", String(live.paused));
+});
+
+for (const tab of document.querySelectorAll("[role=tab]")) {
+  tab.addEventListener("click", () => {
+    for (const t of document.querySelectorAll("[role=tab]")) t.setAttribute("aria-selected", String(t === tab));
+    for (const p of document.querySelectorAll(".part")) p.hidden = p.id !== tab.dataset.tab;
+    window.dispatchEvent(new Event("resize")); // let Plotly size charts that were hidden
+  });
+}
+
+async function loadRecordings() {
+  if (!live.session) return;
+  const recs = await get(`/api/recordings?session_id=${live.session.id}`);
+  $("rec-table").tBodies[0].innerHTML = recs.map((r) => {
+    const len = r.t_end_s === null ? "recording…" : fmt(r.t_end_s - r.t_start_s, 1);
+    const links = ["csv", "mat", "json"].map((f) => `<a href="/api/recordings/${r.id}?format=${f}" download>${f.toUpperCase()}</a>`).join(" ");
+    return `<tr><td>${r.id}</td><td>${r.label}</td><td>${len}</td><td>${r.controller.type} (${r.controller.mode})</td><td>${links}</td></tr>`;
+  }).join("");
+}
+
+$("record").addEventListener("click", () => live.command({ type: "record", label: $("rec-label").value,
+  duration_s: Number($("rec-length").value) }).catch((e) => showError($("rec-error"), e)));
+$("record-stop").addEventListener("click", () => live.command({ type: "record_stop" }).catch((e) => showError($("rec-error"), e)));
+
+new LiveCharts(live);
+const model = new ModelPart(live, state);
+new BodePart(live, state);
+new ControlPart("part3", live, state);
+new ControlPart("part4", live, state);
+sessionBar();
+get("/api/health").then((h) => { $("start-hw").hidden = h.backend !== "quanser"; });
+model.load();
+const m = location.hash.match(/session=([0-9a-f]+)/);
+if (m) live.watch(m[1]);
