@@ -102,7 +102,7 @@ def test_sim_plant_keeps_wall_clock_time():
 def test_quanser_session_through_the_server(fake_quanser, tmp_path):
     import httpx
 
-    from .conftest import running_server
+    from ..conftest import running_server
     from .streams import Stream
 
     with running_server(tmp_path, backend="quanser") as base, httpx.Client(base_url=base, timeout=30) as c:

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.io import loadmat
 
-from .conftest import running_server
+from ..conftest import running_server
 from .streams import Stream
 
 K5 = [40.13189, -63.95054, 19.30092, 2.16577]

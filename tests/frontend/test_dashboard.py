@@ -1,0 +1,177 @@
+"""The whole lab in the browser: a real Chromium against a real server on this machine."""
+
+from __future__ import annotations
+
+import io
+import math
+from collections.abc import Iterator
+from pathlib import Path
+from urllib.parse import urlparse
+
+import numpy as np
+import pytest
+
+from ..conftest import running_server
+
+pytestmark = pytest.mark.browser
+VIEW = {"width": 1280, "height": 800}
+
+
+@pytest.fixture(scope="module")
+def base(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    with running_server(tmp_path_factory.mktemp("browser")) as url:
+        yield url
+
+
+@pytest.fixture(scope="module")
+def page(browser, base):
+    context = browser.new_context(viewport=VIEW, accept_downloads=True)
+    pg = context.new_page()
+    pg.requests, pg.errors = [], []
+    pg.on("request", lambda r: pg.requests.append(r.url))
+    pg.on("pageerror", lambda e: pg.errors.append(str(e)))
+    pg.goto(base + "/")
+    pg.wait_for_function("window.gantry && window.gantry.state.model !== null")
+    yield pg
+    context.close()
+
+
+def tab(pg, name):
+    pg.click(f"[data-tab={name}]")
+
+
+def chart_y(pg, chart_id, trace=0):
+    return pg.evaluate(f"() => Array.from(document.getElementById('{chart_id}').data[{trace}].y || [])")
+
+
+def gains_for(pg, part, poles):
+    """Types the poles into a part's field, computes, and returns the K the page shows."""
+    tab(pg, part)
+    pg.fill(f"#{part}-poles", poles)
+    pg.click(f"#{part}-compute")
+    pg.wait_for_function(f"document.getElementById('{part}-K').innerText.startsWith('[')")
+    return [float(v) for v in pg.inner_text(f"#{part}-K").strip("[]").split(",")]
+
+
+def test_page_loads_with_no_request_leaving_the_machine(page, base, shots):
+    assert page.title().startswith("gantry-lab")
+    assert "A =" in page.inner_text("#model-ab")
+    hosts = {urlparse(u).hostname for u in page.requests if not u.startswith("data:")}
+    assert hosts == {"127.0.0.1"}, hosts
+    assert any(u.endswith("/vendor/plotly.min.js") for u in page.requests)
+    assert page.errors == []
+
+
+def test_start_session_and_free_swing_table1(page, shots):
+    page.click("#start-sim")
+    page.wait_for_function("window.gantry.live.role === 'operator' && window.gantry.live.t.length > 50")
+    assert "operator" in page.inner_text("#role")
+    page.fill("#alpha0", "15")
+    page.click("#release")
+    page.wait_for_function("window.gantry.live.latestT > 0")
+    t0 = page.evaluate("window.gantry.live.latestT")
+    page.wait_for_function(f"window.gantry.live.latestT > {t0 + 10}", timeout=20_000)
+    page.click("#analyse-swing")
+    measured_cell = "document.querySelector('#table1 tbody').rows[1].cells[1]"
+    page.wait_for_function(f"{measured_cell}.innerText !== '—'")  # the table shows '—' until the analysis returns
+    measured = float(page.evaluate(f"{measured_cell}.innerText"))
+    assert measured == pytest.approx(4.7544, rel=0.01)  # 15 deg swings a little slower than eq. (11)
+    page.screenshot(path=str(shots / "part1-model.png"), full_page=True)
+
+
+def test_regulator_table5_prediction_run_and_tap(page, shots):
+    K = gains_for(page, "part3", "-1.8182+1.9067j, -10, -20")
+    np.testing.assert_allclose(K, [40.13, -63.95, 19.30, 2.16], rtol=0.005, atol=0.05)
+    page.wait_for_function("(document.getElementById('part3-chart').data || []).length === 2")
+    predicted = chart_y(page, "part3-chart")
+    assert len(predicted) > 1000 and max(predicted) > 5  # the tap response, in degrees, before anything runs
+    assert "1.9" in page.inner_text("#part3-table")  # predicted settling time (s)
+    page.click("#part3-run")
+    page.wait_for_function("window.gantry.live.session.state === 'running'")
+    page.click("#part3-do-tap")
+    page.wait_for_function("document.getElementById('part3-status').innerText.includes('overlaid')", timeout=20_000)
+    live_alpha = chart_y(page, "chart-alpha")
+    assert max(abs(a) for a in live_alpha) > 5  # the live chart received the swing...
+    assert max(abs(a) for a in live_alpha[-100:]) < 0.5  # ...and alpha came back near zero (deg)
+    assert page.evaluate("document.getElementById('part3-chart').data.length") == 4  # measured overlaid
+    table = page.inner_text("#part3-table")
+    assert table.count("1.9") >= 2  # predicted and measured settling times side by side
+    page.screenshot(path=str(shots / "part3-regulator.png"), full_page=True)
+
+
+def test_sine_test_puts_a_point_near_the_bode_curve(page, shots):
+    tab(page, "part2")
+    page.click("#stop")  # motor off after part (iii)
+    page.wait_for_function("document.getElementById('chart-bode').data")
+    page.click(".preset[data-omega='3']")
+    page.fill("#sine-amp", "3")
+    page.fill("#sine-length", "24")
+    page.click("#run-sine")
+    page.wait_for_function("document.querySelector('#table4 tbody').rows.length === 1", timeout=40_000)
+    cells = page.inner_text("#table4 tbody").split()
+    model, measured = float(cells[1]), float(cells[2])
+    assert model == pytest.approx(0.0635, rel=0.01)
+    assert measured == pytest.approx(model, rel=0.15)
+    assert len(chart_y(page, "chart-bode", 2)) == 1  # the measured point on the Bode plot
+    page.screenshot(path=str(shots / "part2-frequency-response.png"), full_page=True)
+
+
+def test_integral_table8_moves_the_cart_to_half_a_metre(page, shots):
+    K = gains_for(page, "part4", "-2+2j, -7+3j, -10")
+    np.testing.assert_allclose(K, [112.4, -28.2, 31.3, 9.0, -134.1], rtol=0.005, atol=0.05)
+    page.click("#part4-run")
+    page.wait_for_function("document.getElementById('part4-status').innerText.includes('overlaid')", timeout=20_000)
+    x = chart_y(page, "chart-x")
+    assert x[-1] == pytest.approx(0.5, abs=0.005)
+    page.screenshot(path=str(shots / "part4-integral.png"), full_page=True)
+
+
+@pytest.mark.parametrize(("poles", "message"), [("abc, -1, -2", "not a complex number"),
+                                                ("1, -2, -3, -4", "right half-plane"),
+                                                ("-1+2j, -3, -4", None)], ids=["text", "rhp", "conjugate added"])
+def test_bad_poles_show_a_readable_error(page, poles, message):
+    tab(page, "part3")
+    page.fill("#part3-poles", poles)
+    page.click("#part3-compute")
+    if message:
+        page.wait_for_function(f"document.getElementById('part3-poles-error').innerText.includes('{message}')")
+        assert page.inner_text("#part3-poles-error").startswith("poles")
+    else:
+        page.wait_for_function("document.getElementById('part3-cl').innerText.includes('-1.0000+2.0000j')")
+        assert page.inner_text("#part3-poles-error") == ""
+
+
+def test_second_context_watches_and_cannot_command(browser, page, base, shots):
+    sid = page.evaluate("window.gantry.live.session.id")
+    other = browser.new_context(viewport=VIEW)
+    obs = other.new_page()
+    try:
+        obs.goto(f"{base}/#session={sid}")
+        obs.wait_for_function("window.gantry.live.role === 'observer' && window.gantry.live.t.length > 20")
+        n = obs.evaluate("window.gantry.live.t.length")
+        obs.wait_for_function(f"window.gantry.live.t.length > {n + 50}")
+        assert "observer" in obs.inner_text("#role")
+        assert obs.is_disabled("#stop") and obs.is_disabled("#part3-run")
+        status = obs.evaluate(f"""() => fetch('/api/sessions/{sid}/commands', {{method: 'POST',
+            headers: {{'content-type': 'application/json'}}, body: '{{"type": "stop"}}'}}).then(r => r.status)""")
+        assert status == 401
+        obs.screenshot(path=str(shots / "observer.png"))
+    finally:
+        other.close()
+
+
+def test_recording_downloads_as_csv(page, shots):
+    tab(page, "recordings")
+    page.fill("#rec-label", "browser")
+    page.fill("#rec-length", "2")
+    page.click("#record")
+    page.wait_for_function("document.getElementById('rec-status').innerText.includes('stopped')", timeout=10_000)
+    page.wait_for_timeout(1200)  # the writer commits at least every 0.5 s
+    page.wait_for_selector("#rec-table a:has-text('CSV')")
+    with page.expect_download() as dl:
+        page.click("#rec-table a:has-text('CSV')")
+    text = Path(dl.value.path()).read_text()
+    rows = np.loadtxt(io.StringIO(text), delimiter=",", comments="#", skiprows=2)
+    assert abs(len(rows) - 2000) <= 2 and math.isclose(rows[1, 0] - rows[0, 0], 1e-3, rel_tol=1e-6)
+    page.screenshot(path=str(shots / "recordings.png"), full_page=True)
+    assert page.errors == []
