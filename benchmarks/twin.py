@@ -170,6 +170,15 @@ def compile_time() -> None:
                                     check=True).stdout)
     print("3. numba: import + first runs, cold cache (compile) "
           f"{cold:5.2f} s; warm cache (load) {warm:5.2f} s")
+    # does numba earn its place? The very same kernel as plain Python (NUMBA_DISABLE_JIT), 3 s of the run
+    code = ("import time, numpy as np; from gantry_core.twin import IntegralTracker, Scenario, simulate; "
+            f"K = {[float(k) for k in K8]}; t0 = time.perf_counter(); "
+            "simulate(IntegralTracker(K, 0.5), Scenario(3.0)); print(time.perf_counter() - t0)")
+    plain = float(subprocess.run([sys.executable, "-c", code], env=dict(os.environ, NUMBA_DISABLE_JIT="1"),
+                                 capture_output=True, text=True, check=True).stdout)
+    jit, _ = best_of(lambda: simulate(IntegralTracker(K8, TARGET), Scenario(3.0)), 5)
+    print(f"   the same kernel without numba: {1e6 * plain / 3000:6.1f} us per sample vs {1e6 * jit / 3000:5.2f} us"
+          f" compiled ({plain / jit:5.0f}x): 30 s would take {10 * plain:5.1f} s instead of {10 * jit * 1e3:4.1f} ms")
 
 
 def main() -> None:
