@@ -5,8 +5,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import uvicorn
-
 from .settings import Settings
 
 
@@ -24,8 +22,13 @@ def main(argv: list[str] | None = None) -> None:
                                    "data_dir": args.data_dir}.items() if v is not None}
     settings = Settings(**overrides)
     from .app import create_app
+    from .serve import make_server
 
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
+    server, sock = make_server(create_app(settings), settings.host, settings.port)
+    host = f"[{settings.host}]" if ":" in settings.host else settings.host
+    print(f"gantry-lab: the dashboard is on http://{host}:{sock.getsockname()[1]}/ ({settings.backend} rig, "
+          f"data in {settings.data_dir.resolve()}); Ctrl+C stops it", flush=True)
+    server.run(sockets=[sock])
 
 
 if __name__ == "__main__":

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import socket
 import threading
 import time
 from collections.abc import Iterator
@@ -11,25 +10,19 @@ from pathlib import Path
 
 import httpx
 import pytest
-import uvicorn
 
 from backend.app import create_app
+from backend.serve import make_server
 from backend.settings import Settings
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @contextmanager
 def running_server(data_dir: Path, **settings: object) -> Iterator[str]:
-    port = free_port()
-    app = create_app(Settings(data_dir=data_dir, port=port, **settings))  # type: ignore[arg-type]
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning",
-                                          ws="websockets-sansio"))
-    thread = threading.Thread(target=server.run, daemon=True)
+    """The app on a real uvicorn, started exactly as ``gantry-lab serve`` starts it, on a free port."""
+    server, sock = make_server(create_app(Settings(data_dir=data_dir, **settings)),  # type: ignore[arg-type]
+                               "127.0.0.1", 0, log_level="warning")
+    port = sock.getsockname()[1]
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
     thread.start()
     base = f"http://127.0.0.1:{port}"
     deadline = time.monotonic() + 30
