@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import io
+import json
 import math
+import socket
 import time
+from urllib.parse import urlparse
 
 import httpx
 import numpy as np
 import pytest
 from scipy.io import loadmat
+from websockets.sync.client import connect as ws_connect
 
 from ..conftest import running_server
 from .streams import Stream
@@ -179,3 +183,46 @@ def test_unknown_session_and_recording(client):
     assert client.get("/api/recordings/99999").status_code == 404
     assert client.get("/api/recordings/1", params={"format": "xls"}).status_code == 422
     assert client.post("/api/sessions", json={"backend": "quanser"}).status_code == 422
+
+
+def test_slow_client_loses_old_frames_is_told_and_slows_nobody(session, client, server):
+    """A watcher that stops reading: the server drops its oldest frames, says so, and the loop and others go on."""
+    url = server.replace("http", "ws", 1) + f"/api/sessions/{session['id']}/stream"
+    sock = socket.socket()
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 2048)  # a tiny window: backpressure within seconds
+    u = urlparse(server)
+    sock.connect((u.hostname, u.port))
+    # without permessage-deflate the stream is ~25 kB/s, so the 16 KiB the kernel may hold (TCP_NOTSENT_LOWAT)
+    # and uvicorn's 64 KiB write buffer fill in a few seconds; compressed (browsers) it is ~2 kB/s and takes ~40 s
+    with ws_connect(url, sock=sock, max_queue=1, compression=None, ping_interval=None, open_timeout=10) as slow:
+        st = session["stream"]
+        n0, t0, lag0 = len(st.of("samples")), time.monotonic(), client.get(f"/api/sessions/{session['id']}").json()
+        time.sleep(20.0)  # the slow client reads nothing (frames start to drop after ~10 s)
+        rate = (len(st.of("samples")) - n0) / (time.monotonic() - t0)
+        lag1 = client.get(f"/api/sessions/{session['id']}").json()
+        assert rate >= 20, f"the reading client got {rate:.1f} messages/s while another stalled"
+        assert lag1["lag_s"] - lag0["lag_s"] < 0.02  # the loop kept real time
+        deadline, dropped = time.monotonic() + 20, None
+        while dropped is None and time.monotonic() < deadline:
+            msg = json.loads(slow.recv(timeout=5))
+            if msg["type"] == "dropped":
+                dropped = msg["frames"]
+        assert dropped is not None and dropped >= 50, f"the slow client was told of {dropped} lost frames"
+
+
+def test_idle_session_expires_and_closes(tmp_path):
+    """No operator and no command for idle_timeout_s: the session closes (motor off, loop stopped, rig free)."""
+    with running_server(tmp_path, idle_timeout_s=2.0) as base, httpx.Client(base_url=base, timeout=30) as c:
+        s = c.post("/api/sessions", json={"backend": "sim"}).json()
+        c.post(f"/api/sessions/{s['id']}/commands", json={"type": "release", "alpha0_deg": 5},
+               headers=auth(s["operator_token"]))
+        watcher = Stream(base, s["id"])  # an observer does not keep a session alive
+        try:
+            watcher.wait(lambda st: any(m["state"] == "closed" for m in st.of("state")), 10, "the session to expire")
+            closed = next(m for m in watcher.of("state") if m["state"] == "closed")
+            assert 1.9 < closed["t_s"] < 5.0, closed["t_s"]  # expired after 2 s idle (the reaper looks every 1 s)
+            assert c.get(f"/api/sessions/{s['id']}").json()["state"] == "closed"
+            r = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "stop"}, headers=auth(s["operator_token"]))
+            assert r.status_code == 409
+        finally:
+            watcher.close()
