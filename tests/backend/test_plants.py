@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 
 import pytest
 
@@ -125,3 +126,22 @@ def test_quanser_session_through_the_server(fake_quanser, tmp_path):
         op.close()
         c.delete(f"/api/sessions/{s['id']}", headers=h)
         assert board.closed and board.analog[0] == 0.0
+
+
+def test_server_shutdown_while_driving_the_board_leaves_it_at_zero_volts(fake_quanser, tmp_path):
+    import httpx
+
+    from ..conftest import running_server
+
+    with running_server(tmp_path, backend="quanser") as base, httpx.Client(base_url=base, timeout=30) as c:
+        s = c.post("/api/sessions", json={"backend": "quanser"}).json()
+        h = {"Authorization": f"Bearer {s['operator_token']}"}
+        assert c.post(f"/api/sessions/{s['id']}/commands", json={"type": "sine", "amplitude_v": 2, "omega_rad_s": 3},
+                      headers=h).status_code == 200
+        board = fake_quanser.boards[-1]
+        deadline = time.monotonic() + 3
+        while abs(board.analog[0]) < 0.5:  # the motor is driven (the REST operator is alive for 0.5 s)
+            assert time.monotonic() < deadline, "the motor was never driven"
+            time.sleep(0.005)
+    # the with-block stopped uvicorn: its lifespan closed every session, motor off first
+    assert board.closed and board.analog[0] == 0.0
