@@ -88,14 +88,20 @@ def test_regulator_table5_prediction_run_and_tap(page, shots):
     assert "1.9" in page.inner_text("#part3-table")  # predicted settling time (s)
     page.click("#part3-run")
     page.wait_for_function("window.gantry.live.session.state === 'running'")
+    # as a student would, tap once the regulator holds the pendulum still (2 s within 0.2 deg)
+    page.wait_for_function("window.gantry.live.alpha.length > 500 && "
+                           "window.gantry.live.alpha.slice(-500).every(a => Math.abs(a) < 0.0035)", timeout=20_000)
     page.click("#part3-do-tap")
     page.wait_for_function("document.getElementById('part3-status').innerText.includes('overlaid')", timeout=20_000)
     live_alpha = chart_y(page, "chart-alpha")
     assert max(abs(a) for a in live_alpha) > 5  # the live chart received the swing...
     assert max(abs(a) for a in live_alpha[-100:]) < 0.5  # ...and alpha came back near zero (deg)
     assert page.evaluate("document.getElementById('part3-chart').data.length") == 4  # measured overlaid
-    table = page.inner_text("#part3-table")
-    assert table.count("1.9") >= 2  # predicted and measured settling times side by side
+    row = page.evaluate("Array.from(document.querySelector('#part3-table').rows)"
+                        ".find(r => r.cells[0].innerText.startsWith('α settling')).innerText")
+    predicted_s, measured_s = (float(v) for v in row.split("\t")[1:3])
+    assert predicted_s == pytest.approx(1.94, abs=0.05)  # 5 % disturbance band (2.48 s by the report's definition)
+    assert measured_s == pytest.approx(predicted_s, rel=0.1)
     page.screenshot(path=str(shots / "part3-regulator.png"), full_page=True)
 
 
