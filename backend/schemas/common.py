@@ -15,6 +15,11 @@ class Strict(BaseModel):
 
 
 Number = StrictFloat | StrictInt
+RegulatorGains = Annotated[list[Number], Field(
+    min_length=4, max_length=4,
+    description="v = -K x: gains on x_c (V/m), alpha (V/rad), xdot_c (V s/m), alphadot (V s/rad)")]
+IntegralGains = Annotated[list[Number], Field(
+    min_length=5, max_length=5, description="the regulator's four gains, then the gain on x_5 = integral of (u - x_c)")]
 # a pole: a number, an [re, im] pair or a string such as "-1.82+1.91j" (parsed by gantry_core)
 PoleIn = Number | Annotated[list[Number], Field(min_length=2, max_length=2)] | Annotated[str, Field(max_length=64)]
 Complex = tuple[float, float]

@@ -6,7 +6,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from .common import Complex, ModelSelector, Number, PoleIn, Strict
+from .common import Complex, IntegralGains, ModelSelector, Number, PoleIn, RegulatorGains, Strict
 
 
 class ModelOut(Strict):
@@ -88,12 +88,12 @@ class BodeOut(Strict):
 
 class RegulatorIn(Strict):
     type: Literal["regulator"]
-    K: list[Number] = Field(min_length=4, max_length=4)
+    K: RegulatorGains
 
 
 class IntegralIn(Strict):
     type: Literal["integral"]
-    K: list[Number] = Field(min_length=5, max_length=5)
+    K: IntegralGains
     target_m: float = Field(0.5, ge=-1.0, le=1.0)
 
 

@@ -6,7 +6,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field
 
-from .common import ModelSelector, Number, Strict
+from .common import IntegralGains, ModelSelector, RegulatorGains, Strict
 
 
 class SessionIn(Strict):
@@ -31,12 +31,12 @@ class SineCmd(Strict):
 
 class RegulateCmd(Strict):
     type: Literal["regulate"]
-    K: list[Number] = Field(min_length=4, max_length=4)
+    K: RegulatorGains
 
 
 class TrackCmd(Strict):
     type: Literal["track"]
-    K: list[Number] = Field(min_length=5, max_length=5)
+    K: IntegralGains
     target_m: float = Field(0.5, ge=-0.6, le=0.6)
 
 

@@ -7,6 +7,7 @@ import math
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -124,16 +125,10 @@ def simulate(controller: ControllerSpec, scenario: Scenario | None = None, param
     >>> r.t_s.size, r.events
     (5000, [])
     """
-    scenario = scenario or Scenario()
-    params = params or GantryParams()
-    rig = rig or RigConfig()
-    n = round(scenario.duration_s * rig.sample_rate_hz)
-    every = _decimation(rig, output_rate_hz)
-    phys, rv, fv, A, B = _plant_args(params, rig, scenario.hold_cart)
+    scenario, rig, (n, every, k_tap, (phys, rv, fv, A, B)) = _run_setup(scenario, params, rig, output_rate_hz)
     x = scenario.start_state()
     cs, st = np.zeros(kn.N_CS), _fresh_stats()
     out = np.zeros(((n + every - 1) // every, kn.N_OUT))
-    k_tap = round(scenario.tap_at_s * rig.sample_rate_hz) if scenario.tap_alpha_dot_rad_s else -1
     kn.advance(n, 0, x, cs, st, controller.vector(), phys, rv, fv, A, B, k_tap, scenario.tap_alpha_dot_rad_s,
                0, every, out)
     metrics, reasons = _metrics(out[:, 0], out[:, 1], out[:, 2], out[:, 6], st, controller, settling_band)
@@ -141,6 +136,15 @@ def simulate(controller: ControllerSpec, scenario: Scenario | None = None, param
     return SimulationResult(t_s=cols[0], x_m=cols[1], alpha_rad=cols[2], x_meas_m=cols[3], alpha_meas_rad=cols[4],
                             v_cmd_v=cols[5], v_applied_v=cols[6], events=_events(st, rig.v_max, rig.x_max_m),
                             metrics=metrics, reasons=reasons)
+
+
+def _run_setup(scenario: Scenario | None, params: GantryParams | None, rig: RigConfig | None,
+               output_rate_hz: float | None) -> tuple[Scenario, RigConfig, tuple[int, int, int, tuple[Any, ...]]]:
+    """Defaults filled in; (samples, decimation, tap sample or -1, the kernel's plant arrays)."""
+    scenario, params, rig = scenario or Scenario(), params or GantryParams(), rig or RigConfig()
+    n = round(scenario.duration_s * rig.sample_rate_hz)
+    k_tap = round(scenario.tap_at_s * rig.sample_rate_hz) if scenario.tap_alpha_dot_rad_s else -1
+    return scenario, rig, (n, _decimation(rig, output_rate_hz), k_tap, _plant_args(params, rig, scenario.hold_cart))
 
 
 def _decimation(rig: RigConfig, output_rate_hz: float | None) -> int:
@@ -185,13 +189,7 @@ def simulate_batch(controllers: Sequence[ControllerSpec], scenario: Scenario | N
     >>> [r.feasible for r in res]
     [True, True]
     """
-    scenario = scenario or Scenario()
-    params = params or GantryParams()
-    rig = rig or RigConfig()
-    n = round(scenario.duration_s * rig.sample_rate_hz)
-    every = _decimation(rig, output_rate_hz)
-    phys, rv, fv, A, B = _plant_args(params, rig, scenario.hold_cart)
-    k_tap = round(scenario.tap_at_s * rig.sample_rate_hz) if scenario.tap_alpha_dot_rad_s else -1
+    scenario, rig, (n, every, k_tap, (phys, rv, fv, A, B)) = _run_setup(scenario, params, rig, output_rate_hz)
     results: list[DesignResult] = []
     for lo in range(0, len(controllers), chunk):
         part = controllers[lo : lo + chunk]
