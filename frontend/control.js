@@ -105,7 +105,9 @@ export class ControlPart {
   async capture(t0) {
     const $ = this.$;
     $("status").textContent = `recording the response for ${this.cfg.duration} s…`;
-    await this.live.waitUntil(t0 + this.cfg.duration);
+    try {
+      await this.live.waitUntil(t0 + this.cfg.duration, this.cfg.controller === "integral" ? "track" : "regulate");
+    } catch (err) { showError($("run-error"), err); $("status").textContent = ""; return; }
     this.measured = this.live.since(t0, t0 + this.cfg.duration);
     const d = this.measured;
     const [alpha, x] = await Promise.all([

@@ -69,9 +69,21 @@ export class Live {
     return post(`/api/sessions/${this.session.id}/commands`, body, this.token);
   }
 
-  waitUntil(tSim) {
-    return new Promise((resolve) => {
-      const check = () => (this.latestT >= tSim ? resolve() : setTimeout(check, 100));
+  // resolves when the simulated/board time reaches tSim; rejects if the motor is stopped, the
+  // session trips or the law is changed first, so an interrupted test is never analysed as a whole one
+  waitUntil(tSim, mode = null) {
+    let seen = false; // the stream is ordered: judge only after the command's own state message came
+    return new Promise((resolve, reject) => {
+      const check = () => {
+        const s = this.session;
+        const on = s && s.mode === mode && s.state === "running";
+        seen = seen || on;
+        if (mode && seen && !on) {
+          const why = s.state === "tripped" ? "the session tripped" : s.mode === "off" ? "the motor was stopped" : `the mode changed to ${s.mode}`;
+          reject(new Error(`interrupted at t = ${this.latestT.toFixed(2)} s: ${why}; nothing was measured`));
+        } else if (this.latestT >= tSim) resolve();
+        else setTimeout(check, 100);
+      };
       check();
     });
   }

@@ -111,7 +111,7 @@ export class BodePart {
       await this.live.command({ type: "sine", amplitude_v, omega_rad_s });
       const t0 = this.live.latestT;
       $("sine-status").textContent = `driving ${amplitude_v} V at ${omega_rad_s} rad/s for ${length} s…`;
-      await this.live.waitUntil(t0 + length);
+      await this.live.waitUntil(t0 + length, "sine");
       await this.live.command({ type: "stop" });
       const d = this.live.since(t0, t0 + length);
       const r = await post("/api/analysis/sine", { t_s: d.t, alpha_rad: d.alpha, voltage_v: d.v, omega_rad_s,

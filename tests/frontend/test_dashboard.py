@@ -181,3 +181,26 @@ def test_recording_downloads_as_csv(page, shots):
     assert abs(len(rows) - 2000) <= 2 and math.isclose(rows[1, 0] - rows[0, 0], 1e-3, rel_tol=1e-6)
     page.screenshot(path=str(shots / "recordings.png"), full_page=True)
     assert page.errors == []
+
+
+def test_keyboard_only_and_escape_interrupts_a_sine_test_which_is_not_measured(page):
+    page.focus("[data-tab=part2]")
+    page.keyboard.press("Enter")
+    assert page.is_visible("#part2") and not page.is_visible("#part3")
+    rows = "document.querySelector('#table4 tbody').rows.length"
+    before = page.evaluate(rows)
+    page.fill("#sine-amp", "0.5")  # small: part (iv) left the cart at 0.5 m, 0.1 m from X_MAX
+    page.fill("#sine-omega", "3")
+    page.fill("#sine-length", "20")
+    page.focus("#run-sine")
+    page.keyboard.press("Enter")
+    page.wait_for_function("window.gantry.live.session.mode === 'sine'")
+    page.wait_for_timeout(1000)
+    page.keyboard.press("Escape")  # STOP, from anywhere on the page
+    page.wait_for_function("document.getElementById('sine-error').innerText.includes('interrupted')", timeout=5000)
+    assert "the motor was stopped" in page.inner_text("#sine-error")
+    assert page.evaluate("window.gantry.live.session.mode") == "off"
+    page.wait_for_timeout(500)
+    assert page.evaluate("window.gantry.live.v.slice(-50).every(v => v === 0)")  # 0 V on the stream
+    assert page.evaluate(rows) == before  # an interrupted test adds no |G| to Table 4
+    assert page.errors == []
