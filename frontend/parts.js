@@ -3,10 +3,13 @@ import { cx, fmt, post, showError } from "./api.js";
 
 const $ = (id) => document.getElementById(id);
 const matrix = (M) => M.map((row) => row.map((v) => fmt(v, 4).padStart(10)).join(" ")).join("\n");
+// a polynomial in s, highest power first, as the report writes it: zero terms left out, unit leading coefficient dropped
 const poly = (c) => c.map((v, i) => {
-  const p = c.length - 1 - i;
-  return `${fmt(v, 4)}${p > 1 ? ` s^${p}` : p === 1 ? " s" : ""}`;
-}).join(" + ").replace(/\+ -/g, "− ");
+  const p = c.length - 1 - i, power = p > 1 ? `s^${p}` : p === 1 ? "s" : "";
+  if (v === 0) return null;
+  const coef = Math.abs(v) === 1 && power ? (v < 0 ? "-" : "") : fmt(v, 4);
+  return coef && power ? `${coef} ${power}` : `${coef}${power}`;
+}).filter((t) => t !== null).join(" + ").replace(/\+ -/g, "− ") || "0";
 
 export class ModelPart {
   constructor(live, state) {
@@ -26,8 +29,11 @@ export class ModelPart {
       this.state.model = m;
       $("model-ab").textContent = `A =\n${matrix(m.A)}\n\nB =\n${matrix(m.B)}`;
       const tf = m.transfer_function;
-      $("model-tf").textContent = `G_α(s) = (${poly(tf.num)}) / (${poly(tf.den)})   [rad/V]\n\n` +
-        `eigenvalues of A: ${m.eigenvalues.map(cx).join(", ")}\n\n` +
+      const n = poly(tf.num), d = poly(tf.den), w = Math.max(n.length, d.length) + 2;
+      const centre = (t) => " ".repeat(Math.floor((w - t.length) / 2)) + t;
+      $("model-tf").textContent = `G_α(s) = α(s)/V(s), rad/V (eq. 9, minimal form):\n\n` +
+        `  ${centre(n)}\n  ${"─".repeat(w)}\n  ${centre(d)}\n\n` +
+        `eigenvalues of A:\n  ${m.eigenvalues.map(cx).join("\n  ")}\n\n` +
         `ω_p (pendulum alone, eq. 11) = ${fmt(m.omega_p_rad_s, 4)} rad/s\n` +
         `ω_n (coupled) = ${fmt(m.omega_n_rad_s, 4)} rad/s,  ζ = ${fmt(m.zeta, 4)}`;
       this.table1();
