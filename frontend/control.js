@@ -87,9 +87,10 @@ export class ControlPart {
     try {
       const body = this.cfg.controller === "regulator" ? { type: "regulate", K: this.K }
         : { type: "track", K: this.K, target_m: Number($("target").value) };
+      const rest = this.offRest();
       const r = await this.live.command(body);
       $("status").textContent = r.warnings.length ? r.warnings.join(" · ") : "running";
-      if (this.cfg.controller === "integral") this.capture(this.live.latestT);
+      if (this.cfg.controller === "integral") this.capture(this.live.latestT, rest);
     } catch (err) { showError($("run-error"), err); }
   }
 
@@ -97,12 +98,23 @@ export class ControlPart {
     const $ = this.$;
     showError($("run-error"));
     try {
+      const rest = this.offRest();
       await this.live.command({ type: "tap", alpha_dot_rad_s: Number($("tap").value) });
-      this.capture(this.live.latestT);
+      this.capture(this.live.latestT, rest);
     } catch (err) { showError($("run-error"), err); }
   }
 
-  async capture(t0) {
+  // the prediction starts at rest at x_c = 0: say so when the rig does not, so the overlay is read for what it is
+  offRest() {
+    const L = this.live, i = L.t.length - 1;
+    if (i < 0) return "";
+    const a = (L.alpha[i] * 180) / Math.PI, x = L.x[i];
+    const moving = Math.abs(a) > 0.5 || (this.cfg.controller === "integral" && Math.abs(x) > 0.01);
+    return moving ? ` (note: this run started from α = ${fmt(a, 1)}°, x_c = ${fmt(x, 3)} m, not from rest at 0 as ` +
+      "predicted: let the pendulum settle first for a like-for-like comparison)" : "";
+  }
+
+  async capture(t0, note = "") {
     const $ = this.$;
     $("status").textContent = `recording the response for ${this.cfg.duration} s…`;
     try {
@@ -115,7 +127,7 @@ export class ControlPart {
       this.cfg.controller === "integral" ? post("/api/analysis/metrics", { t_s: d.t, y: d.x, y_final: Number($("target").value) }) : null,
     ]).catch((err) => { showError($("run-error"), err); return [null, null]; });
     this.measuredMetrics = { alpha, x, peakV: Math.max(...d.v.map(Math.abs)), maxX: Math.max(...d.x.map(Math.abs)), xFinal: d.x[d.x.length - 1] };
-    $("status").textContent = "measured response overlaid on the prediction";
+    $("status").textContent = `measured response overlaid on the prediction${note}`;
     this.draw(); this.table();
   }
 
@@ -132,7 +144,7 @@ export class ControlPart {
     }
     Plotly.react(`${this.id}-chart`, traces, {
       margin: { l: 56, r: 56, t: 20, b: 36 }, xaxis: { title: { text: "t (s)" } }, yaxis: { title: { text: "α (deg)" } },
-      yaxis2: { title: { text: "x_c (m)" }, overlaying: "y", side: "right", showgrid: false, zeroline: false }, legend: { orientation: "h", y: 1.15 },
+      yaxis2: { title: { text: "x_c (m)" }, overlaying: "y", side: "right", showgrid: false, zeroline: false, tickmode: "auto", nticks: 6 }, legend: { orientation: "h", y: 1.15 },
     }, { responsive: true, displaylogo: false });
   }
 
