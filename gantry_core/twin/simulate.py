@@ -90,6 +90,10 @@ def _metrics(t: NDArray[np.float64], x: NDArray[np.float64], alpha: NDArray[np.f
         "voltage_std_last_2s_v": float(np.std(v[tail])),
         "saturated_samples": float(st[2]),
     }
+    reasons.setdefault("alpha_settling_time_peak_error_s",
+                       "the report's stepinfo call: a band of 5 % of the peak error around y_final = 0.5 deg, so its "
+                       "lower edge sits near 0 deg and a small negative tail of alpha counts as unsettled; "
+                       "alpha_settling_time_s (disturbance band) is the robust figure")
     if isinstance(controller, IntegralTracker):
         target = controller.target_m
         m["x_overshoot_pct"] = (
