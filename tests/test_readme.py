@@ -1,0 +1,44 @@
+"""The README's examples, run as a reader would run them: its curl commands against a real server, its Python."""
+
+from __future__ import annotations
+
+import ast
+import json
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from .conftest import running_server
+
+README = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+
+
+def blocks(lang: str) -> list[str]:
+    return re.findall(rf"```{lang}\n(.*?)```", README, flags=re.S)
+
+
+@pytest.mark.skipif(shutil.which("curl") is None, reason="curl is not installed")
+def test_the_curl_examples_answer_as_the_readme_says(tmp_path):
+    gains, simulation = (b for b in blocks("bash") if "curl" in b)
+    with running_server(tmp_path) as base:
+        run = lambda cmd: subprocess.run(["bash", "-c", cmd.replace("http://127.0.0.1:8000", base)],  # noqa: E731
+                                         capture_output=True, text=True, timeout=60, check=True).stdout
+        got = json.loads(run(gains))
+        promised = json.loads(re.search(r'"K":(\[.*?\])', gains).group(1))  # the comment under the command
+        assert got["K"] == pytest.approx(promised, abs=0.006)
+        metrics = ast.literal_eval(run(simulation).strip())
+    assert metrics["x_final_m"] == pytest.approx(0.5, abs=0.002)
+    assert metrics["alpha_settling_time_s"] == pytest.approx(2.19, rel=0.05)  # Table 8 (simulated)
+
+
+def test_the_python_example_runs_and_prints_the_reports_numbers():
+    (example,) = blocks("python")
+    out = subprocess.run([sys.executable, "-c", example], capture_output=True, text=True, timeout=120,
+                         check=True).stdout
+    assert out.startswith("4.754")  # omega_p, eq. (11)
+    assert "112.42" in out and "-134.13" in out  # Table 8's K
+    assert out.rstrip().endswith("[]")  # no events: no saturation, no X_MAX trip
