@@ -28,7 +28,6 @@ def listening_socket(host: str, port: int) -> socket.socket:
     if hasattr(socket, "TCP_NOTSENT_LOWAT"):  # Linux and macOS
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NOTSENT_LOWAT, NOTSENT_LOWAT_BYTES)
     sock.bind(addr)
-    sock.set_inheritable(True)
     return sock
 
 

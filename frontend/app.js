@@ -55,9 +55,10 @@ async function start(backend) {
 $("start-sim").addEventListener("click", () => start("sim"));
 $("start-hw").addEventListener("click", () => start("quanser"));
 $("watch").addEventListener("click", () => { if ($("watch-id").value.trim()) live.watch($("watch-id").value.trim()); });
-$("stop").addEventListener("click", () => live.command({ type: "stop" }).catch((e) => showError($("session-error"), e)));
+const stop = () => live.command({ type: "stop" }).catch((e) => showError($("session-error"), e));
+$("stop").addEventListener("click", stop);
 $("reset").addEventListener("click", () => live.command({ type: "reset" }).catch((e) => showError($("session-error"), e)));
-document.addEventListener("keydown", (e) => { if (e.key === "Escape" && live.isOperator) live.command({ type: "stop" }); });
+document.addEventListener("keydown", (e) => { if (e.key === "Escape" && live.isOperator) stop(); });
 $("pause").addEventListener("click", () => {
   live.paused = !live.paused; live.dirty = true;
   $("pause").textContent = live.paused ? "Resume" : "Pause";

@@ -7,7 +7,7 @@ import math
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -129,7 +129,7 @@ def simulate(controller: ControllerSpec, scenario: Scenario | None = None, param
     >>> r.t_s.size, r.events
     (5000, [])
     """
-    scenario, rig, (n, every, k_tap, (phys, rv, fv, A, B)) = _run_setup(scenario, params, rig, output_rate_hz)
+    scenario, rig, n, every, k_tap, (phys, rv, fv, A, B) = _run_setup(scenario, params, rig, output_rate_hz)
     x = scenario.start_state()
     cs, st = np.zeros(kn.N_CS), _fresh_stats()
     out = np.zeros(((n + every - 1) // every, kn.N_OUT))
@@ -142,13 +142,23 @@ def simulate(controller: ControllerSpec, scenario: Scenario | None = None, param
                             metrics=metrics, reasons=reasons)
 
 
+class _Run(NamedTuple):
+    """A run's setup with the defaults filled in, shared by simulate and simulate_batch."""
+
+    scenario: Scenario
+    rig: RigConfig
+    n: int  # samples
+    every: int  # decimation of the recorded series
+    k_tap: int  # sample of the tap, -1 for none
+    plant: tuple[NDArray[np.float64], ...]  # the kernel's phys, rig, filter, A, B arrays
+
+
 def _run_setup(scenario: Scenario | None, params: GantryParams | None, rig: RigConfig | None,
-               output_rate_hz: float | None) -> tuple[Scenario, RigConfig, tuple[int, int, int, tuple[Any, ...]]]:
-    """Defaults filled in; (samples, decimation, tap sample or -1, the kernel's plant arrays)."""
+               output_rate_hz: float | None) -> _Run:
     scenario, params, rig = scenario or Scenario(), params or GantryParams(), rig or RigConfig()
-    n = round(scenario.duration_s * rig.sample_rate_hz)
-    k_tap = round(scenario.tap_at_s * rig.sample_rate_hz) if scenario.tap_alpha_dot_rad_s else -1
-    return scenario, rig, (n, _decimation(rig, output_rate_hz), k_tap, _plant_args(params, rig, scenario.hold_cart))
+    return _Run(scenario, rig, round(scenario.duration_s * rig.sample_rate_hz), _decimation(rig, output_rate_hz),
+                round(scenario.tap_at_s * rig.sample_rate_hz) if scenario.tap_alpha_dot_rad_s else -1,
+                _plant_args(params, rig, scenario.hold_cart))
 
 
 def _decimation(rig: RigConfig, output_rate_hz: float | None) -> int:
@@ -193,7 +203,7 @@ def simulate_batch(controllers: Sequence[ControllerSpec], scenario: Scenario | N
     >>> [r.feasible for r in res]
     [True, True]
     """
-    scenario, rig, (n, every, k_tap, (phys, rv, fv, A, B)) = _run_setup(scenario, params, rig, output_rate_hz)
+    scenario, rig, n, every, k_tap, (phys, rv, fv, A, B) = _run_setup(scenario, params, rig, output_rate_hz)
     results: list[DesignResult] = []
     for lo in range(0, len(controllers), chunk):
         part = controllers[lo : lo + chunk]

@@ -8,10 +8,6 @@ from pathlib import Path
 
 import pytest
 
-from ..conftest import running_server
-
-__all__ = ["running_server"]
-
 FAKE_SDK = Path(__file__).parent / "fake_sdk"
 
 

@@ -6,11 +6,15 @@ import math
 import sys
 import time
 
+import httpx
 import pytest
 
 from backend.plants import Plant, PlantError, Sample
 from backend.plants.sim import SimPlant
 from gantry_core.twin import RigConfig
+
+from ..conftest import running_server
+from .streams import Stream
 
 
 def make_sim() -> SimPlant:
@@ -101,11 +105,6 @@ def test_sim_plant_keeps_wall_clock_time():
 
 
 def test_quanser_session_through_the_server(fake_quanser, tmp_path):
-    import httpx
-
-    from ..conftest import running_server
-    from .streams import Stream
-
     with running_server(tmp_path, backend="quanser") as base, httpx.Client(base_url=base, timeout=30) as c:
         s = c.post("/api/sessions", json={"backend": "quanser"}).json()
         assert s["backend"] == "quanser"
@@ -129,10 +128,6 @@ def test_quanser_session_through_the_server(fake_quanser, tmp_path):
 
 
 def test_server_shutdown_while_driving_the_board_leaves_it_at_zero_volts(fake_quanser, tmp_path):
-    import httpx
-
-    from ..conftest import running_server
-
     with running_server(tmp_path, backend="quanser") as base, httpx.Client(base_url=base, timeout=30) as c:
         s = c.post("/api/sessions", json={"backend": "quanser"}).json()
         h = {"Authorization": f"Bearer {s['operator_token']}"}
@@ -143,5 +138,6 @@ def test_server_shutdown_while_driving_the_board_leaves_it_at_zero_volts(fake_qu
         while abs(board.analog[0]) < 0.5:  # the motor is driven (the REST operator is alive for 0.5 s)
             assert time.monotonic() < deadline, "the motor was never driven"
             time.sleep(0.005)
-    # the with-block stopped uvicorn: its lifespan closed every session, motor off first
+    # the with-block stopped uvicorn: its lifespan closes every session, motor off first (and had the
+    # REST operator's 0.5 s of liveness run out first, that trip would have cut the motor too)
     assert board.closed and board.analog[0] == 0.0
