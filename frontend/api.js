@@ -47,5 +47,8 @@ export function polesFromText(text) {
   return out;
 }
 
+// text typed by a user (a recording's label) goes into HTML escaped: a watcher's page must not run it
+export const esc = (v) => String(v).replace(/[&<>"']/g, (c) => `&#${c.charCodeAt(0)};`);
+
 export const fmt = (v, d = 3) => (v === null || v === undefined || Number.isNaN(v) ? "—" : Number(v).toFixed(d));
 export const cx = (p) => (Math.abs(p[1]) < 1e-9 ? fmt(p[0], 4) : `${fmt(p[0], 4)}${p[1] < 0 ? "−" : "+"}${fmt(Math.abs(p[1]), 4)}j`);

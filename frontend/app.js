@@ -1,5 +1,5 @@
 // The page: session bar, tabs, events, recordings; parts in parts.js and control.js.
-import { fmt, get, showError } from "./api.js";
+import { esc, fmt, get, showError } from "./api.js";
 import { ControlPart } from "./control.js";
 import { Live, LiveCharts } from "./live.js";
 import { BodePart, ModelPart } from "./parts.js";
@@ -79,7 +79,7 @@ async function loadRecordings() {
   $("rec-table").tBodies[0].innerHTML = recs.map((r) => {
     const len = r.t_end_s === null ? "recording…" : fmt(r.t_end_s - r.t_start_s, 1);
     const links = ["csv", "mat", "json"].map((f) => `<a href="/api/recordings/${r.id}?format=${f}" download>${f.toUpperCase()}</a>`).join(" ");
-    return `<tr><td>${r.id}</td><td>${r.label}</td><td>${len}</td><td>${r.controller.type} (${r.controller.mode})</td><td>${links}</td></tr>`;
+    return `<tr><td>${r.id}</td><td>${esc(r.label)}</td><td>${len}</td><td>${esc(r.controller.type)} (${esc(r.controller.mode)})</td><td>${links}</td></tr>`;
   }).join("");
 }
 

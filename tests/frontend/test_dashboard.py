@@ -168,12 +168,13 @@ def test_second_context_watches_and_cannot_command(browser, page, base, shots):
 
 def test_recording_downloads_as_csv(page, shots):
     tab(page, "recordings")
-    page.fill("#rec-label", "browser")
+    page.fill("#rec-label", "browser <i>run</i>")  # markup in a label is shown, not run
     page.fill("#rec-length", "2")
     page.click("#record")
     page.wait_for_function("document.getElementById('rec-status').innerText.includes('stopped')", timeout=10_000)
     page.wait_for_timeout(1200)  # the writer commits at least every 0.5 s
     page.wait_for_selector("#rec-table a:has-text('CSV')")
+    assert page.inner_text("#rec-table tbody tr td:nth-child(2)") == "browser <i>run</i>"
     with page.expect_download() as dl:
         page.click("#rec-table a:has-text('CSV')")
     text = Path(dl.value.path()).read_text()
