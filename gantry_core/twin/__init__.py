@@ -11,6 +11,7 @@ from .config import (
     ZeroVoltage,
 )
 from .simulate import DesignResult, Event, SimulationResult, simulate, simulate_batch
+from .limits import check_gains, gain_bounds
 from .stepper import DigitalController, Twin, TwinPlantCore
 
 __all__ = [
@@ -28,6 +29,8 @@ __all__ = [
     "Twin",
     "TwinPlantCore",
     "ZeroVoltage",
+    "check_gains",
+    "gain_bounds",
     "simulate",
     "simulate_batch",
 ]

@@ -10,13 +10,13 @@ simulation, the batch evaluation and the live session (one sample at a time).
 Array layouts (float64, all documented here once):
 
 ``phys``  M_c, M_p, l_p, I_p, B_eq, B_p, g, force_per_volt, back_emf_damping
-``rig``   dt, res_x, res_a, v_max, x_max, stop_left, stop_right, noise_x, noise_a,
-          seed, use_filter, linear, hold_cart, substeps, coast_time_s
+``rig``   dt, res_x, res_a, v_max, window_hi, stop_left, stop_right, noise_x, noise_a,
+          seed, use_filter, linear, hold_cart, substeps, coast_time_s, window_lo, v_absurd
 ``w``     scratch, 5 x 4 (RK4 stages), so the loop allocates nothing
 ``filt``  Ad00, Ad01, Ad10, Ad11, Bd0, Bd1, Cd0, Cd1, Dd, ss0, ss1 (steady state per unit input)
 ``ctrl``  mode, constant_v, amplitude_v, omega_rad_s, t0_s, target_m, K0..K4
 ``cs``    xf0, xf1, af0, af1 (filter states), x5 (integral), tripped (1 position, 2 coasting
-          prediction), initialised
+          prediction, 3 a non-finite or absurd command), initialised
 ``st``    peak_abs_v, max_abs_x, n_saturated, first_saturation_t, trip_t, end_stop_t, end_stop_side,
           trip_kind
 ``out``   rows of t, x, alpha, x_meas, alpha_meas, v_cmd, v_applied
@@ -33,7 +33,7 @@ MODE_ZERO, MODE_CONSTANT, MODE_SINE, MODE_REGULATOR, MODE_INTEGRAL = 0, 1, 2, 3,
 N_CS, N_ST, N_OUT = 7, 8, 7
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def derivs(x, v, phys, linear, A, B, hold_cart, out):
     """State derivative for the nonlinear model (report eq. 1) or the linear one (eq. 2)."""
     M, m, l, I, B_eq, B_p, g, a, b = phys[0], phys[1], phys[2], phys[3], phys[4], phys[5], phys[6], phys[7], phys[8]
@@ -66,7 +66,7 @@ def derivs(x, v, phys, linear, A, B, hold_cart, out):
               - m * m * l * l * s * c * ad * ad - m * l * c * F) / den
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def plant_step(x, v, phys, rig, A, B, w):
     """Advance the plant state ``x`` in place by one sample with ``v`` held (RK4 substeps).
 
@@ -100,7 +100,7 @@ def plant_step(x, v, phys, rig, A, B, w):
     return 0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _gauss(seed, stream, k, channel):
     """A standard normal from a counter-based hash (splitmix64 + Box-Muller).
 
@@ -121,7 +121,7 @@ def _gauss(seed, stream, k, channel):
     return math.sqrt(-2.0 * math.log(us[0])) * math.cos(2.0 * math.pi * us[1])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def measure(x, rig, stream, k, meas):
     """Encoder readings of cart position and angle: optional noise, then quantisation."""
     xm, am = x[0], x[1]
@@ -138,7 +138,7 @@ def measure(x, rig, stream, k, meas):
     meas[1] = am
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _filter(u, f, cs, i0):
     """One step of the discrete derivative filter on state cs[i0:i0+2]; returns the estimate."""
     x0, x1 = cs[i0], cs[i0 + 1]
@@ -148,7 +148,7 @@ def _filter(u, f, cs, i0):
     return y
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def control(xm, am, xd_true, ad_true, t, ctrl, cs, filt, rig, res):
     """Controller step at time t from measurements: velocity estimates, law, clamp, X_MAX.
 
@@ -176,22 +176,25 @@ def control(xm, am, xd_true, ad_true, t, ctrl, cs, filt, rig, res):
         v = -(ctrl[6] * xm + ctrl[7] * am + ctrl[8] * xd_hat + ctrl[9] * ad_hat + ctrl[10] * cs[4])
         cs[4] += rig[0] * (ctrl[5] - xm)  # report eq. (18): x5' = u - x_c (forward Euler)
     if cs[5] == 0.0:
-        # X_MAX, latched until a reset. At 0 V the cart still coasts (back-EMF braking and
-        # B_eq give a time constant coast_time_s): from 1 m/s it runs ~0.1 m on, past the
-        # 0.114 m between X_MAX and the end stop. So the limit also trips when the
-        # predicted coasting stop would cross X_MAX.
-        if abs(xm) > rig[4]:
+        # The travel window [window_lo, window_hi], latched until a reset. At 0 V the cart
+        # still coasts (back-EMF braking and B_eq give a time constant coast_time_s): from
+        # 1 m/s it runs ~0.1 m on, more than the margin to an end stop. So the window also
+        # trips when the predicted coasting stop would leave it, on either side.
+        x_stop = xm + xd_hat * rig[14]
+        if xm > rig[4] or xm < rig[15]:
             cs[5] = 1.0
-        elif abs(xm + xd_hat * rig[14]) > rig[4]:
+        elif x_stop > rig[4] or x_stop < rig[15]:
             cs[5] = 2.0
+        elif not abs(v) <= rig[16]:  # NaN fails every comparison: a broken law trips, never -v_max
+            cs[5] = 3.0
     vmax = rig[3]
     va = min(vmax, max(-vmax, v))
-    if cs[5] != 0.0:
+    if cs[5] != 0.0 or not abs(v) <= rig[16]:
         va = 0.0
     res[0], res[1], res[2], res[3] = v, va, xd_hat, ad_hat
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def advance(n, k0, x, cs, st, ctrl, phys, rig, filt, A, B, k_tap, tap, stream, rec_every, out):
     """Run plant and controller for n samples from sample k0; record every rec_every-th."""
     dt = rig[0]
@@ -229,7 +232,7 @@ def advance(n, k0, x, cs, st, ctrl, phys, rig, filt, A, B, k_tap, tap, stream, r
     return r
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def advance_batch(n, X, CS, ST, CTRL, phys, rig, filt, A, B, k_tap, tap, rec_every, OUT):
     """advance() for many designs at once, one design per row, spread over the cores."""
     for d in prange(X.shape[0]):

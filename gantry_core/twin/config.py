@@ -32,9 +32,13 @@ class RigConfig:
     v_max : float
         DAC voltage limit, V.
     x_max_m : float
-        Software travel limit from the start position, m; crossing it cuts the motor.
+        The report's software limit X_MAX from the start position, m (symmetric).
     track_travel_m, start_from_left_m : float
         Cart travel between the end stops, and where the cart starts from the left stop, m.
+    stop_margin_m : float
+        The travel window keeps this far from each end stop, m. The window is X_MAX
+        intersected with the track less this margin (see :attr:`window_m`): with the
+        defaults, -0.05 m to +0.6 m, since the left stop is only 0.1 m from the start.
     K_EC, K_EP : float
         Encoder resolutions, m/count and rad/count (0 turns quantisation off).
     velocity_filter : bool
@@ -67,6 +71,7 @@ class RigConfig:
     plant: Literal["nonlinear", "linear"] = "nonlinear"
     substeps: int = 1
     coast_guard: bool = True
+    stop_margin_m: float = 0.05
 
     def __post_init__(self) -> None:
         _positive("sample_rate_hz", self.sample_rate_hz)
@@ -80,6 +85,13 @@ class RigConfig:
         if not 0 <= self.start_from_left_m <= self.track_travel_m:
             raise ParameterError(
                 f"start_from_left_m must lie on the track (0 to {self.track_travel_m} m), got {self.start_from_left_m}"
+            )
+        _positive("stop_margin_m", self.stop_margin_m, allow_zero=True)
+        lo, hi = self.window_m
+        if not lo < 0.0 < hi:
+            raise ParameterError(
+                f"the travel window {lo:+.3f} to {hi:+.3f} m must contain the start position 0: check x_max_m, "
+                f"start_from_left_m and stop_margin_m"
             )
         if self.plant not in ("nonlinear", "linear"):
             raise ParameterError(f"plant must be 'nonlinear' or 'linear', got {self.plant!r}")
@@ -96,6 +108,17 @@ class RigConfig:
         """Positions of the left and right end stops relative to the start, m."""
         return -self.start_from_left_m, self.track_travel_m - self.start_from_left_m
 
+    @property
+    def window_m(self) -> tuple[float, float]:
+        """The travel window (lowest, highest cart position allowed), m, relative to the start."""
+        left, right = self.stops_m
+        return max(-self.x_max_m, left + self.stop_margin_m), min(self.x_max_m, right - self.stop_margin_m)
+
+    @property
+    def v_absurd(self) -> float:
+        """A command beyond this (V) is no control law's honest output: 0 V and a trip."""
+        return 100.0 * self.v_max
+
     def filter_vector(self) -> NDArray[np.float64]:
         """The velocity filter ``wc^2 s / (s^2 + 2 zeta wc s + wc^2)`` discretised (Tustin)."""
         wc, z = self.filter_cutoff_rad_s, self.filter_damping
@@ -108,10 +131,12 @@ class RigConfig:
 
     def rig_vector(self, params: GantryParams | None = None) -> NDArray[np.float64]:
         left, right = self.stops_m
+        lo, hi = self.window_m
         return np.array([
-            self.dt_s, self.K_EC, self.K_EP, self.v_max, self.x_max_m, left, right, self.noise_x_m,
+            self.dt_s, self.K_EC, self.K_EP, self.v_max, hi, left, right, self.noise_x_m,
             self.noise_alpha_rad, float(self.seed), float(self.velocity_filter), float(self.plant == "linear"),
-            0.0, float(self.substeps), coast_time_s(params or GantryParams()) if self.coast_guard else 0.0,
+            0.0, float(self.substeps), coast_time_s(params or GantryParams()) if self.coast_guard else 0.0, lo,
+            self.v_absurd,
         ])
 
 

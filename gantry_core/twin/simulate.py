@@ -54,13 +54,23 @@ def _plant_args(params: GantryParams, rig: RigConfig, hold_cart: bool) -> tuple[
     return phys_vector(params), rv, rig.filter_vector(), A, B.reshape(-1)
 
 
-def _events(st: NDArray[np.float64], v_max: float, x_max: float) -> list[Event]:
+def window_text(rig: RigConfig) -> str:
+    lo, hi = rig.window_m
+    return f"the travel window {lo:+.3f} to {hi:+.3f} m"
+
+
+def _events(st: NDArray[np.float64], rig: RigConfig) -> list[Event]:
     ev: list[Event] = []
     if not math.isnan(st[3]):
-        ev.append(Event("voltage_saturation", float(st[3]), f"command beyond +/-{v_max:g} V for {int(st[2])} samples"))
+        ev.append(Event("voltage_saturation", float(st[3]),
+                        f"command beyond +/-{rig.v_max:g} V for {int(st[2])} samples"))
     if not math.isnan(st[4]):
-        why = "crossed" if st[7] == 1.0 else "would be crossed by the coasting cart"
-        ev.append(Event("x_limit", float(st[4]), f"X_MAX (+/-{x_max:g} m) {why}: motor cut to 0 V"))
+        if st[7] == 3.0:
+            ev.append(Event("bad_command", float(st[4]), f"the law asked for a non-finite or absurd voltage "
+                                                         f"(beyond {rig.v_absurd:g} V): motor cut to 0 V"))
+        else:
+            why = "left" if st[7] == 1.0 else "would be left by the coasting cart"
+            ev.append(Event("x_limit", float(st[4]), f"{window_text(rig)} {why}: motor cut to 0 V"))
     if not math.isnan(st[5]):
         ev.append(Event("end_stop", float(st[5]), "right" if st[6] > 0 else "left"))
     return sorted(ev, key=lambda e: e.t_s)
@@ -138,7 +148,7 @@ def simulate(controller: ControllerSpec, scenario: Scenario | None = None, param
     metrics, reasons = _metrics(out[:, 0], out[:, 1], out[:, 2], out[:, 6], st, controller, settling_band)
     cols = out.T.copy()
     return SimulationResult(t_s=cols[0], x_m=cols[1], alpha_rad=cols[2], x_meas_m=cols[3], alpha_meas_rad=cols[4],
-                            v_cmd_v=cols[5], v_applied_v=cols[6], events=_events(st, rig.v_max, rig.x_max_m),
+                            v_cmd_v=cols[5], v_applied_v=cols[6], events=_events(st, rig),
                             metrics=metrics, reasons=reasons)
 
 
@@ -217,6 +227,6 @@ def simulate_batch(controllers: Sequence[ControllerSpec], scenario: Scenario | N
         for d, c in enumerate(part):
             o = OUT[d]
             metrics, reasons = _metrics(o[:, 0], o[:, 1], o[:, 2], o[:, 6], ST[d], c, settling_band)
-            events = _events(ST[d], rig.v_max, rig.x_max_m)
+            events = _events(ST[d], rig)
             results.append(DesignResult(metrics, events, not events, reasons))
     return results

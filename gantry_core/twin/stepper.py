@@ -62,8 +62,13 @@ class DigitalController:
 
     @property
     def tripped(self) -> bool:
-        """Whether X_MAX was crossed (motor held at 0 V until :meth:`reset_trip`)."""
+        """Whether the travel window was left or the law broke (motor at 0 V until :meth:`reset_trip`)."""
         return bool(self._cs[5])
+
+    @property
+    def trip_kind(self) -> str:
+        """Why it tripped: "" (not), "x_limit" (window left or about to be), "bad_command"."""
+        return {0.0: "", 1.0: "x_limit", 2.0: "x_limit", 3.0: "bad_command"}[float(self._cs[5])]
 
     def reset_trip(self) -> None:
         """Clear the X_MAX latch and restart the filters and integrator."""
@@ -169,7 +174,7 @@ class Twin:
 
     def events(self) -> list[Event]:
         """Events so far (first saturation, X_MAX trip, end stop)."""
-        return _events(self.stats, self.rig.v_max, self.rig.x_max_m)
+        return _events(self.stats, self.rig)
 
     @property
     def tripped(self) -> bool:

@@ -137,7 +137,7 @@ def test_without_the_coast_guard_the_cart_would_hit_the_stop():
 
 
 def test_constant_voltage_end_stop_without_x_max_is_recorded():
-    r = simulate(ConstantVoltage(-3.0), Scenario(3.0), rig=RigConfig(x_max_m=5.0))
+    r = simulate(ConstantVoltage(-3.0), Scenario(3.0), rig=RigConfig(x_max_m=5.0, stop_margin_m=0.0, coast_guard=False))
     stop = [e for e in r.events if e.kind == "end_stop"]
     assert stop and stop[0].detail == "left"
     assert r.x_m.min() == pytest.approx(-0.1)
