@@ -1,4 +1,4 @@
-"""The lab: every live session, the storage, idle expiry, and motor-off at shutdown."""
+"""The lab: every live session, the rig processes that run them, the storage, idle expiry, motor-off at shutdown."""
 
 from __future__ import annotations
 
@@ -8,14 +8,17 @@ import logging
 import secrets
 import time
 import uuid
+from typing import Any
 
 from gantry_core import GantryParams
 from gantry_core.twin import RigConfig
 
 from .errors import SessionStateError, unprocessable
 from .hub import Hub
-from .plants import Plant, PlantError
-from .session import Session, State
+from .rig.errors import Refused
+from .rig.link import RigLink
+from .rig.worker import WorkerConfig
+from .session import Session, State, raise_refused
 from .settings import Settings
 from .storage import Storage
 
@@ -27,47 +30,92 @@ class Lab:
         self.settings = settings
         self.sessions: dict[str, Session] = {}
         self.storage: Storage | None = None
+        self.twin_link: RigLink | None = None
+        self.board_links: dict[str, RigLink] = {}
         self._reaper: asyncio.Task[None] | None = None
         self.loop: asyncio.AbstractEventLoop | None = None
 
     async def start(self) -> None:
         self.loop = asyncio.get_running_loop()
         self.storage = Storage(self.settings.db_path)
+        self.twin_link = self._link("sim")  # twin sessions share one rig process, started now (imports take ~2 s)
         self._reaper = asyncio.create_task(self._expire_idle())
 
     def rig(self) -> RigConfig:
+        """The rig's own limits: the server's owner sets them (flags, environment), never a client."""
         s = self.settings
-        return RigConfig(sample_rate_hz=s.sample_rate_hz, v_max=s.v_max, x_max_m=s.x_max_m)
+        return RigConfig(sample_rate_hz=s.sample_rate_hz, v_max=s.v_max, x_max_m=s.x_max_m,
+                         track_travel_m=s.track_travel_m, start_from_left_m=s.start_from_left_m,
+                         stop_margin_m=s.stop_margin_m)
 
-    def create(self, backend: str, params: GantryParams) -> Session:
+    def _link(self, kind: str, name: str = "twin-rig") -> RigLink:
         s = self.settings
-        live = [x for x in self.sessions.values() if x.state is not State.CLOSED]
+        cfg = WorkerConfig(kind=kind, rig=self.rig(), stream_rate_hz=s.stream_rate_hz,
+                           liveness_timeout_s=s.liveness_timeout_s, server_timeout_s=s.server_timeout_s,
+                           quanser_board=s.quanser_board, quanser_board_id=s.quanser_board_id)
+        return RigLink(cfg, self._dispatch, name=name)
+
+    def _dispatch(self, msg: dict[str, Any]) -> None:
+        """From a rig process's reader thread: to the session it concerns."""
+        if msg.get("type") == "rig_lost":
+            for s in list(self.sessions.values()):
+                if s.state is not State.CLOSED and not s.link.alive:
+                    s.on_rig_lost()
+            return
+        s = self.sessions.get(msg.get("sid", ""))
+        if s is not None:
+            s.on_message(msg)
+
+    def live(self) -> list[Session]:
+        return [x for x in self.sessions.values() if x.state is not State.CLOSED]
+
+    async def create(self, backend: str, pendulum: str, cart_weight: bool, owner: str) -> Session:
+        s = self.settings
+        live = self.live()
         if len(live) >= s.max_sessions:
             raise SessionStateError(f"this server runs at most {s.max_sessions} sessions; close one first")
+        mine = [x for x in live if x.owner == owner]
+        if len(mine) >= s.max_sessions_per_client:
+            raise SessionStateError(f"you already have {len(mine)} open session(s) (at most "
+                                    f"{s.max_sessions_per_client} per client): close one first")
         if backend == "quanser":
             if s.backend != "quanser":
                 raise unprocessable("backend", "this server has no Quanser board (start it with --backend quanser)")
             if any(x.backend == "quanser" for x in live):
                 raise SessionStateError("the rig already has a session and an operator: one operator per rig")
-        rig = self.rig()
-        plant: Plant
-        if backend == "quanser":
-            from .plants.quanser import QuanserPlant
-
-            try:
-                plant = QuanserPlant(s.quanser_board, s.quanser_board_id, s.sample_rate_hz, v_max=s.v_max)
-            except PlantError as exc:
-                raise unprocessable("backend", str(exc)) from None
-        else:
-            from .plants.sim import SimPlant
-
-            plant = SimPlant(rig, params)
-        assert self.loop is not None and self.storage is not None
         sid = uuid.uuid4().hex[:12]
-        session = Session(sid, secrets.token_urlsafe(24), plant, rig, params, Hub(self.loop), self.storage,
-                          s.stream_rate_hz, s.liveness_timeout_s, s.recording_default_s)
+        if backend == "quanser":
+            link = self._link("quanser", name=f"board-{sid}")  # a board gets a rig process of its own
+            self.board_links[sid] = link
+        else:
+            assert self.twin_link is not None
+            if not self.twin_link.alive:
+                self.twin_link = self._link("sim")
+            link = self.twin_link
+        assert self.loop is not None and self.storage is not None
+        # on a twin the pendulum preset is the rig's physical make-up; a client's overrides never reach the rig
+        if backend == "quanser":
+            rig_params = plant_params = None
+        else:
+            rig_params = GantryParams.preset(pendulum, cart_weight)  # type: ignore[arg-type]
+            plant_params = GantryParams.preset(pendulum, cart_weight, **s.twin_overrides)  # type: ignore[arg-type]
+        try:
+            reply = await link.request({"op": "open", "sid": sid, "params": rig_params, "plant_params": plant_params},
+                                       timeout_s=60.0)
+        except Refused as exc:
+            if backend == "quanser":
+                await asyncio.to_thread(self.board_links.pop(sid).close)
+            raise_refused(exc)
+        session = Session(sid, secrets.token_urlsafe(24), link, Hub(self.loop), self.storage, owner, reply["session"])
         self.sessions[sid] = session
+        self._prune()
         return session
+
+    def _prune(self, keep: int = 100) -> None:
+        """Closed sessions are forgotten, the oldest first, beyond the newest ``keep``."""
+        closed = [x for x in self.sessions.values() if x.state is State.CLOSED]
+        for x in closed[: max(0, len(closed) - keep)]:
+            self.sessions.pop(x.id, None)
 
     def get(self, sid: str) -> Session:
         from fastapi import HTTPException
@@ -78,7 +126,10 @@ class Lab:
         return session
 
     async def close(self, session: Session) -> None:
-        await asyncio.to_thread(session.close)
+        await session.close()
+        link = self.board_links.pop(session.id, None)
+        if link is not None:
+            await asyncio.to_thread(link.close)
 
     async def _expire_idle(self) -> None:
         while True:
@@ -96,6 +147,8 @@ class Lab:
             self._reaper.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await self._reaper
-        await asyncio.gather(*(self.close(s) for s in self.sessions.values()))
+        await asyncio.gather(*(self.close(s) for s in self.sessions.values()), return_exceptions=True)
+        links = [*self.board_links.values(), *([self.twin_link] if self.twin_link else [])]
+        await asyncio.gather(*(asyncio.to_thread(link.close) for link in links))
         if self.storage:
             await asyncio.to_thread(self.storage.close)

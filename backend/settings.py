@@ -24,10 +24,18 @@ class Settings(BaseSettings):
     stream_rate_hz: float = Field(25.0, gt=0, le=200)
     v_max: float = Field(10.0, gt=0, le=10.0)
     x_max_m: float = Field(0.6, gt=0)
+    track_travel_m: float = Field(0.814, gt=0)
+    start_from_left_m: float = Field(0.1, ge=0)
+    stop_margin_m: float = Field(0.05, ge=0)
+    server_timeout_s: float = Field(0.06, gt=0, le=1.0)
     idle_timeout_s: float = Field(900.0, gt=0)
     liveness_timeout_s: float = Field(0.5, gt=0)
     max_sessions: int = Field(8, ge=1)
+    max_sessions_per_client: int = Field(4, ge=1)
     recording_default_s: float = Field(30.0, gt=0)
+    # the twin's physics may differ from the model that its envelope predicts with, as a real rig does
+    # (e.g. '{"B_eq": 2.0}' for a worn rig): the envelope must still stop the cart in time
+    twin_overrides: dict[str, float] = Field(default_factory=dict)
     cpu_budget_steps: int = Field(30_000_000, ge=1000)
 
     @property

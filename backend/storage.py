@@ -1,18 +1,21 @@
-"""SQLite (WAL) storage of every sample and of the labelled recordings.
+"""SQLite (WAL) storage of recordings: their metadata, their samples, and the gaps in them.
 
-Samples arrive from the loop thread through a queue and are written in batches
-by one writer thread, committed at least every 0.5 s, so a killed process loses
-at most about a second of data and the loop never waits for the disk.
+Only what is being recorded is stored (the rolling window lives in memory).
+Writes come from the web server's side of the rig channel through one writer
+thread. Samples wait in a bounded buffer: a stalled disk or a locked database
+makes the writer drop the oldest chunks and mark a gap in the recording, never
+wait upstream. Recording metadata (start, stop, gaps) is never dropped: it is
+retried until the database takes it.
 """
 
 from __future__ import annotations
 
 import json
 import logging
-import queue
 import sqlite3
 import threading
 import time
+from collections import deque
 from pathlib import Path
 from typing import Any
 
@@ -25,107 +28,171 @@ CREATE TABLE IF NOT EXISTS samples (
     session_id TEXT NOT NULL, t_s REAL NOT NULL, x_m REAL NOT NULL, alpha_rad REAL NOT NULL, v REAL NOT NULL);
 CREATE INDEX IF NOT EXISTS samples_by_time ON samples (session_id, t_s);
 CREATE TABLE IF NOT EXISTS recordings (
-    id INTEGER PRIMARY KEY AUTOINCREMENT, session_id TEXT NOT NULL, label TEXT NOT NULL, backend TEXT NOT NULL,
+    id TEXT PRIMARY KEY, session_id TEXT NOT NULL, label TEXT NOT NULL, backend TEXT NOT NULL,
     sample_rate_hz REAL NOT NULL, t_start_s REAL NOT NULL, t_end_s REAL, controller TEXT NOT NULL,
     created_at REAL NOT NULL);
+CREATE TABLE IF NOT EXISTS gaps (session_id TEXT NOT NULL, t0_s REAL NOT NULL, t1_s REAL NOT NULL);
 """
+MAX_PENDING_CHUNKS = 2_000  # ~80 s of one session's samples at 1 kHz in 40-sample chunks
+
+
+def _migrate(db: sqlite3.Connection) -> None:
+    """Recordings of the first release had integer ids: keep them, as text."""
+    cols = db.execute("PRAGMA table_info(recordings)").fetchall()
+    if cols and cols[0][1] == "id" and cols[0][2].upper() == "INTEGER":
+        db.executescript("ALTER TABLE recordings RENAME TO recordings_v1;")
+        db.executescript(SCHEMA)
+        db.execute("INSERT INTO recordings SELECT CAST(id AS TEXT), session_id, label, backend, sample_rate_hz, "
+                   "t_start_s, t_end_s, controller, created_at FROM recordings_v1")
+        db.execute("DROP TABLE recordings_v1")
+        db.commit()
+
+
+def _coalesce(ops: list[tuple[str, tuple[Any, ...]]], join_s: float = 0.1) -> list[tuple[str, tuple[Any, ...]]]:
+    """Gaps of one session that touch (within join_s) become one gap; other operations keep their order."""
+    out: list[tuple[str, tuple[Any, ...]]] = []
+    open_gap: dict[str, int] = {}
+    for kind, args in ops:
+        if kind == "gap":
+            sid, t0, t1 = args
+            i = open_gap.get(sid)
+            if i is not None and t0 <= out[i][1][2] + join_s:
+                out[i] = ("gap", (sid, min(out[i][1][1], t0), max(out[i][1][2], t1)))
+                continue
+            open_gap[sid] = len(out)
+        out.append((kind, args))
+    return out
 
 
 class Storage:
     def __init__(self, path: Path, flush_s: float = 0.5) -> None:
         self.path = path
         self._flush_s = flush_s
-        self._queue: queue.Queue[tuple[str, np.ndarray] | None] = queue.Queue()
+        self._samples: deque[tuple[str, np.ndarray]] = deque()
+        self._ops: deque[tuple[str, tuple[Any, ...]]] = deque()
+        self._cv = threading.Condition()
+        self._closing = False
+        self.dropped_chunks = 0
         with self._connect() as db:
+            _migrate(db)
             db.executescript(SCHEMA)
         self._thread = threading.Thread(target=self._writer, name="gantry-writer", daemon=True)
         self._thread.start()
 
-    def _connect(self) -> sqlite3.Connection:
-        db = sqlite3.connect(self.path, timeout=10, check_same_thread=False)
+    def _connect(self, timeout_s: float = 10.0) -> sqlite3.Connection:
+        db = sqlite3.connect(self.path, timeout=timeout_s, check_same_thread=False)
         db.execute("PRAGMA journal_mode=WAL")
         db.execute("PRAGMA synchronous=NORMAL")
         return db
 
-    # ---- samples ------------------------------------------------------------------------------
+    # ---- writes (any thread; all return at once) ---------------------------------------------
 
     def put_samples(self, session_id: str, rows: np.ndarray) -> None:
-        """Queue rows of (t_s, x_m, alpha_rad, v) for writing; returns at once."""
-        self._queue.put((session_id, rows))
+        """Queue rows of (t_s, x_m, alpha_rad, v); when the buffer is full the oldest chunk becomes a gap."""
+        with self._cv:
+            if len(self._samples) >= MAX_PENDING_CHUNKS:
+                sid, old = self._samples.popleft()
+                self.dropped_chunks += 1
+                self._ops.append(("gap", (sid, float(old[0, 0]), float(old[-1, 0]))))
+            self._samples.append((session_id, rows.copy()))
+            self._cv.notify()
+
+    def _op(self, kind: str, args: tuple[Any, ...]) -> None:
+        with self._cv:
+            self._ops.append((kind, args))
+            self._cv.notify()
+
+    def start_recording(self, session_id: str, rec: dict[str, Any]) -> None:
+        self._op("start", (rec["id"], session_id, rec["label"], rec["backend"], rec["sample_rate_hz"],
+                           rec["t_start_s"], json.dumps(rec["controller"]), time.time()))
+
+    def stop_recording(self, recording_id: str, t_end_s: float) -> None:
+        self._op("stop", (t_end_s, recording_id))
+
+    def mark_gap(self, session_id: str, t0_s: float, t1_s: float) -> None:
+        self._op("gap", (session_id, t0_s, t1_s))
+
+    # ---- the writer thread -------------------------------------------------------------------
+
+    SQL = {
+        "start": "INSERT OR IGNORE INTO recordings (id, session_id, label, backend, sample_rate_hz, t_start_s, "
+                 "controller, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+        "stop": "UPDATE recordings SET t_end_s = ? WHERE id = ? AND t_end_s IS NULL",
+        "gap": "INSERT INTO gaps VALUES (?, ?, ?)",
+    }
 
     def _writer(self) -> None:
-        db = self._connect()
-        pending: list[tuple[str, float, float, float, float]] = []
-        last = time.monotonic()
+        db = self._connect(timeout_s=1.0)
         while True:
-            try:
-                item = self._queue.get(timeout=self._flush_s)
-            except queue.Empty:
-                item = ()  # type: ignore[assignment]
-            if item is None:
+            with self._cv:
+                if not (self._samples or self._ops or self._closing):
+                    self._cv.wait(self._flush_s)
+                ops = list(self._ops)
+                self._ops.clear()
+                chunks = list(self._samples)
+                self._samples.clear()
+                closing = self._closing
+            if ops or chunks:
+                self._write(db, _coalesce(ops), chunks)
+            if closing and not (self._ops or self._samples):
                 break
-            if item:
-                sid, rows = item
-                pending.extend((sid, float(r[0]), float(r[1]), float(r[2]), float(r[3])) for r in rows)
-            if pending and (time.monotonic() - last >= self._flush_s or len(pending) > 20_000):
-                self._write(db, pending)
-                pending, last = [], time.monotonic()
-        if pending:
-            self._write(db, pending)
+            if ops or chunks:
+                time.sleep(0.05)  # batch: a commit per ~50 ms at most
         db.close()
 
-    @staticmethod
-    def _write(db: sqlite3.Connection, rows: list[tuple[str, float, float, float, float]]) -> None:
+    def _write(self, db: sqlite3.Connection, ops: list[tuple[str, tuple[Any, ...]]],
+               chunks: list[tuple[str, np.ndarray]]) -> None:
         try:
             with db:
-                db.executemany("INSERT INTO samples VALUES (?, ?, ?, ?, ?)", rows)
-        except sqlite3.Error:
-            log.exception("could not write %d samples", len(rows))
+                for kind, args in ops:
+                    db.execute(self.SQL[kind], args)
+                for sid, rows in chunks:
+                    db.executemany("INSERT INTO samples VALUES (?, ?, ?, ?, ?)",
+                                   [(sid, *map(float, r)) for r in rows])
+        except sqlite3.Error as exc:
+            log.warning("storage busy (%s): %d chunk(s) become a gap, metadata retried", exc, len(chunks))
+            with self._cv:  # metadata first again, then the gaps for the samples that could not be written
+                self._ops.extendleft(reversed(ops))
+                for sid, rows in chunks:
+                    self._ops.append(("gap", (sid, float(rows[0, 0]), float(rows[-1, 0]))))
+            time.sleep(0.2)
 
     def flush(self, timeout_s: float = 5.0) -> None:
         """Wait until everything queued so far is on disk."""
         deadline = time.monotonic() + timeout_s
-        while not self._queue.empty() and time.monotonic() < deadline:
+        while (self._samples or self._ops) and time.monotonic() < deadline:
             time.sleep(0.01)
-        time.sleep(self._flush_s + 0.1)
+        time.sleep(0.1)
 
     def close(self) -> None:
-        self._queue.put(None)
-        self._thread.join(timeout=10)
+        with self._cv:
+            self._closing = True
+            self._cv.notify()
+        self._thread.join(timeout=15)
 
-    # ---- recordings ---------------------------------------------------------------------------
-
-    def start_recording(self, session_id: str, label: str, backend: str, sample_rate_hz: float, t_start_s: float,
-                        controller: dict[str, Any]) -> int:
-        with self._connect() as db:
-            cur = db.execute(
-                "INSERT INTO recordings (session_id, label, backend, sample_rate_hz, t_start_s, controller, created_at)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?)",
-                (session_id, label, backend, sample_rate_hz, t_start_s, json.dumps(controller), time.time()),
-            )
-            return int(cur.lastrowid or 0)
-
-    def stop_recording(self, recording_id: int, t_end_s: float) -> None:
-        with self._connect() as db:
-            db.execute("UPDATE recordings SET t_end_s = ? WHERE id = ? AND t_end_s IS NULL", (t_end_s, recording_id))
+    # ---- reads -------------------------------------------------------------------------------
 
     def recordings(self, session_id: str | None = None) -> list[dict[str, Any]]:
         with self._connect() as db:
             db.row_factory = sqlite3.Row
-            sql = "SELECT * FROM recordings" + (" WHERE session_id = ?" if session_id else "") + " ORDER BY id"
+            sql = "SELECT * FROM recordings" + (" WHERE session_id = ?" if session_id else "") + " ORDER BY created_at"
             rows = db.execute(sql, (session_id,) if session_id else ()).fetchall()
-        return [self._recording(dict(r)) for r in rows]
+            return [self._recording(db, dict(r)) for r in rows]
 
-    def recording(self, recording_id: int) -> dict[str, Any] | None:
+    def recording(self, recording_id: str) -> dict[str, Any] | None:
         with self._connect() as db:
             db.row_factory = sqlite3.Row
             row = db.execute("SELECT * FROM recordings WHERE id = ?", (recording_id,)).fetchone()
-        return self._recording(dict(row)) if row else None
+            return self._recording(db, dict(row)) if row else None
 
     @staticmethod
-    def _recording(r: dict[str, Any]) -> dict[str, Any]:
+    def _recording(db: sqlite3.Connection, r: dict[str, Any]) -> dict[str, Any]:
         r["controller"] = json.loads(r["controller"])
         r["complete"] = r["t_end_s"] is not None
+        end = r["t_end_s"] if r["t_end_s"] is not None else float("inf")
+        gaps = db.execute("SELECT t0_s, t1_s FROM gaps WHERE session_id = ? AND t1_s >= ? AND t0_s <= ? ORDER BY t0_s",
+                          (r["session_id"], r["t_start_s"], end)).fetchall()
+        r["gaps"] = [[max(a, r["t_start_s"]) - r["t_start_s"], min(b, end) - r["t_start_s"]] for a, b in gaps]
         return r
 
     def recording_samples(self, rec: dict[str, Any]) -> np.ndarray:

@@ -30,9 +30,11 @@ export class Live {
     if (this.ws) this.ws.close();
     this.t = []; this.x = []; this.alpha = []; this.v = [];
     this.token = token || null;
-    const q = this.token ? `?token=${encodeURIComponent(this.token)}` : "";
-    const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/api/sessions/${id}/stream${q}`);
+    // the token goes as the first message, never in the URL (URLs end up in logs)
+    const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/api/sessions/${id}/stream`);
     this.ws = ws;
+    const token = this.token;
+    ws.onopen = () => { if (token) ws.send(JSON.stringify({ type: "auth", token })); };
     ws.onmessage = (ev) => this.receive(JSON.parse(ev.data));
     ws.onclose = (ev) => { if (this.ws === ws) this.emit({ type: "closed", reason: ev.reason || "stream closed" }); };
     clearInterval(this.heartbeat);
@@ -48,7 +50,7 @@ export class Live {
       if (cut > 2000) for (const a of [this.t, this.x, this.alpha, this.v]) a.splice(0, cut);
       this.dirty = true;
     } else if (msg.type === "hello" || msg.type === "state") {
-      if (msg.type === "hello") this.role = msg.role;
+      if (msg.type === "hello" && (msg.role === "operator" || !this.token)) this.role = msg.role;
       this.session = msg; this.vmax = msg.v_max;
     }
     this.emit(msg);

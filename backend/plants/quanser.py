@@ -55,18 +55,30 @@ class QuanserPlant:
             self.card.set_encoder_counts(self._enc, 2, np.zeros(2, dtype=np.int32))  # x_c = 0 where the cart starts
             self.card.write_analog(self._aout, 1, self._volts)
             self.card.watchdog_set_analog_expiration_state(self._aout, 1, np.zeros(1, dtype=np.float64))
-            self.card.watchdog_start(watchdog_s)
             self._task = self.card.task_create_encoder_reader(int(sample_rate_hz), self._enc, 2)
-            self.card.task_start(self._task, hw.Clock.HARDWARE_CLOCK_0, sample_rate_hz, -1)
         except hw.HILError as exc:
             self._fail(exc, "opening the board")
+        self._watchdog_s = watchdog_s
+
+    def _start(self) -> None:
+        """The hardware clock and the watchdog start with the loop's first read, not when the board opens."""
+        self.card.watchdog_start(self._watchdog_s)
+        self.card.task_start(self._task, self._hw.Clock.HARDWARE_CLOCK_0, self.sample_rate_hz, self._hw.HIL.INFINITE)
+
+    @staticmethod
+    def _message(exc: Any) -> str:
+        get = getattr(exc, "get_error_message", None)
+        return get() if callable(get) else str(exc)
 
     def _fail(self, exc: Any, doing: str) -> None:
         self.close()
-        raise PlantError(f"Quanser board error {getattr(exc, 'error_code', '?')} while {doing}: {exc}") from exc
+        raise PlantError(f"Quanser board error {getattr(exc, 'error_code', '?')} while {doing}: "
+                         f"{self._message(exc)}") from exc
 
     def read(self) -> Sample:
         try:
+            if self._k == 0:
+                self._start()
             self.card.task_read_encoder(self._task, 1, self._counts)  # blocks until the hardware clock ticks
             if not self.card.watchdog_reload():
                 raise PlantError("the board's watchdog expired: the loop stalled and the motor was cut to 0 V")
@@ -77,7 +89,11 @@ class QuanserPlant:
         return Sample(t, float(self._counts[0]) * K_EC, float(self._counts[1]) * K_EP)
 
     def write(self, volts: float) -> None:
-        self._volts[0] = min(self.v_max, max(-self.v_max, float(volts)))
+        if self.closed:
+            return
+        v = float(volts)
+        # min/max would map NaN to -v_max: a non-finite command is 0 V, never full reverse
+        self._volts[0] = min(self.v_max, max(-self.v_max, v)) if math.isfinite(v) else 0.0
         try:
             self.card.write_analog(self._aout, 1, self._volts)
         except self._hw.HILError as exc:

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import io
 import json
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
-from fastapi import APIRouter, HTTPException, Request
+from fastapi import APIRouter, HTTPException, Path, Request
 from fastapi.responses import Response
 from scipy.io import savemat
 
@@ -29,7 +29,7 @@ def list_recordings(request: Request, session_id: str | None = None) -> list[dic
 
 
 @router.get("/{rid}")
-def get_recording(rid: int, request: Request, format: Literal["json", "csv", "mat"] = "json") -> Response:
+def get_recording(rid: Annotated[str, Path(max_length=64)], request: Request, format: Literal["json", "csv", "mat"] = "json") -> Response:
     """The samples at the full loop rate: t (s), x_c (m), alpha (rad), v (V)."""
     storage = lab_of(request).storage
     assert storage is not None
@@ -41,7 +41,8 @@ def get_recording(rid: int, request: Request, format: Literal["json", "csv", "ma
     if format == "csv":
         buf = io.StringIO()
         buf.write(f"# gantry-lab recording {rid} '{rec['label']}', {rec['backend']}, "
-                  f"{rec['sample_rate_hz']:g} Hz, controller {json.dumps(rec['controller'])}\n")
+                  f"{rec['sample_rate_hz']:g} Hz, controller {json.dumps(rec['controller'])}, "
+                  f"gaps (s) {json.dumps(rec['gaps'])}\n")
         buf.write("t_s,x_m,alpha_rad,v\n")
         np.savetxt(buf, data, delimiter=",", fmt="%.9g")
         return Response(buf.getvalue(), media_type="text/csv",

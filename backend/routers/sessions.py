@@ -4,23 +4,30 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import secrets
+import hmac
+import json
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Header, HTTPException, Request, WebSocket, WebSocketDisconnect
 from starlette.websockets import WebSocketState
 
-from ..errors import field_errors
+from ..errors import field_errors, unprocessable
 from ..lab import Lab
 from ..schemas.common import resolve
 from ..schemas.sessions import Command, SessionIn
 from ..session import Session
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
+AUTH_WAIT_S = 5.0
 
 
 def lab_of(request: Request) -> Lab:
     return request.app.state.lab
+
+
+def token_matches(given: str, expected: str) -> bool:
+    """Constant-time, and safe for any text a client sends (non-ASCII never raises)."""
+    return hmac.compare_digest(given.encode("utf-8", "surrogateescape"), expected.encode())
 
 
 def operator(session: Session, authorization: str | None) -> None:
@@ -28,28 +35,37 @@ def operator(session: Session, authorization: str | None) -> None:
     if not authorization or not authorization.lower().startswith("bearer "):
         raise HTTPException(401, detail="this needs the operator's token: Authorization: Bearer <operator_token>",
                             headers={"WWW-Authenticate": "Bearer"})
-    if not secrets.compare_digest(authorization[7:].strip(), session.token):
+    if not token_matches(authorization[7:].strip(), session.token):
         raise HTTPException(403, detail="only the session's operator may do this; observers can watch the stream")
 
 
+def client_of(request: Request) -> str:
+    return request.client.host if request.client else "?"
+
+
 @router.post("", status_code=201)
-def create(request: Request, body: Annotated[SessionIn | None, Body()] = None) -> dict[str, Any]:
-    """Start a session on the twin ("sim") or the server's Quanser board; you are its operator."""
+async def create(request: Request, body: Annotated[SessionIn | None, Body()] = None) -> dict[str, Any]:
+    """Start a session on the twin ("sim") or the server's Quanser board; you are its operator.
+
+    On a twin, ``model.pendulum`` and ``model.cart_weight`` choose the rig's physical make-up; model
+    overrides are for predictions and designs only and never reach the rig or its safety envelope.
+    """
     body = body or SessionIn()
     with field_errors("model"):
         _, params = resolve(body.model)
     if params is None:
-        from ..errors import unprocessable
-
         raise unprocessable("model", "a session runs the physical rig: give pendulum/cart_weight/overrides, not A and B")
-    s = lab_of(request).create(body.backend, params)
+    sel = body.model
+    s = await lab_of(request).create(body.backend, (sel.pendulum if sel else None) or "long",
+                                     True if sel is None or sel.cart_weight is None else sel.cart_weight,
+                                     client_of(request))
     return {"id": s.id, "operator_token": s.token, "backend": s.backend, "state": s.state.value,
             "session": s.describe()}
 
 
 @router.get("")
 def list_sessions(request: Request) -> list[dict[str, Any]]:
-    """Every session, open or closed (no tokens)."""
+    """Every session, open or recently closed (no tokens)."""
     return [s.describe() for s in lab_of(request).sessions.values()]
 
 
@@ -70,20 +86,24 @@ async def delete(sid: str, request: Request, authorization: Annotated[str | None
 
 
 @router.post("/{sid}/commands")
-def command(sid: str, cmd: Command, request: Request,
-            authorization: Annotated[str | None, Header()] = None) -> dict[str, Any]:
-    """A command for the rig; 409 if the session's state does not allow it (e.g. tripped: reset first)."""
+async def command(sid: str, cmd: Command, request: Request,
+                  authorization: Annotated[str | None, Header()] = None) -> dict[str, Any]:
+    """A command for the rig; 409 if the session's state does not allow it (e.g. tripped: reset first).
+
+    The rig vets every driving command on the twin from the cart's present state and refuses (422,
+    with the reason and a way out) what would leave the travel window.
+    """
     s = lab_of(request).get(sid)
     operator(s, authorization)
     if cmd.type == "heartbeat":
         s.heartbeat()
         return {"accepted": "heartbeat", "warnings": [], "session": s.describe()}
-    return s.command(cmd.model_dump())
+    return await s.command(cmd.model_dump())
 
 
 @router.post("/{sid}/heartbeat")
 def heartbeat(sid: str, request: Request, authorization: Annotated[str | None, Header()] = None) -> dict[str, str]:
-    """Keeps a REST-only operator alive: the motor stops 0.5 s after the last sign of the operator."""
+    """Keeps an operator alive: the motor stops 0.5 s after the last sign of the operator."""
     s = lab_of(request).get(sid)
     operator(s, authorization)
     s.heartbeat()
@@ -91,22 +111,19 @@ def heartbeat(sid: str, request: Request, authorization: Annotated[str | None, H
 
 
 @router.websocket("/{sid}/stream")
-async def stream(ws: WebSocket, sid: str, token: str | None = None) -> None:
-    """Samples, state changes and events; with ?token=<operator_token> the socket is the operator's liveness."""
+async def stream(ws: WebSocket, sid: str) -> None:
+    """Samples, state changes and events. Anyone with the id watches; the operator sends
+    ``{"type": "auth", "token": ...}`` as a message (never in the URL, which is logged), then
+    ``{"type": "heartbeat"}`` at least every 0.5 s while the motor is driven."""
     lab: Lab = ws.app.state.lab
     s = lab.sessions.get(sid)
     if s is None:
         await ws.close(code=4404, reason="no such session")
         return
-    is_operator = token is not None and secrets.compare_digest(token, s.token)
-    if token is not None and not is_operator:
-        await ws.close(code=4403, reason="wrong operator token")
-        return
     await ws.accept()
     sub = s.hub.subscribe()
-    if is_operator:
-        s.operator_connected()
-    await ws.send_json({"type": "hello", "role": "operator" if is_operator else "observer", **s.describe()})
+    role = {"operator": False}
+    await ws.send_json({"type": "hello", "role": "observer", **s.describe()})
 
     async def send() -> None:
         told = 0
@@ -119,9 +136,26 @@ async def stream(ws: WebSocket, sid: str, token: str | None = None) -> None:
 
     async def receive() -> None:
         while True:
-            msg = await ws.receive_json()
-            if is_operator and isinstance(msg, dict) and msg.get("type") == "heartbeat":
+            raw = await ws.receive_text()
+            try:
+                msg = json.loads(raw)
+            except ValueError:
+                continue
+            if not isinstance(msg, dict):
+                continue
+            if msg.get("type") == "auth" and not role["operator"]:
+                token = msg.get("token")
+                if not isinstance(token, str) or not token_matches(token, s.token):
+                    await ws.close(code=4403, reason="wrong operator token")
+                    return
+                role["operator"] = True
+                s.operator_connected()
+                await ws.send_json({"type": "hello", "role": "operator", **s.describe()})
+            elif msg.get("type") == "heartbeat" and role["operator"]:
                 s.heartbeat()
+            elif msg.get("type") == "stop" and role["operator"]:
+                with contextlib.suppress(Exception):
+                    await s.command({"type": "stop"})
 
     tasks = [asyncio.create_task(send()), asyncio.create_task(receive())]
     try:
@@ -135,7 +169,7 @@ async def stream(ws: WebSocket, sid: str, token: str | None = None) -> None:
             with contextlib.suppress(asyncio.CancelledError, WebSocketDisconnect, RuntimeError, Exception):
                 await t
         s.hub.unsubscribe(sub)
-        if is_operator:
+        if role["operator"]:
             s.operator_disconnected()
         if ws.client_state == WebSocketState.CONNECTED:
             with contextlib.suppress(Exception):

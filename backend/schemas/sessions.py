@@ -46,13 +46,14 @@ class TapCmd(Strict):
 
 
 class SimpleCmd(Strict):
-    type: Literal["stop", "reset", "record_stop", "heartbeat"]
+    type: Literal["stop", "reset", "record_stop", "heartbeat", "centre"]
 
 
 class RecordCmd(Strict):
     type: Literal["record"]
     label: str = Field("recording", min_length=1, max_length=100)
     duration_s: float | None = Field(None, gt=0, le=600)
+    pre_s: float = Field(0.0, ge=0, le=60, description="also keep this much of what came before (the last 60 s are held)")
 
 
 Command = Annotated[FreeSwingCmd | ReleaseCmd | SineCmd | RegulateCmd | TrackCmd | TapCmd | SimpleCmd | RecordCmd,

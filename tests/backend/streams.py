@@ -14,9 +14,13 @@ from websockets.sync.client import connect
 
 class Stream:
     def __init__(self, base: str, sid: str, token: str | None = None) -> None:
-        url = base.replace("http", "ws", 1) + f"/api/sessions/{sid}/stream" + (f"?token={token}" if token else "")
+        url = base.replace("http", "ws", 1) + f"/api/sessions/{sid}/stream"
         self._cm = connect(url, open_timeout=10)
         self.ws = self._cm.__enter__()
+        self._closed = threading.Event()
+        if token:  # the operator: the token as the first message, then a heartbeat every 0.2 s as the page does
+            self.ws.send(json.dumps({"type": "auth", "token": token}))
+            threading.Thread(target=self._beat, daemon=True).start()
         self.messages: list[dict[str, Any]] = []
         self.t: list[float] = []
         self.x: list[float] = []
@@ -25,6 +29,13 @@ class Stream:
         self._lock = threading.RLock()
         self._thread = threading.Thread(target=self._read, daemon=True)
         self._thread.start()
+
+    def _beat(self) -> None:
+        while not self._closed.wait(0.2):
+            try:
+                self.ws.send('{"type": "heartbeat"}')
+            except ConnectionClosed:
+                return
 
     def _read(self) -> None:
         try:
@@ -60,5 +71,6 @@ class Stream:
                     [self.v[i] for i in idx])
 
     def close(self) -> None:
+        self._closed.set()
         self._cm.__exit__(None, None, None)
         self._thread.join(timeout=5)

@@ -1,4 +1,5 @@
-"""The Plant boundary: one conformance test over both plants, and QuanserPlant on a fake board."""
+"""The Plant boundary: one conformance test over both plants, QuanserPlant on the published-API double,
+and the board driven through the server's rig process."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import sys
 import time
 
 import httpx
+import numpy as np
 import pytest
 
 from backend.plants import Plant, PlantError, Sample
@@ -42,45 +44,75 @@ def test_plant_conformance(factory, fake_quanser):
     plant.close()  # twice is safe
 
 
-def test_quanser_counts_to_si_and_watchdog_armed(fake_quanser):
+def test_quanser_counts_to_si_watchdog_armed_and_nan_is_zero_volts(fake_quanser):
     from backend.plants.quanser import K_EC, K_EP, QuanserPlant
 
     plant = QuanserPlant(sample_rate_hz=500.0)
-    board = fake_quanser.boards[-1]
-    assert board.card_type == "q2_usb" and board.frequency == 500.0 and board.task_running
-    assert board.watchdog_timeout_s == pytest.approx(0.1) and board.watchdog_expiration == [0.0]
+    board = fake_quanser.board()
+    assert board._key == ("q2_usb", "0") and board._wd_timeout is None  # armed by the loop's first read
     board.plant.x[:2] = [1000 * K_EC, 512 * K_EP]  # the rig moved: counts 1000 and 512
     s = plant.read()
+    assert board._tasks[0].frequency == 500.0 and board._wd_timeout == pytest.approx(0.1)
+    assert board._wd_state[0] == 0.0
     assert s.x_m == pytest.approx(1000 * 22.75e-6) and s.alpha_rad == pytest.approx(math.pi / 4)
     plant.write(25.0)
     assert board.analog[0] == 10.0  # clamped before it reaches the DAC
+    plant.write(float("nan"))
+    assert board.analog[0] == 0.0  # never -10 V
     plant.close()
-    assert board.analog[0] == 0.0 and board.closed and "watchdog_stop" in board.calls
-    assert board.calls.index("write_analog", 3) < board.calls.index("task_stop")  # zero volts first
+    writes = fake_quanser.writes()
+    assert writes[-1][1] is None and writes[-2][1] == 0.0  # 0 V, then closed
+    assert board._key is None and board._tasks[0].deleted
+
+
+def test_double_refuses_what_the_published_api_refuses(fake_quanser):
+    hw = fake_quanser.hardware
+    card = hw.HIL("q2_usb", "0")
+    with pytest.raises(hw.HILError) as err:
+        hw.HIL("q2_usb", "0")  # a board left open (by a crashed process, say) cannot be opened again
+    assert err.value.error_code == hw.QERR_BOARD_ALREADY_OPEN and "already open" in err.value.get_error_message()
+    with pytest.raises(TypeError, match="uint32"):
+        card.write_analog(np.array([0], dtype=np.int64), 1, np.zeros(1))
+    with pytest.raises(AttributeError):
+        card.write_digital  # noqa: B018 - not in the published subset this double implements
+    task = card.task_create_encoder_reader(1000, np.array([0, 1], dtype=np.uint32), 2)
+    card.task_start(task, hw.Clock.HARDWARE_CLOCK_0, 1000.0, hw.HIL.INFINITE)
+    time.sleep(0.05)
+    buf = np.zeros(2 * 40, dtype=np.int32)
+    assert card.task_read_encoder(task, 40, buf) == 40  # a late reader gets its backlog, interleaved
+    card.watchdog_start(0.02)
+    time.sleep(0.05)
+    assert card.watchdog_reload() is False and card.watchdog_is_expired()
+    with pytest.raises(hw.HILError):
+        card.write_analog(np.array([0], dtype=np.uint32), 1, np.ones(1))
+    card.watchdog_clear()
+    assert not card.watchdog_is_expired()
+    hw.HIL.close_all()
+    hw.HIL("q2_usb", "0").close()  # closed boards open again
 
 
 def test_quanser_error_sets_zero_volts_and_raises(fake_quanser):
     from backend.plants.quanser import QuanserPlant
 
     plant = QuanserPlant()
-    board = fake_quanser.boards[-1]
+    board = fake_quanser.board()
     plant.write(4.0)
-    fake_quanser.fail_on = {"task_read_encoder": -1073}
-    with pytest.raises(PlantError, match="-1073 while reading the encoders"):
+    board.faults = {"fail_on": {"task_read_encoder": -1073}}
+    with pytest.raises(PlantError, match="-1073 while reading the encoders: The watchdog timer has expired"):
         plant.read()
-    assert board.analog[0] == 0.0 and board.closed
+    assert board.analog[0] == 0.0 and board._key is None
 
 
 def test_quanser_stall_trips_the_watchdog(fake_quanser):
     from backend.plants.quanser import QuanserPlant
 
     plant = QuanserPlant()
-    board = fake_quanser.boards[-1]
-    fake_quanser.stall_after_reads = 5
+    board = fake_quanser.board()
+    plant.read()
     plant.write(4.0)
+    time.sleep(0.15)  # the loop stalls for longer than the 0.1 s watchdog
     with pytest.raises(PlantError, match="watchdog expired"):
-        for _ in range(10):
-            plant.read()
+        plant.read()
     assert board.analog[0] == 0.0
 
 
@@ -94,8 +126,6 @@ def test_missing_sdk_is_a_clear_error(monkeypatch):
 
 
 def test_sim_plant_keeps_wall_clock_time():
-    import time
-
     plant = make_sim()
     t0 = time.monotonic()
     while time.monotonic() - t0 < 1.0:
@@ -104,40 +134,40 @@ def test_sim_plant_keeps_wall_clock_time():
     assert abs(plant.lag_s) < 0.02
 
 
+def auth(token: str) -> dict[str, str]:
+    return {"Authorization": f"Bearer {token}"}
+
+
 def test_quanser_session_through_the_server(fake_quanser, tmp_path):
     with running_server(tmp_path, backend="quanser") as base, httpx.Client(base_url=base, timeout=30) as c:
         s = c.post("/api/sessions", json={"backend": "quanser"}).json()
         assert s["backend"] == "quanser"
         second = c.post("/api/sessions", json={"backend": "quanser"})
         assert second.status_code == 409 and "one operator per rig" in second.json()["detail"]
-        h = {"Authorization": f"Bearer {s['operator_token']}"}
+        h = auth(s["operator_token"])
         tap = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "tap", "alpha_dot_rad_s": 1}, headers=h)
         assert tap.status_code == 422 and "by hand" in tap.json()["detail"][0]["msg"]
         op = Stream(base, s["id"], s["operator_token"])
         op.wait(lambda st: len(st.t) > 50, 5, "samples from the board")
-        board = fake_quanser.boards[-1]
         assert c.post(f"/api/sessions/{s['id']}/commands", json={"type": "sine", "amplitude_v": 1, "omega_rad_s": 3},
                       headers=h).status_code == 200
         op.wait(lambda st: any(abs(v) > 0.5 for v in st.v[-20:]), 3, "the motor driven")
-        fake_quanser.stall_after_reads = board.reads + 10
-        op.wait(lambda st: any(e["kind"] == "watchdog" for e in st.of("event")), 3, "the watchdog event")
-        assert board.analog[0] == 0.0
+        fake_quanser.faults(stall=True)  # the host stalls: the board's own watchdog cuts the motor
+        op.wait(lambda st: any(e["kind"] == "watchdog" for e in st.of("event")), 5, "the watchdog event")
         op.close()
         c.delete(f"/api/sessions/{s['id']}", headers=h)
-        assert board.closed and board.analog[0] == 0.0
+        writes = fake_quanser.writes()
+        assert writes[-1][1] is None and writes[-2][1] == 0.0  # the board ends at 0 V, closed
 
 
 def test_server_shutdown_while_driving_the_board_leaves_it_at_zero_volts(fake_quanser, tmp_path):
     with running_server(tmp_path, backend="quanser") as base, httpx.Client(base_url=base, timeout=30) as c:
         s = c.post("/api/sessions", json={"backend": "quanser"}).json()
-        h = {"Authorization": f"Bearer {s['operator_token']}"}
+        op = Stream(base, s["id"], s["operator_token"])
         assert c.post(f"/api/sessions/{s['id']}/commands", json={"type": "sine", "amplitude_v": 2, "omega_rad_s": 3},
-                      headers=h).status_code == 200
-        board = fake_quanser.boards[-1]
-        deadline = time.monotonic() + 3
-        while abs(board.analog[0]) < 0.5:  # the motor is driven (the REST operator is alive for 0.5 s)
-            assert time.monotonic() < deadline, "the motor was never driven"
-            time.sleep(0.005)
-    # the with-block stopped uvicorn: its lifespan closes every session, motor off first (and had the
-    # REST operator's 0.5 s of liveness run out first, that trip would have cut the motor too)
-    assert board.closed and board.analog[0] == 0.0
+                      headers=auth(s["operator_token"])).status_code == 200
+        op.wait(lambda st: any(abs(v) > 0.5 for v in st.v[-20:]), 3, "the motor driven")
+        op.close()
+    writes = fake_quanser.writes()
+    assert any(abs(v or 0) > 0.5 for _, v in writes)
+    assert writes[-1][1] is None and writes[-2][1] == 0.0

@@ -48,11 +48,28 @@ def test_stream_rate(session):
     dt = time.monotonic() - t0
     assert len(msgs) / dt >= 20, f"{len(msgs) / dt:.1f} messages/s"
     assert sum(len(m["t_s"]) for m in msgs) / dt >= 200
-    assert st.of("hello")[0]["role"] == "operator"
+    assert st.of("hello")[-1]["role"] == "operator"
+
+
+def centre(session) -> None:
+    """The cart starts 0.1 m from the left stop: a regulator needs room for its taps, so centre it first."""
+    st = session["stream"]
+    r = session["cmd"]({"type": "centre"})
+    assert r.status_code == 200, r.text
+    st.wait(lambda s: any(e["kind"] == "centred" for e in s.of("event")), 15, "the cart to be centred")
+    assert abs(st.x[-1] - 0.275) < 0.005
+
+
+def test_regulate_from_the_start_position_is_refused_for_lack_of_room(session):
+    r = session["cmd"]({"type": "regulate", "K": K5})
+    assert r.status_code == 422
+    msg = r.json()["detail"][0]["msg"]
+    assert "room" in msg and "'centre'" in msg and r.json()["detail"][0]["loc"] == ["body", "K"]
 
 
 def test_regulate_table5_and_tap_returns_alpha_to_zero(session):
     st = session["stream"]
+    centre(session)
     r = session["cmd"]({"type": "regulate", "K": K5})
     assert r.status_code == 200, r.text
     assert r.json()["session"]["state"] == "running"
@@ -73,20 +90,39 @@ def test_track_table8_settles_at_half_a_metre(session):
     assert max(abs(v - 0.5) for v in x) < 0.005
 
 
-def test_sine_10v_1rad_s_trips_x_max_then_0v_and_409_until_reset(session):
-    st = session["stream"]
-    assert session["cmd"]({"type": "sine", "amplitude_v": 10, "omega_rad_s": 1}).status_code == 200
-    st.wait(lambda s: any(e["kind"] == "x_limit" for e in s.of("event")), 5, "the X_MAX trip")
-    trip = next(e for e in st.of("event") if e["kind"] == "x_limit")
-    st.wait(lambda s: s.t[-1] > trip["t_s"] + 1.0, 5, "1 s after the trip")
-    t, x, _, v = st.since(trip["t_s"] + 0.002)
-    assert t and all(val == 0.0 for val in v)
-    assert max(x) < 0.714  # short of the right end stop
-    assert not any(e["kind"] == "end_stop" for e in st.of("event"))
-    assert any(m["state"] == "tripped" for m in st.of("state"))
-    refused = session["cmd"]({"type": "regulate", "K": K5})
-    assert refused.status_code == 409 and "reset" in refused.json()["detail"]
-    assert session["cmd"]({"type": "reset"}).json()["session"]["state"] == "idle"
+def test_sine_predicted_to_leave_the_window_is_refused_with_its_travel(session):
+    r = session["cmd"]({"type": "sine", "amplitude_v": 10, "omega_rad_s": 1})
+    assert r.status_code == 422
+    d = r.json()["detail"][0]
+    assert d["loc"] == ["body", "amplitude_v"] and "travel" in d["msg"] and "lower the amplitude" in d["msg"]
+    assert session["stream"].v[-1] == 0.0
+
+
+def test_worn_twin_trips_the_window_before_the_stop_then_409_until_reset(tmp_path):
+    """The rig's physics differ from the model its envelope predicts with (B_eq 2 instead of 5.4): the
+    prediction lets a 6 V, 3 rad/s sine through, the window and its coasting guard stop the cart in time."""
+    with running_server(tmp_path, twin_overrides={"B_eq": 2.0}) as base, httpx.Client(base_url=base, timeout=30) as c:
+        s = c.post("/api/sessions", json={"backend": "sim"}).json()
+        st = Stream(base, s["id"], s["operator_token"])
+        h = auth(s["operator_token"])
+        try:
+            assert c.post(f"/api/sessions/{s['id']}/commands", json={"type": "sine", "amplitude_v": 6, "omega_rad_s": 3},
+                          headers=h).status_code == 200
+            st.wait(lambda s: any(e["kind"] == "x_limit" for e in s.of("event")), 30, "the window's trip")
+            trip = next(e for e in st.of("event") if e["kind"] == "x_limit")
+            st.wait(lambda s: s.t[-1] > trip["t_s"] + 1.5, 5, "1.5 s after the trip")
+            t, x, _, v = st.since(trip["t_s"] + 0.002)
+            assert t and all(val == 0.0 for val in v)
+            assert max(st.x) < 0.714 - 0.03  # well short of the right end stop
+            assert not any(e["kind"] == "end_stop" for e in st.of("event"))
+            assert any(m["state"] == "tripped" for m in st.of("state"))
+            refused = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "sine", "amplitude_v": 1, "omega_rad_s": 3},
+                             headers=h)
+            assert refused.status_code == 409 and "reset" in refused.json()["detail"]
+            reset = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "reset"}, headers=h)
+            assert reset.json()["session"]["state"] == "idle"
+        finally:
+            st.close()
 
 
 def test_observer_watches_but_cannot_command(session, client, server):
@@ -136,10 +172,12 @@ def test_rest_operator_without_heartbeat_is_stopped(client, server):
 
 
 def test_design_predicted_to_crash_is_refused(session):
-    # Table 8's gains overshoot by ~2.3 %: a 0.6 m target would carry the cart past X_MAX
-    r = session["cmd"]({"type": "track", "K": K8, "target_m": 0.6})
+    # Table 8's gains overshoot by ~2.3 %: a 0.59 m target would carry the cart past the window's 0.6 m
+    r = session["cmd"]({"type": "track", "K": K8, "target_m": 0.59})
     assert r.status_code == 422
     assert "x limit" in r.json()["detail"][0]["msg"] and r.json()["detail"][0]["loc"] == ["body", "K"]
+    outside = session["cmd"]({"type": "track", "K": K8, "target_m": 0.6})
+    assert outside.status_code == 422 and outside.json()["detail"][0]["loc"] == ["body", "target_m"]
 
 
 @pytest.mark.parametrize(("body", "status"), [

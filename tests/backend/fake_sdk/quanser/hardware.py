@@ -1,15 +1,25 @@
-"""Fake ``quanser.hardware``: exactly the HIL calls that backend/plants/quanser.py makes.
+"""A double of ``quanser.hardware`` written from Quanser's published Python API (shared/reference), not from
+what backend/plants/quanser.py happens to call: anything else is an AttributeError, a wrong dtype a TypeError.
 
-The fake board is wired to gantry_core's twin plant, so counts move as a real
-cart and pendulum would. Tests can make the watchdog expire (a stall) or any
-call raise HILError.
+Behind it, gantry_core's twin plant moves as a real cart and pendulum would; the hardware clock runs in real
+time from ``task_start`` and keeps a backlog for a late reader; the watchdog expires on the wall clock and then
+holds the analog outputs at their expiration state until cleared. The double runs in whichever process opens
+the board (the rig process), so a test reaches it from outside through two files named in the environment:
+
+- ``GANTRY_HIL_DOUBLE_LOG``: every analog write is appended as ``<time.monotonic()> <volts>`` (flushed), and
+  ``closed`` when the board closes, so a test sees when the motor reached 0 V, across processes;
+- ``GANTRY_HIL_DOUBLE_CONTROL``: a JSON file of faults, read again whenever it changes: ``{"stall": true}``
+  (the loop stops reloading: the watchdog expires), ``{"fail_on": {"task_read_encoder": -1073}}``,
+  ``{"cart_encoder_sign": -1}`` (an encoder wired the other way).
 """
 
 from __future__ import annotations
 
+import json
 import math
+import os
 import time
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -17,105 +27,236 @@ from gantry_core.twin import RigConfig, TwinPlantCore
 
 K_EC = 22.75e-6
 K_EP = 2 * math.pi / 4096
+QERR_BOARD_ALREADY_OPEN = -30
+QERR_INVALID_TASK = -81
+QERR_WATCHDOG_EXPIRED = -1073
+_MESSAGES = {QERR_BOARD_ALREADY_OPEN: "The board is already open by another process or object.",
+             QERR_INVALID_TASK: "The task handle is not valid.",
+             QERR_WATCHDOG_EXPIRED: "The watchdog timer has expired."}
 
 
 class HILError(Exception):
     def __init__(self, error_code: int) -> None:
-        super().__init__(f"HIL error {error_code}")
+        super().__init__(error_code)
         self.error_code = error_code
+
+    def get_error_message(self) -> str:
+        return _MESSAGES.get(self.error_code, f"HIL error {self.error_code}")
+
+    def __str__(self) -> str:
+        return self.get_error_message()
 
 
 class Clock:
-    HARDWARE_CLOCK_0 = 0
+    SYSTEM_CLOCK_4, SYSTEM_CLOCK_3, SYSTEM_CLOCK_2, SYSTEM_CLOCK_1 = -4, -3, -2, -1
+    HARDWARE_CLOCK_0, HARDWARE_CLOCK_1, HARDWARE_CLOCK_2 = 0, 1, 2
+
+
+def _arr(buf: Any, dtype: type, name: str) -> np.ndarray:
+    a = np.asarray(buf)
+    if a.dtype != np.dtype(dtype):
+        raise TypeError(f"{name} must be {np.dtype(dtype).name}, got {a.dtype.name}")
+    return a
+
+
+class _Task:
+    def __init__(self, samples_in_buffer: int, channels: np.ndarray) -> None:
+        self.size, self.channels = samples_in_buffer, [int(c) for c in channels]
+        self.t0: float | None = None
+        self.frequency = 0.0
+        self.read = 0  # samples handed to the reader so far
+        self.deleted = False
 
 
 class HIL:
-    boards: ClassVar[list[HIL]] = []  # every board opened, for the tests to inspect
-    fail_on: ClassVar[dict[str, int]] = {}  # method name -> error code to raise
-    stall_after_reads: ClassVar[int | None] = None  # the watchdog expires after this many reads
+    INFINITE: ClassVar[int] = -1
+    _open_boards: ClassVar[set[tuple[str, str]]] = set()
+    _instances: ClassVar[list[HIL]] = []
 
-    def __init__(self, card_type: str, card_identifier: str) -> None:
-        self._check("open")
-        self.card_type, self.card_identifier = card_type, card_identifier
-        self.calls: list[str] = []
-        self.analog = [0.0]
-        self.watchdog_timeout_s: float | None = None
-        self.watchdog_expiration: list[float] | None = None
-        self.task_running = False
-        self.closed = False
-        self.reads = 0
+    def __init__(self, card_type: str | None = None, card_identifier: str = "0") -> None:
+        self._key: tuple[str, str] | None = None
+        HIL._instances.append(self)
+        if card_type is not None:
+            self.open(card_type, card_identifier)
+
+    # ---- opening ------------------------------------------------------------------------------
+
+    def open(self, card_type: str, card_identifier: str) -> None:
+        if self._key is not None:
+            self.close()
+        key = (card_type, str(card_identifier))
+        if key in HIL._open_boards:
+            raise HILError(QERR_BOARD_ALREADY_OPEN)
+        HIL._open_boards.add(key)
+        self._key = key
         self.plant = TwinPlantCore(rig=RigConfig(K_EC=0.0, K_EP=0.0))
-        self.offset = [0, 0]
-        HIL.boards.append(self)
+        self.analog = np.zeros(2)
+        self.offset = np.zeros(2, dtype=np.int64)
+        self._wd_timeout: float | None = None
+        self._wd_last = 0.0
+        self._wd_expired = False
+        self._wd_state = np.zeros(2)
+        self._tasks: list[_Task] = []
+        self._ticks = 0  # hardware clock ticks the plant has moved through
+        self._log = open(os.environ["GANTRY_HIL_DOUBLE_LOG"], "a") if os.environ.get("GANTRY_HIL_DOUBLE_LOG") else None
+        self._control_path = os.environ.get("GANTRY_HIL_DOUBLE_CONTROL")
+        self._control_mtime = 0.0
+        self.faults: dict[str, Any] = {}
+        self._poll_control(force=True)
+
+    def close(self) -> None:
+        if self._key is None:
+            return
+        HIL._open_boards.discard(self._key)
+        self._key = None
+        if self._log:
+            self._log.write(f"{time.monotonic()} closed\n")
+            self._log.close()
+            self._log = None
+
+    @staticmethod
+    def close_all() -> None:
+        for h in list(HIL._instances):
+            h.close()
 
     def _check(self, name: str) -> None:
-        if name in HIL.fail_on:
-            raise HILError(HIL.fail_on[name])
+        if self._key is None:
+            raise HILError(-1)  # QERR_INVALID_CARD_HANDLE: the board is not open
+        code = self.faults.get("fail_on", {}).get(name)
+        if code is not None:
+            raise HILError(int(code))
 
-    def _counts(self) -> list[int]:
-        return [round(self.plant.x[0] / K_EC) - self.offset[0], round(self.plant.x[1] / K_EP) - self.offset[1]]
+    def _poll_control(self, force: bool = False) -> None:
+        if not self._control_path:
+            return
+        try:
+            mtime = os.stat(self._control_path).st_mtime
+        except FileNotFoundError:
+            return
+        if force or mtime != self._control_mtime:
+            self._control_mtime = mtime
+            with open(self._control_path) as f:
+                text = f.read()
+            self.faults = json.loads(text) if text.strip() else {}
 
-    def set_encoder_counts(self, channels, num_channels, buffer):  # type: ignore[no-untyped-def]
+    # ---- immediate I/O ------------------------------------------------------------------------
+
+    def _counts(self) -> np.ndarray:
+        sign = float(self.faults.get("cart_encoder_sign", 1))
+        raw = np.array([round(sign * self.plant.x[0] / K_EC), round(self.plant.x[1] / K_EP)], dtype=np.int64)
+        return raw - self.offset
+
+    def read_encoder(self, channels: Any, num_channels: int, buffer: Any) -> None:
+        self._check("read_encoder")
+        ch, buf = _arr(channels, np.uint32, "channels"), _arr(buffer, np.int32, "buffer")
+        counts = self._counts()
+        for i in range(num_channels):
+            buf[i] = counts[int(ch[i])]
+
+    def set_encoder_counts(self, channels: Any, num_channels: int, buffer: Any) -> None:
         self._check("set_encoder_counts")
-        self.calls.append("set_encoder_counts")
-        raw = self._counts()
-        for i, ch in enumerate(channels[:num_channels]):
-            self.offset[int(ch)] += raw[int(ch)] - int(buffer[i])
+        ch, buf = _arr(channels, np.uint32, "channels"), _arr(buffer, np.int32, "buffer")
+        raw = self._counts() + self.offset
+        for i in range(num_channels):
+            self.offset[int(ch[i])] = raw[int(ch[i])] - int(buf[i])
 
-    def write_analog(self, channels, num_channels, buffer):  # type: ignore[no-untyped-def]
+    def write_analog(self, channels: Any, num_channels: int, buffer: Any) -> None:
         self._check("write_analog")
-        self.calls.append("write_analog")
-        if abs(float(buffer[0])) > 10.0:
-            raise HILError(-1)  # a real DAC would clip; the adapter must never send this
-        self.analog[0] = float(buffer[0])
+        ch, buf = _arr(channels, np.uint32, "channels"), _arr(buffer, np.float64, "buffer")
+        self._watchdog_tick()
+        if self._wd_expired:
+            raise HILError(QERR_WATCHDOG_EXPIRED)  # outputs stay at the expiration state until cleared
+        for i in range(num_channels):
+            v = float(buf[i])
+            if not -10.0 <= v <= 10.0:
+                raise HILError(-3)  # QERR_OUT_OF_RANGE: the adapter must never send this
+            self.analog[int(ch[i])] = v
+        if self._log:
+            self._log.write(f"{time.monotonic()} {self.analog[0]}\n")
+            self._log.flush()
 
-    def watchdog_set_analog_expiration_state(self, channels, num_channels, buffer):  # type: ignore[no-untyped-def]
-        self.calls.append("watchdog_set_analog_expiration_state")
-        self.watchdog_expiration = [float(b) for b in buffer[:num_channels]]
+    # ---- the watchdog -------------------------------------------------------------------------
 
-    def watchdog_start(self, timeout):  # type: ignore[no-untyped-def]
-        self.calls.append("watchdog_start")
-        self.watchdog_timeout_s = float(timeout)
+    def watchdog_set_analog_expiration_state(self, channels: Any, num_channels: int, buffer: Any) -> None:
+        self._check("watchdog_set_analog_expiration_state")
+        ch, buf = _arr(channels, np.uint32, "channels"), _arr(buffer, np.float64, "buffer")
+        for i in range(num_channels):
+            self._wd_state[int(ch[i])] = float(buf[i])
+
+    def watchdog_start(self, timeout: float) -> None:
+        self._check("watchdog_start")
+        self._wd_timeout, self._wd_last, self._wd_expired = float(timeout), time.monotonic(), False
+
+    def _watchdog_tick(self) -> None:
+        if self._wd_timeout is not None and not self._wd_expired and time.monotonic() - self._wd_last > self._wd_timeout:
+            self._wd_expired = True
+            self.analog[:] = self._wd_state
+            if self._log:
+                self._log.write(f"{time.monotonic()} {self.analog[0]}\n")
+                self._log.flush()
 
     def watchdog_reload(self) -> bool:
-        if HIL.stall_after_reads is not None and self.reads > HIL.stall_after_reads:
-            self.analog[0] = (self.watchdog_expiration or [0.0])[0]  # the board zeroes the motor itself
+        self._check("watchdog_reload")
+        self._watchdog_tick()
+        if self._wd_expired:
             return False
+        self._wd_last = time.monotonic()
         return True
 
     def watchdog_stop(self) -> None:
-        self.calls.append("watchdog_stop")
-        self.watchdog_timeout_s = None
+        self._wd_timeout = None
 
-    def task_create_encoder_reader(self, samples_in_buffer, channels, num_channels):  # type: ignore[no-untyped-def]
-        self.calls.append("task_create_encoder_reader")
-        return object()
+    def watchdog_is_expired(self) -> bool:
+        self._watchdog_tick()
+        return self._wd_expired
 
-    def task_start(self, task, clock, frequency, num_samples):  # type: ignore[no-untyped-def]
-        self.calls.append("task_start")
-        self.frequency = frequency
-        self.task_running = True
+    def watchdog_clear(self) -> None:
+        self._wd_expired = False
+        self._wd_last = time.monotonic()
 
-    def task_read_encoder(self, task, num_samples, buffer):  # type: ignore[no-untyped-def]
-        """Blocks until the hardware clock's next tick, as the real call does."""
+    # ---- hardware-timed tasks -----------------------------------------------------------------
+
+    def task_create_encoder_reader(self, samples_in_buffer: int, channels: Any, num_channels: int) -> _Task:
+        self._check("task_create_encoder_reader")
+        task = _Task(int(samples_in_buffer), _arr(channels, np.uint32, "channels")[:num_channels])
+        self._tasks.append(task)
+        return task
+
+    def task_start(self, task: _Task, clock: int, frequency: float, num_samples: int) -> None:
+        self._check("task_start")
+        if task.deleted:
+            raise HILError(QERR_INVALID_TASK)
+        task.t0, task.frequency, task.read = time.monotonic(), float(frequency), 0
+
+    def task_read_encoder(self, task: _Task, num_samples: int, buffer: Any) -> int:
+        """Blocks until num_samples more ticks of the hardware clock have happened; a late reader gets its backlog."""
         self._check("task_read_encoder")
-        if self.reads == 0:
-            self._t0 = time.monotonic()
-        ahead = self.reads / self.frequency - (time.monotonic() - self._t0)
-        if ahead > 0.002:
-            time.sleep(ahead)
-        if self.reads:
-            self.plant.apply(self.analog[0])  # the hardware clock ticks: one sample of motion
-        self.reads += 1
-        buffer[:2] = np.array(self._counts(), dtype=np.int32)
+        buf = _arr(buffer, np.int32, "buffer")
+        if task.deleted or task.t0 is None:
+            raise HILError(QERR_INVALID_TASK)
+        if task.read % 50 == 0:
+            self._poll_control()
+            if self.faults.get("stall"):  # the host stalls: nothing reads, nothing reloads the watchdog
+                time.sleep(3 * (self._wd_timeout or 0.1))
+        due = task.t0 + (task.read + num_samples - 1) / task.frequency
+        wait = due - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
+        n_ch = len(task.channels)
+        for j in range(num_samples):
+            tick = task.read + j
+            while self._ticks < tick:  # the plant moves through every tick, with the output held in each
+                self._watchdog_tick()
+                self.plant.apply(float(self.analog[0]))
+                self._ticks += 1
+            counts = self._counts()
+            for c, ch in enumerate(task.channels):
+                buf[j * n_ch + c] = counts[ch]
+        task.read += num_samples
+        return num_samples
 
-    def task_stop(self, task) -> None:  # type: ignore[no-untyped-def]
-        self.calls.append("task_stop")
-        self.task_running = False
+    def task_stop(self, task: _Task) -> None:
+        task.t0 = None
 
-    def task_delete(self, task) -> None:  # type: ignore[no-untyped-def]
-        self.calls.append("task_delete")
-
-    def close(self) -> None:
-        self.calls.append("close")
-        self.closed = True
+    def task_delete(self, task: _Task) -> None:
+        task.deleted = True

@@ -1,0 +1,136 @@
+"""The rig's safety envelope beyond the controller's own travel window: vetting and a stop sensed from the encoders.
+
+Everything here uses the rig's own parameters and limits (never a client's
+model): a command is simulated on the twin from the cart's present state
+before it may drive the motor.
+"""
+
+from __future__ import annotations
+
+import math
+
+from gantry_core import GantryParams
+from gantry_core.twin import (
+    ControllerSpec,
+    IntegralTracker,
+    Regulator,
+    RigConfig,
+    Scenario,
+    SineVoltage,
+    check_gains,
+    simulate,
+)
+
+from .errors import Refused, unprocessable
+
+TAP_STEPS_RAD_S = (5.0, 4.0, 3.0, 2.0, math.pi / 2, 1.0, 0.5)  # the page offers taps up to 5 rad/s
+LAB_TAP_RAD_S = math.pi / 2  # the report's tap (part iii): a regulator must leave room for at least this
+LAW_HORIZON_S = 10.0
+SINE_HORIZON_S = 30.0  # a sine test settles and measures within this
+# Table 8's gains (report): gentle enough for a 0.3 m move (peak ~2 V, no overshoot to speak of)
+CENTRE_K = (112.42403, -28.21741, 31.30202, 8.97255, -134.13227)
+WAY_OUT = "send 'centre' to bring the cart to mid-track first"
+
+
+def window_text(rig: RigConfig) -> str:
+    lo, hi = rig.window_m
+    return f"the travel window ({lo:+.3f} to {hi:+.3f} m)"
+
+
+def _crash(spec: ControllerSpec, scen: Scenario, params: GantryParams, rig: RigConfig) -> tuple[str, list[str]]:
+    """('' or what goes wrong, saturation warnings) for spec from scen's start state."""
+    r = simulate(spec, scen, params, rig, output_rate_hz=50.0)
+    bad = [e for e in r.events if e.kind in ("x_limit", "end_stop", "bad_command")]
+    what = "; ".join(f"{e.kind.replace('_', ' ')} at {e.t_s:.2f} s ({e.detail})" for e in bad)
+    warn = [f"the twin predicts voltage saturation from {e.t_s:.2f} s ({e.detail})"
+            for e in r.events if e.kind == "voltage_saturation"]
+    return what, warn
+
+
+def check_K(K: list[float], rig: RigConfig) -> None:
+    try:
+        check_gains(K, rig)
+    except ValueError as exc:
+        raise unprocessable("K", str(exc)) from None
+
+
+def vet_law(spec: Regulator | IntegralTracker, x0: tuple[float, float, float, float], params: GantryParams,
+            rig: RigConfig) -> list[str]:
+    """Refuse a law that the twin predicts to leave the window from the present state; else its warnings."""
+    check_K(list(spec.K), rig)
+    what, warn = _crash(spec, Scenario(LAW_HORIZON_S, initial_state=x0), params, rig)
+    if what:
+        raise unprocessable("K", f"refused: the twin predicts that these gains, from the present state "
+                                 f"(x_c {x0[0]:+.3f} m), give {what}; {WAY_OUT}, or choose other gains")
+    return warn
+
+
+def tap_room(spec: ControllerSpec, x0: tuple[float, float, float, float], params: GantryParams,
+             rig: RigConfig) -> float:
+    """The largest tap (rad/s, either sign, from TAP_STEPS_RAD_S) after which the twin stays inside the window."""
+    for tap in TAP_STEPS_RAD_S:
+        if all(not _crash(spec, Scenario(8.0, initial_state=(x0[0], x0[1], x0[2], x0[3] + sign * tap)),
+                          params, rig)[0] for sign in (1.0, -1.0)):
+            return tap
+    return 0.0
+
+
+def vet_tap(spec: ControllerSpec, tap: float, x0: tuple[float, float, float, float], params: GantryParams,
+            rig: RigConfig) -> None:
+    what, _ = _crash(spec, Scenario(8.0, initial_state=(x0[0], x0[1], x0[2], x0[3] + tap)), params, rig)
+    if what:
+        raise unprocessable("alpha_dot_rad_s", f"refused: the twin predicts that a tap of {tap:+g} rad/s from the present "
+                                               f"state gives {what}; tap more gently, or {WAY_OUT}")
+
+
+def vet_sine(amplitude_v: float, omega_rad_s: float, t0_s: float, x0: tuple[float, float, float, float],
+             params: GantryParams, rig: RigConfig) -> tuple[SineVoltage, list[str]]:
+    spec = SineVoltage(amplitude_v, omega_rad_s, 0.0)
+    r = simulate(spec, Scenario(SINE_HORIZON_S, initial_state=x0), params, rig, output_rate_hz=100.0)
+    bad = [e for e in r.events if e.kind in ("x_limit", "end_stop")]
+    if bad:
+        travel = f"the cart would travel from {r.x_m.min():+.3f} to {r.x_m.max():+.3f} m"
+        raise unprocessable("amplitude_v", f"refused: {travel} and leave {window_text(rig)} at {bad[0].t_s:.2f} s; "
+                                           f"lower the amplitude, raise the frequency, or {WAY_OUT}")
+    return SineVoltage(amplitude_v, omega_rad_s, t0_s), []
+
+
+def centre_target(rig: RigConfig) -> float:
+    lo, hi = rig.window_m
+    return 0.5 * (lo + hi)
+
+
+def vet_centre(x0: tuple[float, float, float, float], params: GantryParams, rig: RigConfig) -> IntegralTracker:
+    spec = IntegralTracker(CENTRE_K, centre_target(rig))
+    what, _ = _crash(spec, Scenario(LAW_HORIZON_S, initial_state=x0), params, rig)
+    if what:
+        raise Refused(409, f"the cart cannot be centred from here ({what}): wait for the pendulum to come to rest")
+    return spec
+
+
+class StallWatch:
+    """A stop sensed from the encoders: the voltage pushes one way and the cart does not move.
+
+    On the real board nothing reports an end stop; a cart pinned against one reads
+    a constant position while the law winds the voltage up. ``PUSH_V`` for
+    ``HOLD_S`` with under ``MOVE_M`` of travel trips: a free cart under 2 V
+    moves at ~0.25 m/s, so this never fires on a healthy rig.
+    """
+
+    PUSH_V, HOLD_S, MOVE_M = 2.0, 0.15, 0.001
+
+    def __init__(self) -> None:
+        self._since: float | None = None
+        self._x0 = 0.0
+        self._sign = 0.0
+
+    def update(self, t_s: float, x_m: float, v: float) -> str:
+        sign = math.copysign(1.0, v) if abs(v) >= self.PUSH_V else 0.0
+        if sign == 0.0 or sign != self._sign or abs(x_m - self._x0) > self.MOVE_M:
+            self._since, self._x0, self._sign = (t_s if sign else None), x_m, sign
+            return ""
+        if self._since is not None and t_s - self._since >= self.HOLD_S:
+            self._since = None
+            return (f"the cart has not moved ({x_m:+.4f} m) for {self.HOLD_S:g} s while {v:+.1f} V pushes it: "
+                    "an end stop or a jam; motor cut to 0 V")
+        return ""

@@ -1,0 +1,143 @@
+"""The web server's side of a rig process: start it, talk to it, keep its heartbeat.
+
+This is the one small interface between the web tier and a rig
+(``request``/``post`` out, ``on_message`` in). It runs over a
+``multiprocessing`` pipe today; a message broker can carry the same dicts
+later. The event loop never blocks on the pipe: one sender thread writes, one
+reader thread reads and hands replies to the waiting coroutines.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import itertools
+import logging
+import multiprocessing as mp
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+from .errors import Refused
+from .worker import WorkerConfig, main
+
+log = logging.getLogger("gantry.rig.link")
+HEARTBEAT_S = 0.01  # the rig stops a driven motor after WorkerConfig.server_timeout_s of silence
+REPLY_TIMEOUT_S = 2.0  # > session.COMMAND_DEADLINE_S: by then the rig has either run a command or cancelled it
+
+
+class RigLink:
+    def __init__(self, cfg: WorkerConfig, on_message: Callable[[dict[str, Any]], None], name: str = "rig") -> None:
+        ctx = mp.get_context("spawn")
+        ours, theirs = ctx.Pipe(duplex=True)
+        self.process = ctx.Process(target=main, args=(theirs, cfg), name=f"gantry-{name}", daemon=True)
+        self.process.start()
+        theirs.close()  # only the rig holds its end: when we die, it reads EOF at once
+        self._conn = ours
+        self._on_message = on_message
+        self._ids = itertools.count(1)
+        self._pending: dict[int, tuple[asyncio.AbstractEventLoop, asyncio.Future[dict[str, Any]]]] = {}
+        self._queue: deque[dict[str, Any]] = deque()
+        self._cv = threading.Condition()
+        self._hb_pending = False
+        self.closed = False
+        self.alive = True
+        for target, what in ((self._send, "sender"), (self._read, "reader"), (self._beat, "heartbeat")):
+            threading.Thread(target=target, name=f"gantry-{name}-{what}", daemon=True).start()
+
+    # ---- out ---------------------------------------------------------------------------------
+
+    def post(self, msg: dict[str, Any]) -> None:
+        """Fire and forget (operator heartbeats); returns at once."""
+        with self._cv:
+            self._queue.append(msg)
+            self._cv.notify()
+
+    async def request(self, msg: dict[str, Any], timeout_s: float = REPLY_TIMEOUT_S) -> dict[str, Any]:
+        """The rig's answer, or Refused: 409 when it does not answer in time (and then it has not acted)."""
+        if not self.alive:
+            raise Refused(503, "the rig process is not running")
+        loop = asyncio.get_running_loop()
+        rid = next(self._ids)
+        fut: asyncio.Future[dict[str, Any]] = loop.create_future()
+        self._pending[rid] = (loop, fut)
+        self.post({**msg, "re": rid})
+        try:
+            reply = await asyncio.wait_for(fut, timeout_s)
+        except TimeoutError:
+            raise Refused(409, "the rig did not answer in time: the command was not run") from None
+        finally:
+            self._pending.pop(rid, None)
+        if not reply.get("ok"):
+            raise Refused(int(reply.get("status", 500)), str(reply.get("msg", "")), str(reply.get("field", "")))
+        return reply
+
+    def _send(self) -> None:
+        while True:
+            with self._cv:
+                while not self._queue and not self._hb_pending and not (self.closed and not self.process.is_alive()):
+                    self._cv.wait(0.5)
+                if self._queue:
+                    msg = self._queue.popleft()
+                elif self._hb_pending:
+                    self._hb_pending = False
+                    msg = {"op": "hb"}
+                else:
+                    return
+            try:
+                self._conn.send(msg)
+            except (OSError, ValueError):
+                self.alive = False
+                return
+
+    def _beat(self) -> None:
+        while not self.closed and self.alive:
+            with self._cv:
+                self._hb_pending = True
+                self._cv.notify()
+            time.sleep(HEARTBEAT_S)
+
+    # ---- in ----------------------------------------------------------------------------------
+
+    def _read(self) -> None:
+        while True:
+            try:
+                msg = self._conn.recv()
+            except (EOFError, OSError):
+                break
+            rid = msg.get("re")
+            if rid is not None:
+                entry = self._pending.get(rid)
+                if entry is not None:
+                    loop, fut = entry
+                    loop.call_soon_threadsafe(lambda f=fut, m=msg: f.done() or f.set_result(m))
+                continue
+            try:
+                self._on_message(msg)
+            except Exception:
+                log.exception("message from the rig could not be handled")
+        self.alive = False
+        for loop, fut in list(self._pending.values()):  # nobody waits for an answer that cannot come
+            loop.call_soon_threadsafe(lambda f=fut: f.done() or f.set_result(
+                {"ok": False, "status": 503, "field": "", "msg": "the rig process ended before it answered"}))
+        if not self.closed:
+            log.error("the rig process %s ended (exit code %s)", self.process.name, self.process.exitcode)
+            with contextlib.suppress(Exception):
+                self._on_message({"type": "rig_lost"})
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Ask the rig to stop (motors off, plants closed), then make sure the process is gone."""
+        if self.closed:
+            return
+        self.closed = True
+        self.post({"op": "shutdown"})
+        self.process.join(timeout_s)
+        with self._cv:
+            self._cv.notify_all()
+        if self.process.is_alive():
+            self.process.terminate()
+            self.process.join(2.0)
+        self._conn.close()
+

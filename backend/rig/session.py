@@ -1,0 +1,453 @@
+"""One session on one rig, inside the rig process: the 1 kHz loop, the state machine as data, the envelope.
+
+The loop takes commands between two samples. A command that the loop has not
+taken by its deadline is cancelled, never run later: the answer the server
+gives is the truth. The loop never touches storage or a socket: samples go to
+the outbox, which drops (and the loop marks a gap) rather than wait.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import queue
+import threading
+import time
+import uuid
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import StrEnum
+from typing import Any
+
+import numpy as np
+
+from gantry_core import GantryParams
+from gantry_core.twin import (
+    ControllerSpec,
+    DigitalController,
+    IntegralTracker,
+    Regulator,
+    RigConfig,
+    SineVoltage,
+    ZeroVoltage,
+)
+
+from ..plants import Plant, PlantError
+from . import envelope as env
+from .errors import Refused, state_error, unprocessable
+from .outbox import Outbox
+
+log = logging.getLogger("gantry.rig")
+
+
+class State(StrEnum):
+    IDLE = "idle"  # loop running, motor off
+    RUNNING = "running"  # motor driven by a law
+    TRIPPED = "tripped"  # a safety stop: motor off until a reset
+    CLOSED = "closed"
+
+
+TRANSITIONS: dict[State, frozenset[State]] = {
+    State.IDLE: frozenset({State.RUNNING, State.TRIPPED, State.CLOSED}),
+    State.RUNNING: frozenset({State.IDLE, State.TRIPPED, State.CLOSED}),
+    State.TRIPPED: frozenset({State.IDLE, State.CLOSED}),
+    State.CLOSED: frozenset(),
+}
+DRIVE = frozenset({"free_swing", "release", "sine", "regulate", "track", "tap", "centre"})
+ALLOWED: dict[State, frozenset[str]] = {
+    State.IDLE: DRIVE | {"stop", "reset", "record", "record_stop"},
+    State.RUNNING: DRIVE | {"stop", "reset", "record", "record_stop"},
+    State.TRIPPED: frozenset({"stop", "reset", "record", "record_stop"}),
+    State.CLOSED: frozenset(),
+}
+COMMAND_DEADLINE_S = 1.5  # the server waits 2 s: what the loop has not taken by 1.5 s is cancelled
+
+
+class ServerWatch:
+    """When the web server last spoke on the channel; the loops stop the motor when it falls silent."""
+
+    def __init__(self, timeout_s: float) -> None:
+        self.timeout_s = timeout_s
+        self.last = time.monotonic()
+        self.gone = ""
+
+    def beat(self) -> None:
+        self.last = time.monotonic()
+
+    def lost(self, now: float) -> str:
+        if self.gone:
+            return self.gone
+        if now - self.last > self.timeout_s:
+            return f"the web server has not spoken for {1000 * (now - self.last):.0f} ms"
+        return ""
+
+
+@dataclass
+class Liveness:
+    timeout_s: float
+    last_s: float
+    socket_closed: bool = False
+
+
+class RigSession:
+    """Owns a plant and runs its loop thread; ``command`` is called from the rig process's worker threads."""
+
+    def __init__(self, sid: str, plant: Plant, rig: RigConfig, params: GantryParams, out: Outbox,
+                 server: ServerWatch, stream_rate_hz: float, liveness_timeout_s: float) -> None:
+        self.id, self.plant, self.rig, self.params, self.out, self.server = sid, plant, rig, params, out, server
+        self.backend = plant.kind
+        self.controller = DigitalController(rig, ZeroVoltage(), params)
+        self.mode = "off"
+        self.state = State.IDLE
+        self.t_s = 0.0
+        self.lag_s = 0.0
+        self.tap_limit_rad_s = 0.0
+        self.recording: dict[str, Any] | None = None
+        self.events: deque[dict[str, Any]] = deque(maxlen=100)
+        self.live = Liveness(liveness_timeout_s, time.monotonic())
+        self.stall = env.StallWatch()
+        self._lock = threading.RLock()
+        self._commands: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._saturating = False
+        self._gap_from: float | None = None
+        self._per_message = max(1, round(plant.sample_rate_hz / stream_rate_hz))
+        self._last = (0.0, 0.0, 0.0, 0.0)
+        self._thread = threading.Thread(target=self._run, name=f"gantry-loop-{sid}", daemon=True)
+        self._thread.start()
+
+    # ---- state machine and messages ---------------------------------------------------------
+
+    def _publish(self, msg: dict[str, Any]) -> None:
+        self.out.control({"sid": self.id, **msg})
+
+    def _to(self, new: State) -> None:
+        with self._lock:
+            if new == self.state:
+                return
+            if new not in TRANSITIONS[self.state]:
+                raise state_error(f"session {self.id} cannot go from {self.state.value} to {new.value}")
+            self.state = new
+        self._publish({"type": "state", **self.describe()})
+
+    def _event(self, kind: str, detail: str = "", **extra: Any) -> None:
+        ev = {"type": "event", "kind": kind, "t_s": self.t_s, "detail": detail, **extra}
+        self.events.append(ev)
+        self._publish(ev)
+
+    def _trip(self, kind: str, detail: str) -> None:
+        """Motor off now (called in the loop thread), record why, and wait for a reset."""
+        self.controller.set_controller(ZeroVoltage())
+        self.mode = "off"
+        self._event(kind, detail)
+        if self.state in (State.IDLE, State.RUNNING):
+            self._to(State.TRIPPED)
+
+    def describe(self) -> dict[str, Any]:
+        lo, hi = self.rig.window_m
+        return {"id": self.id, "backend": self.backend, "state": self.state.value, "mode": self.mode,
+                "t_s": self.t_s, "sample_rate_hz": self.plant.sample_rate_hz, "v_max": self.rig.v_max,
+                "x_max_m": self.rig.x_max_m, "window_m": [lo, hi], "stops_m": list(self.rig.stops_m),
+                "tap_limit_rad_s": self.tap_limit_rad_s if self.mode in ("regulate", "track") else 0.0,
+                "controller": controller_dict(self.controller.controller),
+                "recording": dict(self.recording) if self.recording else None, "lag_s": self.lag_s}
+
+    # ---- liveness (rig process's reader thread) ----------------------------------------------
+
+    def operator_beat(self) -> None:
+        self.live.last_s = time.monotonic()
+        self.live.socket_closed = False
+
+    def operator_gone(self) -> None:
+        self.live.socket_closed = True  # the loop trips at once if the motor is driven
+
+    def _operator_lost(self, now: float) -> str:
+        if self.live.socket_closed:
+            return "the operator's connection closed while the motor was driven"
+        if now - self.live.last_s > self.live.timeout_s:
+            return (f"no sign of the operator for {now - self.live.last_s:.2f} s "
+                    f"(heartbeats are due every {self.live.timeout_s:g} s) while the motor was driven")
+        return ""
+
+    # ---- commands (worker threads) -----------------------------------------------------------
+
+    def present_state(self) -> tuple[float, float, float, float]:
+        if hasattr(self.plant, "state"):
+            return self.plant.state()
+        xd, ad = self.controller.velocity_estimates
+        return (self._last[1], self._last[2], xd, ad)
+
+    def command(self, cmd: dict[str, Any], deadline: float) -> dict[str, Any]:
+        """Vet against the envelope, then hand to the loop; Refused(409 / 422) otherwise."""
+        kind = cmd["type"]
+        with self._lock:
+            if kind not in ALLOWED[self.state]:
+                hint = " (send a reset first)" if self.state is State.TRIPPED else ""
+                raise state_error(f"'{kind}' is not allowed while the session is {self.state.value}{hint}")
+        self.operator_beat()
+        warnings: list[str] = []
+        x0 = self.present_state()
+        if kind == "tap" and not hasattr(self.plant, "tap"):
+            raise unprocessable("type", "a real pendulum is tapped by hand; 'tap' is for the digital twin")
+        if kind == "release" and not hasattr(self.plant, "release"):
+            raise unprocessable("type", "on the real rig, hold the pendulum at an angle and let go ('free_swing')")
+        if kind in ("regulate", "track"):
+            spec: ControllerSpec = (Regulator(tuple(cmd["K"])) if kind == "regulate"
+                                    else IntegralTracker(tuple(cmd["K"]), cmd["target_m"]))
+            if kind == "track":
+                lo, hi = self.rig.window_m
+                if not lo < cmd["target_m"] < hi:
+                    raise unprocessable("target_m", f"the target must lie inside {env.window_text(self.rig)}, "
+                                                    f"got {cmd['target_m']:g} m")
+            warnings = env.vet_law(spec, x0, self.params, self.rig)  # type: ignore[arg-type]
+            room = env.tap_room(spec, x0, self.params, self.rig) if hasattr(self.plant, "tap") else 0.0
+            if kind == "regulate" and hasattr(self.plant, "tap") and room < env.LAB_TAP_RAD_S:
+                raise unprocessable("K", f"refused: from x_c {x0[0]:+.3f} m these gains leave room inside "
+                                         f"{env.window_text(self.rig)} for taps of only +/-{room:.3g} rad/s, less "
+                                         f"than the lab's pi/2 rad/s; {env.WAY_OUT}")
+            if hasattr(self.plant, "tap") and room < env.TAP_STEPS_RAD_S[0]:
+                warnings.append(f"taps are limited to +/-{room:.3g} rad/s here; centre the cart for more room")
+            self._apply(lambda: self._drive(kind, spec, tap_limit=room), deadline)
+        elif kind == "sine":
+            env.vet_sine(cmd["amplitude_v"], cmd["omega_rad_s"], 0.0, x0, self.params, self.rig)
+            self._apply(lambda: self._drive("sine", SineVoltage(cmd["amplitude_v"], cmd["omega_rad_s"], self.t_s)),
+                        deadline)
+        elif kind == "centre":
+            spec = env.vet_centre(x0, self.params, self.rig)
+            self._apply(lambda: self._drive("centre", spec), deadline)
+        elif kind in ("free_swing", "release"):
+            def swing() -> None:
+                self._drive("free_swing", ZeroVoltage(), driven=False)
+                if hasattr(self.plant, "hold_cart"):
+                    self.plant.hold_cart(True)
+                if kind == "release":
+                    self.plant.release(math.radians(cmd["alpha0_deg"]))  # type: ignore[attr-defined]
+            self._apply(swing, deadline)
+        elif kind == "tap":
+            tap = float(cmd["alpha_dot_rad_s"])
+            if self.mode in ("regulate", "track") and abs(tap) > self.tap_limit_rad_s:
+                raise unprocessable("alpha_dot_rad_s", f"from here the rig has room for taps up to "
+                                                       f"+/-{self.tap_limit_rad_s:.3g} rad/s; {env.WAY_OUT}")
+            if self.mode != "off":
+                env.vet_tap(self.controller.controller, tap, x0, self.params, self.rig)
+            self._apply(lambda: self.plant.tap(tap), deadline)  # type: ignore[attr-defined]
+        elif kind == "stop":
+            self._apply(self._motor_off, deadline)
+        elif kind == "reset":
+            self._apply(self._reset, deadline)
+        elif kind == "record":
+            self._apply(lambda: self._record(cmd.get("label") or "recording", cmd.get("duration_s"),
+                                             float(cmd.get("pre_s") or 0.0)), deadline)
+        elif kind == "record_stop":
+            self._apply(self._record_stop, deadline)
+        return {"accepted": kind, "warnings": warnings, "session": self.describe()}
+
+    def _apply(self, fn: Callable[[], None], deadline: float) -> None:
+        """Run fn in the loop thread between two samples; cancelled (never run later) if not taken by deadline."""
+        done = threading.Event()
+        gate = threading.Lock()
+        status = {"taken": False, "cancelled": False}
+        error: list[BaseException] = []
+
+        def wrapped() -> None:
+            with gate:
+                if status["cancelled"]:
+                    return
+                status["taken"] = True
+            try:
+                fn()
+            except BaseException as exc:  # handed back to the caller's thread
+                error.append(exc)
+            finally:
+                done.set()
+
+        self._commands.put(wrapped)
+        if not done.wait(max(0.0, deadline - time.monotonic())):
+            with gate:
+                if not status["taken"]:
+                    status["cancelled"] = True
+                    raise state_error("the control loop did not take the command in time: it was not run")
+            done.wait()
+        if error:
+            raise error[0]
+
+    # ---- applied in the loop thread ----------------------------------------------------------
+
+    def _drive(self, mode: str, spec: ControllerSpec, driven: bool = True, tap_limit: float = 0.0) -> None:
+        if hasattr(self.plant, "hold_cart"):
+            self.plant.hold_cart(False)
+        self.controller.set_controller(spec)
+        self.mode = mode
+        self.tap_limit_rad_s = tap_limit
+        self._to(State.RUNNING if driven else State.IDLE)
+        self._publish({"type": "state", **self.describe()})
+
+    def _motor_off(self) -> None:
+        self.controller.set_controller(ZeroVoltage())
+        self.mode = "off"
+        if self.state is State.RUNNING:
+            self._to(State.IDLE)
+        self._publish({"type": "state", **self.describe()})
+
+    def _reset(self) -> None:
+        self.controller.reset_trip()
+        if hasattr(self.plant, "hold_cart"):
+            self.plant.hold_cart(False)
+        self.controller.set_controller(ZeroVoltage())
+        self.mode = "off"
+        self._to(State.IDLE)
+        self._publish({"type": "state", **self.describe()})
+
+    def _record(self, label: str, duration_s: float | None, pre_s: float) -> None:
+        if self.recording:
+            self._record_stop()
+        start = max(0.0, self.t_s - pre_s)
+        self.recording = {"id": uuid.uuid4().hex[:12], "label": label, "t_start_s": start,
+                          "t_end_s": self.t_s + float(duration_s or 30.0), "backend": self.backend,
+                          "sample_rate_hz": self.plant.sample_rate_hz,
+                          "controller": controller_dict(self.controller.controller) | {"mode": self.mode}}
+        self._publish({"type": "recording", "state": "started", **self.recording})
+
+    def _record_stop(self) -> None:
+        if not self.recording:
+            return
+        rec, self.recording = self.recording, None
+        self._publish({"type": "recording", "state": "stopped", **rec, "t_end_s": min(self.t_s, rec["t_end_s"])})
+
+    # ---- the loop ---------------------------------------------------------------------------
+
+    def _guard(self) -> str:
+        """Why the motor must stop now ('' if it may be driven): the envelope, checked every sample."""
+        ctrl = self.controller
+        if ctrl.tripped:
+            return ctrl.trip_kind
+        now = time.monotonic()
+        if self._operator_lost(now):
+            return "operator_lost"
+        if self.server.lost(now):
+            return "server_lost"
+        return ""
+
+    def _run(self) -> None:
+        n = self._per_message
+        buf = np.zeros((n, 4))
+        i = 0
+        plant, ctrl, vmax = self.plant, self.controller, self.rig.v_max
+        try:
+            while not self._stop.is_set():
+                s = plant.read()
+                self.t_s = s.t_s
+                while not self._commands.empty():
+                    self._commands.get_nowait()()
+                v_cmd, v = ctrl.step(s.x_m, s.alpha_rad, s.t_s)
+                if self.state is State.RUNNING:
+                    why = self._guard()
+                    if why:
+                        v = 0.0
+                        self._trip(why, self._detail(why, s.x_m, v_cmd))
+                    else:
+                        if abs(v_cmd) > vmax and not self._saturating:
+                            self._event("voltage_saturation", f"command {v_cmd:+.2f} V clamped to +/-{vmax:g} V")
+                        self._saturating = abs(v_cmd) > vmax
+                        stalled = self.stall.update(s.t_s, s.x_m, v)
+                        if stalled:
+                            v = 0.0
+                            self._trip("stall", stalled)
+                        elif self.mode == "centre" and self._centred(s.x_m):
+                            self._motor_off()
+                            self._event("centred", f"the cart is at {s.x_m:+.3f} m, mid-window; motor off")
+                            v = 0.0
+                else:
+                    v = 0.0
+                if not math.isfinite(v) or abs(v) > vmax:  # belt and braces: never more than v_max, never NaN
+                    v = 0.0
+                plant.write(v)
+                hit = getattr(plant, "end_stop", 0)
+                if hit:
+                    plant.end_stop = 0  # type: ignore[attr-defined]
+                    self._trip("end_stop", "right" if hit > 0 else "left")
+                self._last = (s.t_s, s.x_m, s.alpha_rad, v)
+                buf[i] = self._last
+                i += 1
+                if i == n:
+                    i = 0
+                    self._flush(buf)
+                if self.recording and s.t_s >= self.recording["t_end_s"]:
+                    self._record_stop()
+        except PlantError as exc:
+            kind = "watchdog" if "watchdog" in str(exc) else "plant_error"
+            self._trip(kind, str(exc))
+            log.error("session %s: %s", self.id, exc)
+        except Exception:  # the motor must go off whatever happened
+            log.exception("session %s: control loop failed", self.id)
+            self._trip("plant_error", "the control loop failed; motor off")
+        finally:
+            self._safe_off()
+            if i:
+                self._flush(buf[:i])
+
+    def _detail(self, why: str, x_m: float, v_cmd: float) -> str:
+        if why == "x_limit":
+            return (f"cart at {x_m:+.3f} m: {env.window_text(self.rig)} left (or the coasting cart would leave it); "
+                    "motor cut to 0 V")
+        if why == "bad_command":
+            return f"the law asked for {v_cmd} V (non-finite or absurd): motor cut to 0 V"
+        if why == "operator_lost":
+            return self._operator_lost(time.monotonic()) or "the operator was lost"
+        return (self.server.lost(time.monotonic()) or "the web server was lost") + "; motor cut to 0 V"
+
+    def _centred(self, x_m: float) -> bool:
+        xd, ad = self.controller.velocity_estimates
+        return abs(x_m - env.centre_target(self.rig)) < 0.003 and abs(xd) < 0.005 and abs(ad) < 0.05
+
+    def _flush(self, rows: np.ndarray) -> None:
+        if hasattr(self.plant, "lag_s"):
+            self.lag_s = float(self.plant.lag_s)
+        t0 = float(rows[0, 0])
+        msg = {"sid": self.id, "type": "rows", "rows": rows.tobytes(), "lag_s": self.lag_s}
+        if self.out.rows(msg):
+            if self._gap_from is not None:
+                self._publish({"type": "gap", "t0_s": self._gap_from, "t1_s": t0})
+                self._gap_from = None
+        elif self._gap_from is None:
+            self._gap_from = t0
+
+    def _safe_off(self) -> None:
+        try:
+            self.plant.write(0.0)
+        except Exception:
+            log.exception("session %s: could not write 0 V", self.id)
+        finally:
+            self.plant.close()
+
+    def close(self) -> None:
+        """Motor off first, then stop the loop and close the plant."""
+        if self.state is State.CLOSED:
+            return
+        if self._thread.is_alive():
+            try:
+                self._apply(self._motor_off, time.monotonic() + 1.0)
+                self._apply(self._record_stop, time.monotonic() + 1.0)
+            except Refused:
+                pass
+        self._stop.set()
+        self._thread.join(timeout=5)
+        with self._lock:
+            self.state = State.CLOSED
+        self._publish({"type": "state", **self.describe()})
+
+    def emergency_off(self, why: str, detail: str) -> None:
+        """From outside the loop (the server is gone): trip in the loop, and if the loop is dead, 0 V directly."""
+        if self._thread.is_alive():
+            self._commands.put(lambda: self._trip(why, detail) if self.state is State.RUNNING else None)
+
+
+def controller_dict(c: ControllerSpec) -> dict[str, Any]:
+    if isinstance(c, Regulator):
+        return {"type": "regulate", "K": list(c.K)}
+    if isinstance(c, IntegralTracker):
+        return {"type": "track", "K": list(c.K), "target_m": c.target_m}
+    if isinstance(c, SineVoltage):
+        return {"type": "sine", "amplitude_v": c.amplitude_v, "omega_rad_s": c.omega_rad_s}
+    return {"type": "off"}

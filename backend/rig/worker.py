@@ -1,0 +1,139 @@
+"""The rig process's main: one channel to the web server, the sessions it runs, and the server's heartbeat.
+
+Started by ``link.RigLink`` with the ``spawn`` method (the only one Windows has,
+and safe beside the server's threads). It reads requests on its channel in
+the main thread; slow ones (a command is simulated on the twin before it may
+drive the motor) run on worker threads so that a STOP never waits behind them.
+When the channel closes (the server died) or falls silent for longer than the
+heartbeat timeout, every driven motor is stopped by its loop within a sample
+or two; on a closed channel the process then closes its plants and exits.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any
+
+from gantry_core import GantryParams
+from gantry_core.twin import RigConfig
+
+from ..plants import Plant, PlantError
+from .errors import Refused
+from .outbox import Outbox
+from .session import RigSession, ServerWatch
+
+log = logging.getLogger("gantry.rig.worker")
+
+
+@dataclass(frozen=True)
+class WorkerConfig:
+    """What the server's owner configured for this rig (never a client)."""
+
+    kind: str  # "sim" | "quanser"
+    rig: RigConfig = field(default_factory=RigConfig)
+    params: GantryParams = field(default_factory=GantryParams)
+    stream_rate_hz: float = 25.0
+    liveness_timeout_s: float = 0.5
+    server_timeout_s: float = 0.06
+    quanser_board: str = "q2_usb"
+    quanser_board_id: str = "0"
+
+
+def _plant(cfg: WorkerConfig, params: GantryParams) -> Plant:
+    if cfg.kind == "quanser":
+        from ..plants.quanser import QuanserPlant
+
+        return QuanserPlant(cfg.quanser_board, cfg.quanser_board_id, cfg.rig.sample_rate_hz, v_max=cfg.rig.v_max)
+    from ..plants.sim import SimPlant
+
+    return SimPlant(cfg.rig, params)
+
+
+def warm_up(cfg: WorkerConfig) -> None:
+    """Load the twin's compiled kernels now (a second or two from numba's cache), not in a session's first sample."""
+    from gantry_core.twin import DigitalController, Regulator, Scenario, simulate
+
+    DigitalController(cfg.rig, Regulator((1.0, 0.0, 0.0, 0.0)), cfg.params).step(0.0, 0.0, 0.0)
+    simulate(Regulator((1.0, 0.0, 0.0, 0.0)), Scenario(0.01), cfg.params, cfg.rig)
+
+
+def main(channel: Any, cfg: WorkerConfig) -> None:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s rig %(levelname)s %(message)s")
+    warm_up(cfg)
+    out = Outbox(channel)
+    watch = ServerWatch(cfg.server_timeout_s)
+    sessions: dict[str, RigSession] = {}
+    pool = ThreadPoolExecutor(4, thread_name_prefix="gantry-rig-cmd")
+
+    def reply(msg: dict[str, Any], body: dict[str, Any]) -> None:
+        out.control({"re": msg["re"], **body})
+
+    def run(msg: dict[str, Any]) -> None:
+        try:
+            reply(msg, {"ok": True, **handle(msg)})
+        except Refused as exc:
+            reply(msg, exc.wire())
+        except Exception as exc:  # a bug must not kill the rig process: say so, keep the motor safe
+            log.exception("request %s failed", msg.get("op"))
+            reply(msg, {"ok": False, "status": 500, "field": "", "msg": f"the rig failed: {exc}"})
+
+    def session(msg: dict[str, Any]) -> RigSession:
+        s = sessions.get(msg["sid"])
+        if s is None:
+            raise Refused(404, f"no session {msg['sid']!r} on this rig")
+        return s
+
+    def handle(msg: dict[str, Any]) -> dict[str, Any]:
+        op = msg["op"]
+        if op == "open":
+            params = msg.get("params") or cfg.params
+            try:
+                plant = _plant(cfg, msg.get("plant_params") or params)
+            except PlantError as exc:
+                raise Refused(422, str(exc), "backend") from None
+            s = RigSession(msg["sid"], plant, cfg.rig, params, out, watch, cfg.stream_rate_hz, cfg.liveness_timeout_s)
+            sessions[s.id] = s
+            return {"session": s.describe()}
+        if op == "command":
+            return session(msg).command(msg["cmd"], msg["deadline"])
+        if op == "close":
+            s = session(msg)
+            s.close()
+            sessions.pop(s.id, None)
+            return {"session": s.describe()}
+        raise Refused(422, f"unknown request {op!r}")
+
+    try:
+        while True:
+            try:
+                msg = channel.recv()
+            except (EOFError, OSError):
+                watch.gone = "the web server's channel closed"
+                break
+            watch.beat()
+            op = msg.get("op")
+            if op == "hb":
+                continue
+            if op in ("operator", "operator_gone"):
+                s = sessions.get(msg["sid"])
+                if s is not None:
+                    s.operator_beat() if op == "operator" else s.operator_gone()
+                continue
+            if op == "shutdown":
+                break
+            if op == "command" and msg["cmd"]["type"] == "stop":
+                run(msg)  # at once, in this thread: a STOP never queues behind a vetting simulation
+            else:
+                pool.submit(run, msg)
+    finally:
+        # motor off on every rig (the loops see watch.gone within a sample), then close them
+        t0 = time.monotonic()
+        for s in list(sessions.values()):
+            s.close()
+        log.info("rig process exits (%s); %d session(s) closed in %.3f s", watch.gone or "shutdown",
+                 len(sessions), time.monotonic() - t0)
+        pool.shutdown(wait=False, cancel_futures=True)
+        out.close()
