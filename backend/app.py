@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import asyncio
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
 
 from . import __version__, errors, static
+from .guard import Guard, implied_hosts
 from .routers import analysis, design, health, model, simulate
 from .settings import Settings
 
@@ -18,20 +20,27 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         from .lab import Lab
+        from .pool import DesignPool
 
         settings.data_dir.mkdir(parents=True, exist_ok=True)
         lab = Lab(settings)
         app.state.lab = lab
+        app.state.pool = DesignPool(settings.design_workers, settings.design_queue)
+        app.state.pool.warm()
         await lab.start()
         try:
             yield
         finally:
             await lab.shutdown()  # motor off on every rig before the process goes
+            await asyncio.to_thread(app.state.pool.close)
 
     app = FastAPI(title="gantry-lab", version=__version__, lifespan=lifespan,
                   description="The Quanser IP02 cart-and-pendulum lab: model, design, twin and live sessions.")
     app.state.settings = settings
     errors.install(app)
+    app.add_middleware(Guard, allowed_hosts=implied_hosts(settings.host) | set(settings.allowed_hosts),
+                       allowed_origins=set(settings.allowed_origins), max_body_bytes=settings.max_body_bytes,
+                       max_inflight=settings.max_inflight)
     for r in (health.router, model.router, design.router, simulate.router, analysis.router):
         app.include_router(r)
     from .routers import recordings, sessions

@@ -58,9 +58,9 @@ class Lab:
     def _dispatch(self, msg: dict[str, Any]) -> None:
         """From a rig process's reader thread: to the session it concerns."""
         if msg.get("type") == "rig_lost":
-            for s in list(self.sessions.values()):
-                if s.state is not State.CLOSED and not s.link.alive:
-                    s.on_rig_lost()
+            for x in list(self.sessions.values()):
+                if x.state is not State.CLOSED and not x.link.alive:
+                    x.on_rig_lost()
             return
         s = self.sessions.get(msg.get("sid", ""))
         if s is not None:

@@ -8,16 +8,77 @@ uvicorn's flow control (websockets-sansio, which has write flow control from
 uvicorn 0.52.1), then into the hub's bounded queue, which drops its oldest
 frames and tells the client: a stalled browser costs bounded memory and loses
 old frames within seconds, as the sessions contract says.
+
+The HTTP protocol is uvicorn's own (httptools) with two guards uvicorn does not
+have: a client must finish its request headers within ``header_timeout_s``
+(slowloris), and connections beyond ``max_connections`` are closed at once, so
+the file descriptors an operator's STOP needs are never all taken.
 """
 
 from __future__ import annotations
 
+import asyncio
+import logging
 import socket
+from typing import Any
 
 import uvicorn
 from fastapi import FastAPI
+from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
+
+from .guard import ScrubTokens
 
 NOTSENT_LOWAT_BYTES = 16 * 1024
+log = logging.getLogger("gantry.serve")
+
+
+class GuardedHttp(HttpToolsProtocol):
+    header_timeout_s = 10.0
+    max_connections = 1000
+
+    def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
+        super().connection_made(transport)
+        self._header_timer: asyncio.TimerHandle | None = None
+        if len(self.connections) > self.max_connections:
+            log.warning("connection refused: %d open (limit %d)", len(self.connections), self.max_connections)
+            transport.close()
+            return
+        self._arm()
+
+    def _arm(self) -> None:
+        self._header_timer = self.loop.call_later(self.header_timeout_s, self._headers_too_slow)
+
+    def _headers_too_slow(self) -> None:
+        self._header_timer = None
+        if not self.transport.is_closing():
+            self.transport.close()
+
+    def on_headers_complete(self) -> None:
+        if self._header_timer is not None:
+            self._header_timer.cancel()
+            self._header_timer = None
+        super().on_headers_complete()
+
+    def on_response_complete(self) -> None:
+        super().on_response_complete()
+        if not self.transport.is_closing() and self._header_timer is None:
+            self._arm()  # the next request on a kept-alive connection gets the same deadline
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        if getattr(self, "_header_timer", None) is not None:
+            self._header_timer.cancel()  # type: ignore[union-attr]
+        super().connection_lost(exc)
+
+
+def raise_fd_limit() -> None:
+    """Let the server hold as many sockets as the OS allows this user (POSIX only)."""
+    try:
+        import resource
+    except ImportError:  # Windows
+        return
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if soft < hard:
+        resource.setrlimit(resource.RLIMIT_NOFILE, (hard, hard))
 
 
 def listening_socket(host: str, port: int) -> socket.socket:
@@ -33,6 +94,14 @@ def listening_socket(host: str, port: int) -> socket.socket:
 
 def make_server(app: FastAPI, host: str, port: int, log_level: str = "info") -> tuple[uvicorn.Server, socket.socket]:
     """A uvicorn server for app and its socket; run it with ``server.run(sockets=[sock])``."""
+    settings: Any = getattr(app.state, "settings", None)
+    raise_fd_limit()
     sock = listening_socket(host, port)
-    config = uvicorn.Config(app, host=host, port=sock.getsockname()[1], log_level=log_level, ws="websockets-sansio")
+    http = type("GuardedHttp", (GuardedHttp,), {
+        "header_timeout_s": getattr(settings, "header_timeout_s", GuardedHttp.header_timeout_s),
+        "max_connections": getattr(settings, "max_connections", GuardedHttp.max_connections),
+    })
+    config = uvicorn.Config(app, host=host, port=sock.getsockname()[1], log_level=log_level, ws="websockets-sansio",
+                            http=http, timeout_keep_alive=5)
+    logging.getLogger("uvicorn.access").addFilter(ScrubTokens())
     return uvicorn.Server(config), sock

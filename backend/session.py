@@ -49,6 +49,8 @@ class Session:
         self.operator_sockets = 0
         self.last_activity = time.monotonic()
         self.recording: dict[str, Any] | None = None
+        # windows to store, the recent stopped ones too: the rig sends "stopped" ahead of the last rows
+        self._storing: deque[tuple[float, float]] = deque(maxlen=8)
         self._window: deque[np.ndarray] = deque()
         self._rate = float(described["sample_rate_hz"])
         self._decimate = max(1, round(self._rate / STREAM_SAMPLES_HZ))
@@ -86,9 +88,8 @@ class Session:
         self._window.append(rows)
         while self._window and rows[-1, 0] - self._window[0][-1, 0] > WINDOW_S:
             self._window.popleft()
-        rec = self.recording
-        if rec is not None:
-            keep = rows[(rows[:, 0] >= rec["t_start_s"]) & (rows[:, 0] < rec["t_end_s"])]
+        for t0, t1 in self._storing:
+            keep = rows[(rows[:, 0] >= t0) & (rows[:, 0] < t1)]
             if keep.size:
                 self.storage.put_samples(self.id, keep)
         d = rows[:: self._decimate]
@@ -100,6 +101,7 @@ class Session:
         rec = {k: v for k, v in msg.items() if k not in ("sid", "type", "state")}
         if msg["state"] == "started":
             self.recording = rec
+            self._storing.append((rec["t_start_s"], rec["t_end_s"]))
             self.storage.start_recording(self.id, rec)
             before = [r[r[:, 0] >= rec["t_start_s"]] for r in self._window if r[-1, 0] >= rec["t_start_s"]]
             for r in before:  # the part of the window that the recording reaches back to (pre_s)
@@ -107,6 +109,8 @@ class Session:
         else:
             if self.recording and self.recording["id"] == rec["id"]:
                 self.recording = None
+            self._storing = deque(((a, min(b, rec["t_end_s"]) if a == rec["t_start_s"] else b) for a, b in self._storing),
+                                  maxlen=8)
             self.storage.stop_recording(rec["id"], rec["t_end_s"])
 
     def on_rig_lost(self) -> None:

@@ -37,6 +37,15 @@ class Settings(BaseSettings):
     # (e.g. '{"B_eq": 2.0}' for a worn rig): the envelope must still stop the cart in time
     twin_overrides: dict[str, float] = Field(default_factory=dict)
     cpu_budget_steps: int = Field(30_000_000, ge=1000)
+    # web hardening (see backend/guard.py and backend/serve.py)
+    allowed_hosts: list[str] = Field(default_factory=list, description="extra Host names (loopback and --host always)")
+    allowed_origins: list[str] = Field(default_factory=list, description="other origins whose pages may drive the rig")
+    max_body_bytes: int = Field(8 * 1024 * 1024, ge=1024)
+    max_inflight: int = Field(64, ge=1, description="requests in hand at once; operators' commands never count")
+    max_connections: int = Field(1000, ge=16)
+    header_timeout_s: float = Field(10.0, gt=0)
+    design_workers: int = Field(1, ge=1, le=64)
+    design_queue: int = Field(4, ge=0, le=1000)
 
     @property
     def db_path(self) -> Path:

@@ -17,7 +17,7 @@ import threading
 import time
 from collections import deque
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -114,7 +114,7 @@ class Storage:
 
     # ---- the writer thread -------------------------------------------------------------------
 
-    SQL = {
+    SQL: ClassVar[dict[str, str]] = {
         "start": "INSERT OR IGNORE INTO recordings (id, session_id, label, backend, sample_rate_hz, t_start_s, "
                  "controller, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
         "stop": "UPDATE recordings SET t_end_s = ? WHERE id = ? AND t_end_s IS NULL",

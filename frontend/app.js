@@ -25,6 +25,8 @@ function sessionBar() {
   $("role").textContent = live.role ? (live.isOperator ? "you are the operator" : "observer (watching only)") : "";
   $("state").textContent = s ? s.state : "";
   $("state").className = `badge state ${s ? s.state : ""}`;
+  $("window-info").textContent = s && s.window_m ? `travel window ${fmt(s.window_m[0], 3)} to ${fmt(s.window_m[1], 3)} m` +
+    (s.tap_limit_rad_s ? ` · taps up to ±${fmt(s.tap_limit_rad_s, 2)} rad/s` : "") : "";
   operatorControls();
 }
 
@@ -57,6 +59,7 @@ $("start-hw").addEventListener("click", () => start("quanser"));
 $("watch").addEventListener("click", () => { if ($("watch-id").value.trim()) live.watch($("watch-id").value.trim()); });
 const stop = () => live.command({ type: "stop" }).catch((e) => showError($("session-error"), e));
 $("stop").addEventListener("click", stop);
+$("centre").addEventListener("click", () => live.command({ type: "centre" }).catch((e) => showError($("session-error"), e)));
 $("reset").addEventListener("click", () => live.command({ type: "reset" }).catch((e) => showError($("session-error"), e)));
 document.addEventListener("keydown", (e) => { if (e.key === "Escape" && live.isOperator) stop(); });
 $("pause").addEventListener("click", () => {

@@ -33,8 +33,8 @@ export class Live {
     // the token goes as the first message, never in the URL (URLs end up in logs)
     const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/api/sessions/${id}/stream`);
     this.ws = ws;
-    const token = this.token;
-    ws.onopen = () => { if (token) ws.send(JSON.stringify({ type: "auth", token })); };
+    const auth = this.token;
+    ws.onopen = () => { if (auth) ws.send(JSON.stringify({ type: "auth", token: auth })); };
     ws.onmessage = (ev) => this.receive(JSON.parse(ev.data));
     ws.onclose = (ev) => { if (this.ws === ws) this.emit({ type: "closed", reason: ev.reason || "stream closed" }); };
     clearInterval(this.heartbeat);

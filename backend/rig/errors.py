@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 
-class Refused(Exception):
+class Refused(Exception):  # noqa: N818 - a refusal is the rig doing its job, not an error
     """A command the rig will not run: ``status`` 409 (state) or 422 (input), and the field to name."""
 
     def __init__(self, status: int, message: str, field: str = "") -> None:

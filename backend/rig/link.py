@@ -112,7 +112,7 @@ class RigLink:
                 entry = self._pending.get(rid)
                 if entry is not None:
                     loop, fut = entry
-                    loop.call_soon_threadsafe(lambda f=fut, m=msg: f.done() or f.set_result(m))
+                    loop.call_soon_threadsafe(_resolve, fut, msg)
                 continue
             try:
                 self._on_message(msg)
@@ -120,8 +120,8 @@ class RigLink:
                 log.exception("message from the rig could not be handled")
         self.alive = False
         for loop, fut in list(self._pending.values()):  # nobody waits for an answer that cannot come
-            loop.call_soon_threadsafe(lambda f=fut: f.done() or f.set_result(
-                {"ok": False, "status": 503, "field": "", "msg": "the rig process ended before it answered"}))
+            loop.call_soon_threadsafe(_resolve, fut, {"ok": False, "status": 503, "field": "",
+                                                      "msg": "the rig process ended before it answered"})
         if not self.closed:
             log.error("the rig process %s ended (exit code %s)", self.process.name, self.process.exitcode)
             with contextlib.suppress(Exception):
@@ -141,3 +141,7 @@ class RigLink:
             self.process.join(2.0)
         self._conn.close()
 
+
+def _resolve(fut: asyncio.Future[dict[str, Any]], msg: dict[str, Any]) -> None:
+    if not fut.done():
+        fut.set_result(msg)

@@ -193,7 +193,8 @@ class RigSession:
         if kind == "release" and not hasattr(self.plant, "release"):
             raise unprocessable("type", "on the real rig, hold the pendulum at an angle and let go ('free_swing')")
         if kind in ("regulate", "track"):
-            spec: ControllerSpec = (Regulator(tuple(cmd["K"])) if kind == "regulate"
+            # the regulator holds the cart where it is engaged (rounded to 1 mm), not at the start position
+            spec: ControllerSpec = (Regulator(tuple(cmd["K"]), round(x0[0], 3)) if kind == "regulate"
                                     else IntegralTracker(tuple(cmd["K"]), cmd["target_m"]))
             if kind == "track":
                 lo, hi = self.rig.window_m
@@ -207,7 +208,7 @@ class RigSession:
                                          f"{env.window_text(self.rig)} for taps of only +/-{room:.3g} rad/s, less "
                                          f"than the lab's pi/2 rad/s; {env.WAY_OUT}")
             if hasattr(self.plant, "tap") and room < env.TAP_STEPS_RAD_S[0]:
-                warnings.append(f"taps are limited to +/-{room:.3g} rad/s here; centre the cart for more room")
+                warnings.append(f"from here the travel window leaves room for taps up to +/-{room:.3g} rad/s")
             self._apply(lambda: self._drive(kind, spec, tap_limit=room), deadline)
         elif kind == "sine":
             env.vet_sine(cmd["amplitude_v"], cmd["omega_rad_s"], 0.0, x0, self.params, self.rig)
@@ -445,7 +446,7 @@ class RigSession:
 
 def controller_dict(c: ControllerSpec) -> dict[str, Any]:
     if isinstance(c, Regulator):
-        return {"type": "regulate", "K": list(c.K)}
+        return {"type": "regulate", "K": list(c.K), "x_ref_m": c.x_ref_m}
     if isinstance(c, IntegralTracker):
         return {"type": "track", "K": list(c.K), "target_m": c.target_m}
     if isinstance(c, SineVoltage):

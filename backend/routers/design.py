@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 
 from gantry_core import (
     AnalysisError,
@@ -51,8 +51,12 @@ def gain_warnings(model_params: GantryParams | None, K: np.ndarray, controller: 
 
 
 @router.post("/gains")
-def gains(body: GainsIn) -> GainsOut:
-    """State-feedback gains (v = -K x) for the regulator or the integral controller."""
+async def gains(body: GainsIn, request: Request) -> GainsOut:
+    """State-feedback gains (v = -K x) for the regulator or the integral controller, with the twin's warnings."""
+    return await request.app.state.pool.run(compute_gains, body)
+
+
+def compute_gains(body: GainsIn) -> GainsOut:
     with field_errors("model"):
         model, params = resolve(body.model)
     if body.method == "place":

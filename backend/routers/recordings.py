@@ -29,7 +29,8 @@ def list_recordings(request: Request, session_id: str | None = None) -> list[dic
 
 
 @router.get("/{rid}")
-def get_recording(rid: Annotated[str, Path(max_length=64)], request: Request, format: Literal["json", "csv", "mat"] = "json") -> Response:
+def get_recording(rid: Annotated[str, Path(max_length=64)], request: Request,
+                  format: Literal["json", "csv", "mat"] = "json") -> Response:
     """The samples at the full loop rate: t (s), x_c (m), alpha (rad), v (V)."""
     storage = lab_of(request).storage
     assert storage is not None

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 
 from gantry_core import GantryParams
 from gantry_core.twin import Event, simulate, simulate_batch
@@ -12,6 +12,7 @@ from ..deps import SettingsDep
 from ..errors import field_errors, finite, unprocessable
 from ..schemas.common import resolve
 from ..schemas.design import BatchIn, BatchOut, DesignOut, EventOut, SimulateIn, SimulateOut
+from ..settings import Settings
 
 router = APIRouter(prefix="/api/simulate", tags=["simulate"])
 
@@ -21,9 +22,13 @@ def events_out(events: list[Event]) -> list[EventOut]:
 
 
 @router.post("")
-def simulate_one(body: SimulateIn, settings: SettingsDep) -> SimulateOut:
-    """One sampled-data run of the twin (quantised, filtered, saturated, limited)."""
+async def simulate_one(body: SimulateIn, settings: SettingsDep, request: Request) -> SimulateOut:
+    """One sampled-data run of the twin (quantised, filtered, saturated, limited); 503 when the workers are busy."""
     check_budget(body, 1, settings)
+    return await request.app.state.pool.run(run_one, body, settings)
+
+
+def run_one(body: SimulateIn, settings: Settings) -> SimulateOut:
     params = _model_params(body)
     spec, alpha0, hold = controller_spec(body.controller)
     r = simulate(spec, scenario(body, alpha0, hold), params, rig_config(body, settings), body.output_rate_hz,
@@ -34,9 +39,13 @@ def simulate_one(body: SimulateIn, settings: SettingsDep) -> SimulateOut:
 
 
 @router.post("/batch")
-def simulate_many(body: BatchIn, settings: SettingsDep) -> BatchOut:
-    """Many designs on one scenario; feasible means no saturation, no X_MAX trip, no end stop."""
+async def simulate_many(body: BatchIn, settings: SettingsDep, request: Request) -> BatchOut:
+    """Many designs on one scenario; feasible means no saturation, no window trip, no end stop."""
     check_budget(body, len(body.designs), settings)
+    return await request.app.state.pool.run(run_batch, body, settings)
+
+
+def run_batch(body: BatchIn, settings: Settings) -> BatchOut:
     params = _model_params(body)
     specs = [controller_spec(d, f"designs.{i}") for i, d in enumerate(body.designs)]
     if len({(a, h) for _, a, h in specs}) > 1:

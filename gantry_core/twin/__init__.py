@@ -10,8 +10,8 @@ from .config import (
     SineVoltage,
     ZeroVoltage,
 )
-from .simulate import DesignResult, Event, SimulationResult, simulate, simulate_batch
 from .limits import check_gains, gain_bounds
+from .simulate import DesignResult, Event, SimulationResult, simulate, simulate_batch
 from .stepper import DigitalController, Twin, TwinPlantCore
 
 __all__ = [

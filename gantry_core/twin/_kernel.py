@@ -171,7 +171,8 @@ def control(xm, am, xd_true, ad_true, t, ctrl, cs, filt, rig, res):
     elif mode == MODE_SINE:
         v = ctrl[2] * math.sin(ctrl[3] * (t - ctrl[4]))
     elif mode == MODE_REGULATOR:
-        v = -(ctrl[6] * xm + ctrl[7] * am + ctrl[8] * xd_hat + ctrl[9] * ad_hat)
+        # about the cart's reference position ctrl[5] (0, the start, unless the rig engaged it elsewhere)
+        v = -(ctrl[6] * (xm - ctrl[5]) + ctrl[7] * am + ctrl[8] * xd_hat + ctrl[9] * ad_hat)
     elif mode == MODE_INTEGRAL:
         v = -(ctrl[6] * xm + ctrl[7] * am + ctrl[8] * xd_hat + ctrl[9] * ad_hat + ctrl[10] * cs[4])
         cs[4] += rig[0] * (ctrl[5] - xm)  # report eq. (18): x5' = u - x_c (forward Euler)

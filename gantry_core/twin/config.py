@@ -201,15 +201,22 @@ class SineVoltage:
 
 @dataclass(frozen=True)
 class Regulator:
-    """State feedback ``v = -K x_hat`` (report part iii), K of 4 gains."""
+    """State feedback ``v = -K x_hat`` (report part iii), K of 4 gains.
+
+    ``x_ref_m`` is the cart position it holds (0: the start position, as in the
+    report); a live rig engages the regulator where the cart is.
+    """
 
     K: tuple[float, ...]
+    x_ref_m: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "K", tuple(float(k) for k in _gains(self.K, 4, "regulator")))
+        if not math.isfinite(self.x_ref_m):
+            raise ParameterError(f"x_ref_m must be finite, got {self.x_ref_m}")
 
     def vector(self) -> NDArray[np.float64]:
-        return _ctrl(kn.MODE_REGULATOR, K=self.K)
+        return _ctrl(kn.MODE_REGULATOR, K=self.K, target=self.x_ref_m)
 
 
 @dataclass(frozen=True)

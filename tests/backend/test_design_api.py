@@ -24,7 +24,9 @@ class AsgiClient:
 
     def __init__(self, app: object) -> None:
         self._loop = asyncio.new_event_loop()
-        self._client = httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url="http://asgi")  # type: ignore[arg-type]
+        self._lifespan = app.router.lifespan_context(app)  # type: ignore[attr-defined]  # the pool, the rig process
+        self._loop.run_until_complete(self._lifespan.__aenter__())
+        self._client = httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url="http://127.0.0.1")  # type: ignore[arg-type]
 
     def get(self, url: str, **kw: object) -> httpx.Response:
         return self._loop.run_until_complete(self._client.get(url, **kw))  # type: ignore[arg-type]
@@ -34,6 +36,7 @@ class AsgiClient:
 
     def close(self) -> None:
         self._loop.run_until_complete(self._client.aclose())
+        self._loop.run_until_complete(self._lifespan.__aexit__(None, None, None))
         self._loop.close()
 
 

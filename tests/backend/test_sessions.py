@@ -111,7 +111,7 @@ def test_worn_twin_trips_the_window_before_the_stop_then_409_until_reset(tmp_pat
             st.wait(lambda s: any(e["kind"] == "x_limit" for e in s.of("event")), 30, "the window's trip")
             trip = next(e for e in st.of("event") if e["kind"] == "x_limit")
             st.wait(lambda s: s.t[-1] > trip["t_s"] + 1.5, 5, "1.5 s after the trip")
-            t, x, _, v = st.since(trip["t_s"] + 0.002)
+            t, _x, _, v = st.since(trip["t_s"] + 0.002)
             assert t and all(val == 0.0 for val in v)
             assert max(st.x) < 0.714 - 0.03  # well short of the right end stop
             assert not any(e["kind"] == "end_stop" for e in st.of("event"))

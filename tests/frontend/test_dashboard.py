@@ -79,8 +79,21 @@ def test_start_session_and_free_swing_table1(page, shots):
     page.screenshot(path=str(shots / "part1-model.png"), full_page=True)
 
 
+def centre(page):
+    """The cart starts 0.1 m from the left stop: the rig refuses a regulator without room for a tap."""
+    page.click("#centre")
+    page.wait_for_function("Array.from(document.querySelectorAll('#events li')).some(li => li.className === 'centred')",
+                           timeout=20_000)
+
+
 def test_regulator_table5_prediction_run_and_tap(page, shots):
+    tab(page, "part3")
+    page.click("#part3-run")  # before any gains: a readable error, nothing sent
+    assert "compute the gains first" in page.inner_text("#part3-run-error")
     K = gains_for(page, "part3", "-1.8182+1.9067j, -10, -20")
+    page.click("#part3-run")  # from the start position: refused, with the way out
+    page.wait_for_function("document.getElementById('part3-run-error').innerText.includes('centre')")
+    centre(page)
     np.testing.assert_allclose(K, [40.13, -63.95, 19.30, 2.16], rtol=0.005, atol=0.05)
     page.wait_for_function("(document.getElementById('part3-chart').data || []).length === 2")
     predicted = chart_y(page, "part3-chart")

@@ -98,7 +98,8 @@ class HIL:
         self._wd_state = np.zeros(2)
         self._tasks: list[_Task] = []
         self._ticks = 0  # hardware clock ticks the plant has moved through
-        self._log = open(os.environ["GANTRY_HIL_DOUBLE_LOG"], "a") if os.environ.get("GANTRY_HIL_DOUBLE_LOG") else None
+        path = os.environ.get("GANTRY_HIL_DOUBLE_LOG")
+        self._log = open(path, "a") if path else None  # noqa: SIM115 - open for the board's lifetime, closed in close()
         self._control_path = os.environ.get("GANTRY_HIL_DOUBLE_CONTROL")
         self._control_mtime = 0.0
         self.faults: dict[str, Any] = {}

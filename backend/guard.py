@@ -1,0 +1,141 @@
+"""Web hardening as ASGI middleware: request body limit, Host and Origin checks, in-flight request shedding.
+
+Pure ASGI (not BaseHTTPMiddleware) so that websockets pass through the same
+checks and no body is buffered on the way.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import re
+import socket
+from collections.abc import Awaitable, Callable, Iterable
+from typing import Any
+from urllib.parse import urlsplit
+
+log = logging.getLogger("gantry.guard")
+Scope = dict[str, Any]
+ASGI = Callable[[Scope, Callable[[], Awaitable[dict[str, Any]]], Callable[[dict[str, Any]], Awaitable[None]]],
+                Awaitable[None]]
+STATE_CHANGING = frozenset({"POST", "PUT", "PATCH", "DELETE"})
+# an operator's way to the rig is never shed: STOP and liveness come first
+OPERATOR_PATH = re.compile(r"^/api/sessions/[^/]+/(commands|heartbeat)$")
+
+
+def implied_hosts(host: str) -> set[str]:
+    """The names a browser may use for this server: loopback always, and what --host implies."""
+    names = {"127.0.0.1", "localhost", "::1", "[::1]"}
+    if host in ("0.0.0.0", "::", ""):
+        hostname = socket.gethostname()
+        names |= {hostname, socket.getfqdn()}
+        with contextlib.suppress(OSError):
+            names |= {str(info[4][0]) for info in socket.getaddrinfo(hostname, None)}
+    else:
+        names.add(host)
+    return names
+
+
+def _host_of(value: str) -> str:
+    """The host of a Host header or an origin, without the port."""
+    if "//" not in value:
+        value = "//" + value
+    return (urlsplit(value).hostname or "").lower()
+
+
+async def _send_json(send: Callable[[dict[str, Any]], Awaitable[None]], status: int, detail: Any,
+                     headers: Iterable[tuple[bytes, bytes]] = ()) -> None:
+    body = json.dumps({"detail": detail}).encode()
+    await send({"type": "http.response.start", "status": status,
+                "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()),
+                            *headers]})
+    await send({"type": "http.response.body", "body": body})
+
+
+class Guard:
+    def __init__(self, app: ASGI, allowed_hosts: set[str], allowed_origins: set[str], max_body_bytes: int,
+                 max_inflight: int) -> None:
+        self.app = app
+        self.hosts = {h.lower() for h in allowed_hosts}
+        self.any_host = "*" in self.hosts
+        self.origins = {o.rstrip("/").lower() for o in allowed_origins}
+        self.max_body = max_body_bytes
+        self.max_inflight = max_inflight
+        self.inflight = 0
+        self.shed = 0
+
+    async def __call__(self, scope: Scope, receive: Callable[[], Awaitable[dict[str, Any]]],
+                       send: Callable[[dict[str, Any]], Awaitable[None]]) -> None:
+        if scope["type"] not in ("http", "websocket"):
+            return await self.app(scope, receive, send)
+        headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in scope["headers"]}
+        host = _host_of(headers.get("host", ""))
+        why = ""
+        if not self.any_host and host not in self.hosts:
+            why = (f"this server does not answer to the host name {host!r}; add it to GANTRY_ALLOWED_HOSTS "
+                   "if it is really this server's")
+        origin = headers.get("origin")
+        if not why and origin is not None and (scope["type"] == "websocket" or scope.get("method") in STATE_CHANGING):
+            same = _host_of(origin) == host and urlsplit(origin).port == urlsplit("//" + headers.get("host", "")).port
+            if not same and origin.rstrip("/").lower() not in self.origins:
+                why = (f"requests from the page at {origin} are not allowed here (same origin only; "
+                       "GANTRY_ALLOWED_ORIGINS lists others)")
+        if why:
+            if scope["type"] == "websocket":
+                await receive()  # websocket.connect
+                await send({"type": "websocket.close", "code": 4403, "reason": why[:120]})
+                return None
+            return await _send_json(send, 403, why)
+        if scope["type"] == "websocket":
+            return await self.app(scope, receive, send)
+        length = headers.get("content-length")
+        if length is not None and (not length.isdigit() or int(length) > self.max_body):
+            return await _send_json(send, 413, f"the request body is over the limit of {self.max_body} bytes")
+        operator = bool(OPERATOR_PATH.match(scope["path"]))
+        if not operator and self.inflight >= self.max_inflight:
+            self.shed += 1
+            return await _send_json(send, 503, "the server is busy: try again in a second", [(b"retry-after", b"1")])
+        received, too_large, started = 0, False, False
+
+        async def limited() -> dict[str, Any]:
+            nonlocal received, too_large
+            msg = await receive()
+            if msg["type"] == "http.request":
+                received += len(msg.get("body", b""))
+                if received > self.max_body:  # a body without Content-Length (chunked) that grows too large
+                    too_large = True
+                    return {"type": "http.disconnect"}
+            return msg
+
+        async def tracked(msg: dict[str, Any]) -> None:
+            nonlocal started
+            if too_large:
+                return  # whatever the app makes of a cut-off body, the answer is 413
+            started = started or msg["type"] == "http.response.start"
+            await send(msg)
+
+        self.inflight += not operator
+        try:
+            await self.app(scope, limited, tracked)
+        except Exception:
+            if not too_large:
+                raise
+        finally:
+            self.inflight -= not operator
+        if too_large and not started:
+            await _send_json(send, 413, f"the request body is over the limit of {self.max_body} bytes")
+        return None
+
+
+class ScrubTokens(logging.Filter):
+    """No secret in a log line: ``token=...`` in a logged URL becomes ``token=***``."""
+
+    PATTERN = re.compile(r"(token=)[^&\s\"']+", re.IGNORECASE)
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.args:
+            record.args = tuple(self.PATTERN.sub(r"\1***", a) if isinstance(a, str) else a
+                                for a in (record.args if isinstance(record.args, tuple) else (record.args,)))
+        record.msg = self.PATTERN.sub(r"\1***", str(record.msg))
+        return True
