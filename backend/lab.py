@@ -37,7 +37,7 @@ class Lab:
 
     async def start(self) -> None:
         self.loop = asyncio.get_running_loop()
-        self.storage = Storage(self.settings.db_path)
+        self.storage = Storage(self.settings.db_path, max_pending_chunks=self.settings.storage_buffer_chunks)
         self.twin_link = self._link("sim")  # twin sessions share one rig process, started now (imports take ~2 s)
         self._reaper = asyncio.create_task(self._expire_idle())
 

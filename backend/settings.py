@@ -33,6 +33,7 @@ class Settings(BaseSettings):
     max_sessions: int = Field(8, ge=1)
     max_sessions_per_client: int = Field(4, ge=1)
     recording_default_s: float = Field(30.0, gt=0)
+    storage_buffer_chunks: int = Field(2000, ge=10, description="samples waiting for the disk (40 per chunk at 1 kHz)")
     # the twin's physics may differ from the model that its envelope predicts with, as a real rig does
     # (e.g. '{"B_eq": 2.0}' for a worn rig): the envelope must still stop the cart in time
     twin_overrides: dict[str, float] = Field(default_factory=dict)

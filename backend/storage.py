@@ -33,7 +33,7 @@ CREATE TABLE IF NOT EXISTS recordings (
     created_at REAL NOT NULL);
 CREATE TABLE IF NOT EXISTS gaps (session_id TEXT NOT NULL, t0_s REAL NOT NULL, t1_s REAL NOT NULL);
 """
-MAX_PENDING_CHUNKS = 2_000  # ~80 s of one session's samples at 1 kHz in 40-sample chunks
+MAX_PENDING_CHUNKS = 2_000  # ~80 s of one session's samples at 1 kHz in 40-sample chunks (~2.6 MB)
 
 
 def _migrate(db: sqlite3.Connection) -> None:
@@ -65,8 +65,9 @@ def _coalesce(ops: list[tuple[str, tuple[Any, ...]]], join_s: float = 0.1) -> li
 
 
 class Storage:
-    def __init__(self, path: Path, flush_s: float = 0.5) -> None:
+    def __init__(self, path: Path, flush_s: float = 0.5, max_pending_chunks: int = MAX_PENDING_CHUNKS) -> None:
         self.path = path
+        self._max = max_pending_chunks
         self._flush_s = flush_s
         self._samples: deque[tuple[str, np.ndarray]] = deque()
         self._ops: deque[tuple[str, tuple[Any, ...]]] = deque()
@@ -90,12 +91,16 @@ class Storage:
     def put_samples(self, session_id: str, rows: np.ndarray) -> None:
         """Queue rows of (t_s, x_m, alpha_rad, v); when the buffer is full the oldest chunk becomes a gap."""
         with self._cv:
-            if len(self._samples) >= MAX_PENDING_CHUNKS:
-                sid, old = self._samples.popleft()
-                self.dropped_chunks += 1
-                self._ops.append(("gap", (sid, float(old[0, 0]), float(old[-1, 0]))))
             self._samples.append((session_id, rows.copy()))
+            self._bound()
             self._cv.notify()
+
+    def _bound(self) -> None:
+        """Past the bound the oldest chunks become a gap (with self._cv held)."""
+        while len(self._samples) > self._max:
+            sid, old = self._samples.popleft()
+            self.dropped_chunks += 1
+            self._ops.append(("gap", (sid, float(old[0, 0]), float(old[-1, 0]))))
 
     def _op(self, kind: str, args: tuple[Any, ...]) -> None:
         with self._cv:
@@ -150,11 +155,12 @@ class Storage:
                     db.executemany("INSERT INTO samples VALUES (?, ?, ?, ?, ?)",
                                    [(sid, *map(float, r)) for r in rows])
         except sqlite3.Error as exc:
-            log.warning("storage busy (%s): %d chunk(s) become a gap, metadata retried", exc, len(chunks))
-            with self._cv:  # metadata first again, then the gaps for the samples that could not be written
+            # everything goes back, oldest first, to be retried; only what overflows the bound is lost (a gap)
+            log.warning("storage busy (%s): %d chunk(s) kept for a retry", exc, len(chunks))
+            with self._cv:
                 self._ops.extendleft(reversed(ops))
-                for sid, rows in chunks:
-                    self._ops.append(("gap", (sid, float(rows[0, 0]), float(rows[-1, 0]))))
+                self._samples.extendleft(reversed(chunks))
+                self._bound()
             time.sleep(0.2)
 
     def flush(self, timeout_s: float = 5.0) -> None:

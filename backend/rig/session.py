@@ -202,12 +202,13 @@ class RigSession:
                     raise unprocessable("target_m", f"the target must lie inside {env.window_text(self.rig)}, "
                                                     f"got {cmd['target_m']:g} m")
             warnings = env.vet_law(spec, x0, self.params, self.rig)  # type: ignore[arg-type]
-            room = env.tap_room(spec, x0, self.params, self.rig) if hasattr(self.plant, "tap") else 0.0
-            if kind == "regulate" and hasattr(self.plant, "tap") and room < env.LAB_TAP_RAD_S:
+            # on a board the tap is a student's finger: the same room must be there
+            room = env.tap_room(spec, x0, self.params, self.rig)
+            if kind == "regulate" and room < env.LAB_TAP_RAD_S:
                 raise unprocessable("K", f"refused: from x_c {x0[0]:+.3f} m these gains leave room inside "
                                          f"{env.window_text(self.rig)} for taps of only +/-{room:.3g} rad/s, less "
                                          f"than the lab's pi/2 rad/s; {env.WAY_OUT}")
-            if hasattr(self.plant, "tap") and room < env.TAP_STEPS_RAD_S[0]:
+            if room < env.TAP_STEPS_RAD_S[0]:
                 warnings.append(f"from here the travel window leaves room for taps up to +/-{room:.3g} rad/s")
             self._apply(lambda: self._drive(kind, spec, tap_limit=room), deadline)
         elif kind == "sine":

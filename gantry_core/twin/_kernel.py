@@ -11,7 +11,8 @@ Array layouts (float64, all documented here once):
 
 ``phys``  M_c, M_p, l_p, I_p, B_eq, B_p, g, force_per_volt, back_emf_damping
 ``rig``   dt, res_x, res_a, v_max, window_hi, stop_left, stop_right, noise_x, noise_a,
-          seed, use_filter, linear, hold_cart, substeps, coast_time_s, window_lo, v_absurd
+          seed, use_filter, linear, hold_cart, substeps, coast_time_s (0: no coasting guard), window_lo,
+          v_absurd, then 16 coasting rows (config.coast_rows: rest, fast, coupled re, coupled im)
 ``w``     scratch, 5 x 4 (RK4 stages), so the loop allocates nothing
 ``filt``  Ad00, Ad01, Ad10, Ad11, Bd0, Bd1, Cd0, Cd1, Dd, ss0, ss1 (steady state per unit input)
 ``ctrl``  mode, constant_v, amplitude_v, omega_rad_s, t0_s, target_m, K0..K4
@@ -178,15 +179,24 @@ def control(xm, am, xd_true, ad_true, t, ctrl, cs, filt, rig, res):
         cs[4] += rig[0] * (ctrl[5] - xm)  # report eq. (18): x5' = u - x_c (forward Euler)
     if cs[5] == 0.0:
         # The travel window [window_lo, window_hi], latched until a reset. At 0 V the cart
-        # still coasts (back-EMF braking and B_eq give a time constant coast_time_s): from
-        # 1 m/s it runs ~0.1 m on, more than the margin to an end stop. So the window also
-        # trips when the predicted coasting stop would leave it, on either side.
-        x_stop = xm + xd_hat * rig[14]
+        # still coasts (back-EMF braking and B_eq give a time constant of ~0.1 s: from 1 m/s
+        # it runs ~0.1 m on) and a swinging pendulum pushes it to and fro. So the window also
+        # trips when the cart, were the motor cut now, could leave it: its rest position, plus
+        # the fast mode's way there, plus the envelope of the coupled mode (linear model).
         if xm > rig[4] or xm < rig[15]:
             cs[5] = 1.0
-        elif x_stop > rig[4] or x_stop < rig[15]:
-            cs[5] = 2.0
-        elif not abs(v) <= rig[16]:  # NaN fails every comparison: a broken law trips, never -v_max
+        elif rig[14] != 0.0:
+            r, f, pre, pim = 0.0, 0.0, 0.0, 0.0
+            for j in range(4):
+                s_j = xm if j == 0 else (am if j == 1 else (xd_hat if j == 2 else ad_hat))
+                r += rig[17 + j] * s_j
+                f += rig[21 + j] * s_j
+                pre += rig[25 + j] * s_j
+                pim += rig[29 + j] * s_j
+            osc = 2.0 * math.sqrt(pre * pre + pim * pim)
+            if r + max(0.0, f) + osc > rig[4] or r + min(0.0, f) - osc < rig[15]:
+                cs[5] = 2.0
+        if cs[5] == 0.0 and not abs(v) <= rig[16]:  # NaN fails every comparison: a broken law trips, never -v_max
             cs[5] = 3.0
     vmax = rig[3]
     va = min(vmax, max(-vmax, v))

@@ -136,8 +136,30 @@ class RigConfig:
             self.dt_s, self.K_EC, self.K_EP, self.v_max, hi, left, right, self.noise_x_m,
             self.noise_alpha_rad, float(self.seed), float(self.velocity_filter), float(self.plant == "linear"),
             0.0, float(self.substeps), coast_time_s(params or GantryParams()) if self.coast_guard else 0.0, lo,
-            self.v_absurd,
+            self.v_absurd, *coast_rows(params or GantryParams()).reshape(-1),
         ])
+
+
+def coast_rows(params: GantryParams) -> NDArray[np.float64]:
+    """Where the cart would go if the motor went off now: rows that map ``[x, alpha, xdot, alphadot]`` to the
+    modal parts of x(t) at 0 V (report eq. 2): the rest position, the fast real mode, and the real and
+    imaginary parts of the pendulum's coupled mode (whose envelope is twice its modulus).
+
+    Returns a (4, 4) array; the rows of the rest position, the fast mode and twice the real part sum to
+    ``[1, 0, 0, 0]``: at t = 0 the parts add up to the present position.
+    """
+    from ..model import state_matrices
+
+    A, _ = state_matrices(params)
+    lam, V = np.linalg.eig(A)
+    Vinv = np.linalg.inv(V)
+    rows = V[0, :, None] * Vinv  # x(t) = sum_i rows[i] @ s * exp(lam_i t)
+    i0 = int(np.argmin(np.abs(lam)))
+    real = [i for i in range(4) if i != i0 and abs(lam[i].imag) < 1e-9]
+    osc = [i for i in range(4) if lam[i].imag > 1e-9]
+    if len(real) != 1 or len(osc) != 1:
+        raise ParameterError("the cart's coasting guard needs the model's modes: a rest mode, a real and a coupled pair")
+    return np.stack([rows[i0].real, rows[real[0]].real, rows[osc[0]].real, rows[osc[0]].imag])
 
 
 def coast_time_s(params: GantryParams) -> float:

@@ -98,6 +98,7 @@ class HIL:
         self._wd_state = np.zeros(2)
         self._tasks: list[_Task] = []
         self._ticks = 0  # hardware clock ticks the plant has moved through
+        self.stop_ticks = 0  # ticks the cart spent against an end stop (for the tests: it never should)
         path = os.environ.get("GANTRY_HIL_DOUBLE_LOG")
         self._log = open(path, "a") if path else None  # noqa: SIM115 - open for the board's lifetime, closed in close()
         self._control_path = os.environ.get("GANTRY_HIL_DOUBLE_CONTROL")
@@ -248,7 +249,8 @@ class HIL:
             tick = task.read + j
             while self._ticks < tick:  # the plant moves through every tick, with the output held in each
                 self._watchdog_tick()
-                self.plant.apply(float(self.analog[0]))
+                if self.plant.apply(float(self.analog[0])):
+                    self.stop_ticks += 1
                 self._ticks += 1
             counts = self._counts()
             for c, ch in enumerate(task.channels):
