@@ -11,7 +11,16 @@ from fastapi import FastAPI
 from . import __version__, errors, static
 from .guard import Guard, implied_hosts
 from .routers import analysis, design, health, model, simulate
+from .schemas.common import ErrorOut
 from .settings import Settings
+
+# what any request may meet before it reaches its route (bad JSON, the guard, the body limit, shedding)
+COMMON_ERRORS: dict[int | str, dict[str, object]] = {
+    400: {"model": ErrorOut, "description": "the body is not JSON"},
+    403: {"model": ErrorOut, "description": "a foreign Host or Origin, or not the operator"},
+    413: {"model": ErrorOut, "description": "the body is over the size limit"},
+    503: {"model": ErrorOut, "description": "busy: try again after Retry-After seconds"},
+}
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -34,7 +43,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             await lab.shutdown()  # motor off on every rig before the process goes
             await asyncio.to_thread(app.state.pool.close)
 
-    app = FastAPI(title="gantry-lab", version=__version__, lifespan=lifespan,
+    app = FastAPI(title="gantry-lab", version=__version__, lifespan=lifespan, responses=COMMON_ERRORS,
                   description="The Quanser IP02 cart-and-pendulum lab: model, design, twin and live sessions.")
     app.state.settings = settings
     errors.install(app)

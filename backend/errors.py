@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -12,6 +13,8 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
 from gantry_core import GantryError
+
+log = logging.getLogger("gantry.errors")
 
 
 class SessionStateError(Exception):
@@ -56,6 +59,13 @@ def install(app: FastAPI) -> None:
     @app.exception_handler(GantryError)
     async def _gantry(_: Request, exc: GantryError) -> JSONResponse:
         return JSONResponse({"detail": [{"loc": ["body"], "msg": str(exc), "type": "value_error"}]}, status_code=422)
+
+    @app.exception_handler(ArithmeticError)
+    async def _numbers(_: Request, exc: ArithmeticError) -> JSONResponse:
+        # a safety net: inputs at the edge of the float range (5e-324, 1e308) that a bound let through
+        log.warning("arithmetic error on a request: %r", exc)
+        return JSONResponse({"detail": [{"loc": ["body"], "msg": f"the numbers given lead out of range ({exc}); "
+                                         "use values of a physical size", "type": "value_error"}]}, status_code=422)
 
     @app.exception_handler(SessionStateError)
     async def _state(_: Request, exc: SessionStateError) -> JSONResponse:

@@ -6,6 +6,7 @@ import asyncio
 import contextlib
 import logging
 import secrets
+import sys
 import time
 import uuid
 from typing import Any
@@ -36,6 +37,8 @@ class Lab:
         self.loop: asyncio.AbstractEventLoop | None = None
 
     async def start(self) -> None:
+        # the heartbeat to the rig processes must get the GIL within a millisecond or two, not 5 ms turns
+        sys.setswitchinterval(0.001)
         self.loop = asyncio.get_running_loop()
         self.storage = Storage(self.settings.db_path, max_pending_chunks=self.settings.storage_buffer_chunks)
         self.twin_link = self._link("sim")  # twin sessions share one rig process, started now (imports take ~2 s)

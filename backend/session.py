@@ -68,6 +68,8 @@ class Session:
     def on_message(self, msg: dict[str, Any]) -> None:
         kind = msg["type"]
         if kind == "rows":
+            if "loop" in msg:
+                self._desc["loop"] = msg["loop"]
             self._on_rows(np.frombuffer(msg["rows"], dtype=np.float64).reshape(-1, 4), msg["lag_s"])
             return
         if kind == "state":

@@ -114,6 +114,9 @@ class RigSession:
         self._gap_from: float | None = None
         self._per_message = max(1, round(plant.sample_rate_hz / stream_rate_hz))
         self._last = (0.0, 0.0, 0.0, 0.0)
+        self._late = np.zeros(10_000)  # lateness of the last 10 s of samples (1 kHz), s
+        self._n_late = 0
+        self.loop_stats: dict[str, float] = {}
         self._thread = threading.Thread(target=self._run, name=f"gantry-loop-{sid}", daemon=True)
         self._thread.start()
 
@@ -151,7 +154,8 @@ class RigSession:
                 "x_max_m": self.rig.x_max_m, "window_m": [lo, hi], "stops_m": list(self.rig.stops_m),
                 "tap_limit_rad_s": self.tap_limit_rad_s if self.mode in ("regulate", "track") else 0.0,
                 "controller": controller_dict(self.controller.controller),
-                "recording": dict(self.recording) if self.recording else None, "lag_s": self.lag_s}
+                "recording": dict(self.recording) if self.recording else None, "lag_s": self.lag_s,
+                "loop": self.loop_stats}
 
     # ---- liveness (rig process's reader thread) ----------------------------------------------
 
@@ -336,9 +340,15 @@ class RigSession:
         buf = np.zeros((n, 4))
         i = 0
         plant, ctrl, vmax = self.plant, self.controller, self.rig.v_max
+        late, n_late, t_wall0 = self._late, len(self._late), 0.0
         try:
             while not self._stop.is_set():
                 s = plant.read()
+                now = time.monotonic()
+                if self._n_late == 0:
+                    t_wall0 = now - s.t_s
+                late[self._n_late % n_late] = now - t_wall0 - s.t_s  # behind the sample's due time
+                self._n_late += 1
                 self.t_s = s.t_s
                 while not self._commands.empty():
                     self._commands.get_nowait()()
@@ -408,6 +418,11 @@ class RigSession:
             self.lag_s = float(self.plant.lag_s)
         t0 = float(rows[0, 0])
         msg = {"sid": self.id, "type": "rows", "rows": rows.tobytes(), "lag_s": self.lag_s}
+        if self._n_late % 1000 < len(rows):  # once a second: how late the loop's samples were, over the last 10 s
+            w = self._late[: min(self._n_late, len(self._late))]
+            self.loop_stats = {"late_p50_ms": 1e3 * float(np.percentile(w, 50)),
+                               "late_p99_ms": 1e3 * float(np.percentile(w, 99)), "late_max_ms": 1e3 * float(w.max())}
+            msg["loop"] = self.loop_stats
         if self.out.rows(msg):
             if self._gap_from is not None:
                 self._publish({"type": "gap", "t0_s": self._gap_from, "t1_s": t0})

@@ -12,6 +12,7 @@ or two; on a closed channel the process then closes its plants and exits.
 from __future__ import annotations
 
 import logging
+import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -37,7 +38,7 @@ class WorkerConfig:
     params: GantryParams = field(default_factory=GantryParams)
     stream_rate_hz: float = 25.0
     liveness_timeout_s: float = 0.5
-    server_timeout_s: float = 0.06
+    server_timeout_s: float = 0.09
     quanser_board: str = "q2_usb"
     quanser_board_id: str = "0"
 
@@ -62,6 +63,7 @@ def warm_up(cfg: WorkerConfig) -> None:
 
 def main(channel: Any, cfg: WorkerConfig) -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s rig %(levelname)s %(message)s")
+    sys.setswitchinterval(0.001)  # the channel's reader must not wait 5 ms turns behind a loop for the GIL
     warm_up(cfg)
     out = Outbox(channel)
     watch = ServerWatch(cfg.server_timeout_s)

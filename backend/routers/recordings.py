@@ -12,8 +12,10 @@ from fastapi.responses import Response
 from scipy.io import savemat
 
 from ..lab import Lab
+from ..schemas.common import ErrorOut
 
-router = APIRouter(prefix="/api/recordings", tags=["recordings"])
+router = APIRouter(prefix="/api/recordings", tags=["recordings"],
+                   responses={404: {"model": ErrorOut, "description": "no such recording"}})
 
 
 def lab_of(request: Request) -> Lab:

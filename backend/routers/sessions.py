@@ -13,11 +13,15 @@ from starlette.websockets import WebSocketState
 
 from ..errors import field_errors, unprocessable
 from ..lab import Lab
-from ..schemas.common import resolve
+from ..schemas.common import ErrorOut, resolve
 from ..schemas.sessions import Command, SessionIn
 from ..session import Session
 
-router = APIRouter(prefix="/api/sessions", tags=["sessions"])
+router = APIRouter(prefix="/api/sessions", tags=["sessions"], responses={
+    401: {"model": ErrorOut, "description": "no operator token"},
+    404: {"model": ErrorOut, "description": "no such session"},
+    409: {"model": ErrorOut, "description": "not allowed in the session's state, or no slot free"},
+})
 AUTH_WAIT_S = 5.0
 
 

@@ -22,11 +22,18 @@ IntegralGains = Annotated[list[Number], Field(
     min_length=5, max_length=5, description="the regulator's four gains, then the gain on x_5 = integral of (u - x_c)")]
 # a pole: a number, an [re, im] pair or a string such as "-1.82+1.91j" (parsed by gantry_core)
 PoleIn = Number | Annotated[list[Number], Field(min_length=2, max_length=2)] | Annotated[str, Field(max_length=64)]
-Complex = tuple[float, float]
+# a complex number on the wire: [re, im] (an array of two, which every OpenAPI tool reads)
+Complex = Annotated[list[float], Field(min_length=2, max_length=2)]
 
 
 def pair(z: complex) -> Complex:
-    return (float(z.real), float(z.imag))
+    return [float(z.real), float(z.imag)]
+
+
+class ErrorOut(BaseModel):
+    """Every refusal: a sentence, or FastAPI's list of {loc, msg, type} for a field."""
+
+    detail: str | list[dict[str, object]]
 
 
 class ModelSelector(Strict):

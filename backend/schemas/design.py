@@ -23,8 +23,8 @@ class ModelOut(Strict):
 
 
 class SpecIn(Strict):
-    overshoot_pct: float = Field(gt=0, lt=100)
-    settling_time_s: float = Field(gt=0, le=1000)
+    overshoot_pct: float = Field(ge=0.01, lt=100)
+    settling_time_s: float = Field(ge=0.01, le=1000)
     extra_poles: list[PoleIn] = Field(default_factory=list, max_length=10)
 
 
@@ -59,9 +59,9 @@ class GainsOut(Strict):
 
 
 class BodeIn(Strict):
-    omega_rad_s: list[Annotated[float, Field(gt=0)]] | None = Field(None, min_length=1, max_length=10_000)
-    omega_min_rad_s: float | None = Field(None, gt=0)
-    omega_max_rad_s: float | None = Field(None, gt=0)
+    omega_rad_s: list[Annotated[float, Field(ge=1e-3, le=1e5)]] | None = Field(None, min_length=1, max_length=10_000)
+    omega_min_rad_s: float | None = Field(None, ge=1e-3, le=1e5)
+    omega_max_rad_s: float | None = Field(None, ge=1e-3, le=1e5)
     points: int = Field(400, ge=2, le=10_000)
     output: Literal["x_c", "alpha", "xdot_c", "alphadot"] = "alpha"
     model: ModelSelector | None = None
@@ -121,7 +121,7 @@ class ScenarioFields(Strict):
     duration_s: float = Field(10.0, gt=0, le=60)
     plant: Literal["twin", "linear"] = "twin"
     sample_rate_hz: float = Field(1000.0, gt=0, le=10_000)
-    output_rate_hz: float = Field(200.0, gt=0, le=10_000)
+    output_rate_hz: float = Field(200.0, ge=0.1, le=10_000)
     settling_band: float = Field(0.05, gt=0, lt=1)
     model: ModelSelector | None = None
 

@@ -1,0 +1,28 @@
+"""Schema fuzzing with schemathesis over every operation of a real server: no server error, no response that
+breaks the OpenAPI document (status, content type, headers, body), no hang."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from ..conftest import running_server
+
+ST = Path(sys.executable).with_name("st")
+CHECKS = ("not_a_server_error,status_code_conformance,content_type_conformance,response_headers_conformance,"
+          "response_schema_conformance")
+
+
+@pytest.mark.slow
+def test_schemathesis_finds_no_server_error_and_no_nonconforming_response(tmp_path):
+    with running_server(tmp_path, max_sessions=64, max_sessions_per_client=64) as base:
+        run = subprocess.run(
+            [str(ST), "run", f"{base}/openapi.json", "--checks", CHECKS, "--max-examples", "40",
+             "--phases", "examples,coverage,fuzzing", "--request-timeout", "10", "--seed", "20261214", "--no-color"],
+            capture_output=True, text=True, timeout=600)
+    tail = run.stdout[-6000:]
+    assert run.returncode == 0, tail
+    assert "No issues found" in run.stdout or " passed" in run.stdout, tail
