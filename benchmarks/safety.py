@@ -24,7 +24,7 @@ import numpy as np
 from websockets.asyncio.client import connect
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _server import server  # noqa: E402
+from _server import server
 
 ROOT = Path(__file__).resolve().parents[1]
 K8 = [112.42403, -28.21741, 31.30202, 8.97255, -134.13227]
@@ -54,6 +54,7 @@ async def zero_after(log: Path, t0: float, timeout_s: float = 3.0) -> float:
 async def stops(base: str, sid: str, token: str, op, log: Path, n: int = 8) -> dict[str, list[float]]:
     out: dict[str, list[float]] = {"rest": [], "websocket": []}
     h = {"Authorization": f"Bearer {token}"}
+    pending: set[asyncio.Future[httpx.Response]] = set()
     async with httpx.AsyncClient(base_url=base, timeout=30) as c:
         for i in range(2 * n):
             r = await c.post(f"/api/sessions/{sid}/commands", json={"type": "sine", "amplitude_v": 1, "omega_rad_s": 3},
@@ -65,11 +66,13 @@ async def stops(base: str, sid: str, token: str, op, log: Path, n: int = 8) -> d
             way = "rest" if i % 2 == 0 else "websocket"
             t0 = time.monotonic()
             if way == "rest":
-                asyncio.ensure_future(c.post(f"/api/sessions/{sid}/commands", json={"type": "stop"}, headers=h))
+                pending.add(asyncio.ensure_future(c.post(f"/api/sessions/{sid}/commands", json={"type": "stop"},
+                                                         headers=h)))
             else:
                 await op.send(json.dumps({"type": "stop"}))
             out[way].append(await zero_after(log, t0))
             await asyncio.sleep(0.1)
+        await asyncio.gather(*pending, return_exceptions=True)
     return out
 
 
