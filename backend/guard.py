@@ -22,6 +22,8 @@ ASGI = Callable[[Scope, Callable[[], Awaitable[dict[str, Any]]], Callable[[dict[
 STATE_CHANGING = frozenset({"POST", "PUT", "PATCH", "DELETE"})
 # an operator's way to the rig is never shed: STOP and liveness come first
 OPERATOR_PATH = re.compile(r"^/api/sessions/[^/]+/(commands|heartbeat)$")
+# design work goes to the worker pool: when it is full, refuse before the body is even read
+POOL_PATHS = frozenset({"/api/simulate", "/api/simulate/batch", "/api/gains"})
 
 
 def implied_hosts(host: str) -> set[str]:
@@ -93,6 +95,11 @@ class Guard:
         if length is not None and (not length.isdigit() or int(length) > self.max_body):
             return await _send_json(send, 413, f"the request body is over the limit of {self.max_body} bytes")
         operator = bool(OPERATOR_PATH.match(scope["path"]))
+        pool = getattr(getattr(scope.get("app"), "state", None), "pool", None)
+        if scope["path"] in POOL_PATHS and pool is not None and pool.full:
+            pool.refused += 1
+            return await _send_json(send, 503, "the design workers are busy: try again in a second",
+                                    [(b"retry-after", b"1")])
         if not operator and self.inflight >= self.max_inflight:
             self.shed += 1
             return await _send_json(send, 503, "the server is busy: try again in a second", [(b"retry-after", b"1")])

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import logging
 from typing import Any
 
@@ -17,7 +18,7 @@ log = logging.getLogger("gantry.hub")
 
 class Subscriber:
     def __init__(self, maxsize: int) -> None:
-        self.queue: asyncio.Queue[dict[str, Any]] = asyncio.Queue(maxsize)
+        self.queue: asyncio.Queue[str] = asyncio.Queue(maxsize)  # JSON text, serialised once for everyone
         self.dropped = 0
 
 
@@ -47,10 +48,13 @@ class Hub:
             self._loop.call_soon_threadsafe(self._publish, message)
 
     def _publish(self, message: dict[str, Any]) -> None:
+        if not self._subs:
+            return
+        text = json.dumps(message)  # once, not once per watcher: 100 observers cost one serialisation
         for sub in list(self._subs):
             if sub.queue.full():
                 sub.queue.get_nowait()
                 sub.dropped += 1
                 if sub.dropped in (1, 100, 1000):
                     log.warning("slow stream client: %d frames dropped", sub.dropped)
-            sub.queue.put_nowait(message)
+            sub.queue.put_nowait(text)

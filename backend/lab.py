@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
 import secrets
 import sys
 import time
@@ -55,6 +56,7 @@ class Lab:
         s = self.settings
         cfg = WorkerConfig(kind=kind, rig=self.rig(), stream_rate_hz=s.stream_rate_hz,
                            liveness_timeout_s=s.liveness_timeout_s, server_timeout_s=s.server_timeout_s,
+                           server_pid=os.getpid(),
                            quanser_board=s.quanser_board, quanser_board_id=s.quanser_board_id)
         return RigLink(cfg, self._dispatch, name=name)
 

@@ -57,8 +57,12 @@ class DesignPool:
         for _ in range(self.workers):
             self._pool.submit(int)
 
+    @property
+    def full(self) -> bool:
+        return self.inflight >= self.capacity
+
     async def run(self, fn: Callable[..., T], *args: Any) -> T:
-        if self.inflight >= self.capacity:
+        if self.full:
             self.refused += 1
             raise HTTPException(503, detail=f"the design workers are busy ({self.inflight} requests in hand): "
                                             "try again in a second", headers={"Retry-After": "1"})

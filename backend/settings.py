@@ -27,7 +27,7 @@ class Settings(BaseSettings):
     track_travel_m: float = Field(0.814, gt=0)
     start_from_left_m: float = Field(0.1, ge=0)
     stop_margin_m: float = Field(0.05, ge=0)
-    server_timeout_s: float = Field(0.09, gt=0, le=1.0)
+    server_timeout_s: float = Field(1.0, gt=0, le=5.0)
     idle_timeout_s: float = Field(900.0, gt=0)
     liveness_timeout_s: float = Field(0.5, gt=0)
     max_sessions: int = Field(8, ge=1)

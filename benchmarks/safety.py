@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import multiprocessing as mp
 import os
 import sys
 import tempfile
@@ -57,6 +58,13 @@ async def stops(base: str, sid: str, token: str, op, log: Path, n: int = 8) -> d
     pending: set[asyncio.Future[httpx.Response]] = set()
     async with httpx.AsyncClient(base_url=base, timeout=30) as c:
         for i in range(2 * n):
+            if i % 4 == 0:  # each sine test drifts the cart a little to the right: bring it back first
+                await c.post(f"/api/sessions/{sid}/commands", json={"type": "centre"}, headers=h)
+                for _ in range(100):
+                    await asyncio.sleep(0.1)
+                    got = await c.get(f"/api/sessions/{sid}")  # (under load a GET may be shed: 503, try again)
+                    if got.status_code == 200 and got.json()["mode"] == "off":
+                        break
             r = await c.post(f"/api/sessions/{sid}/commands", json={"type": "sine", "amplitude_v": 1, "omega_rad_s": 3},
                              headers=h)
             if r.status_code != 200:
@@ -97,6 +105,31 @@ async def observe(url: str, until: float, counts: list[int]) -> None:
             except TimeoutError:
                 pass
         counts.append(n)
+
+
+def load_process(base: str, sid: str, seconds: float, clients: int, observers: int, out: mp.Queue) -> None:
+    """The load, in a process of its own (as it would come from other machines): it must not starve the operator."""
+
+    async def run() -> None:
+        until = time.monotonic() + seconds
+        answers: list[tuple[int, float]] = []
+        counts: list[int] = []
+        url = base.replace("http", "ws", 1) + f"/api/sessions/{sid}/stream"
+        await asyncio.gather(*[hammer(base, until, answers) for _ in range(clients)],
+                             *[observe(url, until, counts) for _ in range(observers)], return_exceptions=True)
+        out.put((answers, counts))
+
+    asyncio.run(run())
+
+
+async def probe(base: str, until: float, out: list[tuple[int, float]]) -> None:
+    """A user's own request every 0.1 s while the load runs: answered within 1 s, or refused at once?"""
+    async with httpx.AsyncClient(base_url=base, timeout=60) as c:
+        while time.monotonic() < until:
+            t0 = time.monotonic()
+            r = await c.post("/api/simulate", json=SIM)
+            out.append((r.status_code, time.monotonic() - t0))
+            await asyncio.sleep(0.1)
 
 
 def rss_peak_mb(pid: int) -> float:
@@ -140,42 +173,56 @@ def pct(xs: list[float], q: float) -> float:
 async def phase(name: str, base: str, sid: str, token: str, op, log: Path, load: bool) -> None:
     answers: list[tuple[int, float]] = []
     counts: list[int] = []
-    tasks = []
-    until = time.monotonic() + 40
-    if load:
-        url = base.replace("http", "ws", 1) + f"/api/sessions/{sid}/stream"
-        tasks = [asyncio.ensure_future(hammer(base, until, answers)) for _ in range(200)]
-        tasks += [asyncio.ensure_future(observe(url, until, counts)) for _ in range(100)]
-        await asyncio.sleep(3)
+    probes: list[tuple[int, float]] = []
+    procs = []
+    queue: mp.Queue = mp.get_context("spawn").Queue()
+    if load:  # 200 clients and 100 observers from two processes of their own
+        for clients, observers in ((200, 0), (0, 100)):
+            p = mp.get_context("spawn").Process(target=load_process, args=(base, sid, 32.0, clients, observers, queue))
+            p.start()
+            procs.append(p)
+        await asyncio.sleep(6)
     t0 = time.monotonic()
+    probing = asyncio.ensure_future(probe(base, t0 + 20, probes))
     st = await stops(base, sid, token, op, log)
     await asyncio.sleep(max(0.0, 11 - (time.monotonic() - t0)))  # the rig's lateness window is the last 10 s
     async with httpx.AsyncClient(base_url=base, timeout=30) as c:
-        desc = (await c.get(f"/api/sessions/{sid}")).json()
-    if load:
-        for t in tasks:
-            t.cancel()
-        await asyncio.gather(*tasks, return_exceptions=True)
+        desc, health = {}, {}
+        for _ in range(50):
+            r1, r2 = await c.get(f"/api/sessions/{sid}"), await c.get("/api/health")
+            if r1.status_code == r2.status_code == 200:
+                desc, health = r1.json(), r2.json()
+                break
+            await asyncio.sleep(0.1)
+    await probing
+    for _ in procs:
+        a, n = await asyncio.to_thread(queue.get, True, 60)
+        answers += a
+        counts += n
+    for p in procs:
+        p.join(10)
     loop = desc.get("loop", {})
     print(f"\n{name}")
     print(f"  loop lateness: p50 {loop.get('late_p50_ms', float('nan')):.3f} ms, p99 "
-          f"{loop.get('late_p99_ms', float('nan')):.3f} ms, max {loop.get('late_max_ms', float('nan')):.3f} ms")
+          f"{loop.get('late_p99_ms', float('nan')):.3f} ms, max {loop.get('late_max_ms', float('nan')):.3f} ms; "
+          f"longest silence of the server on the rig's channel {loop.get('server_gap_max_ms', float('nan')):.1f} ms "
+          f"(longest between the server's own beats {health.get('rig_heartbeat_max_gap_ms')} ms)")
     for way, xs in st.items():
         print(f"  STOP -> 0 V ({way}): p50 {pct(xs, 50):.1f} ms, p99 {pct(xs, 99):.1f} ms, max {pct(xs, 100):.1f} ms "
               f"over {len(xs)} stops")
     kinds = [e["kind"] for e in desc.get("events", [])]
     print(f"  watchdog trips: {kinds.count('watchdog')}; other trips: "
           f"{[k for k in kinds if k not in ('voltage_saturation', 'watchdog')]}")
+    codes = [c for c, _ in probes]
+    ok, no = [d for c, d in probes if c == 200], [d for c, d in probes if c == 503]
+    print(f"  a user's /api/simulate every 0.1 s: {len(probes)} answers, {len(ok)} x 200 (p50 {pct(ok, 50):.0f} ms, "
+          f"max {pct(ok, 100):.0f} ms), {len(no)} x 503 (max {pct(no, 100):.0f} ms); over 1 s: "
+          f"{sum(d > 1.0 for _, d in probes)}")
     if answers:
         codes = [c for c, _ in answers]
-        ok = [d for c, d in answers if c == 200]
-        refused = [d for c, d in answers if c == 503]
-        print(f"  REST /api/simulate: {len(answers)} answers, {100 * codes.count(503) / len(codes):.1f} % 503, "
+        print(f"  the 200 hammering clients: {len(answers)} answers, {100 * codes.count(503) / len(codes):.1f} % 503, "
               f"other codes {sorted(set(codes) - {200, 503})}")
-        print(f"    200 latency p50 {pct(ok, 50):.0f} ms, p99 {pct(ok, 99):.0f} ms; 503 latency p50 "
-              f"{pct(refused, 50):.0f} ms, p99 {pct(refused, 99):.0f} ms; answers over 1 s: "
-              f"{sum(d > 1.0 for _, d in answers)}")
-        print(f"  observers: {len(counts)} read {np.mean(counts) if counts else 0:.0f} messages each")
+        print(f"  observers: {len(counts)} read {np.mean(counts) if counts else 0:.0f} messages each in ~32 s")
 
 
 async def main() -> None:
@@ -184,7 +231,7 @@ async def main() -> None:
     control.write_text("{}")
     os.environ.update(PYTHONPATH=str(ROOT / "tests" / "backend" / "fake_sdk"), GANTRY_HIL_DOUBLE_LOG=str(log),
                       GANTRY_HIL_DOUBLE_CONTROL=str(control))
-    with server(backend="quanser", max_inflight=1000, max_connections=2000) as (base, pid):
+    with server(backend="quanser") as (base, pid):
         async with httpx.AsyncClient(base_url=base, timeout=30) as c:
             s = (await c.post("/api/sessions", json={"backend": "quanser"})).json()
             sid, token = s["id"], s["operator_token"]

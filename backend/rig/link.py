@@ -14,6 +14,7 @@ import contextlib
 import itertools
 import logging
 import multiprocessing as mp
+import pickle
 import threading
 import time
 from collections import deque
@@ -25,6 +26,7 @@ from .worker import WorkerConfig, main
 
 log = logging.getLogger("gantry.rig.link")
 HEARTBEAT_S = 0.01  # the rig stops a driven motor after WorkerConfig.server_timeout_s of silence
+_BEAT = pickle.dumps({"op": "hb"})  # made once: a beat is one write, the least a loaded process can do
 REPLY_TIMEOUT_S = 2.0  # > session.COMMAND_DEADLINE_S: by then the rig has either run a command or cancelled it
 
 
@@ -41,9 +43,10 @@ class RigLink:
         self._pending: dict[int, tuple[asyncio.AbstractEventLoop, asyncio.Future[dict[str, Any]]]] = {}
         self._queue: deque[dict[str, Any]] = deque()
         self._cv = threading.Condition()
-        self._hb_pending = False
+        self._write = threading.Lock()  # the sender and the heartbeat share the pipe
         self.closed = False
         self.alive = True
+        self.max_beat_gap_s = 0.0  # the longest time between two heartbeats this side managed to send
         for target, what in ((self._send, "sender"), (self._read, "reader"), (self._beat, "heartbeat")):
             threading.Thread(target=target, name=f"gantry-{name}-{what}", daemon=True).start()
 
@@ -77,26 +80,31 @@ class RigLink:
     def _send(self) -> None:
         while True:
             with self._cv:
-                while not self._queue and not self._hb_pending and not (self.closed and not self.process.is_alive()):
+                while not self._queue and not (self.closed and not self.process.is_alive()):
                     self._cv.wait(0.5)
-                if self._queue:
-                    msg = self._queue.popleft()
-                elif self._hb_pending:
-                    self._hb_pending = False
-                    msg = {"op": "hb"}
-                else:
+                if not self._queue:
                     return
+                msg = self._queue.popleft()
             try:
-                self._conn.send(msg)
+                with self._write:
+                    self._conn.send(msg)
             except (OSError, ValueError):
                 self.alive = False
                 return
 
     def _beat(self) -> None:
+        """Every 10 ms, straight onto the pipe (no queue, no second thread to wake)."""
+        last = time.monotonic()
         while not self.closed and self.alive:
-            with self._cv:
-                self._hb_pending = True
-                self._cv.notify()
+            try:
+                with self._write:
+                    self._conn.send_bytes(_BEAT)
+            except (OSError, ValueError):
+                self.alive = False
+                return
+            now = time.monotonic()
+            self.max_beat_gap_s = max(self.max_beat_gap_s, now - last)
+            last = now
             time.sleep(HEARTBEAT_S)
 
     # ---- in ----------------------------------------------------------------------------------

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import queue
 import threading
 import time
@@ -65,19 +66,45 @@ COMMAND_DEADLINE_S = 1.5  # the server waits 2 s: what the loop has not taken by
 
 
 class ServerWatch:
-    """When the web server last spoke on the channel; the loops stop the motor when it falls silent."""
+    """Is the web server there? The loops stop a driven motor the sample after it is not.
 
-    def __init__(self, timeout_s: float) -> None:
+    Three ways to tell, fastest first: its channel closed (it died: at once); its process stopped
+    (frozen by SIGSTOP, a debugger, a suspended VM: seen within 5 ms from the OS's process table, on
+    Linux); its heartbeats (every 10 ms) silent for ``timeout_s`` (hung while running). The last is
+    deliberately generous: a server at full load can leave its heartbeat thread without the GIL for
+    a quarter of a second (measured, benchmarks/safety.py), and a hung event loop also silences the
+    operator's heartbeats, which stop the motor after 0.5 s.
+    """
+
+    def __init__(self, timeout_s: float, pid: int | None = None) -> None:
         self.timeout_s = timeout_s
         self.last = time.monotonic()
         self.gone = ""
+        self.frozen = ""
+        self.max_gap_s = 0.0  # the longest silence so far (reported with the loop's lateness)
+        self._stat = f"/proc/{pid}/stat" if pid else ""
+        if self._stat and os.path.exists(self._stat):  # Linux; elsewhere the channel and the heartbeat tell
+            threading.Thread(target=self._watch_process, name="gantry-rig-server-watch", daemon=True).start()
+
+    def _watch_process(self) -> None:
+        while not self.gone:
+            try:
+                with open(self._stat) as f:
+                    state = f.read().rsplit(")", 1)[1].split()[0]
+            except (OSError, IndexError):
+                state = "X"
+            self.frozen = "" if state not in "TtZX" else (
+                "the web server's process is stopped (frozen)" if state in "Tt" else "the web server's process is gone")
+            time.sleep(0.005)
 
     def beat(self) -> None:
-        self.last = time.monotonic()
+        now = time.monotonic()
+        self.max_gap_s = max(self.max_gap_s, now - self.last)
+        self.last = now
 
     def lost(self, now: float) -> str:
-        if self.gone:
-            return self.gone
+        if self.gone or self.frozen:
+            return self.gone or self.frozen
         if now - self.last > self.timeout_s:
             return f"the web server has not spoken for {1000 * (now - self.last):.0f} ms"
         return ""
@@ -421,7 +448,8 @@ class RigSession:
         if self._n_late % 1000 < len(rows):  # once a second: how late the loop's samples were, over the last 10 s
             w = self._late[: min(self._n_late, len(self._late))]
             self.loop_stats = {"late_p50_ms": 1e3 * float(np.percentile(w, 50)),
-                               "late_p99_ms": 1e3 * float(np.percentile(w, 99)), "late_max_ms": 1e3 * float(w.max())}
+                               "late_p99_ms": 1e3 * float(np.percentile(w, 99)), "late_max_ms": 1e3 * float(w.max()),
+                               "server_gap_max_ms": 1e3 * self.server.max_gap_s}
             msg["loop"] = self.loop_stats
         if self.out.rows(msg):
             if self._gap_from is not None:

@@ -11,7 +11,9 @@ or two; on a closed channel the process then closes its plants and exits.
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import os
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -38,7 +40,8 @@ class WorkerConfig:
     params: GantryParams = field(default_factory=GantryParams)
     stream_rate_hz: float = 25.0
     liveness_timeout_s: float = 0.5
-    server_timeout_s: float = 0.09
+    server_timeout_s: float = 1.0
+    server_pid: int | None = None  # the web server's process, watched through the OS (None: a remote server)
     quanser_board: str = "q2_usb"
     quanser_board_id: str = "0"
 
@@ -61,12 +64,20 @@ def warm_up(cfg: WorkerConfig) -> None:
     simulate(Regulator((1.0, 0.0, 0.0, 0.0)), Scenario(0.01), cfg.params, cfg.rig)
 
 
+def raise_priority() -> None:
+    """Ahead of the web server and everything else on the machine, where the OS lets us (POSIX, with the right)."""
+    if hasattr(os, "nice"):
+        with contextlib.suppress(OSError):
+            os.nice(-10)
+
+
 def main(channel: Any, cfg: WorkerConfig) -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s rig %(levelname)s %(message)s")
     sys.setswitchinterval(0.001)  # the channel's reader must not wait 5 ms turns behind a loop for the GIL
+    raise_priority()
     warm_up(cfg)
     out = Outbox(channel)
-    watch = ServerWatch(cfg.server_timeout_s)
+    watch = ServerWatch(cfg.server_timeout_s, cfg.server_pid)
     sessions: dict[str, RigSession] = {}
     pool = ThreadPoolExecutor(4, thread_name_prefix="gantry-rig-cmd")
 

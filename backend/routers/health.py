@@ -1,6 +1,6 @@
 """Liveness of the server."""
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 
 from .. import __version__
 from ..deps import SettingsDep
@@ -9,6 +9,10 @@ router = APIRouter(prefix="/api", tags=["health"])
 
 
 @router.get("/health")
-def health(settings: SettingsDep) -> dict[str, str]:
-    """Server status, version and which rig backend it drives."""
-    return {"status": "ok", "version": __version__, "backend": settings.backend}
+def health(settings: SettingsDep, request: Request) -> dict[str, object]:
+    """Server status, version, which rig backend it drives, and how steadily it has spoken to its rigs."""
+    lab = getattr(request.app.state, "lab", None)
+    links = [lab.twin_link, *lab.board_links.values()] if lab is not None and lab.twin_link else []
+    gap = max((link.max_beat_gap_s for link in links), default=0.0)
+    return {"status": "ok", "version": __version__, "backend": settings.backend,
+            "rig_heartbeat_max_gap_ms": round(1e3 * gap, 1)}

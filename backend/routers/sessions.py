@@ -132,11 +132,11 @@ async def stream(ws: WebSocket, sid: str) -> None:
     async def send() -> None:
         told = 0
         while True:
-            msg = await sub.queue.get()
+            text = await sub.queue.get()
             if sub.dropped != told:
                 await ws.send_json({"type": "dropped", "frames": sub.dropped - told})
                 told = sub.dropped
-            await ws.send_json(msg)
+            await ws.send_text(text)
 
     async def receive() -> None:
         while True:
