@@ -9,7 +9,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 
 import httpx
@@ -50,7 +50,17 @@ def server(**settings: object) -> Iterator[tuple[str, int]]:
             proc.wait(timeout=20)
 
 
-def cpu_seconds(pid: int) -> float:
-    """User + system CPU time of a process so far, s (Linux /proc)."""
+def children(pid: int) -> list[int]:
+    """Child processes of pid (the rig process and the design workers of a server), Linux /proc."""
+    out: list[int] = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        with suppress(OSError):
+            out += [int(c) for c in (task / "children").read_text().split()]
+    return out
+
+
+def cpu_seconds(pid: int, with_children: bool = True) -> float:
+    """User + system CPU time of a process (and, by default, its child processes) so far, s (Linux /proc)."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+    own = (int(fields[11]) + int(fields[12])) / CLK_TCK
+    return own + (sum(cpu_seconds(c) for c in children(pid)) if with_children else 0.0)

@@ -55,7 +55,8 @@ def window(client: httpx.Client, pid: int, ids: list[str], seconds: float) -> tu
 
 
 def cpu_and_capacity(seconds: float, counts: list[int]) -> None:
-    with server(max_sessions=max(counts)) as (base, pid), httpx.Client(base_url=base, timeout=30) as client:
+    with server(max_sessions=max(counts), max_sessions_per_client=max(counts)) as (base, pid), \
+            httpx.Client(base_url=base, timeout=30) as client:
         idle, _ = window(client, pid, [], seconds)
         print(f"1. server CPU with no session: {100 * idle:5.1f} % of a core ({os.cpu_count()} cores)")
         best = 0

@@ -20,6 +20,7 @@ from gantry_core.twin import (
     check_gains,
     simulate,
 )
+from gantry_core.twin.simulate import window_text
 
 from .errors import Refused, unprocessable
 
@@ -30,11 +31,6 @@ SINE_HORIZON_S = 30.0  # a sine test settles and measures within this
 # Table 8's gains (report): gentle enough for a 0.3 m move (peak ~2 V, no overshoot to speak of)
 CENTRE_K = (112.42403, -28.21741, 31.30202, 8.97255, -134.13227)
 WAY_OUT = "send 'centre' to bring the cart to mid-track first"
-
-
-def window_text(rig: RigConfig) -> str:
-    lo, hi = rig.window_m
-    return f"the travel window ({lo:+.3f} to {hi:+.3f} m)"
 
 
 def _crash(spec: ControllerSpec, scen: Scenario, params: GantryParams, rig: RigConfig) -> tuple[str, list[str]]:

@@ -482,11 +482,6 @@ class RigSession:
             self.state = State.CLOSED
         self._publish({"type": "state", **self.describe()})
 
-    def emergency_off(self, why: str, detail: str) -> None:
-        """From outside the loop (the server is gone): trip in the loop, and if the loop is dead, 0 V directly."""
-        if self._thread.is_alive():
-            self._commands.put(lambda: self._trip(why, detail) if self.state is State.RUNNING else None)
-
 
 def controller_dict(c: ControllerSpec) -> dict[str, Any]:
     if isinstance(c, Regulator):
