@@ -230,8 +230,11 @@ def lqr_gains(model: LinearModel, Q: ArrayLike, R: ArrayLike, controller: Contro
     """
     A, B = design_matrices(model, controller)
     n = A.shape[0]
-    Qm = np.array(Q, dtype=float, ndmin=2)
-    Rm = np.array(R, dtype=float, ndmin=2)
+    try:
+        Qm = np.array(Q, dtype=float, ndmin=2)
+        Rm = np.array(R, dtype=float, ndmin=2)
+    except (TypeError, ValueError):
+        raise DimensionError(f"Q must be an {n}x{n} matrix of numbers and R one number (rows of equal length)") from None
     if Qm.shape != (n, n):
         raise DimensionError(f"Q must be {n}x{n} for the {controller} controller, got shape {Qm.shape}")
     if Rm.shape != (1, 1):

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, StrictFloat, StrictInt, model_validator
 
 from gantry_core import GantryParams, LinearModel
@@ -63,7 +62,8 @@ class ModelSelector(Strict):
 
     def linear(self) -> LinearModel:
         if self.A is not None:
-            return LinearModel(np.asarray(self.A, dtype=float), np.asarray(self.B, dtype=float))
+            # LinearModel checks the shapes itself (a ragged or empty A is a DimensionError, i.e. a 422)
+            return LinearModel(self.A, self.B)  # type: ignore[arg-type]
         return LinearModel.from_params(self.params())
 
 

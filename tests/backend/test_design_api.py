@@ -160,6 +160,8 @@ BAD = [
     ("/api/poles/from-spec", {"overshoot_pct": 150, "settling_time_s": 2}, "overshoot_pct"),
     ("/api/bode", {"omega_min_rad_s": 10, "omega_max_rad_s": 1}, "below omega_max_rad_s"),
     ("/api/bode", {"omega_rad_s": [-1]}, "greater than or equal to 0.001"),
+    ("/api/model", {"A": [], "B": [[1.0, 2.0], [], [3.0]]}, "must be"),
+    ("/api/model", {"A": [[1.0, 2.0], [3.0]], "B": [1.0, 2.0]}, "must be a matrix of numbers"),
     ("/api/bode", {"omega_rad_s": [5e-324]}, "greater than or equal to 0.001"),
     ("/api/poles/from-spec", {"overshoot_pct": 5e-324, "settling_time_s": 2}, "greater than or equal to 0.01"),
     ("/api/simulate", {"controller": {"type": "regulator", "K": [1, 2, 3]}}, "at least 4"),

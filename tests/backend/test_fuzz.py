@@ -17,11 +17,13 @@ CHECKS = ("not_a_server_error,status_code_conformance,content_type_conformance,r
 
 
 @pytest.mark.slow
-def test_schemathesis_finds_no_server_error_and_no_nonconforming_response(tmp_path):
+@pytest.mark.parametrize("seed", [3, 20261214])  # seed 3 once found a ragged Q giving 500 (now a 422)
+def test_schemathesis_finds_no_server_error_and_no_nonconforming_response(tmp_path, seed):
     with running_server(tmp_path, max_sessions=64, max_sessions_per_client=64) as base:
         run = subprocess.run(
-            [str(ST), "run", f"{base}/openapi.json", "--checks", CHECKS, "--max-examples", "40",
-             "--phases", "examples,coverage,fuzzing", "--request-timeout", "10", "--seed", "20261214", "--no-color"],
+            [str(ST), "run", f"{base}/openapi.json", "--checks", CHECKS, "--max-examples", "60",
+             "--phases", "examples,coverage,fuzzing", "--request-timeout", "10", "--seed", str(seed),
+             "--generation-database", "none", "--no-color"],  # no example database: the same cases everywhere
             capture_output=True, text=True, timeout=600)
     tail = run.stdout[-6000:]
     assert run.returncode == 0, tail

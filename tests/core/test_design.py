@@ -91,3 +91,11 @@ def test_closed_loop_poles_checks_K_length():
 def test_spec_out_of_range(os_pct, ts):
     with pytest.raises(InvalidPolesError):
         poles_from_spec(os_pct, ts)
+
+
+def test_lqr_ragged_q_is_a_dimension_error():
+    from gantry_core import LinearModel, lqr_gains
+    from gantry_core.errors import DimensionError
+
+    with pytest.raises(DimensionError, match="rows of equal length"):
+        lqr_gains(LinearModel.from_params(), [[1.0, 0.0], [1.0]], 1.0)
