@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import time
 from collections import deque
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
@@ -49,8 +50,9 @@ class Session:
         self.operator_sockets = 0
         self.last_activity = time.monotonic()
         self.recording: dict[str, Any] | None = None
-        # windows to store, the recent stopped ones too: the rig sends "stopped" ahead of the last rows
-        self._storing: deque[tuple[float, float]] = deque(maxlen=8)
+        # windows to store by recording id, the recent stopped ones too: the rig sends "stopped" ahead of
+        # the last rows
+        self._storing: dict[str, tuple[float, float]] = {}
         self._window: deque[np.ndarray] = deque()
         self._rate = float(described["sample_rate_hz"])
         self._decimate = max(1, round(self._rate / STREAM_SAMPLES_HZ))
@@ -90,29 +92,41 @@ class Session:
         self._window.append(rows)
         while self._window and rows[-1, 0] - self._window[0][-1, 0] > WINDOW_S:
             self._window.popleft()
-        for t0, t1 in self._storing:
-            keep = rows[(rows[:, 0] >= t0) & (rows[:, 0] < t1)]
-            if keep.size:
-                self.storage.put_samples(self.id, keep)
+        self._store(rows)
         d = rows[:: self._decimate]
         self.hub.publish_threadsafe({"type": "samples", "t_s": d[:, 0].tolist(), "x_m": d[:, 1].tolist(),
                                      "alpha_rad": d[:, 2].tolist(), "voltage_v": d[:, 3].tolist(),
                                      "wall_time_s": time.time()})
 
+    @staticmethod
+    def _inside(rows: np.ndarray, windows: Iterable[tuple[float, float]]) -> np.ndarray:
+        mask = np.zeros(len(rows), dtype=bool)
+        for t0, t1 in windows:
+            mask |= (rows[:, 0] >= t0) & (rows[:, 0] < t1)
+        return mask
+
+    def _store(self, rows: np.ndarray, done: Iterable[tuple[float, float]] = ()) -> None:
+        """The rows inside a recording's window, less those inside ``done`` (windows stored already)."""
+        keep = rows[self._inside(rows, self._storing.values()) & ~self._inside(rows, done)]
+        if keep.size:
+            self.storage.put_samples(self.id, keep)
+
     def _on_recording(self, msg: dict[str, Any]) -> None:
         rec = {k: v for k, v in msg.items() if k not in ("sid", "type", "state")}
         if msg["state"] == "started":
             self.recording = rec
-            self._storing.append((rec["t_start_s"], rec["t_end_s"]))
+            done = list(self._storing.values())  # an earlier recording the new one reaches back over
+            self._storing[rec["id"]] = (rec["t_start_s"], rec["t_end_s"])
+            while len(self._storing) > 8:
+                self._storing.pop(next(iter(self._storing)))
             self.storage.start_recording(self.id, rec)
-            before = [r[r[:, 0] >= rec["t_start_s"]] for r in self._window if r[-1, 0] >= rec["t_start_s"]]
-            for r in before:  # the part of the window that the recording reaches back to (pre_s)
-                self.storage.put_samples(self.id, r)
+            for r in list(self._window):  # the part of the window that the recording reaches back to (pre_s)
+                self._store(r, done)
         else:
             if self.recording and self.recording["id"] == rec["id"]:
                 self.recording = None
-            self._storing = deque(((a, min(b, rec["t_end_s"]) if a == rec["t_start_s"] else b) for a, b in self._storing),
-                                  maxlen=8)
+            if rec["id"] in self._storing:
+                self._storing[rec["id"]] = (self._storing[rec["id"]][0], rec["t_end_s"])
             self.storage.stop_recording(rec["id"], rec["t_end_s"])
 
     def on_rig_lost(self) -> None:

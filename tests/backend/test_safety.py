@@ -399,13 +399,18 @@ def test_idle_sessions_store_nothing(tmp_path):
         time.sleep(1.0)
         n = sqlite3.connect(tmp_path / "gantry.sqlite3").execute("SELECT COUNT(*) FROM samples").fetchone()[0]
         assert n == 0
+        h = auth(s["operator_token"])
+        c.post(f"/api/sessions/{s['id']}/commands", json={"type": "record", "label": "a", "duration_s": 0.5}, headers=h)
+        time.sleep(1.0)
         r = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "record", "label": "last 2 s", "duration_s": 0.5,
-                                                              "pre_s": 2.0}, headers=auth(s["operator_token"]))
+                                                              "pre_s": 2.0}, headers=h)
         assert r.status_code == 200
         time.sleep(2.0)
-        rec = c.get("/api/recordings", params={"session_id": s["id"]}).json()[0]
+        rec = c.get("/api/recordings", params={"session_id": s["id"]}).json()[-1]
         data = c.get(f"/api/recordings/{rec['id']}").json()
+        assert rec["label"] == "last 2 s"
         assert abs(len(data["t_s"]) - 2500) <= 45  # the 2 s before the command came from the rolling window
+        assert np.all(np.diff(data["t_s"]) > 0)  # reaching back over recording "a" stores no sample twice
 
 
 # ---- web hardening ---------------------------------------------------------------------------
