@@ -20,6 +20,8 @@ from .hub import Hub
 from .rig.errors import Refused
 from .rig.link import RigLink
 from .rig.worker import WorkerConfig
+from .runs.manager import RunManager
+from .runs.store import RunStore
 from .session import Session, State, raise_refused
 from .settings import Settings
 from .storage import Storage
@@ -35,6 +37,7 @@ class Lab:
         self.twin_link: RigLink | None = None
         self.board_links: dict[str, RigLink] = {}
         self._reaper: asyncio.Task[None] | None = None
+        self.runs: RunManager
         self.loop: asyncio.AbstractEventLoop | None = None
 
     async def start(self) -> None:
@@ -42,6 +45,7 @@ class Lab:
         sys.setswitchinterval(0.001)
         self.loop = asyncio.get_running_loop()
         self.storage = Storage(self.settings.db_path, max_pending_chunks=self.settings.storage_buffer_chunks)
+        self.runs = RunManager(RunStore(self.settings.db_path))
         self.twin_link = self._link("sim")  # twin sessions share one rig process, started now (imports take ~2 s)
         self._reaper = asyncio.create_task(self._expire_idle())
 
@@ -57,7 +61,8 @@ class Lab:
         cfg = WorkerConfig(kind=kind, rig=self.rig(), stream_rate_hz=s.stream_rate_hz,
                            liveness_timeout_s=s.liveness_timeout_s, server_timeout_s=s.server_timeout_s,
                            server_pid=os.getpid(),
-                           quanser_board=s.quanser_board, quanser_board_id=s.quanser_board_id)
+                           quanser_board=s.quanser_board, quanser_board_id=s.quanser_board_id,
+                           twin_speed=s.twin_speed if kind == "sim" else 1.0)
         return RigLink(cfg, self._dispatch, name=name)
 
     def _dispatch(self, msg: dict[str, Any]) -> None:
@@ -111,7 +116,8 @@ class Lab:
             if backend == "quanser":
                 await asyncio.to_thread(self.board_links.pop(sid).close)
             raise_refused(exc)
-        session = Session(sid, secrets.token_urlsafe(24), link, Hub(self.loop), self.storage, owner, reply["session"])
+        session = Session(sid, secrets.token_urlsafe(24), link, Hub(self.loop), self.storage, owner, reply["session"],
+                          params=rig_params or GantryParams(), rig=self.rig())
         self.sessions[sid] = session
         self._prune()
         return session
@@ -148,6 +154,7 @@ class Lab:
                     await self.close(session)
 
     async def shutdown(self) -> None:
+        await self.runs.shutdown()  # each run turns its motor off as it ends
         if self._reaper:
             self._reaper.cancel()
             with contextlib.suppress(asyncio.CancelledError):

@@ -15,6 +15,9 @@ from typing import Any
 
 import numpy as np
 
+from gantry_core import GantryParams
+from gantry_core.twin import RigConfig
+
 from .errors import SessionStateError, unprocessable
 from .hub import Hub
 from .rig.errors import Refused
@@ -41,8 +44,11 @@ def raise_refused(exc: Refused) -> None:
 
 class Session:
     def __init__(self, sid: str, token: str, link: RigLink, hub: Hub, storage: Storage, owner: str,
-                 described: dict[str, Any]) -> None:
+                 described: dict[str, Any], params: GantryParams | None = None, rig: RigConfig | None = None) -> None:
         self.id, self.token, self.link, self.hub, self.storage, self.owner = sid, token, link, hub, storage, owner
+        # what a run predicts with: the rig's own make-up and limits (never a client's overrides)
+        self.params, self.rig = params or GantryParams(), rig or RigConfig()
+        self.gaps: deque[tuple[float, float]] = deque(maxlen=100)
         self._desc = described
         self.backend = described["backend"]
         self.created_at = time.time()
@@ -81,6 +87,7 @@ class Session:
         if kind == "recording":
             self._on_recording(msg)
         elif kind == "gap":
+            self.gaps.append((msg["t0_s"], msg["t1_s"]))
             self.storage.mark_gap(self.id, msg["t0_s"], msg["t1_s"])
         elif kind == "event":
             self.events.append({k: v for k, v in msg.items() if k != "sid"})
@@ -97,6 +104,15 @@ class Session:
         self.hub.publish_threadsafe({"type": "samples", "t_s": d[:, 0].tolist(), "x_m": d[:, 1].tolist(),
                                      "alpha_rad": d[:, 2].tolist(), "voltage_v": d[:, 3].tolist(),
                                      "wall_time_s": time.time()})
+
+    def rows_between(self, t0: float, t1: float) -> np.ndarray:
+        """Rows (t_s, x_m, alpha_rad, v) with t0 <= t_s <= t1 from the rolling window (the last 60 s)."""
+        chunks = [r for r in list(self._window) if r[-1, 0] >= t0 and r[0, 0] <= t1]
+        rows = np.concatenate(chunks) if chunks else np.zeros((0, 4))
+        return rows[(rows[:, 0] >= t0 - 1e-9) & (rows[:, 0] <= t1 + 1e-9)]
+
+    def gap_in(self, t0: float, t1: float) -> tuple[float, float] | None:
+        return next(((a, b) for a, b in list(self.gaps) if b >= t0 and a <= t1), None)
 
     @staticmethod
     def _inside(rows: np.ndarray, windows: Iterable[tuple[float, float]]) -> np.ndarray:
@@ -165,7 +181,10 @@ class Session:
         except Refused as exc:
             raise_refused(exc)
         self._desc = reply["session"]
-        return {"accepted": reply["accepted"], "warnings": reply["warnings"], "session": self.describe()}
+        out = {"accepted": reply["accepted"], "warnings": reply["warnings"], "session": self.describe()}
+        if "t_applied_s" in reply:  # the sample the command took effect at, and the state just after it
+            out |= {"t_applied_s": reply["t_applied_s"], "state_applied": reply["state_applied"]}
+        return out
 
     async def close(self) -> None:
         if self.state is State.CLOSED:

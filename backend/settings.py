@@ -37,6 +37,8 @@ class Settings(BaseSettings):
     # the twin's physics may differ from the model that its envelope predicts with, as a real rig does
     # (e.g. '{"B_eq": 2.0}' for a worn rig): the envelope must still stop the cart in time
     twin_overrides: dict[str, float] = Field(default_factory=dict)
+    # the twin's clock against the wall's: 10 runs a 4-minute Bode sweep in 24 s (a student at home, the tests)
+    twin_speed: float = Field(1.0, ge=1.0, le=20.0)
     cpu_budget_steps: int = Field(30_000_000, ge=1000)
     # web hardening (see backend/guard.py and backend/serve.py)
     allowed_hosts: list[str] = Field(default_factory=list, description="extra Host names (loopback and --host always)")

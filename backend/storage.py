@@ -30,7 +30,7 @@ CREATE INDEX IF NOT EXISTS samples_by_time ON samples (session_id, t_s);
 CREATE TABLE IF NOT EXISTS recordings (
     id TEXT PRIMARY KEY, session_id TEXT NOT NULL, label TEXT NOT NULL, backend TEXT NOT NULL,
     sample_rate_hz REAL NOT NULL, t_start_s REAL NOT NULL, t_end_s REAL, controller TEXT NOT NULL,
-    created_at REAL NOT NULL);
+    created_at REAL NOT NULL, plan TEXT);
 CREATE TABLE IF NOT EXISTS gaps (session_id TEXT NOT NULL, t0_s REAL NOT NULL, t1_s REAL NOT NULL);
 """
 MAX_PENDING_CHUNKS = 2_000  # ~80 s of one session's samples at 1 kHz in 40-sample chunks (~2.6 MB)
@@ -42,9 +42,13 @@ def _migrate(db: sqlite3.Connection) -> None:
     if cols and cols[0][1] == "id" and cols[0][2].upper() == "INTEGER":
         db.executescript("ALTER TABLE recordings RENAME TO recordings_v1;")
         db.executescript(SCHEMA)
-        db.execute("INSERT INTO recordings SELECT CAST(id AS TEXT), session_id, label, backend, sample_rate_hz, "
+        db.execute("INSERT INTO recordings (id, session_id, label, backend, sample_rate_hz, t_start_s, t_end_s, "
+                   "controller, created_at) SELECT CAST(id AS TEXT), session_id, label, backend, sample_rate_hz, "
                    "t_start_s, t_end_s, controller, created_at FROM recordings_v1")
         db.execute("DROP TABLE recordings_v1")
+        db.commit()
+    elif cols and "plan" not in {c[1] for c in cols}:  # before runs: a recording had no plan
+        db.execute("ALTER TABLE recordings ADD COLUMN plan TEXT")
         db.commit()
 
 
@@ -109,7 +113,8 @@ class Storage:
 
     def start_recording(self, session_id: str, rec: dict[str, Any]) -> None:
         self._op("start", (rec["id"], session_id, rec["label"], rec["backend"], rec["sample_rate_hz"],
-                           rec["t_start_s"], json.dumps(rec["controller"]), time.time()))
+                           rec["t_start_s"], json.dumps(rec["controller"]), time.time(),
+                           json.dumps(rec["plan"]) if rec.get("plan") else None))
 
     def stop_recording(self, recording_id: str, t_end_s: float) -> None:
         self._op("stop", (t_end_s, recording_id))
@@ -121,7 +126,7 @@ class Storage:
 
     SQL: ClassVar[dict[str, str]] = {
         "start": "INSERT OR IGNORE INTO recordings (id, session_id, label, backend, sample_rate_hz, t_start_s, "
-                 "controller, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                 "controller, created_at, plan) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
         "stop": "UPDATE recordings SET t_end_s = ? WHERE id = ? AND t_end_s IS NULL",
         "gap": "INSERT INTO gaps VALUES (?, ?, ?)",
     }
@@ -194,6 +199,7 @@ class Storage:
     @staticmethod
     def _recording(db: sqlite3.Connection, r: dict[str, Any]) -> dict[str, Any]:
         r["controller"] = json.loads(r["controller"])
+        r["plan"] = json.loads(r["plan"]) if r.get("plan") else None  # the run that made it, with its parameters
         r["complete"] = r["t_end_s"] is not None
         end = r["t_end_s"] if r["t_end_s"] is not None else float("inf")
         gaps = db.execute("SELECT t0_s, t1_s FROM gaps WHERE session_id = ? AND t1_s >= ? AND t0_s <= ? ORDER BY t0_s",

@@ -11,15 +11,21 @@ from .base import Sample
 
 
 class SimPlant:
-    """gantry_core's twin plant, one sample per read/write, keeping simulated time on the wall clock."""
+    """gantry_core's twin plant, one sample per read/write, keeping simulated time on the wall clock.
+
+    ``speed`` > 1 runs the twin's clock that much faster than the wall's (a Bode sweep of minutes in
+    seconds, at home or in tests); everything the loop measures is in the twin's own time, so the
+    physics, the envelope and every measurement are the same at any speed.
+    """
 
     kind = "sim"
 
     def __init__(self, rig: RigConfig, params: GantryParams | None = None, clock=time.monotonic,
-                 sleep=time.sleep) -> None:
+                 sleep=time.sleep, speed: float = 1.0) -> None:
         self.core = TwinPlantCore(params, rig)
         self.sample_rate_hz = rig.sample_rate_hz
         self._clock, self._sleep = clock, sleep
+        self.speed = float(speed)
         self._t0 = clock()
         self._volts = 0.0
         self._started = False
@@ -29,7 +35,7 @@ class SimPlant:
     @property
     def lag_s(self) -> float:
         """Wall clock minus simulated time, s (positive: the twin is behind)."""
-        return (self._clock() - self._t0) - self.core.t_s
+        return self.speed * (self._clock() - self._t0) - self.core.t_s
 
     def read(self) -> Sample:
         """As the board's clock does: each read after the first is one sample later, the last voltage held."""
@@ -38,7 +44,7 @@ class SimPlant:
             if hit:
                 self.end_stop = hit
         self._started = True
-        ahead = self.core.t_s - (self._clock() - self._t0)
+        ahead = (self.core.t_s - self.speed * (self._clock() - self._t0)) / self.speed  # wall seconds
         if ahead > 0.002:  # sleep in chunks of a few ms: sub-ms sleeps are not dependable
             self._sleep(ahead)
         x, a = self.core.measure()

@@ -80,9 +80,9 @@ def vet_tap(spec: ControllerSpec, tap: float, x0: tuple[float, float, float, flo
 
 
 def vet_sine(amplitude_v: float, omega_rad_s: float, t0_s: float, x0: tuple[float, float, float, float],
-             params: GantryParams, rig: RigConfig) -> tuple[SineVoltage, list[str]]:
+             params: GantryParams, rig: RigConfig, horizon_s: float = SINE_HORIZON_S) -> tuple[SineVoltage, list[str]]:
     spec = SineVoltage(amplitude_v, omega_rad_s, 0.0)
-    r = simulate(spec, Scenario(SINE_HORIZON_S, initial_state=x0), params, rig, output_rate_hz=100.0)
+    r = simulate(spec, Scenario(horizon_s, initial_state=x0), params, rig, output_rate_hz=100.0)
     bad = [e for e in r.events if e.kind in ("x_limit", "end_stop")]
     if bad:
         travel = f"the cart would travel from {r.x_m.min():+.3f} to {r.x_m.max():+.3f} m"
@@ -96,11 +96,17 @@ def centre_target(rig: RigConfig) -> float:
     return 0.5 * (lo + hi)
 
 
-def vet_centre(x0: tuple[float, float, float, float], params: GantryParams, rig: RigConfig) -> IntegralTracker:
-    spec = IntegralTracker(CENTRE_K, centre_target(rig))
+def vet_centre(x0: tuple[float, float, float, float], params: GantryParams, rig: RigConfig,
+               to_m: float | None = None) -> IntegralTracker:
+    """Table 8's gentle law to mid-window (or to ``to_m``, which must lie inside the window with 1 cm to spare)."""
+    lo, hi = rig.window_m
+    if to_m is not None and not lo + 0.01 <= to_m <= hi - 0.01:
+        raise unprocessable("to_m", f"the cart can be moved to {lo + 0.01:+.3f} .. {hi - 0.01:+.3f} m "
+                                    f"({window_text(rig)} less 1 cm), got {to_m:g} m")
+    spec = IntegralTracker(CENTRE_K, centre_target(rig) if to_m is None else float(to_m))
     what, _ = _crash(spec, Scenario(LAW_HORIZON_S, initial_state=x0), params, rig)
     if what:
-        raise Refused(409, f"the cart cannot be centred from here ({what}): wait for the pendulum to come to rest")
+        raise Refused(409, f"the cart cannot be moved from here ({what}): wait for the pendulum to come to rest")
     return spec
 
 

@@ -144,6 +144,7 @@ class RigSession:
         self._late = np.zeros(10_000)  # lateness of the last 10 s of samples (1 kHz), s
         self._n_late = 0
         self.loop_stats: dict[str, float] = {}
+        self._tls = threading.local()
         self._thread = threading.Thread(target=self._run, name=f"gantry-loop-{sid}", daemon=True)
         self._thread.start()
 
@@ -212,6 +213,7 @@ class RigSession:
     def command(self, cmd: dict[str, Any], deadline: float) -> dict[str, Any]:
         """Vet against the envelope, then hand to the loop; Refused(409 / 422) otherwise."""
         kind = cmd["type"]
+        self._tls.applied = {}
         with self._lock:
             if kind not in ALLOWED[self.state]:
                 hint = " (send a reset first)" if self.state is State.TRIPPED else ""
@@ -243,11 +245,12 @@ class RigSession:
                 warnings.append(f"from here the travel window leaves room for taps up to +/-{room:.3g} rad/s")
             self._apply(lambda: self._drive(kind, spec, tap_limit=room), deadline)
         elif kind == "sine":
-            env.vet_sine(cmd["amplitude_v"], cmd["omega_rad_s"], 0.0, x0, self.params, self.rig)
+            env.vet_sine(cmd["amplitude_v"], cmd["omega_rad_s"], 0.0, x0, self.params, self.rig,
+                         float(cmd.get("horizon_s") or env.SINE_HORIZON_S))
             self._apply(lambda: self._drive("sine", SineVoltage(cmd["amplitude_v"], cmd["omega_rad_s"], self.t_s)),
                         deadline)
         elif kind == "centre":
-            spec = env.vet_centre(x0, self.params, self.rig)
+            spec = env.vet_centre(x0, self.params, self.rig, cmd.get("to_m"))
             self._apply(lambda: self._drive("centre", spec), deadline)
         elif kind in ("free_swing", "release"):
             def swing() -> None:
@@ -271,17 +274,21 @@ class RigSession:
             self._apply(self._reset, deadline)
         elif kind == "record":
             self._apply(lambda: self._record(cmd.get("label") or "recording", cmd.get("duration_s"),
-                                             float(cmd.get("pre_s") or 0.0)), deadline)
+                                             float(cmd.get("pre_s") or 0.0), cmd.get("plan")), deadline)
         elif kind == "record_stop":
             self._apply(self._record_stop, deadline)
-        return {"accepted": kind, "warnings": warnings, "session": self.describe()}
+        return {"accepted": kind, "warnings": warnings, "session": self.describe(), **self._tls.applied}
 
     def _apply(self, fn: Callable[[], None], deadline: float) -> None:
-        """Run fn in the loop thread between two samples; cancelled (never run later) if not taken by deadline."""
+        """Run fn in the loop thread between two samples; cancelled (never run later) if not taken by deadline.
+
+        The sample it took effect at and the state just after it come back with the reply (a run's exact
+        stimulus: a tap changes the velocity at that sample, a sine starts at 0 V there)."""
         done = threading.Event()
         gate = threading.Lock()
         status = {"taken": False, "cancelled": False}
         error: list[BaseException] = []
+        got: dict[str, Any] = {}
 
         def wrapped() -> None:
             with gate:
@@ -290,6 +297,7 @@ class RigSession:
                 status["taken"] = True
             try:
                 fn()
+                got["t_applied_s"], got["state_applied"] = self.t_s, list(self.present_state())
             except BaseException as exc:  # handed back to the caller's thread
                 error.append(exc)
             finally:
@@ -304,6 +312,7 @@ class RigSession:
             done.wait()
         if error:
             raise error[0]
+        self._tls.applied = got  # per calling thread: two commands at once each get their own sample
 
     # ---- applied in the loop thread ----------------------------------------------------------
 
@@ -332,14 +341,15 @@ class RigSession:
         self._to(State.IDLE)
         self._publish({"type": "state", **self.describe()})
 
-    def _record(self, label: str, duration_s: float | None, pre_s: float) -> None:
+    def _record(self, label: str, duration_s: float | None, pre_s: float, plan: dict[str, Any] | None = None) -> None:
         if self.recording:
             self._record_stop()
         start = max(0.0, self.t_s - pre_s)
         self.recording = {"id": uuid.uuid4().hex[:12], "label": label, "t_start_s": start,
                           "t_end_s": self.t_s + float(duration_s or 30.0), "backend": self.backend,
                           "sample_rate_hz": self.plant.sample_rate_hz,
-                          "controller": controller_dict(self.controller.controller) | {"mode": self.mode}}
+                          "controller": controller_dict(self.controller.controller) | {"mode": self.mode},
+                          "plan": plan}
         self._publish({"type": "recording", "state": "started", **self.recording})
 
     def _record_stop(self) -> None:
@@ -368,13 +378,14 @@ class RigSession:
         i = 0
         plant, ctrl, vmax = self.plant, self.controller, self.rig.v_max
         late, n_late, t_wall0 = self._late, len(self._late), 0.0
+        speed = float(getattr(plant, "speed", 1.0))
         try:
             while not self._stop.is_set():
                 s = plant.read()
                 now = time.monotonic()
                 if self._n_late == 0:
-                    t_wall0 = now - s.t_s
-                late[self._n_late % n_late] = now - t_wall0 - s.t_s  # behind the sample's due time
+                    t_wall0 = now - s.t_s / speed
+                late[self._n_late % n_late] = now - t_wall0 - s.t_s / speed  # behind the sample's due time
                 self._n_late += 1
                 self.t_s = s.t_s
                 while not self._commands.empty():
@@ -395,7 +406,7 @@ class RigSession:
                             self._trip("stall", stalled)
                         elif self.mode == "centre" and self._centred(s.x_m):
                             self._motor_off()
-                            self._event("centred", f"the cart is at {s.x_m:+.3f} m, mid-window; motor off")
+                            self._event("centred", f"the cart is at {s.x_m:+.3f} m and at rest; motor off")
                             v = 0.0
                 else:
                     v = 0.0
@@ -438,7 +449,9 @@ class RigSession:
 
     def _centred(self, x_m: float) -> bool:
         xd, ad = self.controller.velocity_estimates
-        return abs(x_m - env.centre_target(self.rig)) < 0.003 and abs(xd) < 0.005 and abs(ad) < 0.05
+        law = self.controller.controller
+        target = law.target_m if isinstance(law, IntegralTracker) else env.centre_target(self.rig)
+        return abs(x_m - target) < 0.003 and abs(xd) < 0.005 and abs(ad) < 0.05
 
     def _flush(self, rows: np.ndarray) -> None:
         if hasattr(self.plant, "lag_s"):

@@ -44,6 +44,7 @@ class WorkerConfig:
     server_pid: int | None = None  # the web server's process, watched through the OS (None: a remote server)
     quanser_board: str = "q2_usb"
     quanser_board_id: str = "0"
+    twin_speed: float = 1.0  # the twin's clock against the wall's (>1: faster than real time)
 
 
 def _plant(cfg: WorkerConfig, params: GantryParams) -> Plant:
@@ -53,7 +54,7 @@ def _plant(cfg: WorkerConfig, params: GantryParams) -> Plant:
         return QuanserPlant(cfg.quanser_board, cfg.quanser_board_id, cfg.rig.sample_rate_hz, v_max=cfg.rig.v_max)
     from ..plants.sim import SimPlant
 
-    return SimPlant(cfg.rig, params)
+    return SimPlant(cfg.rig, params, speed=cfg.twin_speed)
 
 
 def warm_up(cfg: WorkerConfig) -> None:

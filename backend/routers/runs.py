@@ -1,0 +1,66 @@
+"""Runs: experiments the server carries out on a session (operator only), read by anyone."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Body, Header, HTTPException, Path, Query, Request
+
+from ..lab import Lab
+from ..schemas.common import ErrorOut
+from ..schemas.runs import RunCreated, RunIn, RunOut
+from .sessions import operator
+
+router = APIRouter(tags=["runs"], responses={
+    401: {"model": ErrorOut, "description": "no operator token"},
+    404: {"model": ErrorOut, "description": "no such session or run"},
+    409: {"model": ErrorOut, "description": "a run is in progress on the session, or the session cannot run one"},
+})
+Id = Annotated[str, Path(min_length=1, max_length=40)]
+
+
+def lab_of(request: Request) -> Lab:
+    return request.app.state.lab
+
+
+@router.post("/api/sessions/{sid}/runs", status_code=202, response_model=RunCreated)
+async def start_run(sid: Id, request: Request, body: Annotated[RunIn, Body()],
+                    authorization: Annotated[str | None, Header()] = None) -> dict[str, Any]:
+    """Start a run from a plan (free_swing, sine_test, bode_sweep, tap_response, step_response, centre).
+
+    One run at a time per session: a second is 409, not queued. The stream carries
+    ``{"type": "run", "id", "state", "progress"}``; ``GET /api/runs/{id}`` has the result.
+    The operator's heartbeats must go on while it runs, as for any driven motor.
+    """
+    lab = lab_of(request)
+    s = lab.get(sid)
+    operator(s, authorization)
+    run = await lab.runs.start(s, body)
+    return {"id": run["id"], "state": run["state"]}
+
+
+@router.get("/api/runs/{rid}", response_model=RunOut)
+async def get_run(rid: Id, request: Request) -> dict[str, Any]:
+    """A run: its plan, state, progress, exact times (session clock), prediction, result and recording."""
+    return await lab_of(request).runs.get(rid)
+
+
+@router.get("/api/runs", response_model=list[RunOut])
+async def list_runs(request: Request, session_id: Annotated[str | None, Query(max_length=40)] = None,
+                    notebook_id: Annotated[str | None, Query(max_length=40)] = None) -> list[dict[str, Any]]:
+    """Runs, oldest first: all, one session's or one notebook's."""
+    return await lab_of(request).runs.list(session_id, notebook_id)
+
+
+@router.delete("/api/runs/{rid}", response_model=RunOut)
+async def abort_run(rid: Id, request: Request, authorization: Annotated[str | None, Header()] = None) -> dict[str, Any]:
+    """Abort (the session's operator): motor off, state 'interrupted', nothing measured from the partial window."""
+    lab = lab_of(request)
+    sid = lab.runs.session_of(rid)
+    if sid is None:
+        return await lab.runs.abort(rid)  # 404, or 409: finished already
+    s = lab.sessions.get(sid)
+    if s is None:
+        raise HTTPException(404, detail=f"the session of run {rid} is gone")
+    operator(s, authorization)
+    return await lab.runs.abort(rid)

@@ -1,0 +1,127 @@
+"""What a plan may do to its session: command the rig, wait in the session's clock, cut exact windows.
+
+Every wait is measured in the session's own clock (its samples), never the
+server's: a loaded server only makes a run later, never its windows wrong.
+A trip, a closed session or an abort ends the run at the next wait.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from fastapi import HTTPException
+
+from gantry_core import GantryError
+from gantry_core.twin.runs import check_window
+
+from ..errors import SessionStateError
+from ..session import Session, State
+
+POLL_S = 0.02
+
+
+class RunInterruptedError(Exception):
+    """The rig stopped (a trip, the session closed): nothing is measured from a partial window."""
+
+
+class RunFailedError(Exception):
+    """The rig refused a step, or the data cannot give a measurement; the reason says which."""
+
+
+def _reason(exc: HTTPException) -> str:
+    d = exc.detail
+    if isinstance(d, list) and d and isinstance(d[0], dict):
+        return str(d[0].get("msg", d))
+    return str(d)
+
+
+class RunContext:
+    def __init__(self, session: Session, on_progress: Callable[[float], None], on_save: Callable[[], None]) -> None:
+        self.s = session
+        self.rate = float(session.describe()["sample_rate_hz"])
+        self._progress = on_progress
+        self.save = on_save  # persist what is measured so far (each point of a sweep)
+        self.notes: list[str] = []
+
+    @property
+    def twin(self) -> bool:
+        return self.s.backend == "sim"
+
+    @property
+    def t_s(self) -> float:
+        return float(self.s.describe()["t_s"])
+
+    def progress(self, p: float) -> None:
+        self._progress(min(1.0, max(0.0, p)))
+
+    def check(self) -> None:
+        if self.s.state in (State.TRIPPED, State.CLOSED):
+            last = next((e for e in reversed(self.s.events) if e.get("kind") not in ("centred", "voltage_saturation")),
+                        None)
+            why = f"{last['kind']}: {last.get('detail', '')}" if last else f"the session is {self.s.state.value}"
+            raise RunInterruptedError(f"the rig stopped the motor ({why})")
+
+    async def command(self, **cmd: Any) -> dict[str, Any]:
+        self.check()
+        try:
+            return await self.s.command(cmd)
+        except HTTPException as exc:
+            raise RunFailedError(f"the rig refused '{cmd['type']}': {_reason(exc)}") from None
+        except SessionStateError as exc:
+            self.check()
+            raise RunFailedError(f"the rig refused '{cmd['type']}': {exc}") from None
+
+    async def until(self, t_s: float) -> None:
+        """Until the session's samples reach t_s (they are then all in the rolling window)."""
+        while self.t_s < t_s:
+            self.check()
+            await asyncio.sleep(POLL_S)
+
+    async def wait_for(self, done: Callable[[], bool], within_s: float, what: str) -> None:
+        """Until done(), checked every 20 ms; RunFailedError after within_s of the session's clock."""
+        end = self.t_s + within_s
+        while not done():
+            self.check()
+            if self.t_s > end:
+                raise RunFailedError(f"{what} did not happen within {within_s:g} s")
+            await asyncio.sleep(POLL_S)
+
+    def window(self, t0: float, duration_s: float) -> np.ndarray:
+        """Every sample from t0 (the stimulus) for duration_s, time from t0; RunFailedError if any is missing."""
+        rows = self.s.rows_between(t0, t0 + duration_s - 0.5 / self.rate)
+        gap = self.s.gap_in(t0, t0 + duration_s)
+        if gap:
+            raise RunFailedError(f"samples from {gap[0]:.3f} to {gap[1]:.3f} s were lost on the way to the server: "
+                            "nothing is measured from a window with a gap")
+        try:
+            check_window(rows[:, 0], duration_s, self.rate)
+        except GantryError as exc:
+            raise RunFailedError(str(exc)) from None
+        out = rows.copy()
+        out[:, 0] -= t0
+        return out
+
+    # ---- steps that several plans share ------------------------------------------------------
+
+    async def move(self, to_m: float | None = None) -> dict[str, Any]:
+        """Gently to mid-track (or to_m) with the pendulum at rest: the rig switches the motor off there."""
+        reply = await self.command(type="centre", **({"to_m": to_m} if to_m is not None else {}))
+        await self.wait_for(lambda: self.s.describe()["mode"] == "off", 30.0, "the cart coming to rest")
+        return reply
+
+    async def at_rest(self, within_s: float = 15.0, still_rad: float = math.radians(0.3)) -> None:
+        """The pendulum still (alpha within +/-0.3 deg of its mean for 1 s), e.g. under the regulator."""
+        def still() -> bool:
+            rows = self.s.rows_between(self.t_s - 1.0, self.t_s)
+            return rows.shape[0] >= 0.9 * self.rate and float(np.ptp(rows[:, 2])) <= 2 * still_rad
+        await self.wait_for(still, within_s, "the pendulum coming to rest")
+
+    async def motor_off(self) -> None:
+        if self.s.state not in (State.CLOSED,) and self.s.describe()["mode"] != "off":
+            with contextlib.suppress(HTTPException, SessionStateError):
+                await self.s.command({"type": "stop"})

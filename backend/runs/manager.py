@@ -1,0 +1,164 @@
+"""Runs: one at a time per session, carried out by the server, stored as they go, told on the stream.
+
+A second run on a session that has one is refused (409), not queued: a queued
+experiment would start later from a state nobody chose; a sweep is the way to
+automate many points. Aborting turns the motor off and measures nothing.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import dataclasses
+import logging
+import time
+import uuid
+from typing import Any
+
+from fastapi import HTTPException
+
+from gantry_core import LinearModel
+
+from ..errors import SessionStateError, unprocessable
+from ..session import Session, State
+from .context import RunContext, RunFailedError, RunInterruptedError
+from .plans import expected_length_s, run_plan
+from .store import RunStore
+
+log = logging.getLogger("gantry.runs")
+FINAL = ("done", "interrupted", "failed")
+
+
+class RunManager:
+    def __init__(self, store: RunStore) -> None:
+        self.store = store
+        self.active: dict[str, tuple[dict[str, Any], asyncio.Task[None]]] = {}  # by session id
+        n = store.interrupt_unfinished("the server stopped while the run was in progress")
+        if n:
+            log.warning("%d run(s) left unfinished by an earlier server marked interrupted", n)
+
+    @staticmethod
+    def _public(run: dict[str, Any]) -> dict[str, Any]:
+        return dict(run)
+
+    async def _save(self, run: dict[str, Any]) -> None:
+        await asyncio.to_thread(self.store.save, dict(run))
+
+    def _tell(self, session: Session, run: dict[str, Any]) -> None:
+        session.hub.publish_threadsafe({"type": "run", "id": run["id"], "state": run["state"],
+                                        "progress": run["progress"], "plan": run["plan"],
+                                        "notebook_id": run["notebook_id"]})
+
+    async def start(self, session: Session, plan: Any) -> dict[str, Any]:
+        if session.id in self.active:
+            other = self.active[session.id][0]
+            raise SessionStateError(f"run {other['id']} ({other['plan']}) is still {other['state']} on this session: "
+                                    "wait for it, or abort it (DELETE /api/runs/{id}); runs are not queued")
+        if session.state is State.TRIPPED:
+            raise SessionStateError("the session is tripped: send a reset first")
+        if session.state is State.CLOSED:
+            raise SessionStateError(f"session {session.id} is closed")
+        nid = plan.notebook_id
+        if nid is not None and await asyncio.to_thread(self.store.notebook, nid) is None:
+            raise unprocessable("notebook_id", f"no notebook {nid!r}: create one with POST /api/notebooks")
+        params = plan.model_dump(exclude={"plan", "notebook_id"})
+        run: dict[str, Any] = {
+            "id": uuid.uuid4().hex[:12], "session_id": session.id, "notebook_id": nid, "plan": plan.plan,
+            "params": params, "state": "queued", "progress": 0.0, "t_start_s": None, "t_stimulus_s": None,
+            "t_end_s": None, "prediction": None, "result": None, "recording_id": None, "reason": None,
+            "created_at": time.time(), "backend": session.backend, "rig_params": dataclasses.asdict(session.params),
+        }
+        await self._save(run)
+        task = asyncio.create_task(self._execute(session, plan, run), name=f"run-{run['id']}")
+        self.active[session.id] = (run, task)
+        return self._public(run)
+
+    async def _execute(self, session: Session, plan: Any, run: dict[str, Any]) -> None:
+        told = {"p": -1.0}
+
+        def progress(p: float) -> None:
+            run["progress"] = round(p, 3)
+            if run["progress"] - told["p"] >= 0.01:
+                told["p"] = run["progress"]
+                self._tell(session, run)
+
+        def save() -> None:
+            with contextlib.suppress(RuntimeError):
+                asyncio.get_running_loop().create_task(self._save(run))
+
+        ctx = RunContext(session, progress, save)
+        try:
+            run["state"], run["t_start_s"] = "running", ctx.t_s
+            self._tell(session, run)
+            await self._save(run)
+            length = expected_length_s(plan, LinearModel.from_params(session.params))
+            reply = await ctx.command(type="record", label=f"{plan.plan} (run {run['id']})", duration_s=length,
+                                      plan={"plan": plan.plan, "run_id": run["id"], **run["params"]})
+            run["recording_id"] = (reply["session"].get("recording") or {}).get("id")
+            await run_plan(ctx, plan, run)
+            run["state"], run["progress"] = "done", 1.0
+            if ctx.notes:
+                run["reason"] = "; ".join(ctx.notes)
+        except asyncio.CancelledError:
+            run["state"], run["reason"] = "interrupted", "aborted by the operator: motor off, nothing measured"
+            self._drop_partial(run)
+        except RunInterruptedError as exc:
+            run["state"], run["reason"] = "interrupted", str(exc)
+            self._drop_partial(run)
+        except RunFailedError as exc:
+            run["state"], run["reason"] = "failed", str(exc)
+        except Exception as exc:  # a bug must not leave a run "running" or the motor on
+            log.exception("run %s failed", run["id"])
+            run["state"], run["reason"] = "failed", f"the run failed on the server: {exc!r}"
+        finally:
+            await ctx.motor_off()
+            if session.state is not State.CLOSED and session.recording and \
+                    session.recording.get("id") == run["recording_id"]:
+                with contextlib.suppress(HTTPException, SessionStateError):
+                    await session.command({"type": "record_stop"})
+            run["t_end_s"] = ctx.t_s
+            self.active.pop(session.id, None)
+            await self._save(run)
+            self._tell(session, run)
+
+    @staticmethod
+    def _drop_partial(run: dict[str, Any]) -> None:
+        """Nothing is measured from a partial window; a sweep keeps the points it completed."""
+        if run["plan"] == "bode_sweep" and run["result"]:
+            run["result"] = {"points": run["result"].get("points", []), "complete": False}
+        else:
+            run["result"] = None
+        run["prediction"] = None
+
+    async def get(self, rid: str) -> dict[str, Any]:
+        for run, _ in self.active.values():
+            if run["id"] == rid:
+                return self._public(run)
+        found = await asyncio.to_thread(self.store.run, rid)
+        if found is None:
+            raise HTTPException(404, detail=f"no run {rid!r}")
+        return self._public(found)
+
+    async def list(self, session_id: str | None, notebook_id: str | None) -> list[dict[str, Any]]:
+        stored = await asyncio.to_thread(self.store.runs, session_id, notebook_id)
+        live = {run["id"]: run for run, _ in self.active.values()}
+        return [self._public(live.get(r["id"], r)) for r in stored]
+
+    def session_of(self, rid: str) -> str | None:
+        return next((sid for sid, (run, _) in self.active.items() if run["id"] == rid), None)
+
+    async def abort(self, rid: str) -> dict[str, Any]:
+        sid = self.session_of(rid)
+        if sid is None:
+            run = await self.get(rid)  # 404 if it never was
+            raise SessionStateError(f"run {rid} is {run['state']} already: there is nothing to abort")
+        run, task = self.active[sid]
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+        return self._public(run)
+
+    async def shutdown(self) -> None:
+        for _, task in list(self.active.values()):
+            task.cancel()
+        await asyncio.gather(*(t for _, t in list(self.active.values())), return_exceptions=True)

@@ -1,0 +1,92 @@
+"""Runs and lab notebooks in SQLite, beside the recordings (the same file; small writes, each committed)."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from ..errors import finite
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS notebooks (id TEXT PRIMARY KEY, title TEXT NOT NULL, created_at REAL NOT NULL);
+CREATE TABLE IF NOT EXISTS runs (
+    id TEXT PRIMARY KEY, session_id TEXT NOT NULL, notebook_id TEXT, plan TEXT NOT NULL, params TEXT NOT NULL,
+    state TEXT NOT NULL, progress REAL NOT NULL, t_start_s REAL, t_stimulus_s REAL, t_end_s REAL,
+    prediction TEXT, result TEXT, recording_id TEXT, reason TEXT, created_at REAL NOT NULL, backend TEXT, rig_params TEXT);
+CREATE INDEX IF NOT EXISTS runs_by_notebook ON runs (notebook_id, created_at);
+CREATE INDEX IF NOT EXISTS runs_by_session ON runs (session_id, created_at);
+"""
+JSON_FIELDS = ("params", "prediction", "result", "rig_params")
+COLUMNS = ("id", "session_id", "notebook_id", "plan", "params", "state", "progress", "t_start_s", "t_stimulus_s",
+           "t_end_s", "prediction", "result", "recording_id", "reason", "created_at", "backend", "rig_params")
+
+
+class RunStore:
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._lock = threading.Lock()
+        with self._connect() as db:
+            db.executescript(SCHEMA)
+
+    def _connect(self) -> sqlite3.Connection:
+        db = sqlite3.connect(self.path, timeout=10.0, check_same_thread=False)
+        db.execute("PRAGMA journal_mode=WAL")
+        db.row_factory = sqlite3.Row
+        return db
+
+    # ---- notebooks ---------------------------------------------------------------------------
+
+    def create_notebook(self, nid: str, title: str) -> dict[str, Any]:
+        nb = {"id": nid, "title": title, "created_at": time.time()}
+        with self._lock, self._connect() as db:
+            db.execute("INSERT INTO notebooks VALUES (?, ?, ?)", (nid, title, nb["created_at"]))
+        return nb
+
+    def notebook(self, nid: str) -> dict[str, Any] | None:
+        with self._connect() as db:
+            row = db.execute("SELECT * FROM notebooks WHERE id = ?", (nid,)).fetchone()
+        return dict(row) if row else None
+
+    # ---- runs --------------------------------------------------------------------------------
+
+    def save(self, run: dict[str, Any]) -> None:
+        """Insert or replace the whole run (a handful of writes per run: start, each sweep point, the end)."""
+        row = [json.dumps(finite(run[c])) if c in JSON_FIELDS else run.get(c) for c in COLUMNS]
+        with self._lock, self._connect() as db:
+            db.execute(f"INSERT OR REPLACE INTO runs ({', '.join(COLUMNS)}) VALUES ({', '.join('?' * len(COLUMNS))})",
+                       row)
+
+    @staticmethod
+    def _run(row: sqlite3.Row) -> dict[str, Any]:
+        r = dict(row)
+        for c in JSON_FIELDS:
+            r[c] = json.loads(r[c]) if r[c] is not None else None
+        return r
+
+    def run(self, rid: str) -> dict[str, Any] | None:
+        with self._connect() as db:
+            row = db.execute("SELECT * FROM runs WHERE id = ?", (rid,)).fetchone()
+        return self._run(row) if row else None
+
+    def runs(self, session_id: str | None = None, notebook_id: str | None = None) -> list[dict[str, Any]]:
+        where, args = [], []
+        if session_id:
+            where.append("session_id = ?")
+            args.append(session_id)
+        if notebook_id:
+            where.append("notebook_id = ?")
+            args.append(notebook_id)
+        sql = "SELECT * FROM runs" + (" WHERE " + " AND ".join(where) if where else "") + " ORDER BY created_at"
+        with self._connect() as db:
+            return [self._run(r) for r in db.execute(sql, args).fetchall()]
+
+    def interrupt_unfinished(self, reason: str) -> int:
+        """At start-up: runs that a stopped server left running or queued are interrupted, not left hanging."""
+        with self._lock, self._connect() as db:
+            cur = db.execute("UPDATE runs SET state = 'interrupted', reason = ? WHERE state IN ('queued', 'running')",
+                             (reason,))
+            return cur.rowcount

@@ -1,0 +1,141 @@
+"""Wire models of runs (experiments the server carries out on a session) and lab notebooks."""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Any, Literal
+
+from pydantic import Field, model_validator
+
+from .common import IntegralGains, RegulatorGains, Strict
+
+NotebookId = Annotated[str | None, Field(None, min_length=1, max_length=40, pattern=r"^[A-Za-z0-9_-]+$",
+                                         description="the lab notebook this run belongs to")]
+Omega = Annotated[float, Field(ge=0.5, le=50.0, description="rad/s")]
+
+
+class _Plan(Strict):
+    notebook_id: NotebookId = None
+
+
+class FreeSwingPlan(_Plan):
+    """Part (i): the pendulum swings free with the cart held; on a board, swing it by hand when told."""
+
+    plan: Literal["free_swing"]
+    alpha0_deg: float = Field(10.0, ge=-30, le=30, description="release angle on the twin, deg")
+    duration_s: float = Field(10.0, ge=3, le=50)
+
+    @model_validator(mode="after")
+    def _angle(self) -> FreeSwingPlan:
+        if abs(self.alpha0_deg) < 1.0:
+            raise ValueError("alpha0_deg: release the pendulum from at least 1 deg, or it has nothing to swing")
+        return self
+
+
+class SineTestPlan(_Plan):
+    """Part (ii): re-centre, drive A sin(w t), wait settle_s, measure whole cycles."""
+
+    plan: Literal["sine_test"]
+    amplitude_v: float = Field(0.5, gt=0, le=10)
+    omega_rad_s: Omega
+    settle_s: float | None = Field(None, ge=0, le=60, description="default: 4/(zeta omega_n) of the model, ~24 s")
+    cycles: int = Field(5, ge=1, le=50)
+
+
+class BodeSweepPlan(_Plan):
+    """Part (ii) automated: one sine test per frequency, in order (a list, or a range and a count)."""
+
+    plan: Literal["bode_sweep"]
+    amplitude_v: float = Field(0.5, gt=0, le=10)
+    omegas_rad_s: Annotated[list[Omega], Field(min_length=1, max_length=40)] | None = None
+    omega_min_rad_s: Omega | None = None
+    omega_max_rad_s: Omega | None = None
+    count: int | None = Field(None, ge=2, le=40)
+    spacing: Literal["linear", "log"] = "linear"
+    settle_s: float | None = Field(None, ge=0, le=60)
+    cycles: int = Field(5, ge=1, le=50)
+
+    @model_validator(mode="after")
+    def _frequencies(self) -> BodeSweepPlan:
+        ranged = (self.omega_min_rad_s, self.omega_max_rad_s, self.count)
+        if self.omegas_rad_s is not None and any(v is not None for v in ranged):
+            raise ValueError("give omegas_rad_s, or omega_min_rad_s, omega_max_rad_s and count, not both")
+        if self.omegas_rad_s is None:
+            if any(v is None for v in ranged):
+                raise ValueError("give omegas_rad_s (a list), or omega_min_rad_s, omega_max_rad_s and count")
+            if self.omega_min_rad_s >= self.omega_max_rad_s:  # type: ignore[operator]
+                raise ValueError("omega_min_rad_s must be below omega_max_rad_s")
+        return self
+
+    def frequencies(self) -> list[float]:
+        if self.omegas_rad_s is not None:
+            return list(self.omegas_rad_s)
+        lo, hi, n = float(self.omega_min_rad_s), float(self.omega_max_rad_s), int(self.count)  # type: ignore[arg-type]
+        if self.spacing == "log":
+            return [lo * (hi / lo) ** (i / (n - 1)) for i in range(n)]
+        return [lo + (hi - lo) * i / (n - 1) for i in range(n)]
+
+
+class TapResponsePlan(_Plan):
+    """Part (iii): regulate, wait for the pendulum to rest, tap at an exact sample, record."""
+
+    plan: Literal["tap_response"]
+    K: RegulatorGains
+    alpha_dot_rad_s: float = Field(math.pi / 2, ge=-5, le=5, description="the tap, rad/s (the lab's is pi/2)")
+    duration_s: float = Field(8.0, ge=2, le=30)
+
+    @model_validator(mode="after")
+    def _tap(self) -> TapResponsePlan:
+        if abs(self.alpha_dot_rad_s) < 0.05:
+            raise ValueError("alpha_dot_rad_s: a tap of under 0.05 rad/s gives nothing to measure")
+        return self
+
+
+class StepResponsePlan(_Plan):
+    """Part (iv): move gently to start_m, then the integral controller's move to target_m."""
+
+    plan: Literal["step_response"]
+    K: IntegralGains
+    target_m: float = Field(0.5, ge=-0.6, le=0.6)
+    start_m: float | None = Field(0.0, ge=-0.6, le=0.6, description="where the move starts (null: where the cart is)")
+    duration_s: float = Field(10.0, ge=2, le=30)
+
+
+class CentrePlan(_Plan):
+    """Move the cart gently to mid-track, the pendulum at rest."""
+
+    plan: Literal["centre"]
+
+
+RunIn = Annotated[FreeSwingPlan | SineTestPlan | BodeSweepPlan | TapResponsePlan | StepResponsePlan | CentrePlan,
+                  Field(discriminator="plan")]
+RunState = Literal["queued", "running", "done", "interrupted", "failed"]
+
+
+class RunCreated(Strict):
+    id: str
+    state: RunState
+
+
+class RunOut(Strict):
+    id: str
+    session_id: str
+    notebook_id: str | None
+    plan: str
+    params: dict[str, Any]
+    state: RunState
+    progress: float
+    t_start_s: float | None
+    t_stimulus_s: float | None
+    t_end_s: float | None
+    prediction: dict[str, Any] | None
+    result: dict[str, Any] | None
+    recording_id: str | None
+    reason: str | None
+    created_at: float
+    backend: str
+    rig_params: dict[str, float] = Field(description="the rig's make-up the prediction was made with")
+
+
+class NotebookIn(Strict):
+    title: str = Field("gantry lab", min_length=1, max_length=200)

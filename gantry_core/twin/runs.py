@@ -1,0 +1,185 @@
+"""What a run measures, and the twin's prediction of it from the run's own start state.
+
+The same function measures a recorded window and the twin's predicted one, so
+the two figures beside each other in a run's result are computed alike. Time
+``t`` is measured from the stimulus (the sample a tap, a sine or a move took
+effect at). Every function is pure: arrays in, numbers out.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..analysis import frequency_response
+from ..errors import AnalysisError
+from ..experiment import sine_response
+from ..metrics import (
+    Metric,
+    settling_time_disturbance,
+    settling_time_initial_final,
+    settling_time_peak_error,
+)
+from ..model import LinearModel
+from ..params import GantryParams
+from .config import IntegralTracker, Regulator, RigConfig, Scenario, SineVoltage, ZeroVoltage
+from .simulate import SimulationResult, simulate
+
+State = Sequence[float]
+LINEAR_TOLERANCE = 0.05  # a sine test is "linear" while the twin's nonlinear |G| is within 5 % of the model's
+
+
+def _state(x0: State) -> tuple[float, float, float, float]:
+    a, b, c, d = (float(v) for v in x0)
+    return (a, b, c, d)
+
+
+def _put(out: dict[str, float], reasons: dict[str, str], name: str, m: Metric) -> None:
+    out[name] = float(m.value)
+    if m.reason:
+        reasons[name] = m.reason
+
+
+def tap_metrics(t: ArrayLike, x: ArrayLike, alpha: ArrayLike, v: ArrayLike) -> tuple[dict[str, float], dict[str, str]]:
+    """Part (iii): peak abs(alpha), alpha's settling time by the three definitions, peak voltage, travel.
+
+    Examples
+    --------
+    >>> t = np.linspace(0, 5, 5001)
+    >>> m, _ = tap_metrics(t, 0 * t, 0.2 * np.exp(-t) * np.sin(5 * t), 0 * t)
+    >>> round(m["peak_alpha_deg"], 2), round(m["alpha_settling_time_s"], 2)
+    (8.54, 2.98)
+    """
+    ta, xa, aa, va = (np.asarray(a, dtype=float) for a in (t, x, alpha, v))
+    m: dict[str, float] = {"peak_alpha_deg": math.degrees(float(np.max(np.abs(aa))))}
+    why: dict[str, str] = {}
+    _put(m, why, "alpha_settling_time_s", settling_time_disturbance(ta, aa, 0.05))
+    # the report's MATLAB call: stepinfo on alpha in degrees, y_final 0.5 deg, 5 % of the peak error
+    _put(m, why, "alpha_settling_time_peak_error_s", settling_time_peak_error(ta, np.degrees(aa), 0.5, 0.05))
+    _put(m, why, "alpha_settling_time_initial_final_s", settling_time_initial_final(ta, aa, 0.0, 0.02))
+    m["peak_voltage_v"] = float(np.max(np.abs(va)))
+    m["max_abs_x_m"] = float(np.max(np.abs(xa)))
+    m["max_travel_m"] = float(np.max(np.abs(xa - xa[0])))
+    return m, why
+
+
+def step_metrics(t: ArrayLike, x: ArrayLike, alpha: ArrayLike, v: ArrayLike,
+                 target_m: float) -> tuple[dict[str, float], dict[str, str]]:
+    """Part (iv): overshoot of x_c, its 2 % settling time, final x_c, alpha's settling time, peak voltage."""
+    ta, xa, aa, va = (np.asarray(a, dtype=float) for a in (t, x, alpha, v))
+    m: dict[str, float] = {}
+    why: dict[str, str] = {}
+    span = target_m - float(xa[0])
+    if abs(span) < 1e-3:
+        m["x_overshoot_pct"] = math.nan
+        why["x_overshoot_pct"] = "the cart started at the target, so overshoot has no scale"
+    else:
+        m["x_overshoot_pct"] = max(0.0, float(np.max((xa - target_m) / span)) * 100.0)
+    _put(m, why, "x_settling_time_s", settling_time_initial_final(ta, xa, target_m, 0.02))
+    m["x_final_m"] = float(xa[-1])
+    _put(m, why, "alpha_settling_time_s", settling_time_disturbance(ta, aa, 0.05))
+    m["peak_alpha_deg"] = math.degrees(float(np.max(np.abs(aa))))
+    m["peak_voltage_v"] = float(np.max(np.abs(va)))
+    return m, why
+
+
+def model_point(model: LinearModel, omega_rad_s: float) -> tuple[float, float]:
+    """The model's abs(G) (rad/V) and phase (deg) at omega, the phase unwrapped from 0.01 rad/s up as the Bode plot is."""
+    fr = frequency_response(model, np.geomspace(min(0.01, omega_rad_s), omega_rad_s, 400))
+    return float(fr.magnitude[-1]), float(fr.phase_deg[-1])
+
+
+def phase_like(phase_deg: float, reference_deg: float) -> float:
+    """phase_deg moved by whole turns to the branch nearest reference_deg (the model's unwrapping)."""
+    return phase_deg + 360.0 * round((reference_deg - phase_deg) / 360.0)
+
+
+def sine_measure(t: ArrayLike, alpha: ArrayLike, omega_rad_s: float, amplitude_v: float,
+                 settle_s: float) -> dict[str, float]:
+    """abs(G), phase and alpha's amplitude from the window after ``settle_s`` (whole periods, least squares)."""
+    fit = sine_response(t, alpha, omega_rad_s, amplitude_v=amplitude_v, steady_after_s=settle_s)
+    return {"gain_rad_per_v": fit.gain, "gain_db": fit.gain_db, "phase_deg": fit.phase_deg,
+            "alpha_amplitude_deg": math.degrees(fit.amplitude), "window_start_s": fit.window_s[0],
+            "window_end_s": fit.window_s[1], "residual_rms_deg": math.degrees(fit.residual_rms)}
+
+
+def sine_length_s(omega_rad_s: float, settle_s: float, cycles: int) -> float:
+    return settle_s + cycles * 2.0 * math.pi / omega_rad_s
+
+
+def auto_settle_s(model: LinearModel) -> float:
+    """How long the coupled mode's start-up transient takes to fall to 2 % (4 / (zeta omega_n)), s."""
+    from ..analysis import coupled_mode
+
+    wn, zeta = coupled_mode(model)
+    return 4.0 / (zeta * wn)
+
+
+def predict_sine(amplitude_v: float, omega_rad_s: float, settle_s: float, cycles: int, x0: State,
+                 params: GantryParams, rig: RigConfig) -> SimulationResult:
+    """The twin (nonlinear, as the rig) driven by the sine from x0, a sample past the measured window."""
+    n = sine_length_s(omega_rad_s, settle_s, cycles) + 2.0 / rig.sample_rate_hz
+    return simulate(SineVoltage(amplitude_v, omega_rad_s, 0.0), Scenario(n, initial_state=_state(x0)), params, rig)
+
+
+def twin_gain(amplitude_v: float, omega_rad_s: float, settle_s: float, cycles: int, x0: State,
+              params: GantryParams, rig: RigConfig) -> dict[str, float]:
+    r = predict_sine(amplitude_v, omega_rad_s, settle_s, cycles, x0, params, rig)
+    return sine_measure(r.t_s, r.alpha_meas_rad, omega_rad_s, amplitude_v, settle_s)
+
+
+def linear_range(omega_rad_s: float, settle_s: float, cycles: int, params: GantryParams, rig: RigConfig,
+                 v_high: float, tolerance: float = LINEAR_TOLERANCE) -> tuple[float, float]:
+    """The largest amplitude (V) at omega whose twin response stays within ``tolerance`` of the linear
+    model's abs(G), by bisection on the twin from rest, and the alpha amplitude (deg) it gives."""
+    model = LinearModel.from_params(params)
+    g_lin = model_point(model, omega_rad_s)[0]
+    x0 = (0.0, 0.0, 0.0, 0.0)
+
+    def off(v: float) -> tuple[bool, float]:
+        g = twin_gain(v, omega_rad_s, settle_s, cycles, x0, params, rig)
+        return abs(g["gain_rad_per_v"] - g_lin) > tolerance * g_lin, g["alpha_amplitude_deg"]
+
+    lo, hi = 0.0, v_high
+    alpha_lo = 0.0
+    for _ in range(10):
+        mid = 0.5 * (lo + hi)
+        bad, amp = off(mid)
+        if bad:
+            hi = mid
+        else:
+            lo, alpha_lo = mid, amp
+    return lo, alpha_lo
+
+
+def predict_tap(K: Sequence[float], x_ref_m: float, x0: State, duration_s: float, params: GantryParams,
+                rig: RigConfig) -> SimulationResult:
+    """The regulator from the state just after the tap (the tap is in x0's alphadot)."""
+    return simulate(Regulator(tuple(K), x_ref_m), Scenario(duration_s, initial_state=_state(x0)), params, rig)
+
+
+def predict_step(K: Sequence[float], target_m: float, x0: State, duration_s: float, params: GantryParams,
+                 rig: RigConfig) -> SimulationResult:
+    return simulate(IntegralTracker(tuple(K), target_m), Scenario(duration_s, initial_state=_state(x0)), params, rig)
+
+
+def predict_free_swing(x0: State, duration_s: float, params: GantryParams, rig: RigConfig) -> SimulationResult:
+    return simulate(ZeroVoltage(), Scenario(duration_s, initial_state=_state(x0), hold_cart=True), params, rig)
+
+
+def series(r: SimulationResult, every: int = 10) -> dict[str, list[float]]:
+    """A prediction's measured-like series (quantised as the encoders are), every ``every`` samples, for plots."""
+    return {"t_s": r.t_s[::every].tolist(), "x_m": r.x_meas_m[::every].tolist(),
+            "alpha_rad": r.alpha_meas_rad[::every].tolist(), "voltage_v": r.v_applied_v[::every].tolist()}
+
+
+def check_window(t: NDArray[np.float64], duration_s: float, rate_hz: float) -> None:
+    """The window must hold every sample: a gap would make a measurement silently wrong."""
+    expected = round(duration_s * rate_hz)
+    if t.size < expected - 1:
+        raise AnalysisError(f"the window holds {t.size} of its {expected} samples: samples were lost, nothing is measured")
+    if t.size > 1 and float(np.max(np.diff(t))) > 1.5 / rate_hz:
+        raise AnalysisError("the window has a gap in its samples: nothing is measured from it")

@@ -1,0 +1,232 @@
+"""Runs on a real server: exact windows, measurements beside the twin's prediction, sweeps, aborts."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+
+from gantry_core import LinearModel, frequency_response, pendulum_frequency
+from gantry_core.twin import RigConfig
+
+from ..conftest import running_server
+from .streams import Stream
+
+K5 = [40.13189, -63.95054, 19.30092, 2.16577]
+K8 = [112.42403, -28.21741, 31.30202, 8.97255, -134.13227]
+W_N = 4.8065
+COUNT_RAD = RigConfig().K_EP  # one count of the pendulum's encoder
+
+
+def auth(token: str) -> dict[str, str]:
+    return {"Authorization": f"Bearer {token}"}
+
+
+@contextmanager
+def cpu_hogs(n: int = 2) -> Iterator[None]:
+    """n processes spinning for as long as the block lasts: both cores busy."""
+    procs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+    try:
+        yield
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait()
+
+
+class Op:
+    """A session with its operator connected (the stream's heartbeats), as the page is."""
+
+    def __init__(self, client: httpx.Client, base: str) -> None:
+        r = client.post("/api/sessions", json={"backend": "sim"})
+        assert r.status_code == 201, r.text
+        self.c, self.id, self.token = client, r.json()["id"], r.json()["operator_token"]
+        self.stream = Stream(base, self.id, self.token)
+        self.stream.wait(lambda st: len(st.t) > 20, 10, "first samples")
+
+    def run(self, plan: dict, expect: int = 202) -> httpx.Response:
+        r = self.c.post(f"/api/sessions/{self.id}/runs", json=plan, headers=auth(self.token))
+        assert r.status_code == expect, r.text
+        return r
+
+    def finish(self, rid: str, timeout_s: float = 180.0) -> dict:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            run = self.c.get(f"/api/runs/{rid}").json()
+            if run["state"] in ("done", "failed", "interrupted"):
+                return run
+            time.sleep(0.2)
+        raise AssertionError(f"run {rid} still {run['state']} after {timeout_s} s")
+
+    def close(self) -> None:
+        self.stream.close()
+        self.c.delete(f"/api/sessions/{self.id}", headers=auth(self.token))
+
+
+@pytest.fixture(scope="module")
+def fast(tmp_path_factory: pytest.TempPathFactory) -> Iterator[httpx.Client]:
+    """A server whose twin runs 20 times faster than the wall clock (a sweep of minutes in seconds)."""
+    with running_server(tmp_path_factory.mktemp("fast"), twin_speed=20.0) as base, \
+            httpx.Client(base_url=base, timeout=30) as c:
+        c.base = base  # type: ignore[attr-defined]
+        yield c
+
+
+@pytest.fixture
+def op(fast: httpx.Client) -> Iterator[Op]:
+    o = Op(fast, fast.base)  # type: ignore[attr-defined]
+    yield o
+    o.close()
+
+
+def metric(run: dict, name: str) -> tuple[float, float]:
+    m = run["result"]["metrics"][name]
+    return m["measured"], m["predicted"]
+
+
+@pytest.mark.slow
+def test_a_tap_run_under_full_cpu_load_measures_what_the_twin_predicts(client, server):
+    """Both cores busy for the whole run: the window still starts at the tap's own sample."""
+    with cpu_hogs(2):
+        o = Op(client, server)
+        try:
+            rid = o.run({"plan": "tap_response", "K": K5}).json()["id"]
+            run = o.finish(rid)
+        finally:
+            o.close()
+    assert run["state"] == "done", run["reason"]
+    t0 = run["t_stimulus_s"]
+    assert abs(t0 * 1000 - round(t0 * 1000)) < 1e-6, "the stimulus is a sample of the 1 kHz clock"
+    x0 = run["prediction"]["start_state"]
+    assert x0[3] == pytest.approx(math.pi / 2, abs=0.02), "the prediction starts from the state just after the tap"
+    # the recording at full rate: the pendulum still up to the tap's sample, moving from the next ones on
+    rec = client.get(f"/api/recordings/{run['recording_id']}").json()
+    assert rec["plan"]["plan"] == "tap_response" and rec["plan"]["run_id"] == rid
+    csv = client.get(f"/api/recordings/{run['recording_id']}", params={"format": "csv"}).text
+    rows = np.loadtxt(csv.splitlines()[2:], delimiter=",")
+    t = rows[:, 0] + rec["t_start_s"]
+    before = rows[(t > t0 - 0.5) & (t <= t0 + 1e-9), 2]
+    after = rows[(t > t0 + 0.0045) & (t < t0 + 0.0055), 2]
+    assert np.max(np.abs(before - before[-1])) <= 1.01 * COUNT_RAD
+    assert abs(after[0] - before[-1]) >= 4 * COUNT_RAD, "5 ms after the tap the pendulum has moved ~5 counts"
+    assert np.all(np.diff(rows[:, 0]) < 1.5e-3), "every sample of the window is there"
+    for name in ("peak_alpha_deg", "alpha_settling_time_s"):
+        measured, predicted = metric(run, name)
+        assert measured == pytest.approx(predicted, rel=0.02), name
+    measured, _ = metric(run, "peak_alpha_deg")
+    assert measured == pytest.approx(10.79, abs=0.2), "Table 5's tap: 10.8 deg, as the plot shows"
+    assert metric(run, "peak_voltage_v")[0] == pytest.approx(3.72, abs=0.1)
+
+
+@pytest.mark.slow
+def test_a_bode_sweep_measures_the_linear_model_at_half_a_volt(op):
+    rid = op.run({"plan": "bode_sweep", "amplitude_v": 0.5, "omega_min_rad_s": 2, "omega_max_rad_s": 10,
+                  "count": 8}).json()["id"]
+    run = op.finish(rid)
+    assert run["state"] == "done", run["reason"]
+    pts = run["result"]["points"]
+    w = np.array([p["omega_rad_s"] for p in pts])
+    np.testing.assert_allclose(w, np.linspace(2, 10, 8), rtol=1e-12)
+    model = frequency_response(LinearModel.from_params(), w)  # independent of the server's numbers
+    np.testing.assert_allclose([p["gain_rad_per_v"] for p in pts], model.magnitude, rtol=0.05)
+    np.testing.assert_allclose([p["phase_deg"] for p in pts], [p["model_phase_deg"] for p in pts], atol=5.0)
+    assert all(p["note"] is None for p in pts)
+    progress = [m["progress"] for m in op.stream.of("run") if m["id"] == rid]
+    assert progress == sorted(progress) and len(progress) >= 8 and progress[-1] == 1.0
+    assert op.stream.of("run")[-1]["state"] == "done"
+    curve = run["prediction"]
+    assert len(curve["omega_rad_s"]) == 200 and curve["omega_n_rad_s"] == pytest.approx(W_N, abs=1e-3)
+
+
+@pytest.mark.slow
+def test_a_large_sine_at_resonance_says_it_is_beyond_the_linear_range(op):
+    run = op.finish(op.run({"plan": "sine_test", "amplitude_v": 3.0, "omega_rad_s": W_N}).json()["id"])
+    assert run["state"] == "done", run["reason"]
+    r = run["result"]
+    assert r["model_gain_rad_per_v"] == pytest.approx(0.842, abs=0.002)  # the report's Bode magnitude
+    assert r["gain_rad_per_v"] < 0.5 * r["model_gain_rad_per_v"], "a 55 deg swing is far from linear"
+    assert r["gain_rad_per_v"] == pytest.approx(r["twin_gain_rad_per_v"], rel=0.05)
+    assert r["note"] and "beyond the linear range" in r["note"]
+    assert 0.2 < r["linear_limit_v"] < 1.0 and 10 < r["linear_limit_alpha_deg"] < 35
+    assert r["alpha_amplitude_deg"] == pytest.approx(55, abs=3)
+
+
+def test_an_aborted_run_is_interrupted_with_the_motor_at_0_v(op):
+    rid = op.run({"plan": "sine_test", "amplitude_v": 1.0, "omega_rad_s": 3.0}).json()["id"]
+    op.stream.wait(lambda st: any(m.get("mode") == "sine" for m in st.of("state")), 60, "the sine to start")
+    r = op.c.delete(f"/api/runs/{rid}", headers=auth(op.token))
+    assert r.status_code == 200, r.text
+    run = r.json()
+    assert run["state"] == "interrupted" and "aborted" in run["reason"]
+    assert run["result"] is None and run["prediction"] is None
+    s = op.c.get(f"/api/sessions/{op.id}").json()
+    assert s["mode"] == "off" and s["state"] == "idle"
+    t_end = s["t_s"]
+    op.stream.wait(lambda st: st.t and st.t[-1] > t_end + 1.0, 10, "a second of samples after the abort")
+    _, _, _, v = op.stream.since(t_end + 0.05)
+    assert v and max(abs(x) for x in v) == 0.0
+    again = op.c.delete(f"/api/runs/{rid}", headers=auth(op.token))
+    assert again.status_code == 409 and "interrupted already" in again.json()["detail"]
+
+
+def test_one_run_at_a_time_and_only_the_operator(op):
+    r = op.c.post(f"/api/sessions/{op.id}/runs", json={"plan": "centre"})
+    assert r.status_code == 401
+    rid = op.run({"plan": "sine_test", "omega_rad_s": 3.0}).json()["id"]
+    second = op.run({"plan": "centre"}, expect=409).json()["detail"]
+    assert rid in second and "not queued" in second
+    op.c.delete(f"/api/runs/{rid}", headers=auth(op.token))
+
+
+@pytest.mark.parametrize(("plan", "field"), [
+    ({"plan": "bode_sweep", "omegas_rad_s": [3.0], "count": 4}, "not both"),
+    ({"plan": "bode_sweep", "omega_min_rad_s": 5, "omega_max_rad_s": 2, "count": 4}, "omega_min_rad_s"),
+    ({"plan": "sine_test", "omega_rad_s": 0.1}, "omega_rad_s"),
+    ({"plan": "tap_response", "K": [1, 2, 3]}, "K"),
+    ({"plan": "free_swing", "alpha0_deg": 0.2}, "alpha0_deg"),
+    ({"plan": "juggle"}, "plan"),
+    ({"plan": "centre", "notebook_id": "nope"}, "notebook_id"),
+], ids=["both-kinds", "empty-range", "slow-omega", "short-K", "no-swing", "unknown-plan", "no-notebook"])
+def test_bad_plans_are_422_naming_the_field(op, plan, field):
+    r = op.c.post(f"/api/sessions/{op.id}/runs", json=plan, headers=auth(op.token))
+    assert r.status_code == 422, r.text
+    assert field in r.text
+
+
+@pytest.mark.slow
+def test_free_swing_and_step_runs(op):
+    fs = op.finish(op.run({"plan": "free_swing", "alpha0_deg": 8, "duration_s": 10}).json()["id"])
+    assert fs["state"] == "done", fs["reason"]
+    wp = pendulum_frequency(__import__("gantry_core").GantryParams())
+    assert fs["result"]["omega_p_eq11_rad_s"] == pytest.approx(4.7543, abs=2e-4)
+    assert fs["result"]["omega_p_rad_s"] == pytest.approx(wp, rel=0.01)
+    assert fs["result"]["omega_p_rad_s"] == pytest.approx(fs["prediction"]["omega_p_rad_s"], rel=0.002)
+    st = op.finish(op.run({"plan": "step_response", "K": K8, "target_m": 0.5, "start_m": 0.0}).json()["id"])
+    assert st["state"] == "done", st["reason"]
+    assert st["prediction"]["start_state"][0] == pytest.approx(0.0, abs=0.004), "moved to start_m first"
+    assert metric(st, "x_final_m")[0] == pytest.approx(0.5, abs=0.005)
+    for name in ("alpha_settling_time_s", "x_settling_time_s", "x_overshoot_pct"):
+        measured, predicted = metric(st, name)
+        assert measured == pytest.approx(predicted, rel=0.02, abs=0.05), name
+    assert metric(st, "alpha_settling_time_s")[0] == pytest.approx(2.19, abs=0.15), "Table 8's 2.19 s"
+    assert op.c.get("/api/runs", params={"session_id": op.id}).json()[-1]["id"] == st["id"]
+
+
+def test_runs_left_running_by_a_stopped_server_are_interrupted(tmp_path: Path):
+    from backend.runs.store import RunStore
+
+    store = RunStore(tmp_path / "g.sqlite3")
+    run = {c: None for c in ("t_start_s", "t_stimulus_s", "t_end_s", "prediction", "result", "recording_id", "reason",
+                             "notebook_id", "rig_params")}
+    store.save(run | {"id": "r1", "session_id": "s", "plan": "centre", "params": {}, "state": "running",
+                      "progress": 0.4, "created_at": 1.0, "backend": "sim"})
+    assert RunStore(tmp_path / "g.sqlite3").interrupt_unfinished("server stopped") == 1
+    assert store.run("r1")["state"] == "interrupted"
