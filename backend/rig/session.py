@@ -319,13 +319,15 @@ class RigSession:
     def _drive(self, mode: str, spec: ControllerSpec, driven: bool = True, tap_limit: float = 0.0) -> None:
         if hasattr(self.plant, "hold_cart"):
             self.plant.hold_cart(False)
-        self.controller.set_controller(spec)
+        self.controller.set_controller(spec, x_m=self._last[1])  # the last measured position
         self.mode = mode
         self.tap_limit_rad_s = tap_limit
         self._to(State.RUNNING if driven else State.IDLE)
         self._publish({"type": "state", **self.describe()})
 
     def _motor_off(self) -> None:
+        if self.mode == "free_swing" and hasattr(self.plant, "hold_cart"):
+            self.plant.hold_cart(False)  # the free swing is over: let go of the cart
         self.controller.set_controller(ZeroVoltage())
         self.mode = "off"
         if self.state is State.RUNNING:

@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import io
 import json
 from typing import Annotated, Any, Literal
 
-import numpy as np
 from fastapi import APIRouter, HTTPException, Path, Request
 from fastapi.responses import Response
-from scipy.io import savemat
 
+from ..export import file_name, to_csv, to_mat
 from ..lab import Lab
 from ..schemas.common import ErrorOut
 
@@ -40,23 +38,12 @@ def get_recording(rid: Annotated[str, Path(max_length=64)], request: Request,
     if rec is None:
         raise HTTPException(404, detail=f"no recording {rid}")
     data = storage.recording_samples(rec)
-    name = f"gantry-{rec['session_id']}-{rid}-{rec['label']}".replace(" ", "_")
+    name = file_name(rec)
     if format == "csv":
-        buf = io.StringIO()
-        buf.write(f"# gantry-lab recording {rid} '{rec['label']}', {rec['backend']}, "
-                  f"{rec['sample_rate_hz']:g} Hz, controller {json.dumps(rec['controller'])}, "
-                  f"gaps (s) {json.dumps(rec['gaps'])}\n")
-        buf.write("t_s,x_m,alpha_rad,v\n")
-        np.savetxt(buf, data, delimiter=",", fmt="%.9g")
-        return Response(buf.getvalue(), media_type="text/csv",
+        return Response(to_csv(rec, data), media_type="text/csv",
                         headers={"Content-Disposition": f'attachment; filename="{name}.csv"'})
     if format == "mat":
-        out = io.BytesIO()
-        savemat(out, {"t": data[:, 0], "x_c": data[:, 1], "alpha": data[:, 2], "v": data[:, 3],
-                      "sample_rate_hz": rec["sample_rate_hz"], "label": rec["label"],
-                      "controller": json.dumps(rec["controller"]),
-                      "K": np.asarray(rec["controller"].get("K", []), dtype=float)}, oned_as="column")
-        return Response(out.getvalue(), media_type="application/x-matlab-data",
+        return Response(to_mat(rec, data), media_type="application/x-matlab-data",
                         headers={"Content-Disposition": f'attachment; filename="{name}.mat"'})
     body = rec | {"t_s": data[:, 0].tolist(), "x_m": data[:, 1].tolist(), "alpha_rad": data[:, 2].tolist(),
                   "v": data[:, 3].tolist()}

@@ -17,12 +17,13 @@ import numpy as np
 from fastapi import HTTPException
 
 from gantry_core import GantryError
-from gantry_core.twin.runs import check_window
+from gantry_core.twin.runs import check_window, cut_window
 
 from ..errors import SessionStateError
 from ..session import Session, State
 
 POLL_S = 0.02
+REST_WAIT_S = 90.0  # how long a move waits for a swinging pendulum to calm (the coupled mode: tau ~6 s)
 
 
 class RunInterruptedError(Exception):
@@ -93,7 +94,7 @@ class RunContext:
 
     def window(self, t0: float, duration_s: float) -> np.ndarray:
         """Every sample from t0 (the stimulus) for duration_s, time from t0; RunFailedError if any is missing."""
-        rows = self.s.rows_between(t0, t0 + duration_s - 0.5 / self.rate)
+        rows = cut_window(self.s.rows_between(t0 - 0.01, t0 + duration_s), t0, duration_s, self.rate)
         gap = self.s.gap_in(t0, t0 + duration_s)
         if gap:
             raise RunFailedError(f"samples from {gap[0]:.3f} to {gap[1]:.3f} s were lost on the way to the server: "
@@ -102,15 +103,26 @@ class RunContext:
             check_window(rows[:, 0], duration_s, self.rate)
         except GantryError as exc:
             raise RunFailedError(str(exc)) from None
-        out = rows.copy()
-        out[:, 0] -= t0
-        return out
+        return rows
 
     # ---- steps that several plans share ------------------------------------------------------
 
     async def move(self, to_m: float | None = None) -> dict[str, Any]:
         """Gently to mid-track (or to_m) with the pendulum at rest: the rig switches the motor off there."""
-        reply = await self.command(type="centre", **({"to_m": to_m} if to_m is not None else {}))
+        cmd = {"type": "centre", **({"to_m": to_m} if to_m is not None else {})}
+        end = self.t_s + REST_WAIT_S
+        while True:  # a swinging pendulum can make the move unsafe: the rig says so, and we wait for it to calm
+            self.check()
+            try:
+                reply = await self.s.command(cmd)
+                break
+            except SessionStateError as exc:
+                if "cannot be moved from here" not in str(exc) or self.t_s > end:
+                    self.check()
+                    raise RunFailedError(f"the rig refused 'centre': {exc}") from None
+            except HTTPException as exc:
+                raise RunFailedError(f"the rig refused 'centre': {_reason(exc)}") from None
+            await self.until(self.t_s + 1.0)
         await self.wait_for(lambda: self.s.describe()["mode"] == "off", 30.0, "the cart coming to rest")
         return reply
 

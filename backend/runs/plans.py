@@ -143,7 +143,8 @@ async def sine_point(ctx: RunContext, amplitude_v: float, omega: float, settle_s
     meas["phase_deg"] = measure.phase_like(meas["phase_deg"], ph_lin)
     twin["phase_deg"] = measure.phase_like(twin["phase_deg"], ph_lin)
     result: dict[str, Any] = {
-        "omega_rad_s": omega, "amplitude_v": amplitude_v, "settle_s": settle, "cycles": cycles, **meas,
+        "omega_rad_s": omega, "amplitude_v": amplitude_v, "settle_s": settle, "cycles": cycles, "t_stimulus_s": t0,
+        "length_s": length, **meas,
         "model_gain_rad_per_v": g_lin, "model_gain_db": 20 * math.log10(g_lin), "model_phase_deg": ph_lin,
         "error_vs_model_pct": 100 * (meas["gain_rad_per_v"] / g_lin - 1),
         "twin_gain_rad_per_v": twin["gain_rad_per_v"], "twin_phase_deg": twin["phase_deg"], "note": None,

@@ -256,6 +256,21 @@ class IntegralTracker:
     def vector(self) -> NDArray[np.float64]:
         return _ctrl(kn.MODE_INTEGRAL, K=self.K, target=self.target_m)
 
+    def integral_start(self, x_m: float) -> float:
+        """The integrator's value when the law is engaged with the cart at rest at ``x_m``.
+
+        The report's law ``v = -(K1 x_c + K2 alpha + K3 xdot + K4 alphadot + K5 x_5)`` has no
+        reference in its proportional part: engaged away from the start position with x_5 = 0, it
+        would begin with ``-K1 x_c`` (-31 V from mid-track with Table 8's gains). Starting x_5 at
+        ``-K1 x_c / K5`` makes it begin at 0 V, as if it had been holding the cart there (bumpless
+        transfer). From the start position (x_c = 0) that is x_5 = 0, as in the report.
+
+        >>> x5 = IntegralTracker((112.4, -28.2, 31.3, 9.0, -134.1)).integral_start(0.275)
+        >>> round(x5, 4), abs(round(112.4 * 0.275 - 134.1 * x5, 9))
+        (0.2305, 0.0)
+        """
+        return -self.K[0] * x_m / self.K[4] if self.K[4] != 0.0 else 0.0
+
 
 ControllerSpec = ZeroVoltage | ConstantVoltage | SineVoltage | Regulator | IntegralTracker
 

@@ -176,6 +176,19 @@ def series(r: SimulationResult, every: int = 10) -> dict[str, list[float]]:
             "alpha_rad": r.alpha_meas_rad[::every].tolist(), "voltage_v": r.v_applied_v[::every].tolist()}
 
 
+def cut_window(rows: ArrayLike, t0_s: float, length_s: float, rate_hz: float) -> NDArray[np.float64]:
+    """The rows (t_s, ...) of the window that starts at the stimulus t0_s and lasts length_s, time from t0_s.
+
+    Samples lie on the rate's grid; the window holds those with t0 <= t < t0 + length (half a
+    sample's tolerance), so the server, the report and a notebook cut the same samples.
+    """
+    r = np.asarray(rows, dtype=float)
+    keep = (r[:, 0] >= t0_s - 1e-6) & (r[:, 0] <= t0_s + length_s - 0.5 / rate_hz + 1e-6)
+    w = r[keep].copy()
+    w[:, 0] -= t0_s
+    return w
+
+
 def check_window(t: NDArray[np.float64], duration_s: float, rate_hz: float) -> None:
     """The window must hold every sample: a gap would make a measurement silently wrong."""
     expected = round(duration_s * rate_hz)

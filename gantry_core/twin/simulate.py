@@ -142,6 +142,8 @@ def simulate(controller: ControllerSpec, scenario: Scenario | None = None, param
     scenario, rig, n, every, k_tap, (phys, rv, fv, A, B) = _run_setup(scenario, params, rig, output_rate_hz)
     x = scenario.start_state()
     cs, st = np.zeros(kn.N_CS), _fresh_stats()
+    if isinstance(controller, IntegralTracker):  # engaged where the cart starts, bumplessly
+        cs[4] = controller.integral_start(float(x[0]))
     out = np.zeros(((n + every - 1) // every, kn.N_OUT))
     kn.advance(n, 0, x, cs, st, controller.vector(), phys, rv, fv, A, B, k_tap, scenario.tap_alpha_dot_rad_s,
                0, every, out)
@@ -220,6 +222,9 @@ def simulate_batch(controllers: Sequence[ControllerSpec], scenario: Scenario | N
         N = len(part)
         X = np.tile(scenario.start_state(), (N, 1))
         CS, ST = np.zeros((N, kn.N_CS)), np.tile(_fresh_stats(), (N, 1))
+        for d, c in enumerate(part):
+            if isinstance(c, IntegralTracker):
+                CS[d, 4] = c.integral_start(float(X[d, 0]))
         CTRL = np.stack([c.vector() for c in part])
         OUT = np.zeros((N, (n + every - 1) // every, kn.N_OUT))
         with _BATCH_LOCK:

@@ -43,10 +43,11 @@ class DigitalController:
         self._ctrl = self.controller.vector()
         self.set_controller(controller or ZeroVoltage())
 
-    def set_controller(self, controller: ControllerSpec) -> None:
-        """Switch the law; switching to integral control starts its integrator at 0."""
-        if isinstance(controller, IntegralTracker) and not isinstance(self.controller, IntegralTracker):
-            self._cs[4] = 0.0
+    def set_controller(self, controller: ControllerSpec, x_m: float = 0.0) -> None:
+        """Switch the law; integral control engaged with the cart at ``x_m`` starts bumplessly
+        (:meth:`IntegralTracker.integral_start`)."""
+        if isinstance(controller, IntegralTracker) and controller != self.controller:
+            self._cs[4] = controller.integral_start(x_m)
         self.controller = controller
         self._ctrl = controller.vector()
 
@@ -154,9 +155,9 @@ class Twin:
         return self.plant.t_s
 
     def set_controller(self, controller: ControllerSpec) -> None:
-        """Switch the law between steps (integral control starts its integrator at 0)."""
-        if isinstance(controller, IntegralTracker) and not isinstance(self.controller, IntegralTracker):
-            self._cs[4] = 0.0
+        """Switch the law between steps (integral control starts bumplessly where the cart is)."""
+        if isinstance(controller, IntegralTracker) and controller != self.controller:
+            self._cs[4] = controller.integral_start(float(self.plant.x[0]))
         self.controller = controller
         self._ctrl = controller.vector()
 
