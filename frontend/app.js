@@ -2,12 +2,14 @@
 import { esc, fmt, get, showError } from "./api.js";
 import { ControlPart } from "./control.js";
 import { Live, LiveCharts } from "./live.js";
+import { Notebook, hashParams, setHash } from "./notebook.js";
 import { BodePart, ModelPart } from "./parts.js";
 
 const $ = (id) => document.getElementById(id);
 const live = new Live();
 const state = { model: null, onModel: [] };
-window.gantry = { live, state }; // for notebooks in the browser console and for the browser tests
+const notebook = new Notebook(live);
+window.gantry = { live, state, notebook }; // for notebooks in the browser console and for the browser tests
 
 function operatorControls() {
   const op = live.isOperator && live.session && live.session.state !== "closed";
@@ -37,7 +39,17 @@ function addEvent(ev) {
   $("events").prepend(li);
 }
 
+// back after a reload (or a lost connection): the motor stopped when this page went away; say so
+async function returned(msg) {
+  if (msg.type !== "hello" || msg.role !== "operator" || msg.state !== "tripped") return;
+  const s = await get(`/api/sessions/${msg.id}`).catch(() => null);
+  const ev = s && [...s.events].reverse().find((e) => e.kind !== "centred" && e.kind !== "voltage_saturation");
+  $("session-notice").textContent = `You are the operator again. The motor stopped${ev ? ` (${ev.kind.replace(/_/g, " ")}: ${ev.detail})` : ""}; press Reset to go on.`;
+}
+
 live.on((msg) => {
+  if (msg.type === "hello") returned(msg);
+  if (msg.type === "state" && msg.state !== "tripped") $("session-notice").textContent = "";
   if (msg.type === "hello" || msg.type === "state") sessionBar();
   else if (msg.type === "event") addEvent(msg);
   else if (msg.type === "recording") { $("rec-status").textContent = `recording ${msg.state}: ${msg.label}`; loadRecordings(); }
@@ -49,8 +61,8 @@ live.on((msg) => {
 async function start(backend) {
   showError($("session-error"));
   try {
-    await live.start(backend);
-    history.replaceState(null, "", `#session=${live.session ? live.session.id : ""}`);
+    const s = await live.start(backend);
+    setHash({ session: s.id });
   } catch (err) { showError($("session-error"), err); }
 }
 
@@ -79,10 +91,11 @@ for (const tab of document.querySelectorAll("[role=tab]")) {
 async function loadRecordings() {
   if (!live.session) return;
   const recs = await get(`/api/recordings?session_id=${live.session.id}`);
-  $("rec-table").tBodies[0].innerHTML = recs.map((r) => {
+  $("rec-table").tBodies[0].innerHTML = recs.reverse().map((r) => { // the newest first
     const len = r.t_end_s === null ? "recording…" : fmt(r.t_end_s - r.t_start_s, 1);
+    const what = r.plan ? `run: ${esc(r.plan.plan)}` : `${esc(r.controller.type)} (${esc(r.controller.mode)})`;
     const links = ["csv", "mat", "json"].map((f) => `<a href="/api/recordings/${r.id}?format=${f}" download>${f.toUpperCase()}</a>`).join(" ");
-    return `<tr><td>${r.id}</td><td>${esc(r.label)}</td><td>${len}</td><td>${esc(r.controller.type)} (${esc(r.controller.mode)})</td><td>${links}</td></tr>`;
+    return `<tr><td>${r.id}</td><td>${esc(r.label)}</td><td>${len}</td><td>${what}</td><td>${links}</td></tr>`;
   }).join("");
 }
 
@@ -90,13 +103,26 @@ $("record").addEventListener("click", () => live.command({ type: "record", label
   duration_s: Number($("rec-length").value) }).catch((e) => showError($("rec-error"), e)));
 $("record-stop").addEventListener("click", () => live.command({ type: "record_stop" }).catch((e) => showError($("rec-error"), e)));
 
+notebook.onRun((run) => {
+  $("run-status").textContent = run ? `run ${run.plan.replace(/_/g, " ")}: ${run.state} ${Math.round(100 * (run.progress || 0))} %` : "";
+  $("run-progress").hidden = !run; $("run-progress").value = run ? run.progress || 0 : 0;
+  $("run-abort").hidden = !run || !live.isOperator;
+});
+$("run-abort").addEventListener("click", () => notebook.abort().catch((e) => showError($("session-error"), e)));
+notebook.on((nb) => {
+  $("notebook-info").textContent = `notebook ${nb.id} · ${nb.runs.length} run(s)`;
+  for (const f of ["html", "ipynb", "zip"]) $(`report-${f}`).href = notebook.report(f);
+  loadRecordings();
+});
+
 new LiveCharts(live);
-const model = new ModelPart(live, state);
-new BodePart(live, state);
-new ControlPart("part3", live, state);
-new ControlPart("part4", live, state);
+const model = new ModelPart(live, state, notebook);
+new BodePart(live, state, notebook);
+new ControlPart("part3", live, state, notebook);
+new ControlPart("part4", live, state, notebook);
 sessionBar();
 get("/api/health").then((h) => { $("start-hw").hidden = h.backend !== "quanser"; });
 model.load();
-const m = location.hash.match(/session=([0-9a-f]+)/);
-if (m) live.watch(m[1]);
+notebook.open().catch((e) => showError($("session-error"), e));
+const sid = hashParams().get("session");
+if (sid) live.watch(sid); // the token kept in session storage makes this page the operator again

@@ -1,22 +1,24 @@
 // Parts (iii) and (iv): pole placement, the twin's prediction, the run on the rig, the overlay.
 import { cx, fmt, polesFromText, post, showError } from "./api.js";
+import { renderTable } from "./notebook.js";
 
 const CONFIG = {
   part3: { controller: "regulator", title: "Part (iii): a regulator that damps a tapped pendulum",
-    poles: "-1.8182+1.9067j, -10, -20", extra: "-10, -20", n: 4, duration: 8 },
+    poles: "-1.8182+1.9067j, -10, -20", extra: "-10, -20", n: 4, duration: 8, plan: "tap_response", table: "table5_6" },
   part4: { controller: "integral", title: "Part (iv): integral control, move the cart and settle the pendulum",
-    poles: "-2+2j, -7+3j, -10", extra: "-10, -20, -30", n: 5, duration: 8 },
+    poles: "-2+2j, -7+3j, -10", extra: "-10, -20, -30", n: 5, duration: 10, plan: "step_response", table: "table7_8" },
 };
 
 export class ControlPart {
-  constructor(id, live, state) {
-    this.id = id; this.cfg = CONFIG[id]; this.live = live; this.state = state; this.K = null;
+  constructor(id, live, state, notebook) {
+    this.id = id; this.cfg = CONFIG[id]; this.live = live; this.state = state; this.nb = notebook; this.K = null;
     const el = document.getElementById(id);
     const reg = this.cfg.controller === "regulator";
     el.innerHTML = `<h2>${this.cfg.title}</h2>
       <div class="row"><label>Poles (${this.cfg.n}; a complex pole's conjugate is added)
         <input id="${id}-poles" size="42" value="${this.cfg.poles}"></label>
-        ${reg ? "" : `<label>Target (m) <input id="${id}-target" type="number" value="0.5" step="0.05" min="-0.6" max="0.6"></label>`}
+        ${reg ? "" : `<label>Target (m) <input id="${id}-target" type="number" value="0.5" step="0.05" min="-0.6" max="0.6"></label>
+          <label>from (m) <input id="${id}-start" type="number" value="0" step="0.05" min="-0.04" max="0.59"></label>`}
         ${reg ? `<label>Tap α̇ (rad/s) <input id="${id}-tap" type="number" value="1.571" step="0.1" min="-5" max="5"></label>` : ""}
         <button id="${id}-compute" type="button">Compute gains and predict</button>
         <span class="error" id="${id}-poles-error" role="alert"></span></div>
@@ -31,11 +33,12 @@ export class ControlPart {
       <div id="${id}-warnings" class="warn"></div>
       <div id="${id}-chart" class="chart mid"></div>
       <div class="row">
-        <button id="${id}-run" type="button" data-operator>Run on rig</button>
-        ${reg ? `<button id="${id}-do-tap" type="button" data-operator>Tap (twin)</button>` : ""}
+        <button id="${id}-run" type="button" data-operator>${reg ? "Run: regulate, then tap" : "Run: move the cart"}</button>
         <button id="${id}-off" type="button" data-operator>Motor off</button>
-        <span id="${id}-status" class="muted"></span><span class="error" id="${id}-run-error" role="alert"></span></div>
-      <table id="${id}-table"><thead><tr><th></th><th>predicted (twin)</th><th>measured</th></tr></thead><tbody></tbody></table>`;
+        <span id="${id}-status" class="muted" aria-live="polite"></span><span class="error" id="${id}-run-error" role="alert"></span></div>
+      <table id="${id}-table"><caption>The last run: measured, and the twin's prediction from the same start state</caption>
+        <thead><tr><th scope="col"></th><th scope="col">predicted (twin)</th><th scope="col">measured</th></tr></thead><tbody></tbody></table>
+      <table id="${id}-notebook"></table>`;
     const $ = (s) => document.getElementById(`${id}-${s}`);
     this.$ = $;
     $("compute").addEventListener("click", () => this.compute());
@@ -43,7 +46,7 @@ export class ControlPart {
     $("spec").addEventListener("click", () => this.spec());
     $("run").addEventListener("click", () => this.run());
     $("off").addEventListener("click", () => this.live.command({ type: "stop" }).catch((e) => showError($("run-error"), e)));
-    if (reg) $("do-tap").addEventListener("click", () => this.tap());
+    notebook.on(() => { renderTable($("notebook"), notebook.table(this.cfg.table)); this.showRun(notebook.latest(this.cfg.plan)); });
   }
 
   async spec() {
@@ -73,74 +76,49 @@ export class ControlPart {
       $("K").textContent = `[${g.K.map((k) => fmt(k, 2)).join(", ")}]`;
       $("cl").textContent = `closed-loop poles: ${g.closed_loop_poles.map(cx).join(", ")}`;
       const p = await post("/api/simulate", { ...this.scenario(), duration_s: this.cfg.duration, output_rate_hz: 200 });
-      this.prediction = p; this.measured = null; this.measuredMetrics = null;
+      this.prediction = p; this.shown = "prediction";
       const warn = [...g.warnings, ...p.events.map((e) => `predicted ${e.kind.replace(/_/g, " ")} at ${fmt(e.t_s, 2)} s: ${e.detail}`)];
       $("warnings").textContent = warn.join(" · ");
-      this.draw(); this.table();
+      this.draw();
     } catch (err) { showError($("poles-error"), err); }
   }
 
+  // the run: the server re-centres (or moves to the start), engages the law, taps at an exact sample
+  // (part iii) or moves the cart (part iv), records, and measures beside the prediction from that state
   async run() {
     const $ = this.$;
     showError($("run-error"));
     if (!this.K) { showError($("run-error"), new Error("compute the gains first")); return; }
+    const plan = this.cfg.controller === "regulator"
+      ? { plan: "tap_response", K: this.K, alpha_dot_rad_s: Number($("tap").value), duration_s: this.cfg.duration }
+      : { plan: "step_response", K: this.K, target_m: Number($("target").value), start_m: Number($("start").value),
+        duration_s: this.cfg.duration };
+    $("status").textContent = "run in progress…";
     try {
-      const body = this.cfg.controller === "regulator" ? { type: "regulate", K: this.K }
-        : { type: "track", K: this.K, target_m: Number($("target").value) };
-      const rest = this.offRest();
-      const r = await this.live.command(body);
-      $("status").textContent = r.warnings.length ? r.warnings.join(" · ") : "running";
-      if (this.cfg.controller === "integral") this.capture(this.live.latestT, rest);
-    } catch (err) { showError($("run-error"), err); }
+      const run = await this.nb.run(plan);
+      $("status").textContent = `measured response overlaid on the prediction (run ${run.id})`;
+    } catch (err) { showError($("run-error"), err); $("status").textContent = ""; }
   }
 
-  async tap() {
-    const $ = this.$;
-    showError($("run-error"));
-    try {
-      const rest = this.offRest();
-      await this.live.command({ type: "tap", alpha_dot_rad_s: Number($("tap").value) });
-      this.capture(this.live.latestT, rest);
-    } catch (err) { showError($("run-error"), err); }
-  }
-
-  // the prediction starts at rest at x_c = 0: say so when the rig does not, so the overlay is read for what it is
-  offRest() {
-    const L = this.live, i = L.t.length - 1;
-    if (i < 0) return "";
-    const a = (L.alpha[i] * 180) / Math.PI, x = L.x[i];
-    const moving = Math.abs(a) > 0.5 || (this.cfg.controller === "integral" && Math.abs(x) > 0.01);
-    return moving ? ` (note: this run started from α = ${fmt(a, 1)}°, x_c = ${fmt(x, 3)} m, not from rest at 0 as ` +
-      "predicted: let the pendulum settle first for a like-for-like comparison)" : "";
-  }
-
-  async capture(t0, note = "") {
-    const $ = this.$;
-    $("status").textContent = `recording the response for ${this.cfg.duration} s…`;
-    try {
-      await this.live.waitUntil(t0 + this.cfg.duration, this.cfg.controller === "integral" ? "track" : "regulate");
-    } catch (err) { showError($("run-error"), err); $("status").textContent = ""; return; }
-    this.measured = this.live.since(t0, t0 + this.cfg.duration);
-    const d = this.measured;
-    const [alpha, x] = await Promise.all([
-      post("/api/analysis/metrics", { t_s: d.t, y: d.alpha, disturbance_band: 0.05 }),
-      this.cfg.controller === "integral" ? post("/api/analysis/metrics", { t_s: d.t, y: d.x, y_final: Number($("target").value) }) : null,
-    ]).catch((err) => { showError($("run-error"), err); return [null, null]; });
-    this.measuredMetrics = { alpha, x, peakV: Math.max(...d.v.map(Math.abs)), maxX: Math.max(...d.x.map(Math.abs)), xFinal: d.x[d.x.length - 1] };
-    $("status").textContent = `measured response overlaid on the prediction${note}`;
+  showRun(run) {
+    if (!run) return;
+    this.lastRun = run; this.shown = "run";
     this.draw(); this.table();
   }
 
   draw() {
-    const p = this.prediction; if (!p) return;
+    // the last run against the twin's prediction from its own start state, or a new design's prediction
+    const r = this.shown === "run" ? this.lastRun : null;
+    const p = r ? r.prediction.series : this.prediction; if (!p) return;
     const deg = (a) => a.map((v) => (v * 180) / Math.PI);
     const traces = [
       { x: p.t_s, y: deg(p.alpha_rad), name: "α predicted (deg)", mode: "lines" },
       { x: p.t_s, y: p.x_m, name: "x_c predicted (m)", mode: "lines", yaxis: "y2" },
     ];
-    if (this.measured) {
-      traces.push({ x: this.measured.t, y: deg(this.measured.alpha), name: "α measured (deg)", mode: "lines", line: { dash: "dot" } });
-      traces.push({ x: this.measured.t, y: this.measured.x, name: "x_c measured (m)", mode: "lines", yaxis: "y2", line: { dash: "dot" } });
+    if (r && r.result && r.result.series) {
+      const m = r.result.series;
+      traces.push({ x: m.t_s, y: deg(m.alpha_rad), name: "α measured (deg)", mode: "lines", line: { dash: "dot" } });
+      traces.push({ x: m.t_s, y: m.x_m, name: "x_c measured (m)", mode: "lines", yaxis: "y2", line: { dash: "dot" } });
     }
     Plotly.react(`${this.id}-chart`, traces, {
       margin: { l: 56, r: 56, t: 20, b: 36 }, xaxis: { title: { text: "t (s)" } }, yaxis: { title: { text: "α (deg)" } },
@@ -149,16 +127,13 @@ export class ControlPart {
   }
 
   table() {
-    const m = this.prediction ? this.prediction.metrics : {}, s = this.measuredMetrics;
-    const rows = [["α settling time, 5 % of peak (s)", m.alpha_settling_time_s, s && s.alpha && s.alpha.settling_time_disturbance_s],
-      ["peak |α| (deg)", m.peak_alpha_rad * 57.29578, s && s.alpha && Math.abs(s.alpha.peak) * 57.29578],
-      ["peak voltage (V)", m.peak_voltage_v, s && s.peakV],
-      ["max travel |x_c| (m)", m.max_abs_x_m, s && s.maxX]];
-    if (this.cfg.controller === "integral") {
-      rows.push(["x_c overshoot (%)", m.x_overshoot_pct, s && s.x && s.x.overshoot_pct],
-        ["x_c settling time, 2 % (s)", m.x_settling_time_s, s && s.x && s.x.settling_time_initial_final_s],
-        ["final x_c (m)", m.x_final_m, s && s.xFinal]);
-    }
-    this.$("table").tBodies[0].innerHTML = rows.map(([a, b, c]) => `<tr><td>${a}</td><td>${fmt(b)}</td><td>${fmt(c)}</td></tr>`).join("");
+    const r = this.lastRun; if (!r) return;
+    const m = r.result.metrics;
+    const names = [["peak_alpha_deg", "peak |α| (deg)"], ["alpha_settling_time_s", "α settling time, 5 % of peak (s)"],
+      ["alpha_settling_time_peak_error_s", "α settling, the report's stepinfo (s)"], ["peak_voltage_v", "peak voltage (V)"],
+      ["max_abs_x_m", "max |x_c| (m)"], ["x_overshoot_pct", "x_c overshoot (%)"], ["x_settling_time_s", "x_c settling time, 2 % (s)"],
+      ["x_final_m", "final x_c (m)"]].filter(([k]) => m[k]);
+    this.$("table").tBodies[0].innerHTML = names.map(([k, label]) =>
+      `<tr><td>${label}</td><td>${fmt(m[k].predicted)}</td><td>${fmt(m[k].measured)}</td></tr>`).join("");
   }
 }

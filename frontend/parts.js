@@ -1,5 +1,6 @@
-// Parts (i) and (ii): the model and free swing; the Bode plot and the sine tests.
+// Parts (i) and (ii): the model and the free-swing run; the Bode plot, sine-test runs and sweeps.
 import { cx, fmt, post, showError } from "./api.js";
+import { renderTable } from "./notebook.js";
 
 const $ = (id) => document.getElementById(id);
 const matrix = (M) => M.map((row) => row.map((v) => fmt(v, 4).padStart(10)).join(" ")).join("\n");
@@ -12,12 +13,11 @@ const poly = (c) => c.map((v, i) => {
 }).filter((t) => t !== null).join(" + ").replace(/\+ -/g, "− ") || "0";
 
 export class ModelPart {
-  constructor(live, state) {
-    this.live = live; this.state = state;
+  constructor(live, state, notebook) {
+    this.live = live; this.state = state; this.nb = notebook;
     $("model-form").addEventListener("submit", (e) => { e.preventDefault(); this.load(); });
-    $("release").addEventListener("click", () => this.swing(true));
-    $("free-swing").addEventListener("click", () => this.swing(false));
-    $("analyse-swing").addEventListener("click", () => this.analyse());
+    $("swing-run").addEventListener("click", () => this.swing());
+    notebook.on(() => renderTable($("table1"), notebook.table("table1")));
   }
 
   selector() { return { pendulum: $("pendulum").value, cart_weight: $("cart-weight").checked }; }
@@ -36,50 +36,42 @@ export class ModelPart {
         `eigenvalues of A:\n  ${m.eigenvalues.map(cx).join("\n  ")}\n\n` +
         `ω_p (pendulum alone, eq. 11) = ${fmt(m.omega_p_rad_s, 4)} rad/s\n` +
         `ω_n (coupled) = ${fmt(m.omega_n_rad_s, 4)} rad/s,  ζ = ${fmt(m.zeta, 4)}`;
-      this.table1();
       this.state.onModel.forEach((fn) => fn(m));
     } catch (err) { showError($("model-error"), err); }
   }
 
-  async swing(release) {
+  // a free-swing run: the server releases the pendulum (or, on a rig, tells you to), records and measures
+  async swing() {
     showError($("swing-error"));
+    $("swing-status").textContent = "free swing running…";
     try {
-      const body = release ? { type: "release", alpha0_deg: Number($("alpha0").value) } : { type: "free_swing" };
-      await this.live.command(body);
-      this.swingStart = this.live.latestT;
-    } catch (err) { showError($("swing-error"), err); }
-  }
-
-  async analyse() {
-    showError($("swing-error"));
-    try {
-      const d = this.live.since(this.swingStart ?? 0);
-      const r = await post("/api/analysis/free-swing", { t_s: d.t, alpha_rad: d.alpha });
-      this.measured = r;
-      this.table1();
-    } catch (err) { showError($("swing-error"), err); }
-  }
-
-  table1() {
-    const m = this.state.model, r = this.measured;
-    const rows = [["ω_p from eq. (11)", fmt(m && m.omega_p_rad_s, 4)],
-      ["ω_p from the free swing (mean period between peaks)", r ? fmt(r.omega_p_rad_s, 4) : "—"],
-      ["difference (%)", r && m ? fmt((100 * (r.omega_p_rad_s - m.omega_p_rad_s)) / m.omega_p_rad_s, 2) : "—"],
-      ["damping ratio (log decrement)", r ? fmt(r.damping_ratio, 4) : "—"]];
-    $("table1").tBodies[0].innerHTML = rows.map(([a, b]) => `<tr><td>${a}</td><td>${b}</td></tr>`).join("");
+      const run = await this.nb.run({ plan: "free_swing", alpha0_deg: Number($("alpha0").value), duration_s: Number($("swing-length").value) });
+      $("swing-status").textContent = `ω_p = ${fmt(run.result.omega_p_rad_s, 4)} rad/s from ${run.result.peaks} peaks ` +
+        `(${fmt(run.result.error_vs_eq11_pct, 2)} % from eq. 11)`;
+    } catch (err) { showError($("swing-error"), err); $("swing-status").textContent = ""; }
   }
 }
 
 export class BodePart {
-  constructor(live, state) {
-    this.live = live; this.state = state; this.points = [];
+  constructor(live, state, notebook) {
+    this.live = live; this.state = state; this.nb = notebook;
     state.onModel.push(() => this.load());
     for (const b of document.querySelectorAll(".preset")) {
       b.addEventListener("click", () => {
         $("sine-omega").value = b.dataset.omega === "wn" ? fmt(this.wn, 4) : b.dataset.omega;
       });
     }
-    $("run-sine").addEventListener("click", () => this.run());
+    $("run-sine").addEventListener("click", () => this.run({ plan: "sine_test", amplitude_v: Number($("sine-amp").value),
+      omega_rad_s: Number($("sine-omega").value), cycles: Number($("sine-cycles").value) }));
+    $("run-sweep").addEventListener("click", () => this.run({ plan: "bode_sweep", amplitude_v: Number($("sine-amp").value),
+      omega_min_rad_s: Number($("sweep-min").value), omega_max_rad_s: Number($("sweep-max").value),
+      count: Number($("sweep-count").value), cycles: Number($("sine-cycles").value) }));
+    notebook.on(() => { renderTable($("table4"), notebook.table("table4")); this.draw(); });
+  }
+
+  get points() {
+    const t = this.nb.table("table4");
+    return t ? t.rows.map((r) => ({ omega: r[0], db: r[5], phase: r[8], note: r[10] })) : [];
   }
 
   async load() {
@@ -93,11 +85,14 @@ export class BodePart {
 
   draw() {
     const b = this.bode; if (!b) return;
+    const pts = this.points;
     const traces = [
       { x: b.omega_rad_s, y: b.magnitude_db, name: "|G| model (dB)", mode: "lines" },
       { x: b.omega_rad_s, y: b.phase_deg, name: "phase model (deg)", mode: "lines", yaxis: "y2", xaxis: "x2" },
-      { x: this.points.map((p) => p.omega_rad_s), y: this.points.map((p) => p.gain_db), name: "measured |G| (dB)",
+      { x: pts.map((p) => p.omega), y: pts.map((p) => p.db), name: "measured |G| (dB)",
         mode: "markers", marker: { size: 11, color: "#b3261e", symbol: "x" } },
+      { x: pts.map((p) => p.omega), y: pts.map((p) => p.phase), name: "measured phase (deg)", yaxis: "y2", xaxis: "x2",
+        mode: "markers", marker: { size: 9, color: "#b3261e", symbol: "x" }, showlegend: false },
     ];
     const wnLine = (yref) => ({ type: "line", x0: this.wn, x1: this.wn, yref, y0: 0, y1: 1, line: { dash: "dot", color: "#555" } });
     Plotly.react("chart-bode", traces, {
@@ -109,29 +104,17 @@ export class BodePart {
     }, { responsive: true, displaylogo: false });
   }
 
-  async run() {
+  // a sine test or a sweep: the server re-centres, drives, waits for the steady state and fits whole cycles
+  async run(plan) {
     showError($("sine-error"));
-    const amplitude_v = Number($("sine-amp").value), omega_rad_s = Number($("sine-omega").value);
-    const length = Number($("sine-length").value);
+    $("sine-status").textContent = plan.plan === "bode_sweep" ? "sweep running…" : "sine test running…";
     try {
-      await this.live.command({ type: "sine", amplitude_v, omega_rad_s });
-      const t0 = this.live.latestT;
-      $("sine-status").textContent = `driving ${amplitude_v} V at ${omega_rad_s} rad/s for ${length} s…`;
-      await this.live.waitUntil(t0 + length, "sine");
-      await this.live.command({ type: "stop" });
-      const d = this.live.since(t0, t0 + length);
-      const r = await post("/api/analysis/sine", { t_s: d.t, alpha_rad: d.alpha, voltage_v: d.v, omega_rad_s,
-        steady_after_s: length / 2 });
-      this.points.push(r);
-      $("sine-status").textContent = `measured |G| = ${fmt(r.gain, 4)} rad/V at ${omega_rad_s} rad/s`;
-      this.table();
-      this.draw();
+      const run = await this.nb.run(plan);
+      const last = plan.plan === "bode_sweep" ? run.result.points[run.result.points.length - 1] : run.result;
+      $("sine-status").textContent = plan.plan === "bode_sweep"
+        ? `${run.result.points.length} points measured (largest difference from the model ${fmt(run.result.max_error_vs_model_pct, 1)} %)`
+        : `|G| = ${fmt(last.gain_rad_per_v, 4)} rad/V at ${fmt(last.omega_rad_s, 3)} rad/s`;
+      $("sine-note").textContent = last.note || "";
     } catch (err) { showError($("sine-error"), err); $("sine-status").textContent = ""; }
-  }
-
-  table() {
-    $("table4").tBodies[0].innerHTML = this.points.map((p) => `<tr><td>${fmt(p.omega_rad_s, 4)}</td>` +
-      `<td>${fmt(p.model_magnitude, 4)}</td><td>${fmt(p.gain, 4)}</td><td>${fmt(p.model_magnitude_db, 2)}</td>` +
-      `<td>${fmt(p.gain_db, 2)}</td><td>${fmt(p.phase_deg, 1)}</td></tr>`).join("");
   }
 }

@@ -145,6 +145,7 @@ class RigSession:
         self._n_late = 0
         self.loop_stats: dict[str, float] = {}
         self._tls = threading.local()
+        self._still = 0  # samples the cart has been at its centre target and at rest
         self._thread = threading.Thread(target=self._run, name=f"gantry-loop-{sid}", daemon=True)
         self._thread.start()
 
@@ -317,6 +318,7 @@ class RigSession:
     # ---- applied in the loop thread ----------------------------------------------------------
 
     def _drive(self, mode: str, spec: ControllerSpec, driven: bool = True, tap_limit: float = 0.0) -> None:
+        self._still = 0
         if hasattr(self.plant, "hold_cart"):
             self.plant.hold_cart(False)
         self.controller.set_controller(spec, x_m=self._last[1])  # the last measured position
@@ -450,10 +452,16 @@ class RigSession:
         return (self.server.lost(time.monotonic()) or "the web server was lost") + "; motor cut to 0 V"
 
     def _centred(self, x_m: float) -> bool:
+        """At the target and at rest for 0.25 s: one encoder count of alpha read through the velocity
+        filter is a spike of ~0.1 rad/s, so a single sample's estimate can flicker for a long time."""
         xd, ad = self.controller.velocity_estimates
         law = self.controller.controller
         target = law.target_m if isinstance(law, IntegralTracker) else env.centre_target(self.rig)
-        return abs(x_m - target) < 0.003 and abs(xd) < 0.005 and abs(ad) < 0.05
+        if abs(x_m - target) < 0.003 and abs(xd) < 0.005 and abs(ad) < 0.15:
+            self._still += 1
+        else:
+            self._still = 0
+        return self._still >= 0.25 * self.plant.sample_rate_hz
 
     def _flush(self, rows: np.ndarray) -> None:
         if hasattr(self.plant, "lag_s"):

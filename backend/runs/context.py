@@ -23,6 +23,7 @@ from ..errors import SessionStateError
 from ..session import Session, State
 
 POLL_S = 0.02
+DRIVES = {"sine": "sine", "regulate": "regulate", "track": "track", "release": "free_swing", "free_swing": "free_swing"}
 REST_WAIT_S = 90.0  # how long a move waits for a swinging pendulum to calm (the coupled mode: tau ~6 s)
 
 
@@ -47,6 +48,7 @@ class RunContext:
         self.rate = float(session.describe()["sample_rate_hz"])
         self._progress = on_progress
         self.save = on_save  # persist what is measured so far (each point of a sweep)
+        self.driving: str | None = None  # the mode the run set and is measuring: anything else interrupts it
         self.notes: list[str] = []
 
     @property
@@ -66,11 +68,18 @@ class RunContext:
                         None)
             why = f"{last['kind']}: {last.get('detail', '')}" if last else f"the session is {self.s.state.value}"
             raise RunInterruptedError(f"the rig stopped the motor ({why})")
+        mode = self.s.describe()["mode"]
+        if self.driving and mode != self.driving:
+            what = "the motor was stopped" if mode == "off" else f"another command ({mode}) took over"
+            raise RunInterruptedError(f"{what} during the run: nothing is measured from a partial window")
 
     async def command(self, **cmd: Any) -> dict[str, Any]:
         self.check()
         try:
-            return await self.s.command(cmd)
+            reply = await self.s.command(cmd)
+            if cmd["type"] in DRIVES:
+                self.driving = DRIVES[cmd["type"]]
+            return reply
         except HTTPException as exc:
             raise RunFailedError(f"the rig refused '{cmd['type']}': {_reason(exc)}") from None
         except SessionStateError as exc:
@@ -109,6 +118,7 @@ class RunContext:
 
     async def move(self, to_m: float | None = None) -> dict[str, Any]:
         """Gently to mid-track (or to_m) with the pendulum at rest: the rig switches the motor off there."""
+        self.driving = None  # the rig switches the motor off itself when the cart is there
         cmd = {"type": "centre", **({"to_m": to_m} if to_m is not None else {})}
         end = self.t_s + REST_WAIT_S
         while True:  # a swinging pendulum can make the move unsafe: the rig says so, and we wait for it to calm
@@ -123,17 +133,18 @@ class RunContext:
             except HTTPException as exc:
                 raise RunFailedError(f"the rig refused 'centre': {_reason(exc)}") from None
             await self.until(self.t_s + 1.0)
-        await self.wait_for(lambda: self.s.describe()["mode"] == "off", 30.0, "the cart coming to rest")
+        await self.wait_for(lambda: self.s.describe()["mode"] == "off", 60.0, "the cart coming to rest")
         return reply
 
-    async def at_rest(self, within_s: float = 15.0, still_rad: float = math.radians(0.3)) -> None:
-        """The pendulum still (alpha within +/-0.3 deg of its mean for 1 s), e.g. under the regulator."""
+    async def at_rest(self, within_s: float = 15.0, still_rad: float = math.radians(0.15)) -> None:
+        """The pendulum still (alpha within +/-0.15 deg, under two encoder counts, for 1 s), e.g. regulated."""
         def still() -> bool:
             rows = self.s.rows_between(self.t_s - 1.0, self.t_s)
             return rows.shape[0] >= 0.9 * self.rate and float(np.ptp(rows[:, 2])) <= 2 * still_rad
         await self.wait_for(still, within_s, "the pendulum coming to rest")
 
     async def motor_off(self) -> None:
+        self.driving = None
         if self.s.state not in (State.CLOSED,) and self.s.describe()["mode"] != "off":
             with contextlib.suppress(HTTPException, SessionStateError):
                 await self.s.command({"type": "stop"})

@@ -126,7 +126,7 @@ def notebook_json(nb: dict[str, Any], runs: list[dict[str, Any]], base_url: str,
 
     from gantry_core.notebook import notebook_tables
 
-    slim = [finite(r | {"prediction": _slim(r.get("prediction"))}) for r in runs]
+    slim = [finite(r | {"prediction": _slim(r.get("prediction")), "result": _slim(r.get("result"))}) for r in runs]
     tables = tables if tables is not None else notebook_tables(runs)
     cells = [
         v4.new_markdown_cell(INTRO.format(title=nb["title"], nid=nb["id"], n=len(runs), base=base_url)),
@@ -143,6 +143,6 @@ def notebook_json(nb: dict[str, Any], runs: list[dict[str, Any]], base_url: str,
     return nbformat.writes(book)
 
 
-def _slim(pred: dict[str, Any] | None) -> dict[str, Any] | None:
-    """The prediction less its plotted series: the notebook predicts again."""
-    return None if pred is None else {k: v for k, v in pred.items() if k != "series"}
+def _slim(part: dict[str, Any] | None) -> dict[str, Any] | None:
+    """A prediction or result less its plotted series: the notebook measures and predicts again."""
+    return None if part is None else {k: v for k, v in part.items() if k != "series"}

@@ -111,7 +111,7 @@ async def _free_swing(ctx: RunContext, plan: FreeSwingPlan, run: dict[str, Any])
     run["result"] = {"omega_p_rad_s": meas.omega_p_rad_s, "period_s": meas.period_s, "zeta": meas.damping_ratio,
                      "omega_p_eq11_rad_s": pendulum_frequency(p),
                      "error_vs_eq11_pct": 100 * (meas.omega_p_rad_s / pendulum_frequency(p) - 1),
-                     "peaks": len(meas.peak_times_s)}
+                     "peaks": len(meas.peak_times_s), "series": measure.window_series(w)}
 
 
 # ---- part (ii) ---------------------------------------------------------------------------------
@@ -212,7 +212,7 @@ async def _tap(ctx: RunContext, plan: TapResponsePlan, run: dict[str, Any]) -> N
     model = LinearModel.from_params(params)
     run["prediction"] = {"metrics": p, "series": measure.series(pred), "start_state": x0, "x_ref_m": x_ref}
     run["result"] = {"tap_alpha_dot_rad_s": x0[3], "K": list(plan.K), "poles": _poles(list(plan.K), model, False),
-                     "metrics": _pair(m, p, why_m, why_p)}
+                     "metrics": _pair(m, p, why_m, why_p), "series": measure.window_series(w)}
 
 
 async def _step(ctx: RunContext, plan: StepResponsePlan, run: dict[str, Any]) -> None:
@@ -237,4 +237,4 @@ async def _step(ctx: RunContext, plan: StepResponsePlan, run: dict[str, Any]) ->
     model = LinearModel.from_params(params)
     run["prediction"] = {"metrics": p, "series": measure.series(pred), "start_state": x0}
     run["result"] = {"target_m": plan.target_m, "K": list(plan.K), "poles": _poles(list(plan.K), model, True),
-                     "metrics": _pair(m, p, why_m, why_p)}
+                     "metrics": _pair(m, p, why_m, why_p), "series": measure.window_series(w)}

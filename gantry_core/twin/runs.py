@@ -189,6 +189,12 @@ def cut_window(rows: ArrayLike, t0_s: float, length_s: float, rate_hz: float) ->
     return w
 
 
+def window_series(w: ArrayLike, every: int = 10) -> dict[str, list[float]]:
+    """A measured window's rows (t from the stimulus, x_m, alpha_rad, v) every ``every`` samples, for plots."""
+    a = np.asarray(w, dtype=float)[::every]
+    return {"t_s": a[:, 0].tolist(), "x_m": a[:, 1].tolist(), "alpha_rad": a[:, 2].tolist(), "voltage_v": a[:, 3].tolist()}
+
+
 def check_window(t: NDArray[np.float64], duration_s: float, rate_hz: float) -> None:
     """The window must hold every sample: a gap would make a measurement silently wrong."""
     expected = round(duration_s * rate_hz)

@@ -230,3 +230,13 @@ def test_runs_left_running_by_a_stopped_server_are_interrupted(tmp_path: Path):
                       "progress": 0.4, "created_at": 1.0, "backend": "sim"})
     assert RunStore(tmp_path / "g.sqlite3").interrupt_unfinished("server stopped") == 1
     assert store.run("r1")["state"] == "interrupted"
+
+
+def test_a_stop_during_a_run_interrupts_it_and_nothing_is_measured(op):
+    rid = op.run({"plan": "sine_test", "amplitude_v": 0.5, "omega_rad_s": 3.0}).json()["id"]
+    op.stream.wait(lambda st: any(m.get("mode") == "sine" for m in st.of("state")), 60, "the sine to start")
+    r = op.c.post(f"/api/sessions/{op.id}/commands", json={"type": "stop"}, headers=auth(op.token))
+    assert r.status_code == 200
+    run = op.finish(rid, 30)
+    assert run["state"] == "interrupted" and "the motor was stopped" in run["reason"]
+    assert run["result"] is None

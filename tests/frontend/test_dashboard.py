@@ -19,7 +19,8 @@ VIEW = {"width": 1280, "height": 800}
 
 @pytest.fixture(scope="module")
 def base(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    with running_server(tmp_path_factory.mktemp("browser")) as url:
+    # the twin at 4 times real time: the runs' 24 s transients take 6 s, the page is the same at any speed
+    with running_server(tmp_path_factory.mktemp("browser"), twin_speed=4.0) as url:
         yield url
 
 
@@ -62,75 +63,63 @@ def test_page_loads_with_no_request_leaving_the_machine(page, base, shots):
     assert page.errors == []
 
 
-def test_start_session_and_free_swing_table1(page, shots):
+def cells(pg, table, row):
+    return pg.evaluate(f"Array.from(document.querySelector('#{table} tbody').rows[{row}].cells).map(c => c.innerText)")
+
+
+def test_start_session_and_free_swing_run_fills_table1(page, shots):
     page.click("#start-sim")
     page.wait_for_function("window.gantry.live.role === 'operator' && window.gantry.live.t.length > 50")
     assert "operator" in page.inner_text("#role")
+    page.wait_for_function("window.gantry.notebook.id !== null")
+    assert f"notebook={page.evaluate('window.gantry.notebook.id')}" in page.url
     page.fill("#alpha0", "15")
-    page.click("#release")
-    page.wait_for_function("window.gantry.live.latestT > 0")
-    t0 = page.evaluate("window.gantry.live.latestT")
-    page.wait_for_function(f"window.gantry.live.latestT > {t0 + 10}", timeout=20_000)
-    page.click("#analyse-swing")
-    measured_cell = "document.querySelector('#table1 tbody').rows[1].cells[1]"
-    page.wait_for_function(f"{measured_cell}.innerText !== '—'")  # the table shows '—' until the analysis returns
-    measured = float(page.evaluate(f"{measured_cell}.innerText"))
-    assert measured == pytest.approx(4.7544, rel=0.01)  # 15 deg swings a little slower than eq. (11)
+    page.fill("#swing-length", "10")
+    page.click("#swing-run")
+    page.wait_for_function("document.querySelector('#table1 tbody').rows.length >= 2", timeout=30_000)
+    row = cells(page, "table1", 1)
+    assert row[0] == "omega_p (experimental)"
+    assert float(row[1]) == pytest.approx(4.7544, rel=0.01)  # 15 deg swings a little slower than eq. (11)
+    assert float(cells(page, "table1", 0)[1]) == pytest.approx(4.7543, abs=2e-4)
+    assert "ω_p =" in page.inner_text("#swing-status")
     page.screenshot(path=str(shots / "part1-model.png"), full_page=True)
 
 
-def centre(page):
-    """The cart starts 0.1 m from the left stop: the rig refuses a regulator without room for a tap."""
-    page.click("#centre")
-    page.wait_for_function("Array.from(document.querySelectorAll('#events li')).some(li => li.className === 'centred')",
-                           timeout=20_000)
-
-
-def test_regulator_table5_prediction_run_and_tap(page, shots):
+def test_regulator_table5_prediction_and_tap_run(page, shots):
     tab(page, "part3")
     page.click("#part3-run")  # before any gains: a readable error, nothing sent
     assert "compute the gains first" in page.inner_text("#part3-run-error")
     K = gains_for(page, "part3", "-1.8182+1.9067j, -10, -20")
-    page.click("#part3-run")  # from the start position: refused, with the way out
-    page.wait_for_function("document.getElementById('part3-run-error').innerText.includes('centre')")
-    centre(page)
     np.testing.assert_allclose(K, [40.13, -63.95, 19.30, 2.16], rtol=0.005, atol=0.05)
     page.wait_for_function("(document.getElementById('part3-chart').data || []).length === 2")
     predicted = chart_y(page, "part3-chart")
     assert len(predicted) > 1000 and max(predicted) > 5  # the tap response, in degrees, before anything runs
-    assert "1.9" in page.inner_text("#part3-table")  # predicted settling time (s)
-    page.click("#part3-run")
-    page.wait_for_function("window.gantry.live.session.state === 'running'")
-    # as a student would, tap once the regulator holds the pendulum still (2 s within 0.2 deg)
-    page.wait_for_function("window.gantry.live.alpha.length > 500 && "
-                           "window.gantry.live.alpha.slice(-500).every(a => Math.abs(a) < 0.0035)", timeout=20_000)
-    page.click("#part3-do-tap")
-    page.wait_for_function("document.getElementById('part3-status').innerText.includes('overlaid')", timeout=20_000)
-    live_alpha = chart_y(page, "chart-alpha")
-    assert max(abs(a) for a in live_alpha) > 5  # the live chart received the swing...
-    assert max(abs(a) for a in live_alpha[-100:]) < 0.5  # ...and alpha came back near zero (deg)
+    page.click("#part3-run")  # the run centres the cart, regulates, waits for rest and taps at an exact sample
+    page.wait_for_function("document.getElementById('part3-status').innerText.includes('overlaid')", timeout=60_000)
     assert page.evaluate("document.getElementById('part3-chart').data.length") == 4  # measured overlaid
     row = page.evaluate("Array.from(document.querySelector('#part3-table').rows)"
-                        ".find(r => r.cells[0].innerText.startsWith('α settling')).innerText")
+                        ".find(r => r.cells[0].innerText.startsWith('α settling time')).innerText")
     predicted_s, measured_s = (float(v) for v in row.split("\t")[1:3])
-    assert predicted_s == pytest.approx(1.94, abs=0.05)  # 5 % disturbance band (2.48 s by the report's definition)
-    assert measured_s == pytest.approx(predicted_s, rel=0.1)
+    assert predicted_s == pytest.approx(1.92, abs=0.05)  # 5 % disturbance band (2.48 s by the report's definition)
+    assert measured_s == pytest.approx(predicted_s, rel=0.02)  # the same start state: the same response
+    peak = page.evaluate("Array.from(document.querySelector('#part3-table').rows)"
+                         ".find(r => r.cells[0].innerText.startsWith('peak |α|')).innerText")
+    assert float(peak.split("\t")[2]) == pytest.approx(10.79, abs=0.2)
+    assert page.locator("#part3-notebook tbody tr").count() == 1  # Tables 5-6 of the notebook
     page.screenshot(path=str(shots / "part3-regulator.png"), full_page=True)
 
 
-def test_sine_test_puts_a_point_near_the_bode_curve(page, shots):
+def test_sine_test_run_puts_a_point_near_the_bode_curve(page, shots):
     tab(page, "part2")
-    page.click("#stop")  # motor off after part (iii)
     page.wait_for_function("document.getElementById('chart-bode').data")
     page.click(".preset[data-omega='3']")
     page.fill("#sine-amp", "3")
-    page.fill("#sine-length", "24")
     page.click("#run-sine")
-    page.wait_for_function("document.querySelector('#table4 tbody').rows.length === 1", timeout=40_000)
-    cells = page.inner_text("#table4 tbody").split()
-    model, measured = float(cells[1]), float(cells[2])
+    page.wait_for_function("document.querySelector('#table4 tbody').rows[0].cells.length > 1", timeout=60_000)
+    row = cells(page, "table4", 0)
+    model, measured = float(row[2]), float(row[3])
     assert model == pytest.approx(0.0635, rel=0.01)
-    assert measured == pytest.approx(model, rel=0.15)
+    assert measured == pytest.approx(model, rel=0.05)
     assert len(chart_y(page, "chart-bode", 2)) == 1  # the measured point on the Bode plot
     page.screenshot(path=str(shots / "part2-frequency-response.png"), full_page=True)
 
@@ -139,9 +128,10 @@ def test_integral_table8_moves_the_cart_to_half_a_metre(page, shots):
     K = gains_for(page, "part4", "-2+2j, -7+3j, -10")
     np.testing.assert_allclose(K, [112.4, -28.2, 31.3, 9.0, -134.1], rtol=0.005, atol=0.05)
     page.click("#part4-run")
-    page.wait_for_function("document.getElementById('part4-status').innerText.includes('overlaid')", timeout=20_000)
-    x = chart_y(page, "chart-x")
-    assert x[-1] == pytest.approx(0.5, abs=0.005)
+    page.wait_for_function("document.getElementById('part4-status').innerText.includes('overlaid')", timeout=60_000)
+    row = page.evaluate("Array.from(document.querySelector('#part4-table').rows)"
+                        ".find(r => r.cells[0].innerText.startsWith('final x_c')).innerText")
+    assert float(row.split("\t")[2]) == pytest.approx(0.5, abs=0.005)
     page.screenshot(path=str(shots / "part4-integral.png"), full_page=True)
 
 
@@ -197,24 +187,48 @@ def test_recording_downloads_as_csv(page, shots):
     assert page.errors == []
 
 
-def test_keyboard_only_and_escape_interrupts_a_sine_test_which_is_not_measured(page):
+def test_keyboard_only_and_escape_interrupts_a_sine_run_which_is_not_measured(page):
     page.focus("[data-tab=part2]")
     page.keyboard.press("Enter")
     assert page.is_visible("#part2") and not page.is_visible("#part3")
-    rows = "document.querySelector('#table4 tbody').rows.length"
+    rows = "document.querySelectorAll('#table4 tbody tr').length"
     before = page.evaluate(rows)
-    page.fill("#sine-amp", "0.5")  # small: part (iv) left the cart at 0.5 m, 0.1 m from X_MAX
+    page.fill("#sine-amp", "0.5")
     page.fill("#sine-omega", "3")
-    page.fill("#sine-length", "20")
     page.focus("#run-sine")
     page.keyboard.press("Enter")
-    page.wait_for_function("window.gantry.live.session.mode === 'sine'")
-    page.wait_for_timeout(1000)
+    page.wait_for_function("window.gantry.live.session.mode === 'sine'", timeout=30_000)
+    page.wait_for_timeout(500)
     page.keyboard.press("Escape")  # STOP, from anywhere on the page
-    page.wait_for_function("document.getElementById('sine-error').innerText.includes('interrupted')", timeout=5000)
+    page.wait_for_function("document.getElementById('sine-error').innerText.includes('interrupted')", timeout=10_000)
     assert "the motor was stopped" in page.inner_text("#sine-error")
     assert page.evaluate("window.gantry.live.session.mode") == "off"
     page.wait_for_timeout(500)
     assert page.evaluate("window.gantry.live.v.slice(-50).every(v => v === 0)")  # 0 V on the stream
     assert page.evaluate(rows) == before  # an interrupted test adds no |G| to Table 4
+    assert page.errors == []
+
+
+def test_a_reload_brings_back_the_notebook_and_the_operator(page, base, shots):
+    """Mid-run, the page reloads: the motor stops on the lost operator, and everything comes back."""
+    sid, nid = page.evaluate("[window.gantry.live.session.id, window.gantry.notebook.id]")
+    tab(page, "part2")
+    page.fill("#sine-amp", "0.5")
+    page.click("#run-sine")
+    page.wait_for_function("window.gantry.live.session.mode === 'sine'", timeout=30_000)
+    page.reload()
+    page.wait_for_function("window.gantry.live.role === 'operator' && window.gantry.notebook.data !== null")
+    assert page.evaluate("[window.gantry.live.session.id, window.gantry.notebook.id]") == [sid, nid]
+    page.wait_for_function("document.getElementById('session-notice').innerText.includes('Reset')", timeout=10_000)
+    assert "operator" in page.inner_text("#session-notice")  # why the motor stopped
+    assert page.is_enabled("#reset")
+    tab(page, "part3")
+    assert page.locator("#part3-notebook tbody tr").count() == 1  # Tables 5-6 are back
+    assert page.locator("#part3-table tbody tr").count() >= 5  # and the last tap run's figures
+    assert page.evaluate("document.getElementById('part3-chart').data.length") == 4
+    assert page.locator("#table1 tbody tr").count() >= 2
+    page.click("#reset")
+    page.wait_for_function("window.gantry.live.session.state === 'idle'")
+    assert page.inner_text("#session-notice") == ""
+    page.screenshot(path=str(shots / "reloaded.png"), full_page=True)
     assert page.errors == []
