@@ -117,7 +117,8 @@ class Lab:
                 await asyncio.to_thread(self.board_links.pop(sid).close)
             raise_refused(exc)
         session = Session(sid, secrets.token_urlsafe(24), link, Hub(self.loop), self.storage, owner, reply["session"],
-                          params=rig_params or GantryParams(), rig=self.rig())
+                          params=rig_params or GantryParams(), rig=self.rig(),
+                          speed=s.twin_speed if backend == "sim" else 1.0)
         self.sessions[sid] = session
         self._prune()
         return session

@@ -44,7 +44,8 @@ def raise_refused(exc: Refused) -> None:
 
 class Session:
     def __init__(self, sid: str, token: str, link: RigLink, hub: Hub, storage: Storage, owner: str,
-                 described: dict[str, Any], params: GantryParams | None = None, rig: RigConfig | None = None) -> None:
+                 described: dict[str, Any], params: GantryParams | None = None, rig: RigConfig | None = None,
+                 speed: float = 1.0) -> None:
         self.id, self.token, self.link, self.hub, self.storage, self.owner = sid, token, link, hub, storage, owner
         # what a run predicts with: the rig's own make-up and limits (never a client's overrides)
         self.params, self.rig = params or GantryParams(), rig or RigConfig()
@@ -61,7 +62,8 @@ class Session:
         self._storing: dict[str, tuple[float, float]] = {}
         self._window: deque[np.ndarray] = deque()
         self._rate = float(described["sample_rate_hz"])
-        self._decimate = max(1, round(self._rate / STREAM_SAMPLES_HZ))
+        # 250 samples a second of the wall's clock: a twin run faster than real time is decimated more
+        self._decimate = max(1, round(self._rate * speed / STREAM_SAMPLES_HZ))
 
     @property
     def state(self) -> State:

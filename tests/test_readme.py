@@ -8,8 +8,10 @@ import re
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
+import httpx
 import pytest
 
 from .conftest import running_server
@@ -23,14 +25,25 @@ def blocks(lang: str) -> list[str]:
 
 @pytest.mark.skipif(shutil.which("curl") is None, reason="curl is not installed")
 def test_the_curl_examples_answer_as_the_readme_says(tmp_path):
-    gains, simulation = (b for b in blocks("bash") if "curl" in b)
-    with running_server(tmp_path) as base:
+    gains, simulation, sine_run = (b for b in blocks("bash") if "curl" in b)
+    with running_server(tmp_path, twin_speed=8.0) as base:
         run = lambda cmd: subprocess.run(["bash", "-c", cmd.replace("http://127.0.0.1:8000", base)],  # noqa: E731
                                          capture_output=True, text=True, timeout=60, check=True).stdout
         got = json.loads(run(gains))
         promised = json.loads(re.search(r'"K":(\[.*?\])', gains).group(1))  # the comment under the command
         assert got["K"] == pytest.approx(promised, abs=0.006)
         metrics = ast.literal_eval(run(simulation).strip())
+        started = json.loads(run(sine_run))  # no heartbeat from this script: the run is unattended
+        assert started["state"] == "queued"
+        with httpx.Client(base_url=base) as c:
+            deadline = time.monotonic() + 60
+            while (done := c.get(f"/api/runs/{started['id']}").json())["state"] in ("queued", "running"):
+                assert time.monotonic() < deadline
+                time.sleep(0.2)
+            notebook = c.get(f"/api/notebooks/{done['notebook_id']}").json()
+    assert done["state"] == "done", done["reason"]
+    assert done["result"]["gain_rad_per_v"] == pytest.approx(0.0635, rel=0.05)  # Table 4's Bode |G| at 3 rad/s
+    assert notebook["title"] == "group 7" and len(notebook["tables"][2]["rows"]) == 1
     assert metrics["x_final_m"] == pytest.approx(0.5, abs=0.002)
     assert metrics["alpha_settling_time_s"] == pytest.approx(2.19, rel=0.05)  # Table 8 (simulated)
 

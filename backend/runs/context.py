@@ -116,6 +116,19 @@ class RunContext:
 
     # ---- steps that several plans share ------------------------------------------------------
 
+    async def response(self, reply: dict[str, Any], length_s: float, run: dict[str, Any], p0: float = 0.0,
+                       p1: float = 1.0) -> tuple[float, list[float], np.ndarray]:
+        """From the stimulus the rig named in its reply, length_s of the response: (t0, the state just after
+        the stimulus, the window); the motor is off when it returns."""
+        t0, x0 = float(reply["t_applied_s"]), list(reply["state_applied"])
+        if run["t_stimulus_s"] is None:  # a sweep's is its first sine's
+            run["t_stimulus_s"] = t0
+        while self.t_s < t0 + length_s:
+            self.progress(p0 + (p1 - p0) * (self.t_s - t0) / length_s)
+            await self.until(min(t0 + length_s, self.t_s + 0.5))
+        await self.motor_off()
+        return t0, x0, self.window(t0, length_s)
+
     async def move(self, to_m: float | None = None) -> dict[str, Any]:
         """Gently to mid-track (or to_m) with the pendulum at rest: the rig switches the motor off there."""
         self.driving = None  # the rig switches the motor off itself when the cart is there

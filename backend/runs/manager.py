@@ -58,10 +58,13 @@ class RunManager:
             raise SessionStateError("the session is tripped: send a reset first")
         if session.state is State.CLOSED:
             raise SessionStateError(f"session {session.id} is closed")
+        if plan.unattended and session.backend != "sim":
+            raise unprocessable("unattended", "a real rig needs its operator present: send heartbeats while the run "
+                                              "lasts (the page does), or watch it from the page")
         nid = plan.notebook_id
         if nid is not None and await asyncio.to_thread(self.store.notebook, nid) is None:
             raise unprocessable("notebook_id", f"no notebook {nid!r}: create one with POST /api/notebooks")
-        params = plan.model_dump(exclude={"plan", "notebook_id"})
+        params = plan.model_dump(exclude={"plan", "notebook_id", "unattended"})
         run: dict[str, Any] = {
             "id": uuid.uuid4().hex[:12], "session_id": session.id, "notebook_id": nid, "plan": plan.plan,
             "params": params, "state": "queued", "progress": 0.0, "t_start_s": None, "t_stimulus_s": None,
@@ -87,6 +90,7 @@ class RunManager:
                 asyncio.get_running_loop().create_task(self._save(run))
 
         ctx = RunContext(session, progress, save)
+        keeper = asyncio.create_task(self._keep_alive(session)) if plan.unattended else None
         try:
             run["state"], run["t_start_s"] = "running", ctx.t_s
             self._tell(session, run)
@@ -111,6 +115,8 @@ class RunManager:
             log.exception("run %s failed", run["id"])
             run["state"], run["reason"] = "failed", f"the run failed on the server: {exc!r}"
         finally:
+            if keeper:
+                keeper.cancel()
             await ctx.motor_off()
             if session.state is not State.CLOSED and session.recording and \
                     session.recording.get("id") == run["recording_id"]:
@@ -120,6 +126,13 @@ class RunManager:
             self.active.pop(session.id, None)
             await self._save(run)
             self._tell(session, run)
+
+    @staticmethod
+    async def _keep_alive(session: Session) -> None:
+        """An unattended run on the twin: the server stands in for the operator while the run lasts."""
+        while True:
+            session.heartbeat()
+            await asyncio.sleep(0.2)
 
     @staticmethod
     def _drop_partial(run: dict[str, Any]) -> None:

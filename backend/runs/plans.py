@@ -93,12 +93,7 @@ async def _free_swing(ctx: RunContext, plan: FreeSwingPlan, run: dict[str, Any])
     else:  # a real pendulum is swung by hand: the window starts when the student is told to let go
         reply = await ctx.command(type="free_swing")
         ctx.notes.append("on the rig the pendulum is swung by hand: the window starts when the run said 'let go now'")
-    t0, x0 = reply["t_applied_s"], reply["state_applied"]
-    run["t_stimulus_s"] = t0
-    while ctx.t_s < t0 + plan.duration_s:
-        ctx.progress((ctx.t_s - t0) / plan.duration_s)
-        await ctx.until(min(t0 + plan.duration_s, ctx.t_s + 0.5))
-    w = ctx.window(t0, plan.duration_s)
+    _, x0, w = await ctx.response(reply, plan.duration_s, run)
     p = ctx.s.params
     pred = await asyncio.to_thread(measure.predict_free_swing, x0, plan.duration_s, p, ctx.s.rig)
     try:
@@ -126,14 +121,8 @@ async def sine_point(ctx: RunContext, amplitude_v: float, omega: float, settle_s
     await ctx.move()
     ctx.progress(p0 + 0.1 * (p1 - p0))
     reply = await ctx.command(type="sine", amplitude_v=amplitude_v, omega_rad_s=omega, horizon_s=length + 1.0)
-    t0, x0 = reply["t_applied_s"], reply["state_applied"]
-    if run["t_stimulus_s"] is None:  # a sweep's first sine
-        run["t_stimulus_s"] = t0
-    while ctx.t_s < t0 + length:
-        ctx.progress(p0 + (p1 - p0) * (0.1 + 0.9 * (ctx.t_s - t0) / length))
-        await ctx.until(min(t0 + length, ctx.t_s + 0.5))
-    await ctx.motor_off()
-    w = ctx.window(t0, length + 1.0 / ctx.rate)
+    # one sample past the measured cycles: sine_response's window ends on the last whole period
+    t0, x0, w = await ctx.response(reply, length + 1.0 / ctx.rate, run, p0 + 0.1 * (p1 - p0), p1)
     try:
         meas = measure.sine_measure(w[:, 0], w[:, 2], omega, amplitude_v, settle)
     except GantryError as exc:
@@ -199,13 +188,7 @@ async def _tap(ctx: RunContext, plan: TapResponsePlan, run: dict[str, Any]) -> N
     if not ctx.twin:
         raise RunFailedError("on the rig the pendulum is tapped by hand: record the tap with 'record' and analyse it")
     reply = await ctx.command(type="tap", alpha_dot_rad_s=plan.alpha_dot_rad_s)
-    t0, x0 = reply["t_applied_s"], reply["state_applied"]
-    run["t_stimulus_s"] = t0
-    while ctx.t_s < t0 + plan.duration_s:
-        ctx.progress(0.25 + 0.75 * (ctx.t_s - t0) / plan.duration_s)
-        await ctx.until(min(t0 + plan.duration_s, ctx.t_s + 0.5))
-    await ctx.motor_off()
-    w = ctx.window(t0, plan.duration_s)
+    _, x0, w = await ctx.response(reply, plan.duration_s, run, 0.25)
     pred = await asyncio.to_thread(measure.predict_tap, plan.K, x_ref, x0, plan.duration_s, params, rig)
     m, why_m = measure.tap_metrics(w[:, 0], w[:, 1], w[:, 2], w[:, 3])
     p, why_p = measure.tap_metrics(pred.t_s, pred.x_meas_m, pred.alpha_meas_rad, pred.v_applied_v)
@@ -224,13 +207,7 @@ async def _step(ctx: RunContext, plan: StepResponsePlan, run: dict[str, Any]) ->
         await ctx.move(plan.start_m)
     ctx.progress(0.2)
     reply = await ctx.command(type="track", K=list(plan.K), target_m=plan.target_m)
-    t0, x0 = reply["t_applied_s"], reply["state_applied"]
-    run["t_stimulus_s"] = t0
-    while ctx.t_s < t0 + plan.duration_s:
-        ctx.progress(0.2 + 0.8 * (ctx.t_s - t0) / plan.duration_s)
-        await ctx.until(min(t0 + plan.duration_s, ctx.t_s + 0.5))
-    await ctx.motor_off()
-    w = ctx.window(t0, plan.duration_s)
+    _, x0, w = await ctx.response(reply, plan.duration_s, run, 0.2)
     pred = await asyncio.to_thread(measure.predict_step, plan.K, plan.target_m, x0, plan.duration_s, params, rig)
     m, why_m = measure.step_metrics(w[:, 0], w[:, 1], w[:, 2], w[:, 3], plan.target_m)
     p, why_p = measure.step_metrics(pred.t_s, pred.x_meas_m, pred.alpha_meas_rad, pred.v_applied_v, plan.target_m)

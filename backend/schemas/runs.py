@@ -16,6 +16,8 @@ Omega = Annotated[float, Field(ge=0.5, le=50.0, description="rad/s")]
 
 class _Plan(Strict):
     notebook_id: NotebookId = None
+    unattended: bool = Field(False, description="twin only: the server keeps the session alive while the run lasts "
+                                                "(a script needs no heartbeat); a real rig needs its operator present")
 
 
 class FreeSwingPlan(_Plan):

@@ -18,7 +18,9 @@ class Stream:
         self._cm = connect(url, open_timeout=10)
         self.ws = self._cm.__enter__()
         self._closed = threading.Event()
-        if token:  # the operator: the token as the first message, then a heartbeat every 0.2 s as the page does
+        # the operator: the token as the first message, then heartbeats (every 0.1 s, twice the page's rate: this
+        # client shares its process and its GIL with the server under test, which a browser never does)
+        if token:
             self.ws.send(json.dumps({"type": "auth", "token": token}))
             threading.Thread(target=self._beat, daemon=True).start()
         self.messages: list[dict[str, Any]] = []
@@ -31,7 +33,7 @@ class Stream:
         self._thread.start()
 
     def _beat(self) -> None:
-        while not self._closed.wait(0.2):
+        while not self._closed.wait(0.1):
             try:
                 self.ws.send('{"type": "heartbeat"}')
             except ConnectionClosed:

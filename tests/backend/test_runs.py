@@ -73,8 +73,8 @@ class Op:
 
 @pytest.fixture(scope="module")
 def fast(tmp_path_factory: pytest.TempPathFactory) -> Iterator[httpx.Client]:
-    """A server whose twin runs 20 times faster than the wall clock (a sweep of minutes in seconds)."""
-    with running_server(tmp_path_factory.mktemp("fast"), twin_speed=20.0) as base, \
+    """A server whose twin runs 8 times faster than the wall clock (a sweep of minutes in seconds)."""
+    with running_server(tmp_path_factory.mktemp("fast"), twin_speed=8.0) as base, \
             httpx.Client(base_url=base, timeout=30) as c:
         c.base = base  # type: ignore[attr-defined]
         yield c
@@ -240,3 +240,13 @@ def test_a_stop_during_a_run_interrupts_it_and_nothing_is_measured(op):
     run = op.finish(rid, 30)
     assert run["state"] == "interrupted" and "the motor was stopped" in run["reason"]
     assert run["result"] is None
+
+
+def test_an_unattended_run_is_for_the_twin_only(fake_quanser, tmp_path: Path):
+    with running_server(tmp_path, backend="quanser") as base, httpx.Client(base_url=base, timeout=30) as c:
+        s = c.post("/api/sessions", json={"backend": "quanser"}).json()
+        r = c.post(f"/api/sessions/{s['id']}/runs", json={"plan": "centre", "unattended": True},
+                   headers=auth(s["operator_token"]))
+        assert r.status_code == 422 and "operator present" in r.text
+        assert r.json()["detail"][0]["loc"] == ["body", "unattended"]
+        c.delete(f"/api/sessions/{s['id']}", headers=auth(s["operator_token"]))
