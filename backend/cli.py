@@ -1,34 +1,135 @@
-"""The ``gantry-lab`` command."""
+"""The ``gantry-lab`` command.
+
+A configuration mistake (a busy port, a data directory that cannot be used, a
+bad setting, a missing Quanser SDK) is one line naming the flag or variable
+and the fix, and exit code 2: never a traceback. ``--help`` and ``--version``
+import nothing heavy; the server's parts are imported only to serve.
+"""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import errno
+import os
+import socket
+import sqlite3
+import sys
 from pathlib import Path
+from typing import TYPE_CHECKING, NoReturn
 
-from .settings import Settings
+from . import __version__
+
+if TYPE_CHECKING:
+    from .settings import Settings
+
+FLAGS = {"host": "--host", "port": "--port", "backend": "--backend", "data_dir": "--data-dir"}
+
+
+def fail(message: str) -> NoReturn:
+    print(f"gantry-lab: {message}", file=sys.stderr, flush=True)
+    raise SystemExit(2)
+
+
+def _where(field: str) -> str:
+    env = f"GANTRY_{field.upper()}"
+    return f"{FLAGS[field]} or {env}" if field in FLAGS else env
+
+
+def settings_or_fail(overrides: dict[str, object]) -> Settings:
+    from pydantic import ValidationError
+
+    from .settings import Settings
+
+    try:
+        return Settings(**overrides)  # type: ignore[arg-type]
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        field = str(err["loc"][0]) if err["loc"] else "?"
+        given = overrides.get(field, os.environ.get(f"GANTRY_{field.upper()}", err.get("input")))
+        fail(f"{_where(field)}: {err['msg'].lower()} (got {given!r})")
+
+
+def check_data_dir(path: Path) -> None:
+    """The directory exists or can be made (its parent exists), and the SQLite file in it can be written."""
+    hint = "choose another with --data-dir (or GANTRY_DATA_DIR)"
+    if path.exists() and not path.is_dir():
+        fail(f"--data-dir {path}: is a file, not a directory; {hint}")
+    if not path.exists():
+        if not path.parent.exists():
+            fail(f"--data-dir {path}: its parent {path.parent} does not exist; create it, or {hint}")
+        try:
+            path.mkdir()
+        except OSError as exc:
+            fail(f"--data-dir {path}: cannot be created ({exc.strerror}); {hint}")
+    db = path / "gantry.sqlite3"
+    try:
+        with sqlite3.connect(db, timeout=2.0) as con:
+            con.execute("CREATE TABLE IF NOT EXISTS _probe (x)")
+            con.execute("DROP TABLE _probe")
+    except sqlite3.Error as exc:
+        fail(f"--data-dir {path}: its database {db.name} cannot be opened for writing ({exc}); {hint}")
+
+
+def check_backend(backend: str) -> None:
+    if backend != "quanser":
+        return
+    try:
+        import quanser.hardware  # noqa: F401
+    except ImportError:
+        fail("--backend quanser: the Quanser SDK (its Python package quanser.hardware) is not installed on this "
+             "computer; install it from Quanser, or serve the digital twin with --backend sim")
+
+
+def free_port_near(host: str, port: int) -> int | None:
+    for p in range(port + 1, port + 50):
+        with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as s:
+            try:
+                s.bind((host, p))
+                return p
+            except OSError:
+                continue
+    return None
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="gantry-lab", description="The IP02 gantry lab in a browser.")
+    parser.add_argument("--version", action="version", version=f"gantry-lab {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     serve = sub.add_parser("serve", help="serve the dashboard and the API")
     serve.add_argument("--host", default=None, help="address to listen on (default 127.0.0.1)")
     serve.add_argument("--port", type=int, default=None, help="port (default 8000)")
     serve.add_argument("--backend", choices=["sim", "quanser"], default=None,
                        help="rig: the digital twin (sim, default) or a Quanser board")
-    serve.add_argument("--data-dir", type=Path, default=None, help="where recordings are stored (SQLite)")
+    serve.add_argument("--data-dir", type=Path, default=None,
+                       help="where recordings, runs, notebooks and the compiled twin are kept (SQLite)")
     args = parser.parse_args(argv)
     overrides = {k: v for k, v in {"host": args.host, "port": args.port, "backend": args.backend,
                                    "data_dir": args.data_dir}.items() if v is not None}
-    settings = Settings(**overrides)
+    settings = settings_or_fail(overrides)
+    check_data_dir(settings.data_dir)
+    check_backend(settings.backend)
+    # numba's compile cache beside the data (a Docker volume keeps it), for this process and the ones it spawns
+    os.environ.setdefault("NUMBA_CACHE_DIR", str((settings.data_dir / "numba-cache").resolve()))
+
     from .app import create_app
     from .serve import make_server
 
-    server, sock = make_server(create_app(settings), settings.host, settings.port)
+    try:
+        server, sock = make_server(create_app(settings), settings.host, settings.port)
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            near = free_port_near(settings.host, settings.port)
+            fail(f"--port {settings.port}: the port is in use on {settings.host} (another gantry-lab?); "
+                 + (f"try --port {near}" if near else "choose another with --port") + " (or GANTRY_PORT)")
+        fail(f"--host {settings.host} --port {settings.port}: cannot listen there ({exc.strerror}); "
+             "choose another address with --host or a port with --port")
     host = f"[{settings.host}]" if ":" in settings.host else settings.host
     print(f"gantry-lab: the dashboard is on http://{host}:{sock.getsockname()[1]}/ ({settings.backend} rig, "
           f"data in {settings.data_dir.resolve()}); Ctrl+C stops it", flush=True)
-    server.run(sockets=[sock])
+    with contextlib.suppress(KeyboardInterrupt):  # uvicorn re-raises Ctrl+C after its clean shutdown: a normal end
+        server.run(sockets=[sock])
+    raise SystemExit(0)
 
 
 if __name__ == "__main__":

@@ -22,6 +22,8 @@ from fastapi import HTTPException
 
 from gantry_core import GantryError
 
+from .children import without_ctrl_c
+
 log = logging.getLogger("gantry.pool")
 T = TypeVar("T")
 
@@ -30,9 +32,20 @@ def _init() -> None:
     if hasattr(os, "nice"):  # POSIX: design work yields the CPU to the rig processes
         with contextlib.suppress(OSError):
             os.nice(10)
-    from gantry_core.twin import Regulator, Scenario, simulate  # load the compiled kernels once per worker
+    warm_up()
 
-    simulate(Regulator((1.0, 0.0, 0.0, 0.0)), Scenario(0.01))
+
+def warm_up() -> None:
+    """What the first design requests would otherwise pay for (5-6 s): python-control's import, and numba's
+    kernels compiled (or loaded from the cache in NUMBA_CACHE_DIR) for one run and for a batch."""
+    from gantry_core import LinearModel, place_gains
+    from gantry_core.twin import IntegralTracker, Regulator, Scenario, simulate, simulate_batch
+
+    model = LinearModel.from_params()
+    place_gains(model, ["-1.8+1.9j", "-1.8-1.9j", -10, -20])
+    place_gains(model, ["-2+2j", "-2-2j", "-7+3j", "-7-3j", -10], controller="integral")
+    simulate(Regulator((1.0, 0.0, 0.0, 0.0)), Scenario(0.01), output_rate_hz=100.0)
+    simulate_batch([Regulator((1.0, 0.0, 0.0, 0.0)), IntegralTracker((1.0, 0.0, 0.0, 0.0, -1.0))], Scenario(0.01))
 
 
 def _call(fn: Callable[..., Any], args: tuple[Any, ...]) -> tuple[str, Any]:
@@ -51,11 +64,17 @@ class DesignPool:
         self._pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init)
         self.inflight = 0
         self.refused = 0
+        self._warming: list[Any] = []
 
     def warm(self) -> None:
-        """Start the workers now (each loads the kernels), not at the first request."""
-        for _ in range(self.workers):
-            self._pool.submit(int)
+        """Start the workers now, in the background: each warms up (:func:`warm_up`) before its first job."""
+        with without_ctrl_c():  # the workers are started now, by these submissions
+            self._warming = [self._pool.submit(int) for _ in range(self.workers)]
+
+    @property
+    def ready(self) -> bool:
+        """Every worker has warmed up: the first design request is as fast as any other."""
+        return bool(self._warming) and all(f.done() for f in self._warming)
 
     @property
     def full(self) -> bool:

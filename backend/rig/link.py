@@ -21,6 +21,7 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any
 
+from ..children import without_ctrl_c
 from .errors import Refused
 from .worker import WorkerConfig, main
 
@@ -35,7 +36,8 @@ class RigLink:
         ctx = mp.get_context("spawn")
         ours, theirs = ctx.Pipe(duplex=True)
         self.process = ctx.Process(target=main, args=(theirs, cfg), name=f"gantry-{name}", daemon=True)
-        self.process.start()
+        with without_ctrl_c():  # the rig stops when its server says so, motors off first: never on a Ctrl+C
+            self.process.start()
         theirs.close()  # only the rig holds its end: when we die, it reads EOF at once
         self._conn = ours
         self._on_message = on_message

@@ -49,7 +49,8 @@ def client_of(request: Request) -> str:
 
 @router.post("", status_code=201)
 async def create(request: Request, body: Annotated[SessionIn | None, Body()] = None) -> dict[str, Any]:
-    """Start a session on the twin ("sim") or the server's Quanser board; you are its operator.
+    """Start a session on the twin ("sim") or the server's Quanser board (default: the server's backend);
+    you are its operator.
 
     On a twin, ``model.pendulum`` and ``model.cart_weight`` choose the rig's physical make-up; model
     overrides are for predictions and designs only and never reach the rig or its safety envelope.
@@ -60,9 +61,10 @@ async def create(request: Request, body: Annotated[SessionIn | None, Body()] = N
     if params is None:
         raise unprocessable("model", "a session runs the physical rig: give pendulum/cart_weight/overrides, not A and B")
     sel = body.model
-    s = await lab_of(request).create(body.backend, (sel.pendulum if sel else None) or "long",
-                                     True if sel is None or sel.cart_weight is None else sel.cart_weight,
-                                     client_of(request))
+    lab = lab_of(request)
+    backend = body.backend or lab.settings.backend  # on a board's server, {} is the board, not a twin
+    s = await lab.create(backend, (sel.pendulum if sel else None) or "long",
+                         True if sel is None or sel.cart_weight is None else sel.cart_weight, client_of(request))
     return {"id": s.id, "operator_token": s.token, "backend": s.backend, "state": s.state.value,
             "session": s.describe()}
 

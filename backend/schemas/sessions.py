@@ -10,7 +10,7 @@ from .common import IntegralGains, ModelSelector, RegulatorGains, Strict
 
 
 class SessionIn(Strict):
-    backend: Literal["sim", "quanser"] = "sim"
+    backend: Literal["sim", "quanser"] | None = Field(None, description="default: the server's own backend")
     model: ModelSelector | None = None
 
 

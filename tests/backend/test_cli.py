@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import importlib.metadata
+import os
+import pty
 import re
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -17,9 +21,15 @@ from backend.cli import main
 COMMAND = Path(sys.executable).with_name("gantry-lab")  # the installed console script, beside this interpreter
 
 
-def test_serve_answers_health_and_the_page_and_stops_on_ctrl_c(tmp_path):
+@pytest.fixture(scope="module")
+def numba_cache(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
+    """One compile cache for this module's servers (the first compiles, the rest load), not one per data dir."""
+    return {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path_factory.mktemp("numba-cache"))}
+
+
+def test_serve_answers_health_and_the_page_and_stops_on_ctrl_c(tmp_path, numba_cache):
     proc = subprocess.Popen([str(COMMAND), "serve", "--port", "0", "--data-dir", str(tmp_path / "data")],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=numba_cache)
     try:
         assert proc.stdout is not None
         first = proc.stdout.readline()
@@ -41,9 +51,9 @@ def test_serve_answers_health_and_the_page_and_stops_on_ctrl_c(tmp_path):
     finally:
         proc.send_signal(signal.SIGINT)
         rest, _ = proc.communicate(timeout=20)
-    # uvicorn shuts down gracefully (lifespan: every session's motor off), then re-raises the signal
-    assert proc.returncode in (0, -signal.SIGINT)
-    assert "Application shutdown complete" in rest
+    # uvicorn shuts down gracefully (lifespan: every session's motor off); Ctrl+C is a normal end
+    assert proc.returncode == 0, rest
+    assert "Application shutdown complete" in rest and "Traceback" not in rest
 
 
 @pytest.mark.parametrize("argv", [["serve", "--backend", "gpu"], ["serve", "--port", "eighty"], []])
@@ -52,3 +62,127 @@ def test_bad_arguments_exit_with_a_usage_message(argv, capsys):
         main(argv)
     assert exc.value.code == 2
     assert "usage: gantry-lab" in capsys.readouterr().err
+
+
+def mistake(tmp_path: Path, *args: str, **env: str) -> list[str]:
+    """Run the installed command with a configuration mistake: exit 2, at most three lines, no traceback."""
+    run = subprocess.run([str(COMMAND), *args], capture_output=True, text=True, timeout=60,
+                         env={**os.environ, "GANTRY_DATA_DIR": str(tmp_path / "data"), **env})
+    lines = (run.stdout + run.stderr).strip().splitlines()
+    assert run.returncode == 2, lines
+    assert "Traceback" not in run.stderr and 1 <= len(lines) <= 3, lines
+    return lines
+
+
+def test_a_busy_port_names_the_flag_and_a_free_one(tmp_path):
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        (line,) = mistake(tmp_path, "serve", "--port", str(port))
+    assert f"--port {port}: the port is in use" in line
+    suggested = int(re.search(r"try --port (\d+)", line).group(1))
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", suggested))  # the suggestion is free
+
+
+@pytest.mark.parametrize("case", ["missing parent", "a file", "unopenable database"])
+def test_an_unusable_data_directory_names_the_flag_and_the_fix(tmp_path, case):
+    target = tmp_path / "d"
+    if case == "missing parent":
+        target = tmp_path / "nope" / "d"
+    elif case == "a file":
+        target.write_text("not a directory")
+    else:
+        (target / "gantry.sqlite3").mkdir(parents=True)  # a directory where the database file should be
+    (line,) = mistake(tmp_path, "serve", "--data-dir", str(target))
+    assert line.startswith(f"gantry-lab: --data-dir {target}") and "GANTRY_DATA_DIR" in line
+    assert {"missing parent": "does not exist", "a file": "is a file",
+            "unopenable database": "cannot be opened"}[case] in line
+
+
+@pytest.mark.parametrize(("env", "named"), [({"GANTRY_PORT": "abc"}, "--port or GANTRY_PORT"),
+                                            ({"GANTRY_BACKEND": "gpu"}, "--backend or GANTRY_BACKEND"),
+                                            ({"GANTRY_V_MAX": "50"}, "GANTRY_V_MAX")],
+                         ids=["port", "backend", "v_max"])
+def test_a_bad_setting_names_its_variable(tmp_path, env, named):
+    (line,) = mistake(tmp_path, "serve", **env)
+    assert named in line and repr(next(iter(env.values()))) in line
+
+
+def test_quanser_without_its_sdk_is_refused_at_start(tmp_path):
+    (line,) = mistake(tmp_path, "serve", "--backend", "quanser")
+    assert "Quanser SDK" in line and "--backend sim" in line
+
+
+def test_an_unknown_backend_flag_is_a_usage_error(tmp_path):
+    lines = mistake(tmp_path, "serve", "--backend", "gpu")
+    assert "invalid choice: 'gpu'" in lines[-1]
+
+
+def test_version_and_help_are_quick_and_light():
+    out = subprocess.run([str(COMMAND), "--version"], capture_output=True, text=True, timeout=30, check=True).stdout
+    assert out.strip() == f"gantry-lab {importlib.metadata.version('gantry-lab')}"
+    # --help must not import the server's heavy parts (python-control, numba, FastAPI): timed in benchmarks/cli.py
+    probe = ("import sys, runpy; sys.argv = ['gantry-lab', '--help']\n"
+             "try: runpy.run_module('backend.cli', run_name='__main__')\n"
+             "except SystemExit: pass\n"
+             "print(sorted(m for m in ('control', 'numba', 'fastapi', 'scipy') if m in sys.modules))")
+    loaded = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=30).stdout
+    assert loaded.strip().endswith("[]"), loaded
+
+
+def test_ctrl_c_in_a_terminal_exits_0_without_a_traceback(tmp_path, numba_cache):
+    pid, fd = pty.fork()
+    if pid == 0:  # the child: the command on a real pseudo-terminal
+        os.execve(str(COMMAND), [str(COMMAND), "serve", "--port", "0", "--data-dir", str(tmp_path / "data")],
+                  numba_cache)
+    out = b""
+    deadline = time.monotonic() + 60
+    while b"Ctrl+C stops it" not in out and b"Application startup complete" not in out:
+        assert time.monotonic() < deadline, out
+        out += os.read(fd, 4096)
+    time.sleep(1.0)
+    os.write(fd, b"\x03")  # the terminal turns it into SIGINT for the foreground process
+    while True:
+        try:
+            chunk = os.read(fd, 4096)
+        except OSError:  # the child closed the terminal
+            break
+        if not chunk:
+            break
+        out += chunk
+    _, status = os.waitpid(pid, 0)
+    text = out.decode(errors="replace")
+    assert os.waitstatus_to_exitcode(status) == 0, text
+    assert "Traceback" not in text and "KeyboardInterrupt" not in text
+
+
+def test_the_first_design_request_after_warm_is_fast_on_a_fresh_compile_cache(tmp_path):
+    cache = tmp_path / "numba-cache"
+    proc = subprocess.Popen([str(COMMAND), "serve", "--port", "0", "--data-dir", str(tmp_path / "data")],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env={**os.environ, "NUMBA_CACHE_DIR": str(cache)})
+    try:
+        assert proc.stdout is not None
+        base = "http://127.0.0.1:" + re.search(r"127\.0\.0\.1:(\d+)/", proc.stdout.readline()).group(1)
+        deadline = time.monotonic() + 120
+        while True:
+            try:
+                health = httpx.get(base + "/api/health", timeout=2).json()
+                if health["warm"]:
+                    break
+            except httpx.TransportError:
+                pass
+            assert time.monotonic() < deadline, "the server never said it was warm"
+            time.sleep(0.2)
+        t0 = time.perf_counter()
+        r = httpx.post(base + "/api/gains", json={"controller": "integral", "poles": ["-2+2j", "-2-2j", "-7+3j",
+                                                                                      "-7-3j", -10]}, timeout=30)
+        took = time.perf_counter() - t0
+        assert r.status_code == 200 and r.json()["K"][0] == pytest.approx(112.4, abs=0.1)
+        assert took < 0.5, f"{took:.2f} s"
+        assert any(cache.rglob("*.nbi")), "numba compiled into the given cache"
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=20)

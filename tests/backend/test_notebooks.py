@@ -33,7 +33,7 @@ def lab(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[httpx.Client
         r = c.post("/api/notebooks", json={"title": "group 7, Tuesday"})
         assert r.status_code == 201, r.text
         nid = r.json()["id"]
-        op = Op(c, base)
+        op = Op(c, base, unattended=True)
         plans = [{"plan": "free_swing", "alpha0_deg": 8, "duration_s": 10},
                  {"plan": "sine_test", "amplitude_v": 0.5, "omega_rad_s": 3.0},
                  {"plan": "tap_response", "K": K5},

@@ -45,15 +45,20 @@ def cpu_hogs(n: int = 2) -> Iterator[None]:
 class Op:
     """A session with its operator connected (the stream's heartbeats), as the page is."""
 
-    def __init__(self, client: httpx.Client, base: str) -> None:
+    def __init__(self, client: httpx.Client, base: str, unattended: bool = False) -> None:
         r = client.post("/api/sessions", json={"backend": "sim"})
         assert r.status_code == 201, r.text
         self.c, self.id, self.token = client, r.json()["id"], r.json()["operator_token"]
+        self.unattended = unattended
         self.stream = Stream(base, self.id, self.token)
         self.stream.wait(lambda st: len(st.t) > 20, 10, "first samples")
 
-    def run(self, plan: dict, expect: int = 202) -> httpx.Response:
-        r = self.c.post(f"/api/sessions/{self.id}/runs", json=plan, headers=auth(self.token))
+    def run(self, plan: dict, expect: int = 202, unattended: bool = False) -> httpx.Response:
+        # unattended (the twin only): the server keeps the session alive, as well as this client's heartbeats. On
+        # the fast twin, this client shares its process and GIL with a server moving 8x the rig's data, and its
+        # heartbeat thread was once starved past the 0.5 s liveness limit (the rig then stopped, as it must).
+        body = plan | ({"unattended": True} if unattended or self.unattended else {})
+        r = self.c.post(f"/api/sessions/{self.id}/runs", json=body, headers=auth(self.token))
         assert r.status_code == expect, r.text
         return r
 
@@ -82,7 +87,7 @@ def fast(tmp_path_factory: pytest.TempPathFactory) -> Iterator[httpx.Client]:
 
 @pytest.fixture
 def op(fast: httpx.Client) -> Iterator[Op]:
-    o = Op(fast, fast.base)  # type: ignore[attr-defined]
+    o = Op(fast, fast.base, unattended=True)  # type: ignore[attr-defined]
     yield o
     o.close()
 

@@ -74,7 +74,14 @@ class FastTwin(SimPlant):
 
 def rig_session(plant) -> tuple[RigSession, Sent]:  # type: ignore[no-untyped-def]
     sent = Sent()
-    s = RigSession("t", plant, RIG, GantryParams(), Outbox(sent), ServerWatch(1e9), 25.0, 1e9)
+    out = Outbox(sent)
+    s = RigSession("t", plant, RIG, GantryParams(), out, ServerWatch(1e9), 25.0, 1e9)
+    close = s.close
+
+    def close_all() -> None:  # the outbox's sender thread too, or every test leaves one behind
+        close()
+        out.close()
+    s.close = close_all  # type: ignore[method-assign]
     return s, sent
 
 

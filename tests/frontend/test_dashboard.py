@@ -37,6 +37,17 @@ def page(browser, base):
     context.close()
 
 
+def ensure_session(pg):
+    """Each test can run alone: start a twin session unless this page already operates one."""
+    if not pg.evaluate("window.gantry.live.isOperator && window.gantry.live.session !== null "
+                       "&& window.gantry.live.session.state !== 'closed'"):
+        pg.click("#start-sim")
+        pg.wait_for_function("window.gantry.live.role === 'operator' && window.gantry.live.t.length > 50")
+    if pg.evaluate("window.gantry.live.session.state") == "tripped":
+        pg.click("#reset")
+        pg.wait_for_function("window.gantry.live.session.state === 'idle'")
+
+
 def tab(pg, name):
     pg.click(f"[data-tab={name}]")
 
@@ -86,6 +97,7 @@ def test_start_session_and_free_swing_run_fills_table1(page, shots):
 
 
 def test_regulator_table5_prediction_and_tap_run(page, shots):
+    ensure_session(page)
     tab(page, "part3")
     page.click("#part3-run")  # before any gains: a readable error, nothing sent
     assert "compute the gains first" in page.inner_text("#part3-run-error")
@@ -105,11 +117,12 @@ def test_regulator_table5_prediction_and_tap_run(page, shots):
     peak = page.evaluate("Array.from(document.querySelector('#part3-table').rows)"
                          ".find(r => r.cells[0].innerText.startsWith('peak |α|')).innerText")
     assert float(peak.split("\t")[2]) == pytest.approx(10.79, abs=0.2)
-    assert page.locator("#part3-notebook tbody tr").count() == 1  # Tables 5-6 of the notebook
+    assert page.locator("#part3-notebook tbody tr td.muted").count() == 0  # Tables 5-6 of the notebook: a row
     page.screenshot(path=str(shots / "part3-regulator.png"), full_page=True)
 
 
 def test_sine_test_run_puts_a_point_near_the_bode_curve(page, shots):
+    ensure_session(page)
     tab(page, "part2")
     page.wait_for_function("document.getElementById('chart-bode').data")
     page.click(".preset[data-omega='3']")
@@ -125,6 +138,7 @@ def test_sine_test_run_puts_a_point_near_the_bode_curve(page, shots):
 
 
 def test_integral_table8_moves_the_cart_to_half_a_metre(page, shots):
+    ensure_session(page)
     K = gains_for(page, "part4", "-2+2j, -7+3j, -10")
     np.testing.assert_allclose(K, [112.4, -28.2, 31.3, 9.0, -134.1], rtol=0.005, atol=0.05)
     page.click("#part4-run")
@@ -151,6 +165,7 @@ def test_bad_poles_show_a_readable_error(page, poles, message):
 
 
 def test_second_context_watches_and_cannot_command(browser, page, base, shots):
+    ensure_session(page)
     sid = page.evaluate("window.gantry.live.session.id")
     other = browser.new_context(viewport=VIEW)
     obs = other.new_page()
@@ -170,6 +185,7 @@ def test_second_context_watches_and_cannot_command(browser, page, base, shots):
 
 
 def test_recording_downloads_as_csv(page, shots):
+    ensure_session(page)
     tab(page, "recordings")
     page.fill("#rec-label", "browser <i>run</i>")  # markup in a label is shown, not run
     page.fill("#rec-length", "2")
@@ -188,6 +204,7 @@ def test_recording_downloads_as_csv(page, shots):
 
 
 def test_keyboard_only_and_escape_interrupts_a_sine_run_which_is_not_measured(page):
+    ensure_session(page)
     page.focus("[data-tab=part2]")
     page.keyboard.press("Enter")
     assert page.is_visible("#part2") and not page.is_visible("#part3")
@@ -211,6 +228,11 @@ def test_keyboard_only_and_escape_interrupts_a_sine_run_which_is_not_measured(pa
 
 def test_a_reload_brings_back_the_notebook_and_the_operator(page, base, shots):
     """Mid-run, the page reloads: the motor stops on the lost operator, and everything comes back."""
+    ensure_session(page)
+    if page.locator("#part3-notebook tbody tr td.muted").count():  # alone: a tap run for part (iii) first
+        page.evaluate("window.gantry.notebook.run({plan: 'tap_response', K: [40.13, -63.95, 19.30, 2.16]})")
+        page.wait_for_function("document.querySelectorAll('#part3-notebook tbody tr td.muted').length === 0",
+                               timeout=60_000)
     sid, nid = page.evaluate("[window.gantry.live.session.id, window.gantry.notebook.id]")
     tab(page, "part2")
     page.fill("#sine-amp", "0.5")
@@ -223,10 +245,11 @@ def test_a_reload_brings_back_the_notebook_and_the_operator(page, base, shots):
     assert "operator" in page.inner_text("#session-notice")  # why the motor stopped
     assert page.is_enabled("#reset")
     tab(page, "part3")
-    assert page.locator("#part3-notebook tbody tr").count() == 1  # Tables 5-6 are back
+    assert page.locator("#part3-notebook tbody tr").count() >= 1  # Tables 5-6 are back
+    assert page.locator("#part3-notebook tbody tr td.muted").count() == 0
     assert page.locator("#part3-table tbody tr").count() >= 5  # and the last tap run's figures
     assert page.evaluate("document.getElementById('part3-chart').data.length") == 4
-    assert page.locator("#table1 tbody tr").count() >= 2
+    assert page.locator("#table1 tbody tr").count() >= 1
     page.click("#reset")
     page.wait_for_function("window.gantry.live.session.state === 'idle'")
     assert page.inner_text("#session-notice") == ""
