@@ -17,7 +17,9 @@ CHECKS = ("not_a_server_error,status_code_conformance,content_type_conformance,r
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [3, 20261214])  # seed 3 once found a ragged Q giving 500 (now a 422)
+# one fixed seed (it once found a ragged Q giving 500, now a 422), so every machine fuzzes the same 3,600 cases;
+# a second seed doubled the suite's longest test for no find since
+@pytest.mark.parametrize("seed", [3])
 def test_schemathesis_finds_no_server_error_and_no_nonconforming_response(tmp_path, seed):
     with running_server(tmp_path, max_sessions=64, max_sessions_per_client=64) as base:
         run = subprocess.run(

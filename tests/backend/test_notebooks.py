@@ -27,8 +27,8 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def lab(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[httpx.Client, dict, list[dict]]]:
-    """A notebook with one run of each part, made on a twin running 8 times faster than real time."""
-    with running_server(tmp_path_factory.mktemp("nb"), twin_speed=8.0) as base, \
+    """A notebook with one run of each part, made on a twin running 16 times faster than real time."""
+    with running_server(tmp_path_factory.mktemp("nb"), twin_speed=16.0) as base, \
             httpx.Client(base_url=base, timeout=60) as c:
         r = c.post("/api/notebooks", json={"title": "group 7, Tuesday"})
         assert r.status_code == 201, r.text

@@ -78,8 +78,8 @@ class Op:
 
 @pytest.fixture(scope="module")
 def fast(tmp_path_factory: pytest.TempPathFactory) -> Iterator[httpx.Client]:
-    """A server whose twin runs 8 times faster than the wall clock (a sweep of minutes in seconds)."""
-    with running_server(tmp_path_factory.mktemp("fast"), twin_speed=8.0) as base, \
+    """A server whose twin runs 16 times faster than the wall clock (a sweep of minutes in seconds)."""
+    with running_server(tmp_path_factory.mktemp("fast"), twin_speed=16.0) as base, \
             httpx.Client(base_url=base, timeout=30) as c:
         c.base = base  # type: ignore[attr-defined]
         yield c
