@@ -14,6 +14,8 @@ import contextlib
 import logging
 import multiprocessing as mp
 import os
+import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, TypeVar
@@ -32,7 +34,15 @@ def _init() -> None:
     if hasattr(os, "nice"):  # POSIX: design work yields the CPU to the rig processes
         with contextlib.suppress(OSError):
             os.nice(10)
+    threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()
     warm_up()
+
+
+def _exit_with_parent(parent: int) -> None:
+    """A worker whose server was killed (SIGKILL) would wait forever on its queue: it goes when its parent does."""
+    while os.getppid() == parent:
+        time.sleep(1.0)
+    os._exit(0)
 
 
 def warm_up() -> None:

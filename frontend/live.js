@@ -1,8 +1,8 @@
 // The live session: websocket stream, operator/observer role, state and events, the rolling charts.
-import { get, post } from "./api.js";
+import { post } from "./api.js";
 
 const WINDOW_S = 30;
-const KEEP_S = 600; // samples kept in the page for overlays and analysis (pause never loses data)
+const KEEP_S = 600; // samples kept in the page for the live charts (pause never loses data)
 
 export class Live {
   constructor() {
@@ -56,41 +56,10 @@ export class Live {
     this.emit(msg);
   }
 
-  // samples since time t0 (s), with times relative to t0
-  since(t0, t1 = Infinity) {
-    const out = { t: [], x: [], alpha: [], v: [] };
-    for (let i = 0; i < this.t.length; i++) {
-      if (this.t[i] < t0 || this.t[i] > t1) continue;
-      out.t.push(this.t[i] - t0); out.x.push(this.x[i]); out.alpha.push(this.alpha[i]); out.v.push(this.v[i]);
-    }
-    return out;
-  }
-
   command(body) {
     if (!this.session) return Promise.reject(new Error("start or watch a session first"));
     return post(`/api/sessions/${this.session.id}/commands`, body, this.token);
   }
-
-  // resolves when the simulated/board time reaches tSim; rejects if the motor is stopped, the
-  // session trips or the law is changed first, so an interrupted test is never analysed as a whole one
-  waitUntil(tSim, mode = null) {
-    let seen = false; // the stream is ordered: judge only after the command's own state message came
-    return new Promise((resolve, reject) => {
-      const check = () => {
-        const s = this.session;
-        const on = s && s.mode === mode && s.state === "running";
-        seen = seen || on;
-        if (mode && seen && !on) {
-          const why = s.state === "tripped" ? "the session tripped" : s.mode === "off" ? "the motor was stopped" : `the mode changed to ${s.mode}`;
-          reject(new Error(`interrupted at t = ${this.latestT.toFixed(2)} s: ${why}; nothing was measured`));
-        } else if (this.latestT >= tSim) resolve();
-        else setTimeout(check, 100);
-      };
-      check();
-    });
-  }
-
-  async refresh() { if (this.session) this.session = await get(`/api/sessions/${this.session.id}`); }
 }
 
 const layout = (title, unit, extra = {}) => ({

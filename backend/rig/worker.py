@@ -12,6 +12,7 @@ or two; on a closed channel the process then closes its plants and exits.
 from __future__ import annotations
 
 import contextlib
+import gc
 import logging
 import os
 import sys
@@ -77,6 +78,11 @@ def main(channel: Any, cfg: WorkerConfig) -> None:
     sys.setswitchinterval(0.001)  # the channel's reader must not wait 5 ms turns behind a loop for the GIL
     raise_priority()
     warm_up(cfg)
+    # everything imported so far (numba, scipy, python-control: millions of objects) out of the collector's
+    # sight: a full collection that walked them held the GIL for tens of milliseconds, and the board's
+    # watchdog cuts the motor after 100 ms of a stalled loop
+    gc.collect()
+    gc.freeze()
     out = Outbox(channel)
     watch = ServerWatch(cfg.server_timeout_s, cfg.server_pid)
     sessions: dict[str, RigSession] = {}

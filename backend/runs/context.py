@@ -149,8 +149,8 @@ class RunContext:
         await self.wait_for(lambda: self.s.describe()["mode"] == "off", 60.0, "the cart coming to rest")
         return reply
 
-    async def at_rest(self, within_s: float = 15.0, still_rad: float = math.radians(0.15)) -> None:
-        """The pendulum still (alpha within +/-0.15 deg, under two encoder counts, for 1 s), e.g. regulated."""
+    async def at_rest(self, within_s: float = 20.0, still_rad: float = math.radians(0.2)) -> None:
+        """The pendulum still (alpha within +/-0.2 deg, about two encoder counts, for 1 s), e.g. regulated."""
         def still() -> bool:
             rows = self.s.rows_between(self.t_s - 1.0, self.t_s)
             return rows.shape[0] >= 0.9 * self.rate and float(np.ptp(rows[:, 2])) <= 2 * still_rad

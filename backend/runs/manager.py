@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import copy
 import dataclasses
 import logging
 import time
@@ -42,7 +43,8 @@ class RunManager:
         return dict(run)
 
     async def _save(self, run: dict[str, Any]) -> None:
-        await asyncio.to_thread(self.store.save, dict(run))
+        # a deep copy, made here in the event loop: the run goes on filling its result while the copy is written
+        await asyncio.to_thread(self.store.save, copy.deepcopy(run))
 
     def _tell(self, session: Session, run: dict[str, Any]) -> None:
         session.hub.publish_threadsafe({"type": "run", "id": run["id"], "state": run["state"],

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..analysis import frequency_response
+from ..analysis import coupled_mode, frequency_response
 from ..errors import AnalysisError
 from ..experiment import sine_response
 from ..metrics import (
@@ -112,8 +112,6 @@ def sine_length_s(omega_rad_s: float, settle_s: float, cycles: int) -> float:
 
 def auto_settle_s(model: LinearModel) -> float:
     """How long the coupled mode's start-up transient takes to fall to 2 % (4 / (zeta omega_n)), s."""
-    from ..analysis import coupled_mode
-
     wn, zeta = coupled_mode(model)
     return 4.0 / (zeta * wn)
 

@@ -358,6 +358,7 @@ def test_a_dead_or_frozen_web_server_leaves_the_board_at_0v_within_100_ms(fake_q
     finally:
         proc.send_signal(signal.SIGCONT)
         proc.kill()
+        proc.communicate(timeout=10)  # and close its pipe, or the garbage collector warns later
         proc.wait()
 
 
