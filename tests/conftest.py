@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import tempfile
 import threading
 import time
 from collections.abc import Iterator
@@ -16,6 +17,15 @@ import pytest
 from backend.app import create_app
 from backend.serve import make_server
 from backend.settings import Settings
+
+# The installed command keeps numba's compile cache in its data directory, new in every test: the servers the
+# tests start with it share this one instead, so that one compiles and the rest load (a server compiling at
+# start also loads the machine while a board session's loop starts).
+CLI_NUMBA_CACHE = Path(tempfile.gettempdir()) / "gantry-tests-numba-cache"
+
+
+def cli_env(**extra: str) -> dict[str, str]:
+    return {**os.environ, "NUMBA_CACHE_DIR": str(CLI_NUMBA_CACHE), **extra}
 
 
 @contextmanager

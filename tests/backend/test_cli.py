@@ -18,13 +18,15 @@ import pytest
 
 from backend.cli import main
 
+from ..conftest import cli_env
+
 COMMAND = Path(sys.executable).with_name("gantry-lab")  # the installed console script, beside this interpreter
 
 
 @pytest.fixture(scope="module")
-def numba_cache(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
-    """One compile cache for this module's servers (the first compiles, the rest load), not one per data dir."""
-    return {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path_factory.mktemp("numba-cache"))}
+def numba_cache() -> dict[str, str]:
+    """The tests' one compile cache for servers they start (the first compiles, the rest load)."""
+    return cli_env()
 
 
 def test_serve_answers_health_and_the_page_and_stops_on_ctrl_c(tmp_path, numba_cache):

@@ -145,8 +145,11 @@ def test_a_bode_sweep_measures_the_linear_model_at_half_a_volt(op):
     np.testing.assert_allclose([p["phase_deg"] for p in pts], [p["model_phase_deg"] for p in pts], atol=5.0)
     assert all(p["note"] is None for p in pts)
     progress = [m["progress"] for m in op.stream.of("run") if m["id"] == rid]
-    assert progress == sorted(progress) and len(progress) >= 8 and progress[-1] == 1.0
-    assert op.stream.of("run")[-1]["state"] == "done"
+    assert progress == sorted(progress) and len(progress) >= 8
+    # the last word on the stream is "done" at 1.0, unless the stream told this client it dropped frames
+    # (a slow client loses its oldest frames, run messages too: the page also polls GET /api/runs/{id})
+    dropped = op.stream.of("dropped")
+    assert (progress[-1] == 1.0 and op.stream.of("run")[-1]["state"] == "done") or dropped, progress[-3:]
     curve = run["prediction"]
     assert len(curve["omega_rad_s"]) == 200 and curve["omega_n_rad_s"] == pytest.approx(W_N, abs=1e-3)
 

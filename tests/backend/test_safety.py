@@ -31,7 +31,7 @@ from backend.rig.session import RigSession, ServerWatch
 from gantry_core import GantryParams
 from gantry_core.twin import DigitalController, Regulator, RigConfig
 
-from ..conftest import running_server
+from ..conftest import cli_env, running_server
 from .streams import Stream
 
 K5 = [40.13189, -63.95054, 19.30092, 2.16577]
@@ -305,7 +305,7 @@ def test_a_frozen_operator_stops_the_motor_within_0_6_s(client, server):
 
 def _serve(tmp_path: Path, *args: str, env: dict[str, str] | None = None) -> tuple[subprocess.Popen[str], str]:
     proc = subprocess.Popen([str(COMMAND), "serve", "--port", "0", "--data-dir", str(tmp_path / "data"), *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=cli_env(**(env or {})))
     assert proc.stdout is not None
     m = re.search(r"http://127\.0\.0\.1:(\d+)/", proc.stdout.readline())
     assert m

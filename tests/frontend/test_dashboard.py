@@ -79,9 +79,9 @@ def cells(pg, table, row):
 
 
 def test_start_session_and_free_swing_run_fills_table1(page, shots):
-    page.click("#start-sim")
-    page.wait_for_function("window.gantry.live.role === 'operator' && window.gantry.live.t.length > 50")
+    ensure_session(page)
     assert "operator" in page.inner_text("#role")
+    tab(page, "part1")
     page.wait_for_function("window.gantry.notebook.id !== null")
     assert f"notebook={page.evaluate('window.gantry.notebook.id')}" in page.url
     page.fill("#alpha0", "15")
@@ -98,6 +98,8 @@ def test_start_session_and_free_swing_run_fills_table1(page, shots):
 
 def test_regulator_table5_prediction_and_tap_run(page, shots):
     ensure_session(page)
+    page.reload()  # a page that has computed no gains yet (the notebook, the session and the operator come back)
+    page.wait_for_function("window.gantry.live.role === 'operator' && window.gantry.notebook.data !== null")
     tab(page, "part3")
     page.click("#part3-run")  # before any gains: a readable error, nothing sent
     assert "compute the gains first" in page.inner_text("#part3-run-error")

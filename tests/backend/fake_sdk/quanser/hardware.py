@@ -6,7 +6,7 @@ time from ``task_start`` and keeps a backlog for a late reader; the watchdog exp
 holds the analog outputs at their expiration state until cleared. The double runs in whichever process opens
 the board (the rig process), so a test reaches it from outside through two files named in the environment:
 
-- ``GANTRY_HIL_DOUBLE_LOG``: every analog write is appended as ``<time.monotonic()> <volts>`` (flushed), and
+- ``GANTRY_HIL_DOUBLE_LOG``: every analog write is appended as ``<time.monotonic()> <volts>`` (within 5 ms), and
   ``closed`` when the board closes, so a test sees when the motor reached 0 V, across processes;
 - ``GANTRY_HIL_DOUBLE_CONTROL``: a JSON file of faults, read again whenever it changes: ``{"stall": true}``
   (the loop stops reloading: the watchdog expires), ``{"fail_on": {"task_read_encoder": -1073}}``,
@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import threading
 import time
 from typing import Any, ClassVar
 
@@ -33,6 +34,41 @@ QERR_WATCHDOG_EXPIRED = -1073
 _MESSAGES = {QERR_BOARD_ALREADY_OPEN: "The board is already open by another process or object.",
              QERR_INVALID_TASK: "The task handle is not valid.",
              QERR_WATCHDOG_EXPIRED: "The watchdog timer has expired."}
+
+
+class _Log:
+    """The write log, kept off the caller's thread: lines go to memory and a thread appends them to the file
+    every 5 ms. A real board does no file I/O in the loop; a flushed write per sample could block the loop on a
+    busy disk for longer than the watchdog's 100 ms. Each line carries the time of its write, not of its flush."""
+
+    def __init__(self, path: str) -> None:
+        self._file = open(path, "a")  # noqa: SIM115 - open for the board's lifetime, closed in close()
+        self._lines: list[str] = []
+        self._lock = threading.Lock()
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._flusher, name="hil-double-log", daemon=True)
+        self._thread.start()
+
+    def write(self, line: str) -> None:
+        with self._lock:
+            self._lines.append(line)
+
+    def _flush(self) -> None:
+        with self._lock:
+            lines, self._lines = self._lines, []
+        if lines:
+            self._file.write("".join(lines))
+            self._file.flush()
+
+    def _flusher(self) -> None:
+        while not self._done.wait(0.005):
+            self._flush()
+
+    def close(self) -> None:
+        self._done.set()
+        self._thread.join(timeout=2)
+        self._flush()
+        self._file.close()
 
 
 class HILError(Exception):
@@ -90,6 +126,9 @@ class HIL:
         HIL._open_boards.add(key)
         self._key = key
         self.plant = TwinPlantCore(rig=RigConfig(K_EC=0.0, K_EP=0.0))
+        # the physics behind the double is numba code: load (or compile) it now, as the board opens, not in the
+        # loop's first sample, where the load (100-300 ms, seconds on a cold cache) would expire the watchdog
+        TwinPlantCore(rig=RigConfig(K_EC=0.0, K_EP=0.0)).apply(0.0)
         self.analog = np.zeros(2)
         self.offset = np.zeros(2, dtype=np.int64)
         self._wd_timeout: float | None = None
@@ -100,7 +139,7 @@ class HIL:
         self._ticks = 0  # hardware clock ticks the plant has moved through
         self.stop_ticks = 0  # ticks the cart spent against an end stop (for the tests: it never should)
         path = os.environ.get("GANTRY_HIL_DOUBLE_LOG")
-        self._log = open(path, "a") if path else None  # noqa: SIM115 - open for the board's lifetime, closed in close()
+        self._log = _Log(path) if path else None
         self._control_path = os.environ.get("GANTRY_HIL_DOUBLE_CONTROL")
         self._control_mtime = 0.0
         self.faults: dict[str, Any] = {}
@@ -175,7 +214,6 @@ class HIL:
             self.analog[int(ch[i])] = v
         if self._log:
             self._log.write(f"{time.monotonic()} {self.analog[0]}\n")
-            self._log.flush()
 
     # ---- the watchdog -------------------------------------------------------------------------
 
@@ -195,7 +233,6 @@ class HIL:
             self.analog[:] = self._wd_state
             if self._log:
                 self._log.write(f"{time.monotonic()} {self.analog[0]}\n")
-                self._log.flush()
 
     def watchdog_reload(self) -> bool:
         self._check("watchdog_reload")
