@@ -125,8 +125,8 @@ class RunManager:
                 with contextlib.suppress(HTTPException, SessionStateError):
                     await session.command({"type": "record_stop"})
             run["t_end_s"] = ctx.t_s
+            await self._save(run)  # stored before it stops being the live copy: no reader sees a stale state
             self.active.pop(session.id, None)
-            await self._save(run)
             self._tell(session, run)
 
     @staticmethod
