@@ -93,6 +93,9 @@ class RunManager:
 
         ctx = RunContext(session, progress, save)
         keeper = asyncio.create_task(self._keep_alive(session)) if plan.unattended else None
+        # the run's end (state, reason) is told only when the motor is off and everything is stored: until then
+        # it is "running", and the session takes no other run (a new one must not meet this one's STOP)
+        end: tuple[str, str | None] = ("failed", None)
         try:
             run["state"], run["t_start_s"] = "running", ctx.t_s
             self._tell(session, run)
@@ -102,20 +105,19 @@ class RunManager:
                                       plan={"plan": plan.plan, "run_id": run["id"], **run["params"]})
             run["recording_id"] = (reply["session"].get("recording") or {}).get("id")
             await run_plan(ctx, plan, run)
-            run["state"], run["progress"] = "done", 1.0
-            if ctx.notes:
-                run["reason"] = "; ".join(ctx.notes)
+            run["progress"] = 1.0
+            end = ("done", "; ".join(ctx.notes) if ctx.notes else None)
         except asyncio.CancelledError:
-            run["state"], run["reason"] = "interrupted", "aborted by the operator: motor off, nothing measured"
+            end = ("interrupted", "aborted by the operator: motor off, nothing measured")
             self._drop_partial(run)
         except RunInterruptedError as exc:
-            run["state"], run["reason"] = "interrupted", str(exc)
+            end = ("interrupted", str(exc))
             self._drop_partial(run)
         except RunFailedError as exc:
-            run["state"], run["reason"] = "failed", str(exc)
+            end = ("failed", str(exc))
         except Exception as exc:  # a bug must not leave a run "running" or the motor on
             log.exception("run %s failed", run["id"])
-            run["state"], run["reason"] = "failed", f"the run failed on the server: {exc!r}"
+            end = ("failed", f"the run failed on the server: {exc!r}")
         finally:
             if keeper:
                 keeper.cancel()
@@ -125,6 +127,7 @@ class RunManager:
                 with contextlib.suppress(HTTPException, SessionStateError):
                     await session.command({"type": "record_stop"})
             run["t_end_s"] = ctx.t_s
+            run["state"], run["reason"] = end
             await self._save(run)  # stored before it stops being the live copy: no reader sees a stale state
             self.active.pop(session.id, None)
             self._tell(session, run)
