@@ -26,7 +26,7 @@ def blocks(lang: str) -> list[str]:
 @pytest.mark.skipif(shutil.which("curl") is None, reason="curl is not installed")
 def test_the_curl_examples_answer_as_the_readme_says(tmp_path):
     gains, simulation, sine_run = (b for b in blocks("bash") if "curl" in b)
-    with running_server(tmp_path, twin_speed=8.0) as base:
+    with running_server(tmp_path, twin_speed=4.0) as base:  # 8x once starved the server's keep-alive
         run = lambda cmd: subprocess.run(["bash", "-c", cmd.replace("http://127.0.0.1:8000", base)],  # noqa: E731
                                          capture_output=True, text=True, timeout=60, check=True).stdout
         got = json.loads(run(gains))
