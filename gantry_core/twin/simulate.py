@@ -96,6 +96,8 @@ def _metrics(t: NDArray[np.float64], x: NDArray[np.float64], alpha: NDArray[np.f
         "peak_alpha_rad": float(np.max(np.abs(alpha))),
         "peak_voltage_v": float(st[0]),
         "max_abs_x_m": float(st[1]),
+        "x_min_m": float(np.min(x)),  # at the output rate
+        "x_max_m": float(np.max(x)),
         "x_final_m": float(x[-1]),
         "voltage_std_last_2s_v": float(np.std(v[tail])),
         "saturated_samples": float(st[2]),
