@@ -1,6 +1,7 @@
 // The page: session bar, tabs, events, recordings; parts in parts.js and control.js.
 import { esc, fmt, get, showError } from "./api.js";
 import { ControlPart } from "./control.js";
+import { Explorer } from "./explore.js";
 import { Live, LiveCharts } from "./live.js";
 import { Notebook, hashParams, setHash } from "./notebook.js";
 import { BodePart, ModelPart } from "./parts.js";
@@ -120,6 +121,7 @@ const model = new ModelPart(live, state, notebook);
 new BodePart(live, state, notebook);
 new ControlPart("part3", live, state, notebook);
 new ControlPart("part4", live, state, notebook);
+window.gantry.explorer = new Explorer();
 sessionBar();
 get("/api/health").then((h) => { $("start-hw").hidden = h.backend !== "quanser"; });
 model.load();

@@ -4,52 +4,15 @@ from __future__ import annotations
 
 import io
 import math
-from collections.abc import Iterator
 from pathlib import Path
 from urllib.parse import urlparse
 
 import numpy as np
 import pytest
 
-from ..conftest import running_server
+from .conftest import VIEW, ensure_session, tab
 
 pytestmark = pytest.mark.browser
-VIEW = {"width": 1280, "height": 800}
-
-
-@pytest.fixture(scope="module")
-def base(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    # the twin at 4 times real time: the runs' 24 s transients take 6 s, the page is the same at any speed
-    with running_server(tmp_path_factory.mktemp("browser"), twin_speed=4.0) as url:
-        yield url
-
-
-@pytest.fixture(scope="module")
-def page(browser, base):
-    context = browser.new_context(viewport=VIEW, accept_downloads=True)
-    pg = context.new_page()
-    pg.requests, pg.errors = [], []
-    pg.on("request", lambda r: pg.requests.append(r.url))
-    pg.on("pageerror", lambda e: pg.errors.append(str(e)))
-    pg.goto(base + "/")
-    pg.wait_for_function("window.gantry && window.gantry.state.model !== null")
-    yield pg
-    context.close()
-
-
-def ensure_session(pg):
-    """Each test can run alone: start a twin session unless this page already operates one."""
-    if not pg.evaluate("window.gantry.live.isOperator && window.gantry.live.session !== null "
-                       "&& window.gantry.live.session.state !== 'closed'"):
-        pg.click("#start-sim")
-        pg.wait_for_function("window.gantry.live.role === 'operator' && window.gantry.live.t.length > 50")
-    if pg.evaluate("window.gantry.live.session.state") == "tripped":
-        pg.click("#reset")
-        pg.wait_for_function("window.gantry.live.session.state === 'idle'")
-
-
-def tab(pg, name):
-    pg.click(f"[data-tab={name}]")
 
 
 def chart_y(pg, chart_id, trace=0):
