@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import importlib
 import logging
 import multiprocessing as mp
 import os
@@ -56,6 +57,10 @@ def warm_up() -> None:
     place_gains(model, ["-2+2j", "-2-2j", "-7+3j", "-7-3j", -10], controller="integral")
     simulate(Regulator((1.0, 0.0, 0.0, 0.0)), Scenario(0.01), output_rate_hz=100.0)
     simulate_batch([Regulator((1.0, 0.0, 0.0, 0.0)), IntegralTracker((1.0, 0.0, 0.0, 0.0, -1.0))], Scenario(0.01))
+    # and the modules whose functions the jobs name: a job unpickles its function by importing its module,
+    # which the first request after "warm" would otherwise pay (~0.3 s, seconds on a busy machine)
+    for name in ("design", "explore", "simulate"):
+        importlib.import_module(f"{__package__}.routers.{name}")
 
 
 def _call(fn: Callable[..., Any], args: tuple[Any, ...]) -> tuple[str, Any]:
@@ -106,4 +111,11 @@ class DesignPool:
         return value
 
     def close(self) -> None:
-        self._pool.shutdown(wait=True, cancel_futures=True)
+        """Stop the workers now: they hold nothing worth waiting for, and one still warming up (tens of seconds
+        at its low priority on a busy machine) would hold up the server's exit."""
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        for proc in list((self._pool._processes or {}).values()):  # the executor has no public way to stop them
+            with contextlib.suppress(OSError):
+                proc.terminate()
+        for proc in list((self._pool._processes or {}).values()):
+            proc.join(5)

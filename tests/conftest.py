@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import subprocess
 import tempfile
 import threading
 import time
@@ -26,6 +27,16 @@ CLI_NUMBA_CACHE = Path(tempfile.gettempdir()) / "gantry-tests-numba-cache"
 
 def cli_env(**extra: str) -> dict[str, str]:
     return {**os.environ, "NUMBA_CACHE_DIR": str(CLI_NUMBA_CACHE), **extra}
+
+
+def ended(proc: subprocess.Popen[str], timeout_s: float = 20.0) -> str:
+    """The rest of a server's output once it has exited; killed (and its pipe closed) if it has not in time."""
+    try:
+        return proc.communicate(timeout=timeout_s)[0] or ""
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        raise
 
 
 @contextmanager

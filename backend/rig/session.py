@@ -8,6 +8,7 @@ the outbox, which drops (and the loop marks a gap) rather than wait.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
@@ -115,6 +116,15 @@ class Liveness:
     timeout_s: float
     last_s: float
     socket_closed: bool = False
+
+
+def raise_this_thread() -> None:
+    """The loop's thread ahead of every other thread and process, where the OS lets us (on Linux nice is per
+    thread). In a rig process it already has the process's -10; a session run in another process (the tests'
+    in-process sessions on the board double) gets it too, or a busy machine starves the loop past the watchdog."""
+    if hasattr(os, "setpriority"):
+        with contextlib.suppress(OSError):
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), -10)
 
 
 class RigSession:
@@ -377,6 +387,7 @@ class RigSession:
         return ""
 
     def _run(self) -> None:
+        raise_this_thread()
         n = self._per_message
         buf = np.zeros((n, 4))
         i = 0

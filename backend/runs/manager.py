@@ -52,6 +52,10 @@ class RunManager:
                                         "notebook_id": run["notebook_id"]})
 
     async def start(self, session: Session, plan: Any) -> dict[str, Any]:
+        if session.id in self.active and self.active[session.id][0]["state"] in FINAL:
+            # told "done" a moment ago, its last write still going: that run is over, wait for it (not a 409)
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(asyncio.shield(self.active[session.id][1]), 10.0)
         if session.id in self.active:
             other = self.active[session.id][0]
             raise SessionStateError(f"run {other['id']} ({other['plan']}) is still {other['state']} on this session: "

@@ -15,7 +15,8 @@ from websockets.sync.client import connect
 class Stream:
     def __init__(self, base: str, sid: str, token: str | None = None) -> None:
         url = base.replace("http", "ws", 1) + f"/api/sessions/{sid}/stream"
-        self._cm = connect(url, open_timeout=10)
+        # a short close: closing on a frozen or dead server must not wait websockets' 10 s for a close frame
+        self._cm = connect(url, open_timeout=10, close_timeout=1)
         self.ws = self._cm.__enter__()
         self._closed = threading.Event()
         # the operator: the token as the first message, then heartbeats (every 0.1 s, twice the page's rate: this

@@ -18,7 +18,7 @@ import pytest
 
 from backend.cli import main
 
-from ..conftest import cli_env
+from ..conftest import cli_env, ended
 
 COMMAND = Path(sys.executable).with_name("gantry-lab")  # the installed console script, beside this interpreter
 
@@ -52,7 +52,7 @@ def test_serve_answers_health_and_the_page_and_stops_on_ctrl_c(tmp_path, numba_c
         assert (tmp_path / "data" / "gantry.sqlite3").exists()  # the embedded default: SQLite in the data dir
     finally:
         proc.send_signal(signal.SIGINT)
-        rest, _ = proc.communicate(timeout=20)
+        rest = ended(proc)
     # uvicorn shuts down gracefully (lifespan: every session's motor off); Ctrl+C is a normal end
     assert proc.returncode == 0, rest
     assert "Application shutdown complete" in rest and "Traceback" not in rest
@@ -178,13 +178,18 @@ def test_the_first_design_request_after_warm_is_fast_on_a_fresh_compile_cache(tm
                 pass
             assert time.monotonic() < deadline, "the server never said it was warm"
             time.sleep(0.2)
-        t0 = time.perf_counter()
-        r = httpx.post(base + "/api/gains", json={"controller": "integral", "poles": ["-2+2j", "-2-2j", "-7+3j",
-                                                                                      "-7-3j", -10]}, timeout=30)
-        took = time.perf_counter() - t0
-        assert r.status_code == 200 and r.json()["K"][0] == pytest.approx(112.4, abs=0.1)
-        assert took < 0.5, f"{took:.2f} s"
+        def gains() -> float:
+            t0 = time.perf_counter()
+            r = httpx.post(base + "/api/gains", json={"controller": "integral",
+                                                      "poles": ["-2+2j", "-2-2j", "-7+3j", "-7-3j", -10]}, timeout=30)
+            assert r.status_code == 200 and r.json()["K"][0] == pytest.approx(112.4, abs=0.1)
+            return time.perf_counter() - t0
+
+        first = gains()
+        later = sorted(gains() for _ in range(3))[1]
+        # under 0.5 s, or (on a machine whose cores something else keeps busy) no slower than any other request
+        assert first < 0.5 or first < 1.5 * later + 0.05, f"first {first:.2f} s, then {later:.2f} s"
         assert any(cache.rglob("*.nbi")), "numba compiled into the given cache"
     finally:
         proc.send_signal(signal.SIGINT)
-        proc.communicate(timeout=20)
+        ended(proc)

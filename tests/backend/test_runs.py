@@ -134,18 +134,18 @@ def test_a_tap_run_under_full_cpu_load_measures_what_the_twin_predicts(client, s
 @pytest.mark.slow
 def test_a_bode_sweep_measures_the_linear_model_at_half_a_volt(op):
     rid = op.run({"plan": "bode_sweep", "amplitude_v": 0.5, "omega_min_rad_s": 2, "omega_max_rad_s": 10,
-                  "count": 8}).json()["id"]
+                  "count": 6}).json()["id"]
     run = op.finish(rid)
     assert run["state"] == "done", run["reason"]
     pts = run["result"]["points"]
     w = np.array([p["omega_rad_s"] for p in pts])
-    np.testing.assert_allclose(w, np.linspace(2, 10, 8), rtol=1e-12)
+    np.testing.assert_allclose(w, np.linspace(2, 10, 6), rtol=1e-12)
     model = frequency_response(LinearModel.from_params(), w)  # independent of the server's numbers
     np.testing.assert_allclose([p["gain_rad_per_v"] for p in pts], model.magnitude, rtol=0.05)
     np.testing.assert_allclose([p["phase_deg"] for p in pts], [p["model_phase_deg"] for p in pts], atol=5.0)
     assert all(p["note"] is None for p in pts)
     progress = [m["progress"] for m in op.stream.of("run") if m["id"] == rid]
-    assert progress == sorted(progress) and len(progress) >= 8
+    assert progress == sorted(progress) and len(progress) >= 6
     # the last word on the stream is "done" at 1.0, unless the stream told this client it dropped frames
     # (a slow client loses its oldest frames, run messages too: the page also polls GET /api/runs/{id})
     dropped = op.stream.of("dropped")

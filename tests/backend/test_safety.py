@@ -6,6 +6,8 @@ allows (the loop is the same code; only the pacing differs) and, in real time, o
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import math
 import os
 import re
@@ -16,6 +18,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
@@ -85,6 +88,28 @@ def rig_session(plant) -> tuple[RigSession, Sent]:  # type: ignore[no-untyped-de
     return s, sent
 
 
+@pytest.fixture
+def rig_priority() -> Iterator[None]:
+    """This process set up as a rig process sets itself up (backend.rig.worker.main) while a test runs a board
+    session in it: its threads (the board double's too, started from here) at the rig's priority, the GIL handed
+    over every 1 ms, and everything so far out of the collector's sight (a full collection of pytest's millions
+    of objects holds the GIL for tens of ms: on a busy machine, past the board's 100 ms watchdog). Done before
+    the board opens: its watchdog runs from then on."""
+    raised = False
+    with contextlib.suppress(OSError):
+        os.nice(-10)
+        raised = True
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(0.001)
+    gc.collect()
+    gc.freeze()
+    yield
+    gc.unfreeze()
+    sys.setswitchinterval(switch)
+    if raised:
+        os.nice(10)
+
+
 def run_until(s: RigSession, t_s: float, timeout_s: float = 60.0) -> None:
     deadline = time.monotonic() + timeout_s
     while s.t_s < t_s:
@@ -128,7 +153,7 @@ def test_tap_sweep_on_the_twin_never_reaches_a_stop(law, start):
 
 @pytest.mark.parametrize(("law", "tap"), [("table 5", -5.0), ("table 5", -math.pi / 2), ("table 5", 5.0),
                                           ("table 8", -5.0)], ids=["K5 -5", "K5 -pi/2", "K5 +5", "K8 -5"])
-def test_hand_taps_on_the_board_double_never_reach_a_stop(fake_quanser, law, tap):
+def test_hand_taps_on_the_board_double_never_reach_a_stop(fake_quanser, rig_priority, law, tap):
     """On a board nothing vets a hand tap: the travel window and its coasting guard must stop the cart in time."""
     from backend.plants.quanser import QuanserPlant
 
@@ -150,8 +175,9 @@ def test_hand_taps_on_the_board_double_never_reach_a_stop(fake_quanser, law, tap
         run_until(s, s.t_s + 0.5, 10)
         board.plant.tap(tap)  # a student's finger
         x_min = x_max = 0.0
-        t_end = s.t_s + 3.0
+        t_end, deadline = s.t_s + 3.0, time.monotonic() + 20
         while s.t_s < t_end:
+            assert time.monotonic() < deadline, ("the loop stopped", events(sent))
             x_min, x_max = min(x_min, board.plant.x[0]), max(x_max, board.plant.x[0])
             time.sleep(0.0005)
     finally:
@@ -161,7 +187,7 @@ def test_hand_taps_on_the_board_double_never_reach_a_stop(fake_quanser, law, tap
     assert fake_quanser.writes()[-2][1] == 0.0
 
 
-def test_a_stop_sensed_from_the_encoders_trips_the_board(fake_quanser):
+def test_a_stop_sensed_from_the_encoders_trips_the_board(fake_quanser, rig_priority):
     """An encoder wired the other way: the law drives the real cart into the left stop while the counts say the
     cart is inside the window. Nothing on a board reports the stop; the stalled encoders under voltage do."""
     from backend.plants.quanser import QuanserPlant
@@ -334,7 +360,8 @@ def test_a_dead_or_frozen_web_server_leaves_the_board_at_0v_within_100_ms(fake_q
             assert r.status_code == 200, r.text
             deadline = time.monotonic() + 5
             while not any(abs(v or 0) > 1.0 for _, v in fake_quanser.writes()[-20:]):
-                assert time.monotonic() < deadline, "the motor was never driven"
+                assert time.monotonic() < deadline, ("the motor was never driven", fake_quanser.writes()[-5:],
+                                                     st.of("state")[-1:], st.of("event"))
                 time.sleep(0.01)
         t_gone = time.monotonic()
         proc.send_signal(signal.SIGKILL if how == "killed" else signal.SIGSTOP)
@@ -363,21 +390,22 @@ def test_a_dead_or_frozen_web_server_leaves_the_board_at_0v_within_100_ms(fake_q
 
 
 def test_a_locked_database_never_stalls_the_loop_and_shows_as_a_gap(tmp_path):
-    with running_server(tmp_path, storage_buffer_chunks=100) as base, httpx.Client(base_url=base, timeout=30) as c:
+    # a 1 s buffer (25 chunks of 40 ms) and a 6 s lock: the same story as a 4 s buffer and a 15 s lock, in half the time
+    with running_server(tmp_path, storage_buffer_chunks=25) as base, httpx.Client(base_url=base, timeout=30) as c:
         s = c.post("/api/sessions", json={}).json()
         h = auth(s["operator_token"])
         st = Stream(base, s["id"], s["operator_token"])
         try:
             c.post(f"/api/sessions/{s['id']}/commands", json={"type": "release", "alpha0_deg": 10}, headers=h)
-            r = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "record", "label": "locked", "duration_s": 22},
+            r = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "record", "label": "locked", "duration_s": 10},
                        headers=h)
             assert r.status_code == 200
-            time.sleep(2.0)
+            time.sleep(1.5)
             other = sqlite3.connect(tmp_path / "gantry.sqlite3", timeout=1)
-            other.execute("BEGIN EXCLUSIVE")  # another program holds the database for 15 s
+            other.execute("BEGIN EXCLUSIVE")  # another program holds the database for 6 s
             lags = []
             t_lock = time.monotonic()
-            while time.monotonic() - t_lock < 15:
+            while time.monotonic() - t_lock < 6:
                 lags.append(c.get(f"/api/sessions/{s['id']}").json()["lag_s"])
                 stop = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "stop"}, headers=h)
                 assert stop.status_code == 200  # commands are answered, and truthfully
@@ -388,11 +416,11 @@ def test_a_locked_database_never_stalls_the_loop_and_shows_as_a_gap(tmp_path):
             st.wait(lambda x: any(m["state"] == "stopped" for m in x.of("recording")), 15, "the recording's end")
             time.sleep(1.5)
             rec = c.get("/api/recordings", params={"session_id": s["id"]}).json()[0]
-            assert rec["gaps"], rec  # the 4 s buffer overflowed: the lost part is marked, not hidden
+            assert rec["gaps"], rec  # the 1 s buffer overflowed: the lost part is marked, not hidden
             lost = sum(b - a for a, b in rec["gaps"])
-            assert 5.0 < lost < 15.0, rec["gaps"]
+            assert 3.0 < lost < 6.0, rec["gaps"]  # the lock's 6 s less what the buffer held
             data = c.get(f"/api/recordings/{rec['id']}").json()
-            assert abs(len(data["t_s"]) - (22.0 - lost) * 1000) < 200
+            assert abs(len(data["t_s"]) - (10.0 - lost) * 1000) < 200
             assert c.get(f"/api/sessions/{s['id']}").json()["state"] in ("idle", "running")  # alive
         finally:
             st.close()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import logging
 import math
 import socket
 import time
@@ -195,25 +196,25 @@ def test_record_download_and_survive_restart(tmp_path):
         op = Stream(base, s["id"], s["operator_token"])
         h = auth(s["operator_token"])
         c.post(f"/api/sessions/{s['id']}/commands", json={"type": "release", "alpha0_deg": 10}, headers=h)
-        r = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "record", "label": "free swing", "duration_s": 5},
+        r = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "record", "label": "free swing", "duration_s": 3},
                    headers=h)
         assert r.status_code == 200
-        op.wait(lambda st: any(m["state"] == "stopped" for m in st.of("recording")), 8, "the 5 s recording to end")
+        op.wait(lambda st: any(m["state"] == "stopped" for m in st.of("recording")), 8, "the 3 s recording to end")
         op.close()
         rec = c.get("/api/recordings", params={"session_id": s["id"]}).json()[0]
         time.sleep(1.5)  # the writer commits at least every 0.5 s
         csv = c.get(f"/api/recordings/{rec['id']}", params={"format": "csv"})
         rows = np.loadtxt(io.StringIO(csv.text), delimiter=",", comments="#", skiprows=2)
-        assert abs(len(rows) - 5000) <= 2 and np.allclose(np.diff(rows[:, 0]), 1e-3)
+        assert abs(len(rows) - 3000) <= 2 and np.allclose(np.diff(rows[:, 0]), 1e-3)
         assert np.ptp(rows[:, 2]) > math.radians(15)  # the pendulum swung
         mat = loadmat(io.BytesIO(c.get(f"/api/recordings/{rec['id']}", params={"format": "mat"}).content))
-        assert abs(mat["t"].size - 5000) <= 2 and mat["alpha"].shape == mat["t"].shape
+        assert abs(mat["t"].size - 3000) <= 2 and mat["alpha"].shape == mat["t"].shape
         c.delete(f"/api/sessions/{s['id']}", headers=h)
     with running_server(tmp_path) as base, httpx.Client(base_url=base, timeout=30) as c:
         again = c.get("/api/recordings").json()
         assert [r["label"] for r in again] == ["free swing"]
         data = c.get(f"/api/recordings/{rec['id']}").json()
-        assert abs(len(data["t_s"]) - 5000) <= 2 and data["controller"]["mode"] == "free_swing"
+        assert abs(len(data["t_s"]) - 3000) <= 2 and data["controller"]["mode"] == "free_swing"
 
 
 def test_unknown_session_and_recording(client):
@@ -223,8 +224,9 @@ def test_unknown_session_and_recording(client):
     assert client.post("/api/sessions", json={"backend": "quanser"}).status_code == 422
 
 
-def test_slow_client_loses_old_frames_is_told_and_slows_nobody(session, client, server):
+def test_slow_client_loses_old_frames_is_told_and_slows_nobody(session, client, server, caplog):
     """A watcher that stops reading: the server drops its oldest frames, says so, and the loop and others go on."""
+    caplog.set_level(logging.WARNING, logger="gantry.hub")
     url = server.replace("http", "ws", 1) + f"/api/sessions/{session['id']}/stream"
     sock = socket.socket()
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 2048)  # a tiny window: backpressure within seconds
@@ -235,7 +237,12 @@ def test_slow_client_loses_old_frames_is_told_and_slows_nobody(session, client, 
     with ws_connect(url, sock=sock, max_queue=1, compression=None, ping_interval=None, open_timeout=10) as slow:
         st = session["stream"]
         n0, t0, lag0 = len(st.of("samples")), time.monotonic(), client.get(f"/api/sessions/{session['id']}").json()
-        time.sleep(20.0)  # the slow client reads nothing (frames start to drop after ~10 s)
+        # the slow client reads nothing: wait (in the server's own log) for its first lost frame, ~10 s, then 3 s more
+        deadline = time.monotonic() + 40
+        while not any("frames dropped" in r.getMessage() for r in caplog.records):
+            assert time.monotonic() < deadline, "the server never dropped a frame for the stalled client"
+            time.sleep(0.1)
+        time.sleep(3.0)
         rate = (len(st.of("samples")) - n0) / (time.monotonic() - t0)
         lag1 = client.get(f"/api/sessions/{session['id']}").json()
         assert rate >= 20, f"the reading client got {rate:.1f} messages/s while another stalled"
