@@ -112,20 +112,34 @@ async def explore(body: ExploreIn, request: Request) -> StreamingResponse:
             "x": {"param": x.param, "values": x.values().tolist()}, "y": {"param": y.param, "values": y.values().tolist()},
             "cells": len(designs), "base": out_design(base), "constraints": body.constraints.model_dump(), "pins": pins}
 
+    async def chunk(start: int) -> list[dict[str, Any]]:
+        for attempt in range(40):  # a pool that other requests keep full: wait a turn, up to ~20 s
+            try:
+                return await pool.run(evaluate_chunk, body.controller, designs[start : start + size], cons)
+            except HTTPException as exc:
+                if exc.status_code != 503 or attempt == 39:
+                    raise
+                await asyncio.sleep(0.5)
+        raise AssertionError("unreachable")
+
     async def lines() -> AsyncIterator[str]:
         yield json.dumps(finite(head)) + "\n"
-        for start in range(0, len(designs), size):
-            for attempt in range(40):  # a pool that other requests keep full: wait a turn, up to ~20 s
+        starts = list(range(0, len(designs), size))
+        # one chunk ahead: the worker computes the next while this one is encoded and sent
+        ahead = asyncio.ensure_future(chunk(starts[0]))
+        try:
+            for i, start in enumerate(starts):
                 try:
-                    cells = await pool.run(evaluate_chunk, body.controller, designs[start : start + size], cons)
-                    break
+                    cells = await ahead
                 except HTTPException as exc:  # the stream has begun: why it ends goes in the stream
-                    if exc.status_code != 503 or attempt == 39:
-                        yield json.dumps({"type": "error", "status": exc.status_code, "detail": exc.detail}) + "\n"
-                        return
-                    await asyncio.sleep(0.5)
-            yield json.dumps({"type": "cells", "start": start, "cells": cells,
-                              "progress": min(1.0, (start + len(cells)) / len(designs))}) + "\n"
+                    yield json.dumps({"type": "error", "status": exc.status_code, "detail": exc.detail}) + "\n"
+                    return
+                if i + 1 < len(starts):
+                    ahead = asyncio.ensure_future(chunk(starts[i + 1]))
+                yield json.dumps({"type": "cells", "start": start, "cells": cells,
+                                  "progress": min(1.0, (start + len(cells)) / len(designs))}) + "\n"
+        finally:
+            ahead.cancel()  # a client gone mid-map: no more chunks for it
         yield json.dumps({"type": "done", "runs": len(designs) + len(pins),
                           "elapsed_s": round(time.perf_counter() - t0, 3)}) + "\n"
 

@@ -1,0 +1,150 @@
+"""The design explorer's speed: designs per second, a 50 x 50 map, auto-tune.
+
+Run: ``.venv/bin/python benchmarks/explore.py`` (``--quick`` for a smaller map).
+
+1. Designs per second for the lab's 8 s tap test (part iii, regulator): the
+   explorer's batch (gains by batch Ackermann, the batch twin, the verdicts),
+   one ``simulate`` call per design, and python-control per design
+   (``input_output_response`` on the nonlinear loop with eq. (1) inlined, its
+   best case, continuous feedback and no sensors), side by side in one process.
+2. A 50 x 50 map of 8 s runs: in-process, and through ``POST /api/explore`` on
+   a real server (the time to the first cells and to the last).
+3. Auto-tune for parts (iii) and (iv): twin runs used and wall time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+
+import control as ct
+import httpx
+import numpy as np
+from _server import server
+
+from gantry_core import GantryParams, LinearModel, place_gains
+from gantry_core.explore import (
+    REPORT_DESIGNS,
+    GridAxis,
+    autotune,
+    design_of,
+    evaluate,
+    grid_designs,
+    scenario,
+)
+from gantry_core.twin import Regulator, RigConfig, simulate
+
+P = GantryParams()
+MODEL = LinearModel.from_params(P)
+RIG = RigConfig()
+BASE5 = design_of(REPORT_DESIGNS["table 5"][1])
+
+
+def lean_loop(K: np.ndarray, x_ref: float) -> ct.NonlinearIOSystem:
+    """The regulator's loop with eq. (1) inlined on floats: python-control's fastest form (see twin.py)."""
+    M, m, l, J, B_eq, B_p, g = P.M_c, P.M_p, P.l_p, P.I_p, P.B_eq, P.B_p, P.g
+    a, b = P.force_per_volt, P.back_emf_damping
+    k = [float(v) for v in K]
+
+    def rhs(t, z, u, params):
+        x, al, xd, ad = z
+        v = max(-10.0, min(10.0, -(k[0] * (x - x_ref) + k[1] * al + k[2] * xd + k[3] * ad)))
+        s, c = math.sin(al), math.cos(al)
+        F = a * v - b * xd
+        den = (M + m) * J + M * m * l * l + m * m * l * l * s * s
+        xdd = (-(J + m * l * l) * B_eq * xd + m * l * B_p * c * ad + (m * m * l**3 + J * m * l) * s * ad * ad
+               + (J + m * l * l) * F + m * m * l * l * g * c * s) / den
+        add = (m * l * c * B_eq * xd - (M + m) * B_p * ad - (M + m) * m * g * l * s
+               - m * m * l * l * s * c * ad * ad - m * l * c * F) / den
+        return [xd, ad, xdd, add]
+
+    return ct.nlsys(rhs, lambda t, z, u, params: z[:2], inputs=1, outputs=2, states=4, name="lean")
+
+
+def per_second(n: int) -> None:
+    designs = grid_designs(BASE5, GridAxis("zeta", 0.5, 0.9, int(math.sqrt(n))),
+                           GridAxis("omega_n_rad_s", 2.0, 5.0, int(math.sqrt(n))))
+    evaluate(designs[:4], "regulator")  # load the kernels outside the timing
+    t0 = time.perf_counter()
+    evaluate(designs, "regulator")
+    t_batch = (time.perf_counter() - t0) / len(designs)
+
+    scen, mid = scenario("regulator", RIG)
+    some = designs[:: max(1, len(designs) // 40)]
+    t0 = time.perf_counter()
+    for d in some:
+        simulate(Regulator(place_gains(MODEL, d.poles()), mid), scen, P, RIG, output_rate_hz=100.0)
+    t_one = (time.perf_counter() - t0) / len(some)
+
+    t = np.arange(8001) / 1000.0
+    few = designs[:: max(1, len(designs) // 5)][:5]
+    t0 = time.perf_counter()
+    for d in few:
+        K = place_gains(MODEL, d.poles())
+        ct.input_output_response(lean_loop(K, mid), t, 0 * t, [mid, 0.0, 0.0, math.pi / 2])  # just after the tap
+    t_pc = (time.perf_counter() - t0) / len(few)
+    print(f"1. designs per second, the lab's 8 s tap test ({len(designs)} designs in the batch)")
+    print(f"   explorer batch (batch gains + batch twin + verdicts) {1 / t_batch:9.0f} designs/s")
+    print(f"   one simulate() per design                            {1 / t_one:9.0f} designs/s"
+          f"   batch is {t_one / t_batch:5.1f}x faster")
+    print(f"   python-control input_output_response per design     {1 / t_pc:9.1f} designs/s"
+          f"   batch is {t_pc / t_batch:5.0f}x faster")
+    return None
+
+
+def big_map(n: int) -> None:
+    x, y = GridAxis("zeta", 0.4, 1.0, n), GridAxis("omega_n_rad_s", 1.0, 8.0, n)
+    designs = grid_designs(BASE5, x, y)
+    best = math.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        cells = evaluate(designs, "regulator")
+        best = min(best, time.perf_counter() - t0)
+    ok = sum(c.feasible for c in cells)
+    print(f"2. a {n} x {n} map of 8 s runs (regulator, zeta x omega_n): {len(cells)} designs, {ok} feasible")
+    print(f"   in-process (best of 3)               {best:6.2f} s   {len(cells) / best:6.0f} designs/s")
+    body = {"controller": "regulator", "x": {"param": "zeta", "lo": 0.4, "hi": 1.0, "count": n},
+            "y": {"param": "omega_n_rad_s", "lo": 1.0, "hi": 8.0, "count": n}}
+    with server() as (base, _), httpx.Client(base_url=base, timeout=120) as c:
+        deadline = time.monotonic() + 120
+        while not c.get("/api/health").json().get("warm") and time.monotonic() < deadline:
+            time.sleep(0.2)
+        walls = []
+        for _ in range(3):
+            t0, first, size = time.perf_counter(), None, 0
+            with c.stream("POST", "/api/explore", json=body) as r:
+                for line in r.iter_lines():
+                    size += len(line) + 1
+                    if first is None and json.loads(line)["type"] == "cells":
+                        first = time.perf_counter() - t0
+            walls.append((time.perf_counter() - t0, first, size))
+        wall, first, size = min(walls)
+    print(f"   through POST /api/explore (best of 3) {wall:6.2f} s   first cells after {first:5.2f} s;"
+          f" {size / 1024:6.0f} KiB streamed")
+
+
+def tune() -> None:
+    print("3. auto-tune (coarse 6 x 12 x 6 grid, then two local 5 x 5 x 5 grids)")
+    for controller, name in (("regulator", "table 5"), ("integral", "table 8")):
+        t0 = time.perf_counter()
+        r = autotune(controller, design_of(REPORT_DESIGNS[name][1]))
+        wall = time.perf_counter() - t0
+        ref = evaluate([design_of(REPORT_DESIGNS[name][1])], controller)[0].metrics["settling_time_s"]
+        got = r.best.metrics["settling_time_s"] if r.best else math.nan
+        print(f"   {controller:9s}: {r.runs} twin runs in {wall:5.2f} s; settles in {got:.2f} s"
+              f" ({name}: {ref:.2f} s); limited by {r.limited_by}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    a = ap.parse_args()
+    per_second(400 if a.quick else 2500)
+    big_map(20 if a.quick else 50)
+    tune()
+
+
+if __name__ == "__main__":
+    main()
