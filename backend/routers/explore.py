@@ -20,6 +20,7 @@ from fastapi.responses import StreamingResponse
 from gantry_core import ParameterError
 from gantry_core.design import validate_poles
 from gantry_core.explore import (
+    DURATION_S,
     REPORT_DESIGNS,
     Constraints,
     Design,
@@ -31,14 +32,16 @@ from gantry_core.explore import (
     grid_designs,
     locate,
 )
+from gantry_core.twin import RigConfig
 
-from ..errors import field_errors, finite
+from ..errors import field_errors, finite, unprocessable
 from ..schemas.common import pair
 from ..schemas.explore import BaseDesignIn, ConstraintsIn, EvaluatedOut, ExploreIn, TuneIn, TuneOut
 
 router = APIRouter(prefix="/api", tags=["design"])
 DEFAULT_BASE = {"regulator": "table 5", "integral": "table 8"}
 CHUNKS = 10  # progress in tenths
+TUNE_RUNS = 6 * 12 * 6 + 2 * 5 * 5 * 5  # autotune's coarse grid and two refinements, at most
 
 
 def base_design(controller: str, body: BaseDesignIn) -> Design:
@@ -104,6 +107,7 @@ async def explore(body: ExploreIn, request: Request) -> StreamingResponse:
     with field_errors("base"):
         designs = grid_designs(base, x, y)
     cons = constraints(body.constraints)
+    within_budget(request, len(designs) + len(REPORT_DESIGNS), "x", f"a map of {len(designs)} cells")
     pool = request.app.state.pool
     t0 = time.perf_counter()
     pins = await pool.run(evaluate_pins, body.controller, base, x, y, cons)  # a full pool is a 503 here, cleanly
@@ -146,6 +150,15 @@ async def explore(body: ExploreIn, request: Request) -> StreamingResponse:
     return StreamingResponse(lines(), media_type="application/x-ndjson", headers={"Cache-Control": "no-store"})
 
 
+def within_budget(request: Request, runs: int, field: str, what: str) -> None:
+    """The CPU budget every twin request has (GANTRY_CPU_BUDGET_STEPS, as for /api/simulate): 422 beyond it."""
+    budget = request.app.state.settings.cpu_budget_steps
+    steps = runs * DURATION_S * RigConfig().sample_rate_hz
+    if steps > budget:
+        raise unprocessable(field, f"{what} is {runs} twin runs of {DURATION_S:g} s = {steps:.3g} simulated samples, "
+                                   f"over this server's limit of {budget:.3g} per request: ask for fewer cells")
+
+
 def out_design(d: Design) -> dict[str, Any]:
     return {"zeta": d.zeta, "omega_n_rad_s": d.omega_n_rad_s, "extra_scale": d.extra_scale,
             "extra_poles": [pair(p) for p in d.extra_poles]}
@@ -163,6 +176,7 @@ def tune(controller: str, base: Design, cons: Constraints) -> dict[str, Any]:
 async def autotune_design(body: TuneIn, request: Request) -> TuneOut:
     """The feasible design with the shortest settling time on the twin, and what stops a faster one."""
     base = base_design(body.controller, body.base)
+    within_budget(request, TUNE_RUNS, "controller", "auto-tune")
     result = await request.app.state.pool.run(tune, body.controller, base, constraints(body.constraints))
     if result["best"] is not None:
         result["best"] = EvaluatedOut(**result["best"])

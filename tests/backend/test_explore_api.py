@@ -13,6 +13,8 @@ from gantry_core import LinearModel, place_gains
 from gantry_core.explore import scenario
 from gantry_core.twin import Regulator, RigConfig, simulate
 
+from ..conftest import running_server
+
 MAP8 = {"controller": "integral", "x": {"param": "omega_n_rad_s", "lo": 1.5, "hi": 4.0, "count": 11},
         "y": {"param": "extra_scale", "lo": 0.4, "hi": 2.4, "count": 11}}
 
@@ -105,3 +107,15 @@ def test_autotune_finds_a_faster_regulator_than_table_5_and_says_what_limits_it(
     assert check.events == [] and check.metrics["peak_voltage_v"] <= 9.0
     r = client.post("/api/autotune", json={"controller": "integral", "constraints": {"overshoot_pct": 0}})
     assert r.status_code == 422 and "overshoot_pct" in str(r.json()["detail"][0]["loc"])
+
+
+def test_maps_and_auto_tune_keep_to_the_servers_cpu_budget(tmp_path):
+    with running_server(tmp_path, cpu_budget_steps=200_000) as base, httpx.Client(base_url=base, timeout=60) as c:
+        r = c.post("/api/explore", json=MAP8)  # 121 cells + the report's designs, 8 s each: 1.0e6 samples
+        assert r.status_code == 422 and "over this server's limit of 2e+05" in r.json()["detail"][0]["msg"]
+        assert r.json()["detail"][0]["loc"] == ["body", "x"]
+        small = {**MAP8, "x": {**MAP8["x"], "count": 4}, "y": {**MAP8["y"], "count": 4}}  # 16 + 3 runs
+        lines, _ = stream(c, small)
+        assert lines[-1]["type"] == "done" and lines[-1]["runs"] == 18  # 16 cells, Tables 7 and 8
+        r = c.post("/api/autotune", json={"controller": "regulator"})
+        assert r.status_code == 422 and "auto-tune is 682 twin runs" in r.json()["detail"][0]["msg"]

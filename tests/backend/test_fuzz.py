@@ -21,7 +21,9 @@ CHECKS = ("not_a_server_error,status_code_conformance,content_type_conformance,r
 # a second seed doubled the suite's longest test for no find since
 @pytest.mark.parametrize("seed", [3])
 def test_schemathesis_finds_no_server_error_and_no_nonconforming_response(tmp_path, seed):
-    with running_server(tmp_path, max_sessions=64, max_sessions_per_client=64) as base:
+    # a small CPU budget (25 twin runs of 8 s a request): the fuzzer still reaches every operation's happy path
+    # with small requests, and a 2,500-cell map or an auto-tune (seconds each) is a quick 422
+    with running_server(tmp_path, max_sessions=64, max_sessions_per_client=64, cpu_budget_steps=200_000) as base:
         run = subprocess.run(
             [str(ST), "run", f"{base}/openapi.json", "--checks", CHECKS, "--max-examples", "60",
              "--phases", "examples,coverage,fuzzing", "--request-timeout", "10", "--seed", str(seed),
