@@ -23,6 +23,7 @@ import control as ct
 import httpx
 import numpy as np
 from _server import server
+from twin import eq1_inlined
 
 from gantry_core import GantryParams, LinearModel, place_gains
 from gantry_core.explore import (
@@ -43,21 +44,14 @@ BASE5 = design_of(REPORT_DESIGNS["table 5"][1])
 
 
 def lean_loop(K: np.ndarray, x_ref: float) -> ct.NonlinearIOSystem:
-    """The regulator's loop with eq. (1) inlined on floats: python-control's fastest form (see twin.py)."""
-    M, m, l, J, B_eq, B_p, g = P.M_c, P.M_p, P.l_p, P.I_p, P.B_eq, P.B_p, P.g
-    a, b = P.force_per_volt, P.back_emf_damping
+    """The regulator's loop with eq. (1) inlined on floats and the 10 V clamp: python-control's fastest form."""
+    accel = eq1_inlined(P)
     k = [float(v) for v in K]
 
     def rhs(t, z, u, params):
         x, al, xd, ad = z
         v = max(-10.0, min(10.0, -(k[0] * (x - x_ref) + k[1] * al + k[2] * xd + k[3] * ad)))
-        s, c = math.sin(al), math.cos(al)
-        F = a * v - b * xd
-        den = (M + m) * J + M * m * l * l + m * m * l * l * s * s
-        xdd = (-(J + m * l * l) * B_eq * xd + m * l * B_p * c * ad + (m * m * l**3 + J * m * l) * s * ad * ad
-               + (J + m * l * l) * F + m * m * l * l * g * c * s) / den
-        add = (m * l * c * B_eq * xd - (M + m) * B_p * ad - (M + m) * m * g * l * s
-               - m * m * l * l * s * c * ad * ad - m * l * c * F) / den
+        xdd, add = accel(al, xd, ad, v)
         return [xd, ad, xdd, add]
 
     return ct.nlsys(rhs, lambda t, z, u, params: z[:2], inputs=1, outputs=2, states=4, name="lean")

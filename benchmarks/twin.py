@@ -58,15 +58,12 @@ def fused_closed_loop() -> ct.NonlinearIOSystem:
                     states=5, name="closed_loop")
 
 
-def lean_closed_loop() -> ct.NonlinearIOSystem:
-    """The fused loop with eq. (1) inlined on Python floats: python-control's best case."""
-    M, m, l, J, B_eq, B_p, g = P.M_c, P.M_p, P.l_p, P.I_p, P.B_eq, P.B_p, P.g
-    a, b = P.force_per_volt, P.back_emf_damping
-    k = [float(v) for v in K8]
+def eq1_inlined(p: GantryParams):  # type: ignore[no-untyped-def]
+    """Eq. (1) on Python floats, (alpha, xdot, alphadot, v) -> (xddot, alphaddot): python-control's best case."""
+    M, m, l, J, B_eq, B_p, g = p.M_c, p.M_p, p.l_p, p.I_p, p.B_eq, p.B_p, p.g
+    a, b = p.force_per_volt, p.back_emf_damping
 
-    def rhs(t, z, u, params):
-        x, al, xd, ad, x5 = z
-        v = -(k[0] * x + k[1] * al + k[2] * xd + k[3] * ad + k[4] * x5)
+    def accel(al, xd, ad, v):  # type: ignore[no-untyped-def]
         s, c = math.sin(al), math.cos(al)
         F = a * v - b * xd
         den = (M + m) * J + M * m * l * l + m * m * l * l * s * s
@@ -74,6 +71,20 @@ def lean_closed_loop() -> ct.NonlinearIOSystem:
                + (J + m * l * l) * F + m * m * l * l * g * c * s) / den
         add = (m * l * c * B_eq * xd - (M + m) * B_p * ad - (M + m) * m * g * l * s
                - m * m * l * l * s * c * ad * ad - m * l * c * F) / den
+        return xdd, add
+
+    return accel
+
+
+def lean_closed_loop() -> ct.NonlinearIOSystem:
+    """The fused loop with eq. (1) inlined on Python floats: python-control's best case."""
+    accel = eq1_inlined(P)
+    k = [float(v) for v in K8]
+
+    def rhs(t, z, u, params):
+        x, al, xd, ad, x5 = z
+        v = -(k[0] * x + k[1] * al + k[2] * xd + k[3] * ad + k[4] * x5)
+        xdd, add = accel(al, xd, ad, v)
         return [xd, ad, xdd, add, u[0] - x]
 
     return ct.nlsys(rhs, lambda t, z, u, params: z[:2], inputs=1, outputs=2, states=5, name="lean")

@@ -25,7 +25,7 @@ def blocks(lang: str) -> list[str]:
 
 @pytest.mark.skipif(shutil.which("curl") is None, reason="curl is not installed")
 def test_the_curl_examples_answer_as_the_readme_says(tmp_path):
-    gains, simulation, sine_run = (b for b in blocks("bash") if "curl" in b)
+    gains, simulation, sine_run, explore = (b for b in blocks("bash") if "curl" in b)
     with running_server(tmp_path, twin_speed=4.0) as base:  # 8x once starved the server's keep-alive
         run = lambda cmd: subprocess.run(["bash", "-c", cmd.replace("http://127.0.0.1:8000", base)],  # noqa: E731
                                          capture_output=True, text=True, timeout=60, check=True).stdout
@@ -41,6 +41,11 @@ def test_the_curl_examples_answer_as_the_readme_says(tmp_path):
                 assert time.monotonic() < deadline
                 time.sleep(0.2)
             notebook = c.get(f"/api/notebooks/{done['notebook_id']}").json()
+        lines = [json.loads(line) for line in run(explore).splitlines()]
+    head, *cells, last = lines
+    assert head["cells"] == 400 and last["type"] == "done" and sum(len(c["cells"]) for c in cells) == 400
+    pins = {p["name"]: p["feasible"] for p in head["pins"]}
+    assert pins == {"table 7": False, "table 8": True}  # the map of part (iv): Table 7 chattered on the rig
     assert done["state"] == "done", done["reason"]
     assert done["result"]["gain_rad_per_v"] == pytest.approx(0.0635, rel=0.05)  # Table 4's Bode |G| at 3 rad/s
     assert notebook["title"] == "group 7" and len(notebook["tables"][2]["rows"]) == 1

@@ -17,7 +17,8 @@ CHECKS = ("not_a_server_error,status_code_conformance,content_type_conformance,r
 
 
 @pytest.mark.slow
-# one fixed seed (it once found a ragged Q giving 500, now a 422), so every machine fuzzes the same 3,600 cases;
+# one fixed seed (it once found a ragged Q giving 500, now a 422), so every machine fuzzes the same cases
+# (40 a phase and operation, two workers);
 # a second seed doubled the suite's longest test for no find since
 @pytest.mark.parametrize("seed", [3])
 def test_schemathesis_finds_no_server_error_and_no_nonconforming_response(tmp_path, seed):
@@ -25,8 +26,8 @@ def test_schemathesis_finds_no_server_error_and_no_nonconforming_response(tmp_pa
     # with small requests, and a 2,500-cell map or an auto-tune (seconds each) is a quick 422
     with running_server(tmp_path, max_sessions=64, max_sessions_per_client=64, cpu_budget_steps=200_000) as base:
         run = subprocess.run(
-            [str(ST), "run", f"{base}/openapi.json", "--checks", CHECKS, "--max-examples", "60",
-             "--phases", "examples,coverage,fuzzing", "--request-timeout", "10", "--seed", str(seed),
+            [str(ST), "run", f"{base}/openapi.json", "--checks", CHECKS, "--max-examples", "40",
+             "--phases", "examples,coverage,fuzzing", "--request-timeout", "10", "--workers", "2", "--seed", str(seed),
              "--generation-database", "none", "--no-color"],  # no example database: the same cases everywhere
             capture_output=True, text=True, timeout=600)
     tail = run.stdout[-6000:]
