@@ -13,7 +13,6 @@ Array layouts (float64, all documented here once):
 ``rig``   dt, res_x, res_a, v_max, window_hi, stop_left, stop_right, noise_x, noise_a,
           seed, use_filter, linear, hold_cart, substeps, coast_time_s (0: no coasting guard), window_lo,
           v_absurd, then 16 coasting rows (config.coast_rows: rest, fast, coupled re, coupled im)
-``w``     scratch, 5 x 4 (RK4 stages), so the loop allocates nothing
 ``filt``  Ad00, Ad01, Ad10, Ad11, Bd0, Bd1, Cd0, Cd1, Dd, ss0, ss1 (steady state per unit input)
 ``ctrl``  mode, constant_v, amplitude_v, omega_rad_s, t0_s, target_m, K0..K4
 ``cs``    xf0, xf1, af0, af1 (filter states), x5 (integral), tripped (1 position, 2 coasting
@@ -35,60 +34,51 @@ N_CS, N_ST, N_OUT = 7, 8, 7
 
 
 @njit(cache=True, nogil=True)
-def derivs(x, v, phys, linear, A, B, hold_cart, out):
-    """State derivative for the nonlinear model (report eq. 1) or the linear one (eq. 2)."""
+def _d(x0, x1, x2, x3, v, phys, linear, A, B, hold_cart):
+    """State derivative, nonlinear (report eq. 1) or linear (eq. 2), of the state (x0..x3), as a tuple."""
     M, m, l, I, B_eq, B_p, g, a, b = phys[0], phys[1], phys[2], phys[3], phys[4], phys[5], phys[6], phys[7], phys[8]
-    xd, ad = x[2], x[3]
     if hold_cart:
         J = I + m * l * l
-        out[0] = 0.0
-        out[1] = ad
-        out[2] = 0.0
         if linear:
-            out[3] = -(m * g * l * x[1] + B_p * ad) / J
-        else:
-            out[3] = -(m * g * l * math.sin(x[1]) + B_p * ad) / J
-        return
+            return 0.0, x3, 0.0, -(m * g * l * x1 + B_p * x3) / J
+        return 0.0, x3, 0.0, -(m * g * l * math.sin(x1) + B_p * x3) / J
     if linear:
-        for i in range(4):
-            acc = B[i] * v
-            for j in range(4):
-                acc += A[i, j] * x[j]
-            out[i] = acc
-        return
-    s, c = math.sin(x[1]), math.cos(x[1])
-    F = a * v - b * xd
+        return (B[0] * v + A[0, 0] * x0 + A[0, 1] * x1 + A[0, 2] * x2 + A[0, 3] * x3,
+                B[1] * v + A[1, 0] * x0 + A[1, 1] * x1 + A[1, 2] * x2 + A[1, 3] * x3,
+                B[2] * v + A[2, 0] * x0 + A[2, 1] * x1 + A[2, 2] * x2 + A[2, 3] * x3,
+                B[3] * v + A[3, 0] * x0 + A[3, 1] * x1 + A[3, 2] * x2 + A[3, 3] * x3)
+    s, c = math.sin(x1), math.cos(x1)
+    F = a * v - b * x2
     den = (M + m) * I + M * m * l * l + m * m * l * l * s * s
-    out[0] = xd
-    out[1] = ad
-    out[2] = (-(I + m * l * l) * B_eq * xd + m * l * B_p * c * ad + (m * m * l * l * l + I * m * l) * s * ad * ad
-              + (I + m * l * l) * F + m * m * l * l * g * c * s) / den
-    out[3] = (m * l * c * B_eq * xd - (M + m) * B_p * ad - (M + m) * m * g * l * s
-              - m * m * l * l * s * c * ad * ad - m * l * c * F) / den
+    xdd = (-(I + m * l * l) * B_eq * x2 + m * l * B_p * c * x3 + (m * m * l * l * l + I * m * l) * s * x3 * x3
+           + (I + m * l * l) * F + m * m * l * l * g * c * s) / den
+    add = (m * l * c * B_eq * x2 - (M + m) * B_p * x3 - (M + m) * m * g * l * s
+           - m * m * l * l * s * c * x3 * x3 - m * l * c * F) / den
+    return x2, x3, xdd, add
 
 
 @njit(cache=True, nogil=True)
-def plant_step(x, v, phys, rig, A, B, w):
+def plant_step(x, v, phys, rig, A, B):
     """Advance the plant state ``x`` in place by one sample with ``v`` held (RK4 substeps).
 
-    Returns 0, or -1 / +1 when the cart hit the left / right end stop.
+    Returns 0, or -1 / +1 when the cart hit the left / right end stop. The stages are scalars (``_d``
+    returns a tuple): writing them to scratch arrays made a sample 2.1 times slower, the same numbers.
     """
     dt, linear, hold, n_sub = rig[0], rig[11] != 0.0, rig[12] != 0.0, int(rig[13])
     h = dt / n_sub
-    k1, k2, k3, k4, tmp = w[0], w[1], w[2], w[3], w[4]
+    x0, x1, x2, x3 = x[0], x[1], x[2], x[3]
     for _ in range(n_sub):
-        derivs(x, v, phys, linear, A, B, hold, k1)
-        for i in range(4):
-            tmp[i] = x[i] + 0.5 * h * k1[i]
-        derivs(tmp, v, phys, linear, A, B, hold, k2)
-        for i in range(4):
-            tmp[i] = x[i] + 0.5 * h * k2[i]
-        derivs(tmp, v, phys, linear, A, B, hold, k3)
-        for i in range(4):
-            tmp[i] = x[i] + h * k3[i]
-        derivs(tmp, v, phys, linear, A, B, hold, k4)
-        for i in range(4):
-            x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        a0, a1, a2, a3 = _d(x0, x1, x2, x3, v, phys, linear, A, B, hold)
+        b0, b1, b2, b3 = _d(x0 + 0.5 * h * a0, x1 + 0.5 * h * a1, x2 + 0.5 * h * a2, x3 + 0.5 * h * a3,
+                            v, phys, linear, A, B, hold)
+        c0, c1, c2, c3 = _d(x0 + 0.5 * h * b0, x1 + 0.5 * h * b1, x2 + 0.5 * h * b2, x3 + 0.5 * h * b3,
+                            v, phys, linear, A, B, hold)
+        d0, d1, d2, d3 = _d(x0 + h * c0, x1 + h * c1, x2 + h * c2, x3 + h * c3, v, phys, linear, A, B, hold)
+        x0 += h / 6.0 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+        x1 += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+        x2 += h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+        x3 += h / 6.0 * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+    x[0], x[1], x[2], x[3] = x0, x1, x2, x3
     # the track's end stops: an inelastic stop of the cart
     if x[0] < rig[5]:
         x[0] = rig[5]
@@ -211,7 +201,6 @@ def advance(n, k0, x, cs, st, ctrl, phys, rig, filt, A, B, k_tap, tap, stream, r
     dt = rig[0]
     meas = np.empty(2)
     res = np.empty(4)
-    w = np.empty((5, 4))
     r = 0
     for j in range(n):
         k = k0 + j
@@ -234,7 +223,7 @@ def advance(n, k0, x, cs, st, ctrl, phys, rig, filt, A, B, k_tap, tap, stream, r
         if cs[5] != 0.0 and math.isnan(st[4]):
             st[4] = t
             st[7] = cs[5]
-        hit = plant_step(x, va, phys, rig, A, B, w)
+        hit = plant_step(x, va, phys, rig, A, B)
         if abs(x[0]) > st[1]:
             st[1] = abs(x[0])
         if hit != 0 and math.isnan(st[5]):

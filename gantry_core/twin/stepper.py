@@ -88,7 +88,6 @@ class TwinPlantCore:
         self.k = 0
         self._stream = stream
         self._meas = np.zeros(2)
-        self._w = np.zeros((5, 4))
         self.last_end_stop = 0
 
     @property
@@ -112,7 +111,7 @@ class TwinPlantCore:
 
     def apply(self, v: float) -> int:
         """Hold v (V) for one sample; returns -1/+1 if the cart hit the left/right end stop."""
-        hit = int(kn.plant_step(self.x, float(v), self._phys, self._rig, self._A, self._B, self._w))
+        hit = int(kn.plant_step(self.x, float(v), self._phys, self._rig, self._A, self._B))
         self.k += 1
         self.last_end_stop = hit
         return hit
