@@ -25,7 +25,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from .design import Controller, design_matrices, validate_poles
+from .design import Controller, design_matrices
 from .errors import ParameterError
 from .model import LinearModel
 from .params import GantryParams
@@ -89,7 +89,10 @@ def design_of(poles: Sequence[complex], base_extra: Sequence[complex] | None = N
     dom = max(pairs, key=lambda p: p.real)  # the slowest
     rest = list(ps)
     rest.remove(dom)
-    rest.remove(next(p for p in rest if abs(p - dom.conjugate()) < 1e-9 * max(1.0, abs(dom))))
+    partner = next((p for p in rest if abs(p - dom.conjugate()) < 1e-9 * max(1.0, abs(dom))), None)
+    if partner is None:
+        raise ParameterError(f"the dominant pole {dom} has no conjugate partner in the set")
+    rest.remove(partner)
     w = abs(dom)
     zeta = -dom.real / w
     if base_extra is None:
@@ -357,7 +360,3 @@ def _best(seen: Sequence[Evaluated]) -> Evaluated | None:
 def _summary(cons: Constraints, rig: RigConfig) -> str:
     return (f"|V| <= {cons.v_margin * rig.v_max:g} V, chatter <= {cons.chatter_v:g} V rms, travel inside the window, "
             f"overshoot <= {cons.overshoot_pct:g} %")
-
-
-def validate_design_poles(poles: Sequence[complex], controller: Controller) -> NDArray[np.complex128]:
-    return validate_poles(poles, 4 if controller == "regulator" else 5)
