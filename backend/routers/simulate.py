@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Request
+import base64
+import json
+
+import numpy as np
+from fastapi import APIRouter, Request, Response
 
 from gantry_core import GantryParams
 from gantry_core.twin import Event, simulate, simulate_batch
@@ -21,21 +25,30 @@ def events_out(events: list[Event]) -> list[EventOut]:
     return [EventOut(kind=e.kind, t_s=e.t_s, detail=e.detail) for e in events]
 
 
-@router.post("")
-async def simulate_one(body: SimulateIn, settings: SettingsDep, request: Request) -> SimulateOut:
+@router.post("", response_model=SimulateOut)
+async def simulate_one(body: SimulateIn, settings: SettingsDep, request: Request) -> Response:
     """One sampled-data run of the twin (quantised, filtered, saturated, limited); 503 when the workers are busy."""
     check_budget(body, 1, settings)
-    return await request.app.state.pool.run(run_one, body, settings)
+    return Response(await request.app.state.pool.run(run_one, body, settings), media_type="application/json")
 
 
-def run_one(body: SimulateIn, settings: Settings) -> SimulateOut:
+def run_one(body: SimulateIn, settings: Settings) -> bytes:
+    """In a design worker: the answer's JSON itself. Built here, not as a SimulateOut that the server would
+    validate and encode again: for a 30 s run at 200 Hz that was most of the request's time."""
     params = _model_params(body)
     spec, alpha0, hold = controller_spec(body.controller)
     r = simulate(spec, scenario(body, alpha0, hold), params, rig_config(body, settings), body.output_rate_hz,
                  body.settling_band)
-    return SimulateOut(t_s=r.t_s.tolist(), x_m=r.x_m.tolist(), alpha_rad=r.alpha_rad.tolist(),
-                       voltage_v=r.v_applied_v.tolist(), events=events_out(r.events), metrics=finite(r.metrics),
-                       metric_notes=r.reasons)
+
+    def series(a: np.ndarray) -> list[float] | str:
+        if body.encoding == "f32":
+            return base64.b64encode(a.astype("<f4").tobytes()).decode("ascii")
+        return a.tolist()
+
+    out = {"t_s": series(r.t_s), "x_m": series(r.x_m), "alpha_rad": series(r.alpha_rad),
+           "voltage_v": series(r.v_applied_v), "events": [e.model_dump() for e in events_out(r.events)],
+           "metrics": finite(r.metrics), "metric_notes": r.reasons}
+    return json.dumps(out, allow_nan=False).encode()
 
 
 @router.post("/batch")

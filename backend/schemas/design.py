@@ -137,6 +137,9 @@ class ScenarioFields(Strict):
 
 class SimulateIn(ScenarioFields):
     controller: ControllerIn
+    encoding: Literal["json", "f32"] = Field(
+        "json", description="the series as JSON numbers, or 'f32': each a base64 string of little-endian float32 "
+                            "(numpy.frombuffer(base64.b64decode(s), '<f4')), a tenth of the bytes and of the time")
 
 
 class BatchIn(ScenarioFields):
@@ -149,11 +152,15 @@ class EventOut(Strict):
     detail: str
 
 
+# a series: JSON numbers, or (encoding "f32") a base64 string of little-endian float32
+Series = list[float] | str
+
+
 class SimulateOut(Strict):
-    t_s: list[float]
-    x_m: list[float]
-    alpha_rad: list[float]
-    voltage_v: list[float]
+    t_s: Series
+    x_m: Series
+    alpha_rad: Series
+    voltage_v: Series
     events: list[EventOut]
     metrics: dict[str, float | None]
     metric_notes: dict[str, str]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import base64
 import math
 from collections.abc import Iterator
 
@@ -13,6 +14,7 @@ from numpy.testing import assert_allclose
 
 from backend.app import create_app
 from backend.settings import Settings
+from gantry_core.twin import IntegralTracker, Scenario, simulate
 
 TABLE5 = {"poles": ["-1.8182+1.9067j", "-1.8182-1.9067i", -10, -20], "K": [40.13, -63.95, 19.30, 2.16]}
 TABLE7 = {"poles": [[-1.8182, 1.9067], [-1.8182, -1.9067], -10, -20, -30], "K": [847.6, 7.2, 237.5, 88.4, -1204.0]}
@@ -123,6 +125,25 @@ def test_simulate_tap_and_step(api):
     assert abs(step["metrics"]["x_final_m"] - 0.5) < 0.002
     assert_allclose(step["metrics"]["alpha_settling_time_s"], 2.19, rtol=0.05)
     assert 0 < step["metrics"]["x_overshoot_pct"] < 10 and step["metrics"]["x_settling_time_s"] > 1
+
+
+def test_simulate_f32_encoding_is_the_same_run_in_a_tenth_of_the_bytes(api):
+    body = {"controller": {"type": "integral", "K": TABLE8["K"], "target_m": 0.5}, "duration_s": 30}
+    plain = api.post("/api/simulate", json=body)
+    packed = api.post("/api/simulate", json={**body, "encoding": "f32"})
+    assert plain.status_code == packed.status_code == 200
+    p, q = plain.json(), packed.json()
+    for name in ("t_s", "x_m", "alpha_rad", "voltage_v"):
+        got = np.frombuffer(base64.b64decode(q[name]), "<f4")
+        assert got.size == len(p[name]) == 6000
+        assert_allclose(got, p[name], rtol=2e-7, atol=1e-9 if name != "t_s" else 5e-6)  # float32's resolution
+    assert q["metrics"] == p["metrics"] and q["events"] == p["events"]
+    assert len(packed.content) < 0.4 * len(plain.content), (len(packed.content), len(plain.content))
+    # the very numbers of the twin run in this process
+    local = simulate(IntegralTracker(TABLE8["K"], 0.5), Scenario(30.0), output_rate_hz=200.0)
+    assert_allclose(p["x_m"], local.x_m, rtol=0, atol=0)
+    bad = api.post("/api/simulate", json={**body, "encoding": "msgpack"})
+    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["body", "encoding"]
 
 
 def test_simulate_sine_trips_x_max(api):
