@@ -134,8 +134,13 @@ def _filter(u, f, cs, i0):
     """One step of the discrete derivative filter on state cs[i0:i0+2]; returns the estimate."""
     x0, x1 = cs[i0], cs[i0 + 1]
     y = f[6] * x0 + f[7] * x1 + f[8] * u
-    cs[i0] = f[0] * x0 + f[1] * x1 + f[4] * u
-    cs[i0 + 1] = f[2] * x0 + f[3] * x1 + f[5] * u
+    n0 = f[0] * x0 + f[1] * x1 + f[4] * u
+    n1 = f[2] * x0 + f[3] * x1 + f[5] * u
+    # A reading that stays at 0 (an encoder at rest: quantised, it is exactly 0) makes the states decay
+    # ~56 e-folds a second into subnormal numbers after ~13 s, and arithmetic on those is ~100 times
+    # slower: a 30 s run cost 18 ms instead of 12. Below 1e-200 (of m or rad) a state is 0.
+    cs[i0] = n0 if abs(n0) > 1e-200 else 0.0
+    cs[i0 + 1] = n1 if abs(n1) > 1e-200 else 0.0
     return y
 
 
