@@ -41,11 +41,14 @@ def scenario(body: ScenarioFields, alpha0_rad: float, hold_cart: bool) -> Scenar
 
 def check_budget(body: ScenarioFields, designs: int, settings: Settings) -> None:
     """Refuse up front what would take more than a few seconds of CPU."""
-    steps = body.duration_s * body.sample_rate_hz * designs
+    refuse_over_budget(body.duration_s * body.sample_rate_hz * designs, settings,
+                       "designs" if designs > 1 else "duration_s",
+                       f"{designs} design(s) x {body.duration_s:g} s x {body.sample_rate_hz:g} Hz",
+                       "shorten the run, lower the sample rate or send fewer designs")
+
+
+def refuse_over_budget(steps: float, settings: Settings, field: str, what: str, fix: str) -> None:
+    """The one CPU budget of every twin request (GANTRY_CPU_BUDGET_STEPS): a 422 naming ``field`` beyond it."""
     if steps > settings.cpu_budget_steps:
-        raise unprocessable(
-            "designs" if designs > 1 else "duration_s",
-            f"{designs} design(s) x {body.duration_s:g} s x {body.sample_rate_hz:g} Hz = {steps:.3g} simulated samples, "
-            f"over the limit of {settings.cpu_budget_steps:.3g} per request (a few seconds of CPU); "
-            "shorten the run, lower the sample rate or send fewer designs",
-        )
+        raise unprocessable(field, f"{what} = {steps:.3g} simulated samples, over the limit of "
+                                   f"{settings.cpu_budget_steps:.3g} per request (a few seconds of CPU); {fix}")

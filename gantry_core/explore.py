@@ -301,10 +301,18 @@ class TuneResult:
 
 
 SEARCH = {"zeta": (0.5, 1.0), "omega_n_rad_s": (1.0, 8.0), "extra_scale": (0.4, 2.5)}
+COARSE, REFINE, LOCAL = (6, 12, 6), 2, 5  # the coarse grid, how many local grids, their points per axis
+SEARCH_FLOOR = {"zeta": 0.05, "omega_n_rad_s": 0.1, "extra_scale": 0.05}
+SEARCH_CEILING = {"zeta": 1.0, "omega_n_rad_s": math.inf, "extra_scale": math.inf}
+
+
+def autotune_runs(coarse: tuple[int, int, int] = COARSE, refine: int = REFINE) -> int:
+    """The most twin runs an autotune makes (a CPU budget can be checked before it starts)."""
+    return math.prod(coarse) + refine * LOCAL**3
 
 
 def autotune(controller: Controller, base: Design, params: GantryParams | None = None, rig: RigConfig | None = None,
-             cons: Constraints | None = None, coarse: tuple[int, int, int] = (6, 12, 6), refine: int = 2,
+             cons: Constraints | None = None, coarse: tuple[int, int, int] = COARSE, refine: int = REFINE,
              duration_s: float = DURATION_S) -> TuneResult:
     """The feasible design with the shortest settling time: a coarse grid over (zeta, omega_n, extra_scale),
     then ``refine`` local 5 x 5 x 5 grids around the best, each half the previous spacing."""
@@ -328,9 +336,8 @@ def autotune(controller: Controller, base: Design, params: GantryParams | None =
         if best is None:
             break
         step = {a: s / 2 for a, s in step.items()}
-        lo = {"zeta": 0.05, "omega_n_rad_s": 0.1, "extra_scale": 0.05}
-        hi = {"zeta": 1.0, "omega_n_rad_s": math.inf, "extra_scale": math.inf}
-        run({a: np.unique(np.clip(getattr(best.design, a) + step[a] * np.arange(-2, 3), lo[a], hi[a]))
+        offsets = np.arange(LOCAL) - LOCAL // 2
+        run({a: np.unique(np.clip(getattr(best.design, a) + step[a] * offsets, SEARCH_FLOOR[a], SEARCH_CEILING[a]))
              for a in AXES})
     best = _best(seen)
     if best is None:

@@ -27,6 +27,7 @@ from gantry_core.explore import (
     Evaluated,
     GridAxis,
     autotune,
+    autotune_runs,
     design_of,
     evaluate,
     grid_designs,
@@ -34,14 +35,14 @@ from gantry_core.explore import (
 )
 from gantry_core.twin import RigConfig
 
-from ..errors import field_errors, finite, unprocessable
+from ..convert import refuse_over_budget
+from ..errors import field_errors, finite
 from ..schemas.common import pair
 from ..schemas.explore import BaseDesignIn, ConstraintsIn, EvaluatedOut, ExploreIn, TuneIn, TuneOut
 
 router = APIRouter(prefix="/api", tags=["design"])
 DEFAULT_BASE = {"regulator": "table 5", "integral": "table 8"}
 CHUNKS = 10  # progress in tenths
-TUNE_RUNS = 6 * 12 * 6 + 2 * 5 * 5 * 5  # autotune's coarse grid and two refinements, at most
 
 
 def base_design(controller: str, body: BaseDesignIn) -> Design:
@@ -107,7 +108,8 @@ async def explore(body: ExploreIn, request: Request) -> StreamingResponse:
     with field_errors("base"):
         designs = grid_designs(base, x, y)
     cons = constraints(body.constraints)
-    within_budget(request, len(designs) + len(REPORT_DESIGNS), "x", f"a map of {len(designs)} cells")
+    pinned = sum(ctl == body.controller for ctl, _ in REPORT_DESIGNS.values())
+    within_budget(request, len(designs) + pinned, "x", f"a map of {len(designs)} cells")
     pool = request.app.state.pool
     t0 = time.perf_counter()
     pins = await pool.run(evaluate_pins, body.controller, base, x, y, cons)  # a full pool is a 503 here, cleanly
@@ -117,14 +119,15 @@ async def explore(body: ExploreIn, request: Request) -> StreamingResponse:
             "cells": len(designs), "base": out_design(base), "constraints": body.constraints.model_dump(), "pins": pins}
 
     async def chunk(start: int) -> list[dict[str, Any]]:
-        for attempt in range(40):  # a pool that other requests keep full: wait a turn, up to ~20 s
+        waited = 0
+        while True:
             try:
                 return await pool.run(evaluate_chunk, body.controller, designs[start : start + size], cons)
             except HTTPException as exc:
-                if exc.status_code != 503 or attempt == 39:
+                waited += 1  # a pool that other requests keep full: wait a turn, up to ~20 s
+                if exc.status_code != 503 or waited == 40:
                     raise
                 await asyncio.sleep(0.5)
-        raise AssertionError("unreachable")
 
     async def lines() -> AsyncIterator[str]:
         yield json.dumps(finite(head)) + "\n"
@@ -151,12 +154,9 @@ async def explore(body: ExploreIn, request: Request) -> StreamingResponse:
 
 
 def within_budget(request: Request, runs: int, field: str, what: str) -> None:
-    """The CPU budget every twin request has (GANTRY_CPU_BUDGET_STEPS, as for /api/simulate): 422 beyond it."""
-    budget = request.app.state.settings.cpu_budget_steps
-    steps = runs * DURATION_S * RigConfig().sample_rate_hz
-    if steps > budget:
-        raise unprocessable(field, f"{what} is {runs} twin runs of {DURATION_S:g} s = {steps:.3g} simulated samples, "
-                                   f"over this server's limit of {budget:.3g} per request: ask for fewer cells")
+    """The CPU budget of every twin request (as for /api/simulate): 422 beyond it."""
+    refuse_over_budget(runs * DURATION_S * RigConfig().sample_rate_hz, request.app.state.settings, field,
+                       f"{what} is {runs} twin runs of {DURATION_S:g} s", "ask for fewer cells")
 
 
 def out_design(d: Design) -> dict[str, Any]:
@@ -176,7 +176,7 @@ def tune(controller: str, base: Design, cons: Constraints) -> dict[str, Any]:
 async def autotune_design(body: TuneIn, request: Request) -> TuneOut:
     """The feasible design with the shortest settling time on the twin, and what stops a faster one."""
     base = base_design(body.controller, body.base)
-    within_budget(request, TUNE_RUNS, "controller", "auto-tune")
+    within_budget(request, autotune_runs(), "controller", "auto-tune")
     result = await request.app.state.pool.run(tune, body.controller, base, constraints(body.constraints))
     if result["best"] is not None:
         result["best"] = EvaluatedOut(**result["best"])

@@ -112,7 +112,7 @@ def test_autotune_finds_a_faster_regulator_than_table_5_and_says_what_limits_it(
 def test_maps_and_auto_tune_keep_to_the_servers_cpu_budget(tmp_path):
     with running_server(tmp_path, cpu_budget_steps=200_000) as base, httpx.Client(base_url=base, timeout=60) as c:
         r = c.post("/api/explore", json=MAP8)  # 121 cells + the report's designs, 8 s each: 1.0e6 samples
-        assert r.status_code == 422 and "over this server's limit of 2e+05" in r.json()["detail"][0]["msg"]
+        assert r.status_code == 422 and "over the limit of 2e+05 per request" in r.json()["detail"][0]["msg"]
         assert r.json()["detail"][0]["loc"] == ["body", "x"]
         small = {**MAP8, "x": {**MAP8["x"], "count": 4}, "y": {**MAP8["y"], "count": 4}}  # 16 + 3 runs
         lines, _ = stream(c, small)
