@@ -64,6 +64,7 @@ class Session:
         self._rate = float(described["sample_rate_hz"])
         # 250 samples a second of the wall's clock: a twin run faster than real time is decimated more
         self._decimate = max(1, round(self._rate * speed / STREAM_SAMPLES_HZ))
+        self.speed = speed  # session seconds per wall second (a run's time budget is in the wall's)
 
     @property
     def state(self) -> State:
@@ -157,9 +158,10 @@ class Session:
 
     # ---- liveness ----------------------------------------------------------------------------
 
-    def heartbeat(self) -> None:
+    def heartbeat(self, lease_s: float = 0.0) -> None:
+        """A sign of the operator; lease_s asks the rig to excuse their absence that long (the twin only)."""
         self.last_activity = time.monotonic()
-        self.link.post({"op": "operator", "sid": self.id})
+        self.link.post({"op": "operator", "sid": self.id, **({"lease_s": lease_s} if lease_s else {})})
 
     def operator_connected(self) -> None:
         self.operator_sockets += 1

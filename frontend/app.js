@@ -105,7 +105,8 @@ $("record").addEventListener("click", () => live.command({ type: "record", label
 $("record-stop").addEventListener("click", () => live.command({ type: "record_stop" }).catch((e) => showError($("rec-error"), e)));
 
 notebook.onRun((run) => {
-  $("run-status").textContent = run ? `run ${run.plan.replace(/_/g, " ")}: ${run.state} ${Math.round(100 * (run.progress || 0))} %` : "";
+  $("run-status").textContent = run ? `run ${run.plan.replace(/_/g, " ")}: ${run.state} ${Math.round(100 * (run.progress || 0))} %`
+    + (run.step ? ` · ${run.step}` : "") : "";
   $("run-progress").hidden = !run; $("run-progress").value = run ? run.progress || 0 : 0;
   $("run-abort").hidden = !run || !live.isOperator;
 });

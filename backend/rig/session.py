@@ -116,6 +116,10 @@ class Liveness:
     timeout_s: float
     last_s: float
     socket_closed: bool = False
+    lease_until_s: float = 0.0  # an unattended run on the twin: the server stands in for the operator until then
+
+
+LEASE_MAX_S = 5.0  # the longest an unattended twin run's lease reaches ahead (renewed every 0.2 s)
 
 
 def raise_this_thread() -> None:
@@ -198,14 +202,22 @@ class RigSession:
 
     # ---- liveness (rig process's reader thread) ----------------------------------------------
 
-    def operator_beat(self) -> None:
-        self.live.last_s = time.monotonic()
+    def operator_beat(self, lease_s: float = 0.0) -> None:
+        """A sign of the operator; lease_s (the twin only, at most LEASE_MAX_S) excuses their absence for that
+        long: an unattended run on the twin, whose server may be too loaded to beat every 0.5 s. The rig decides
+        whether to honour a lease, never the server: a real motor always needs its operator."""
+        now = time.monotonic()
+        self.live.last_s = now
         self.live.socket_closed = False
+        if lease_s > 0 and self.backend == "sim":
+            self.live.lease_until_s = now + min(float(lease_s), LEASE_MAX_S)
 
     def operator_gone(self) -> None:
         self.live.socket_closed = True  # the loop trips at once if the motor is driven
 
     def _operator_lost(self, now: float) -> str:
+        if now < self.live.lease_until_s:
+            return ""
         if self.live.socket_closed:
             return "the operator's connection closed while the motor was driven"
         if now - self.live.last_s > self.live.timeout_s:

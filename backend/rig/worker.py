@@ -140,7 +140,7 @@ def main(channel: Any, cfg: WorkerConfig) -> None:
             if op in ("operator", "operator_gone"):
                 s = sessions.get(msg["sid"])
                 if s is not None:
-                    s.operator_beat() if op == "operator" else s.operator_gone()
+                    s.operator_beat(float(msg.get("lease_s", 0.0))) if op == "operator" else s.operator_gone()
                 continue
             if op == "shutdown":
                 break

@@ -29,7 +29,7 @@ async def start_run(sid: Id, request: Request, body: Annotated[RunIn, Body()],
     """Start a run from a plan (free_swing, sine_test, bode_sweep, tap_response, step_response, centre).
 
     One run at a time per session: a second is 409, not queued. The stream carries
-    ``{"type": "run", "id", "state", "progress"}``; ``GET /api/runs/{id}`` has the result.
+    ``{"type": "run", "id", "state", "progress", "step"}``; ``GET /api/runs/{id}`` has the result.
     The operator's heartbeats must go on while it runs, as for any driven motor.
     """
     lab = lab_of(request)

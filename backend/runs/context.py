@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -25,6 +26,7 @@ from ..session import Session, State
 POLL_S = 0.02
 DRIVES = {"sine": "sine", "regulate": "regulate", "track": "track", "release": "free_swing", "free_swing": "free_swing"}
 REST_WAIT_S = 90.0  # how long a move waits for a swinging pendulum to calm (the coupled mode: tau ~6 s)
+CLOCK_STALL_S = 10.0  # wall seconds without a new sample from the rig: its stream has stopped, the run fails
 
 
 class RunInterruptedError(Exception):
@@ -43,13 +45,27 @@ def _reason(exc: HTTPException) -> str:
 
 
 class RunContext:
-    def __init__(self, session: Session, on_progress: Callable[[float], None], on_save: Callable[[], None]) -> None:
+    def __init__(self, session: Session, on_progress: Callable[[float], None], on_save: Callable[[], None],
+                 on_step: Callable[[str], None] = lambda _: None) -> None:
         self.s = session
         self.rate = float(session.describe()["sample_rate_hz"])
         self._progress = on_progress
         self.save = on_save  # persist what is measured so far (each point of a sweep)
         self.driving: str | None = None  # the mode the run set and is measuring: anything else interrupts it
         self.notes: list[str] = []
+        self._on_step = on_step
+        self._step = ""
+        self.step = "starting"  # what the run is doing: told to the run's readers, named if it fails or overruns
+        self._clock = (self.t_s, time.monotonic())  # the session's clock when it last moved, and when that was
+
+    @property
+    def step(self) -> str:
+        return self._step
+
+    @step.setter
+    def step(self, what: str) -> None:
+        self._step = what
+        self._on_step(what)
 
     @property
     def twin(self) -> bool:
@@ -58,6 +74,15 @@ class RunContext:
     @property
     def t_s(self) -> float:
         return float(self.s.describe()["t_s"])
+
+    def _clock_moving(self) -> None:
+        """RunFailedError when the rig's samples have stopped arriving (not its trip: that is check's)."""
+        t, now = self.t_s, time.monotonic()
+        if t != self._clock[0]:
+            self._clock = (t, now)
+        elif now - self._clock[1] > CLOCK_STALL_S:
+            raise RunFailedError(f"no samples from the rig for {now - self._clock[1]:.0f} s (its clock stopped at "
+                                 f"t = {t:.3f} s while {self.step}): nothing is measured without them")
 
     def progress(self, p: float) -> None:
         self._progress(min(1.0, max(0.0, p)))
@@ -90,6 +115,7 @@ class RunContext:
         """Until the session's samples reach t_s (they are then all in the rolling window)."""
         while self.t_s < t_s:
             self.check()
+            self._clock_moving()
             await asyncio.sleep(POLL_S)
 
     async def wait_for(self, done: Callable[[], bool], within_s: float, what: str) -> None:
@@ -97,6 +123,7 @@ class RunContext:
         end = self.t_s + within_s
         while not done():
             self.check()
+            self._clock_moving()
             if self.t_s > end:
                 raise RunFailedError(f"{what} did not happen within {within_s:g} s")
             await asyncio.sleep(POLL_S)
@@ -121,6 +148,7 @@ class RunContext:
         """From the stimulus the rig named in its reply, length_s of the response: (t0, the state just after
         the stimulus, the window); the motor is off when it returns."""
         t0, x0 = float(reply["t_applied_s"]), list(reply["state_applied"])
+        self.step = f"recording the response from t = {t0:.3f} s for {length_s:g} s"
         if run["t_stimulus_s"] is None:  # a sweep's is its first sine's
             run["t_stimulus_s"] = t0
         while self.t_s < t0 + length_s:
@@ -132,6 +160,7 @@ class RunContext:
     async def move(self, to_m: float | None = None) -> dict[str, Any]:
         """Gently to mid-track (or to_m) with the pendulum at rest: the rig switches the motor off there."""
         self.driving = None  # the rig switches the motor off itself when the cart is there
+        self.step = "re-centring the cart"
         cmd = {"type": "centre", **({"to_m": to_m} if to_m is not None else {})}
         end = self.t_s + REST_WAIT_S
         while True:  # a swinging pendulum can make the move unsafe: the rig says so, and we wait for it to calm
@@ -154,7 +183,13 @@ class RunContext:
         def still() -> bool:
             rows = self.s.rows_between(self.t_s - 1.0, self.t_s)
             return rows.shape[0] >= 0.9 * self.rate and float(np.ptp(rows[:, 2])) <= 2 * still_rad
+        self.step = "waiting for the pendulum to come to rest"
         await self.wait_for(still, within_s, "the pendulum coming to rest")
+
+    async def compute(self, what: str, fn: Callable[..., Any], *args: Any) -> Any:
+        """fn(*args) in a worker thread (the twin's predictions), named for the reason if the run overruns."""
+        self.step = what
+        return await asyncio.to_thread(fn, *args)
 
     async def motor_off(self) -> None:
         self.driving = None

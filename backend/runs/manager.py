@@ -28,6 +28,9 @@ from .store import RunStore
 
 log = logging.getLogger("gantry.runs")
 FINAL = ("done", "interrupted", "failed")
+# a run that has not ended after this (wall clock) fails, whatever it waits for: 3 x its length in the session's
+# clock (with its re-centrings) at the session's speed, plus a minute; a run never stays "running" for ever
+BUDGET_FACTOR, BUDGET_MARGIN_S = 3.0, 60.0
 
 
 class RunManager:
@@ -49,7 +52,7 @@ class RunManager:
     def _tell(self, session: Session, run: dict[str, Any]) -> None:
         session.hub.publish_threadsafe({"type": "run", "id": run["id"], "state": run["state"],
                                         "progress": run["progress"], "plan": run["plan"],
-                                        "notebook_id": run["notebook_id"]})
+                                        "notebook_id": run["notebook_id"], "step": run.get("step")})
 
     async def start(self, session: Session, plan: Any) -> dict[str, Any]:
         if session.id in self.active and self.active[session.id][0]["state"] in FINAL:
@@ -76,6 +79,7 @@ class RunManager:
             "params": params, "state": "queued", "progress": 0.0, "t_start_s": None, "t_stimulus_s": None,
             "t_end_s": None, "prediction": None, "result": None, "recording_id": None, "reason": None,
             "created_at": time.time(), "backend": session.backend, "rig_params": dataclasses.asdict(session.params),
+            "step": "queued",
         }
         await self._save(run)
         task = asyncio.create_task(self._execute(session, plan, run), name=f"run-{run['id']}")
@@ -95,7 +99,12 @@ class RunManager:
             with contextlib.suppress(RuntimeError):
                 asyncio.get_running_loop().create_task(self._save(run))
 
-        ctx = RunContext(session, progress, save)
+        def step(what: str) -> None:
+            run["step"] = what
+            if run["state"] == "running":
+                self._tell(session, run)
+
+        ctx = RunContext(session, progress, save, on_step=step)
         keeper = asyncio.create_task(self._keep_alive(session)) if plan.unattended else None
         # the run's end (state, reason) is told only when the motor is off and everything is stored: until then
         # it is "running", and the session takes no other run (a new one must not meet this one's STOP)
@@ -108,7 +117,14 @@ class RunManager:
             reply = await ctx.command(type="record", label=f"{plan.plan} (run {run['id']})", duration_s=length,
                                       plan={"plan": plan.plan, "run_id": run["id"], **run["params"]})
             run["recording_id"] = (reply["session"].get("recording") or {}).get("id")
-            await run_plan(ctx, plan, run)
+            budget_s = BUDGET_FACTOR * length / session.speed + BUDGET_MARGIN_S
+            try:
+                async with asyncio.timeout(budget_s):
+                    await run_plan(ctx, plan, run)
+            except TimeoutError:
+                log.warning("run %s overran its %.0f s while %s", run["id"], budget_s, ctx.step, exc_info=True)
+                raise RunFailedError(f"the run did not end within {budget_s:.3g} s (it was {ctx.step}): "
+                                     "motor off") from None
             run["progress"] = 1.0
             end = ("done", "; ".join(ctx.notes) if ctx.notes else None)
         except asyncio.CancelledError:
@@ -131,16 +147,18 @@ class RunManager:
                 with contextlib.suppress(HTTPException, SessionStateError):
                     await session.command({"type": "record_stop"})
             run["t_end_s"] = ctx.t_s
-            run["state"], run["reason"] = end
+            run["state"], run["reason"], run["step"] = *end, None
             await self._save(run)  # stored before it stops being the live copy: no reader sees a stale state
             self.active.pop(session.id, None)
             self._tell(session, run)
 
     @staticmethod
     async def _keep_alive(session: Session) -> None:
-        """An unattended run on the twin: the server stands in for the operator while the run lasts."""
+        """An unattended run on the twin: the server stands in for the operator while the run lasts. Each beat
+        is a 2 s lease, so a loaded server's late beat does not stop the twin (the rig honours leases only on
+        the twin); the lease lapses 2 s after the run."""
         while True:
-            session.heartbeat()
+            session.heartbeat(lease_s=2.0)
             await asyncio.sleep(0.2)
 
     @staticmethod

@@ -8,7 +8,6 @@ prediction starts from the state the rig measured at the stimulus.
 
 from __future__ import annotations
 
-import asyncio
 import math
 from typing import Any
 
@@ -95,7 +94,7 @@ async def _free_swing(ctx: RunContext, plan: FreeSwingPlan, run: dict[str, Any])
         ctx.notes.append("on the rig the pendulum is swung by hand: the window starts when the run said 'let go now'")
     _, x0, w = await ctx.response(reply, plan.duration_s, run)
     p = ctx.s.params
-    pred = await asyncio.to_thread(measure.predict_free_swing, x0, plan.duration_s, p, ctx.s.rig)
+    pred = await ctx.compute("predicting the swing", measure.predict_free_swing, x0, plan.duration_s, p, ctx.s.rig)
     try:
         meas = free_swing(w[:, 0], w[:, 2])
     except GantryError as exc:
@@ -128,7 +127,8 @@ async def sine_point(ctx: RunContext, amplitude_v: float, omega: float, settle_s
     except GantryError as exc:
         raise RunFailedError(f"the sine test at {omega:g} rad/s gives no fit: {exc}") from None
     g_lin, ph_lin = measure.model_point(model, omega)
-    twin = await asyncio.to_thread(measure.twin_gain, amplitude_v, omega, settle, cycles, x0, params, rig)
+    twin = await ctx.compute(f"predicting the sine at {omega:g} rad/s", measure.twin_gain, amplitude_v,
+                             omega, settle, cycles, x0, params, rig)
     meas["phase_deg"] = measure.phase_like(meas["phase_deg"], ph_lin)
     twin["phase_deg"] = measure.phase_like(twin["phase_deg"], ph_lin)
     result: dict[str, Any] = {
@@ -139,7 +139,8 @@ async def sine_point(ctx: RunContext, amplitude_v: float, omega: float, settle_s
         "twin_gain_rad_per_v": twin["gain_rad_per_v"], "twin_phase_deg": twin["phase_deg"], "note": None,
     }
     if abs(twin["gain_rad_per_v"] - g_lin) > measure.LINEAR_TOLERANCE * g_lin:
-        v_lin, a_lin = await asyncio.to_thread(measure.linear_range, omega, settle, cycles, params, rig, amplitude_v)
+        v_lin, a_lin = await ctx.compute(f"finding the linear range at {omega:g} rad/s", measure.linear_range,
+                                         omega, settle, cycles, params, rig, amplitude_v)
         result |= {"linear_limit_v": v_lin, "linear_limit_alpha_deg": a_lin}
         result["note"] = (
             f"beyond the linear range: the pendulum swings +/-{meas['alpha_amplitude_deg']:.1f} deg, where sin(alpha) "
@@ -189,7 +190,7 @@ async def _tap(ctx: RunContext, plan: TapResponsePlan, run: dict[str, Any]) -> N
         raise RunFailedError("on the rig the pendulum is tapped by hand: record the tap with 'record' and analyse it")
     reply = await ctx.command(type="tap", alpha_dot_rad_s=plan.alpha_dot_rad_s)
     _, x0, w = await ctx.response(reply, plan.duration_s, run, 0.25)
-    pred = await asyncio.to_thread(measure.predict_tap, plan.K, x_ref, x0, plan.duration_s, params, rig)
+    pred = await ctx.compute("predicting the tap", measure.predict_tap, plan.K, x_ref, x0, plan.duration_s, params, rig)
     m, why_m = measure.tap_metrics(w[:, 0], w[:, 1], w[:, 2], w[:, 3])
     p, why_p = measure.tap_metrics(pred.t_s, pred.x_meas_m, pred.alpha_meas_rad, pred.v_applied_v)
     model = LinearModel.from_params(params)
@@ -208,7 +209,7 @@ async def _step(ctx: RunContext, plan: StepResponsePlan, run: dict[str, Any]) ->
     ctx.progress(0.2)
     reply = await ctx.command(type="track", K=list(plan.K), target_m=plan.target_m)
     _, x0, w = await ctx.response(reply, plan.duration_s, run, 0.2)
-    pred = await asyncio.to_thread(measure.predict_step, plan.K, plan.target_m, x0, plan.duration_s, params, rig)
+    pred = await ctx.compute("predicting the move", measure.predict_step, plan.K, plan.target_m, x0, plan.duration_s, params, rig)
     m, why_m = measure.step_metrics(w[:, 0], w[:, 1], w[:, 2], w[:, 3], plan.target_m)
     p, why_p = measure.step_metrics(pred.t_s, pred.x_meas_m, pred.alpha_meas_rad, pred.v_applied_v, plan.target_m)
     model = LinearModel.from_params(params)

@@ -137,6 +137,8 @@ class RunOut(Strict):
     created_at: float
     backend: str
     rig_params: dict[str, float] = Field(description="the rig's make-up the prediction was made with")
+    step: str | None = Field(None, description="what a running run is doing now (e.g. 're-centring the cart'); "
+                                               "null once it has ended")
 
 
 class NotebookIn(Strict):

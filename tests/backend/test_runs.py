@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import math
+import multiprocessing
+import os
+import signal
 import subprocess
 import sys
 import time
@@ -69,7 +72,9 @@ class Op:
             if run["state"] in ("done", "failed", "interrupted"):
                 return run
             time.sleep(0.2)
-        raise AssertionError(f"run {rid} still {run['state']} after {timeout_s} s")
+        desc = self.c.get(f"/api/sessions/{self.id}").json()
+        raise AssertionError(f"run {rid} still {run['state']} after {timeout_s} s at {run['progress']:.0%}, "
+                             f"{run.get('step')}; the session: {desc}")
 
     def close(self) -> None:
         self.stream.close()
@@ -258,3 +263,45 @@ def test_an_unattended_run_is_for_the_twin_only(fake_quanser, tmp_path: Path):
         assert r.status_code == 422 and "operator present" in r.text
         assert r.json()["detail"][0]["loc"] == ["body", "unattended"]
         c.delete(f"/api/sessions/{s['id']}", headers=auth(s["operator_token"]))
+
+
+def test_a_run_on_a_frozen_rig_fails_saying_its_samples_stopped(tmp_path: Path):
+    """The rig process frozen (SIGSTOP) mid-run, its session neither tripped nor closed as the server sees it:
+    the run does not wait for ever on a clock that has stopped; it fails, naming what it was doing."""
+    before = set(multiprocessing.active_children())
+    with running_server(tmp_path, twin_speed=4.0) as base, httpx.Client(base_url=base, timeout=30) as c:
+        rig = next(p for p in multiprocessing.active_children() if p not in before and p.name == "gantry-twin-rig")
+        o = Op(c, base, unattended=True)
+        try:
+            rid = o.run({"plan": "tap_response", "K": K5}).json()["id"]
+            o.stream.wait(lambda st: any(m.get("mode") == "centre" for m in st.of("state")), 30, "the re-centring")
+            os.kill(rig.pid, signal.SIGSTOP)
+            frozen = time.monotonic()
+            step = c.get(f"/api/runs/{rid}").json()["step"]  # re-centring, or already waiting for the rest after it
+            assert step in ("re-centring the cart", "waiting for the pendulum to come to rest"), step
+            try:
+                run = o.finish(rid, 30)
+            finally:
+                os.kill(rig.pid, signal.SIGCONT)
+            took = time.monotonic() - frozen
+        finally:
+            o.close()
+    assert run["state"] == "failed", run
+    assert "no samples from the rig for 10 s" in run["reason"] and f"while {step})" in run["reason"], run["reason"]
+    assert 10 <= took < 20, took  # CLOCK_STALL_S, then the motor-off and record-stop requests' 2 s each
+    assert run["step"] is None and run["result"] is None
+
+
+def test_a_run_that_overruns_its_time_fails_naming_its_step(op, monkeypatch):
+    """Whatever a run waits for, it ends: past 3 x its length (at the session's speed) + a minute it fails with
+    the motor off. Here the budget is cut to 0.2 s, which a tap run (a re-centring first) cannot meet."""
+    from backend.runs import manager
+
+    monkeypatch.setattr(manager, "BUDGET_FACTOR", 0.0)
+    monkeypatch.setattr(manager, "BUDGET_MARGIN_S", 0.2)
+    t0 = time.monotonic()
+    run = op.finish(op.run({"plan": "tap_response", "K": K5}).json()["id"], 30)
+    assert run["state"] == "failed" and run["reason"].startswith("the run did not end within 0.2 s (it was "), run
+    assert time.monotonic() - t0 < 10
+    s = op.c.get(f"/api/sessions/{op.id}").json()
+    assert s["mode"] == "off" and s["state"] == "idle"

@@ -75,10 +75,10 @@ class FastTwin(SimPlant):
         return s
 
 
-def rig_session(plant) -> tuple[RigSession, Sent]:  # type: ignore[no-untyped-def]
+def rig_session(plant, liveness_s: float = 1e9) -> tuple[RigSession, Sent]:  # type: ignore[no-untyped-def]
     sent = Sent()
     out = Outbox(sent)
-    s = RigSession("t", plant, RIG, GantryParams(), out, ServerWatch(1e9), 25.0, 1e9)
+    s = RigSession("t", plant, RIG, GantryParams(), out, ServerWatch(1e9), 25.0, liveness_s)
     close = s.close
 
     def close_all() -> None:  # the outbox's sender thread too, or every test leaves one behind
@@ -247,6 +247,39 @@ def test_a_command_the_loop_did_not_take_in_time_is_never_run_later():
     finally:
         gate.set()
         s.close()
+
+
+@pytest.mark.parametrize("backend", ["sim", "quanser"])
+def test_a_lease_excuses_an_absent_operator_on_the_twin_only(request, backend):
+    """An unattended run's lease (the server standing in for the operator, on a loaded machine) holds on the
+    twin for as long as it says, then lapses; on the board the rig ignores it: a real motor needs its operator."""
+    if backend == "quanser":
+        request.getfixturevalue("fake_quanser")
+        request.getfixturevalue("rig_priority")
+        from backend.plants.quanser import QuanserPlant
+
+        plant = QuanserPlant()
+    else:
+        plant = SimPlant(RIG, GantryParams())
+    s, sent = rig_session(plant, liveness_s=0.5)
+    try:
+        run_until(s, 0.2, 10)
+        s.command({"type": "sine", "amplitude_v": 0.5, "omega_rad_s": 3.0}, time.monotonic() + 5)
+        s.operator_beat(lease_s=1.5)
+        t_lease = s.t_s
+        deadline = time.monotonic() + 5
+        while "operator_lost" not in events(sent):
+            assert time.monotonic() < deadline, events(sent)
+            time.sleep(0.01)
+        lost = next(m for m in sent.messages if m.get("kind") == "operator_lost")
+    finally:
+        s.close()
+    after = lost["t_s"] - t_lease
+    if backend == "sim":
+        assert 1.5 - 0.05 < after < 1.5 + 0.1, after  # the lease, not the 0.5 s liveness, then at once
+    else:
+        assert 0.5 - 0.05 < after < 0.5 + 0.1, after  # no lease on a board: the operator's 0.5 s
+    assert "no sign of the operator" in lost["detail"]
 
 
 # ---- through a real server -------------------------------------------------------------------

@@ -28,6 +28,16 @@ def gains_for(pg, part, poles):
     return [float(v) for v in pg.inner_text(f"#{part}-K").strip("[]").split(",")]
 
 
+def run_overlaid(pg, part, timeout_ms=60_000):
+    """Until the part's run is overlaid on its prediction; else what the page said (its error, the run's step)."""
+    try:
+        pg.wait_for_function(f"document.getElementById('{part}-status').innerText.includes('overlaid')"
+                             f" || document.getElementById('{part}-run-error').innerText !== ''", timeout=timeout_ms)
+    except Exception as exc:
+        raise AssertionError(f"no run overlaid in {timeout_ms / 1000:g} s: {pg.inner_text('#run-status')!r}") from exc
+    assert "overlaid" in pg.inner_text(f"#{part}-status"), pg.inner_text(f"#{part}-run-error")
+
+
 def test_page_loads_with_no_request_leaving_the_machine(page, base, shots):
     assert page.title().startswith("gantry-lab")
     assert "A =" in page.inner_text("#model-ab")
@@ -72,7 +82,9 @@ def test_regulator_table5_prediction_and_tap_run(page, shots):
     predicted = chart_y(page, "part3-chart")
     assert len(predicted) > 1000 and max(predicted) > 5  # the tap response, in degrees, before anything runs
     page.click("#part3-run")  # the run centres the cart, regulates, waits for rest and taps at an exact sample
-    page.wait_for_function("document.getElementById('part3-status').innerText.includes('overlaid')", timeout=60_000)
+    # the page says what the run is doing (the stream's run messages carry its step)
+    page.wait_for_function("document.getElementById('run-status').innerText.includes('· recording the response')")
+    run_overlaid(page, "part3")
     assert page.evaluate("document.getElementById('part3-chart').data.length") == 4  # measured overlaid
     row = page.evaluate("Array.from(document.querySelector('#part3-table').rows)"
                         ".find(r => r.cells[0].innerText.startsWith('α settling time')).innerText")
@@ -107,7 +119,7 @@ def test_integral_table8_moves_the_cart_to_half_a_metre(page, shots):
     K = gains_for(page, "part4", "-2+2j, -7+3j, -10")
     np.testing.assert_allclose(K, [112.4, -28.2, 31.3, 9.0, -134.1], rtol=0.005, atol=0.05)
     page.click("#part4-run")
-    page.wait_for_function("document.getElementById('part4-status').innerText.includes('overlaid')", timeout=60_000)
+    run_overlaid(page, "part4")
     row = page.evaluate("Array.from(document.querySelector('#part4-table').rows)"
                         ".find(r => r.cells[0].innerText.startsWith('final x_c')).innerText")
     assert float(row.split("\t")[2]) == pytest.approx(0.5, abs=0.005)
