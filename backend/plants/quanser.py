@@ -81,6 +81,7 @@ class QuanserPlant:
                 self._start()
             self.card.task_read_encoder(self._task, 1, self._counts)  # blocks until the hardware clock ticks
             if not self.card.watchdog_reload():
+                self.close()  # the board holds 0 V (the expiration state) until cleared: nothing more to write
                 raise PlantError("the board's watchdog expired: the loop stalled and the motor was cut to 0 V")
         except self._hw.HILError as exc:
             self._fail(exc, "reading the encoders")

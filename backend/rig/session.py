@@ -241,6 +241,11 @@ class RigSession:
             if kind not in ALLOWED[self.state]:
                 hint = " (send a reset first)" if self.state is State.TRIPPED else ""
                 raise state_error(f"'{kind}' is not allowed while the session is {self.state.value}{hint}")
+        if not self._thread.is_alive() and kind not in ("stop", "record_stop"):
+            # the plant failed (a board whose watchdog expired is closed): no reset brings this loop back
+            last = next((e for e in reversed(self.events) if e["kind"] in ("watchdog", "plant_error")), None)
+            why = f" ({last['detail']})" if last else ""
+            raise state_error(f"the control loop has ended{why}: close this session and open a new one")
         self.operator_beat()
         warnings: list[str] = []
         x0 = self.present_state()
@@ -307,6 +312,9 @@ class RigSession:
 
         The sample it took effect at and the state just after it come back with the reply (a run's exact
         stimulus: a tap changes the velocity at that sample, a sine starts at 0 V there)."""
+        if not self._thread.is_alive():  # the loop has ended (its plant failed): nothing to race with, and no
+            fn()                         # one to take it; only a stop or a record_stop gets here (see command)
+            return
         done = threading.Event()
         gate = threading.Lock()
         status = {"taken": False, "cancelled": False}

@@ -151,16 +151,33 @@ def test_tap_sweep_on_the_twin_never_reaches_a_stop(law, start):
         assert all(o == "refused" for _, o, _ in outcomes), outcomes
 
 
+def on_the_board(fake_quanser, scenario, tries: int = 3, liveness_s: float = 1e9):  # type: ignore[no-untyped-def]
+    """scenario(session, sent, board) on a fresh board session, again when the loop stalled past the board's
+    watchdog: on this VM a saturated machine can stop every thread of a process for 100 ms (benchmarks/README,
+    machine.py), and then the watchdog cuts the motor, as it must, and the run says nothing of the scenario."""
+    from backend.plants.quanser import QuanserPlant
+
+    for _ in range(tries):
+        s, sent = rig_session(QuanserPlant(), liveness_s)
+        try:
+            out = scenario(s, sent, fake_quanser.board())
+        except (AssertionError, Refused):  # a command refused because the watchdog had tripped, say
+            if "watchdog" not in events(sent):
+                raise
+            continue
+        finally:
+            s.close()
+        if "watchdog" not in events(sent):
+            return out, sent
+    raise AssertionError(f"the loop stalled past the board's watchdog in all {tries} tries")
+
+
 @pytest.mark.parametrize(("law", "tap"), [("table 5", -5.0), ("table 5", -math.pi / 2), ("table 5", 5.0),
                                           ("table 8", -5.0)], ids=["K5 -5", "K5 -pi/2", "K5 +5", "K8 -5"])
 def test_hand_taps_on_the_board_double_never_reach_a_stop(fake_quanser, rig_priority, law, tap):
     """On a board nothing vets a hand tap: the travel window and its coasting guard must stop the cart in time."""
-    from backend.plants.quanser import QuanserPlant
 
-    plant = QuanserPlant()
-    board = fake_quanser.board()
-    s, sent = rig_session(plant)
-    try:
+    def scenario(s, sent, board):  # type: ignore[no-untyped-def]
         run_until(s, 0.2, 10)
         if law == "table 5":
             with pytest.raises(Refused, match="room"):  # from the start position: no room for the lab's tap
@@ -173,15 +190,12 @@ def test_hand_taps_on_the_board_double_never_reach_a_stop(fake_quanser, rig_prio
         cmd = {"type": "regulate", "K": K5} if law == "table 5" else {"type": "track", "K": K8, "target_m": 0.0}
         s.command(cmd, time.monotonic() + 5)
         run_until(s, s.t_s + 0.5, 10)
+        board.x_range[:] = [board.plant.x[0], board.plant.x[0]]
         board.plant.tap(tap)  # a student's finger
-        x_min = x_max = 0.0
-        t_end, deadline = s.t_s + 3.0, time.monotonic() + 20
-        while s.t_s < t_end:
-            assert time.monotonic() < deadline, ("the loop stopped", events(sent))
-            x_min, x_max = min(x_min, board.plant.x[0]), max(x_max, board.plant.x[0])
-            time.sleep(0.0005)
-    finally:
-        s.close()
+        run_until(s, s.t_s + 3.0, 20)  # the double keeps the cart's true range, tick by tick
+        return board, *board.x_range
+
+    (board, x_min, x_max), sent = on_the_board(fake_quanser, scenario)
     assert board.stop_ticks == 0, events(sent)
     assert x_min > LEFT + 0.005 and x_max < RIGHT - 0.005, (x_min, x_max, events(sent))
     assert fake_quanser.writes()[-2][1] == 0.0
@@ -190,13 +204,9 @@ def test_hand_taps_on_the_board_double_never_reach_a_stop(fake_quanser, rig_prio
 def test_a_stop_sensed_from_the_encoders_trips_the_board(fake_quanser, rig_priority):
     """An encoder wired the other way: the law drives the real cart into the left stop while the counts say the
     cart is inside the window. Nothing on a board reports the stop; the stalled encoders under voltage do."""
-    from backend.plants.quanser import QuanserPlant
-
     fake_quanser.faults(cart_encoder_sign=-1)
-    plant = QuanserPlant()
-    board = fake_quanser.board()
-    s, sent = rig_session(plant)
-    try:
+
+    def scenario(s, sent, board):  # type: ignore[no-untyped-def]
         run_until(s, 0.2, 10)
         s.command({"type": "track", "K": K8, "target_m": 0.3}, time.monotonic() + 5)  # the cart runs left instead
         deadline = time.monotonic() + 10
@@ -204,14 +214,40 @@ def test_a_stop_sensed_from_the_encoders_trips_the_board(fake_quanser, rig_prior
             assert time.monotonic() < deadline, events(sent)
             time.sleep(0.01)
         run_until(s, s.t_s + 0.5, 5)
-    finally:
-        s.close()
+        return board
+
+    board, sent = on_the_board(fake_quanser, scenario)
     kinds = events(sent)
     assert "stall" in kinds or "x_limit" in kinds, kinds
     pushes = [v for _, v in fake_quanser.writes() if v is not None]
     on_stop = board.stop_ticks  # samples the cart spent pinned against a stop with the motor pushing
     assert on_stop < 200, (on_stop, kinds)  # the issue's board path sat there for 126+ samples at 4.9 V, unnoticed
     assert pushes[-1] == 0.0
+
+
+def test_after_the_boards_watchdog_the_session_says_to_open_a_new_one(fake_quanser):
+    """A stalled host: the board's watchdog cuts the motor and the board is closed. A reset cannot bring that
+    loop back, and says so at once (not 'the loop did not take the command in time'); a stop is still a yes."""
+    from backend.plants.quanser import QuanserPlant
+
+    s, sent = rig_session(QuanserPlant())
+    try:
+        run_until(s, 0.1, 10)
+        s.command({"type": "sine", "amplitude_v": 1.0, "omega_rad_s": 3.0}, time.monotonic() + 5)
+        fake_quanser.faults(stall=True)  # the host stops reading and reloading for 3 x the watchdog's 100 ms
+        deadline = time.monotonic() + 5
+        while "watchdog" not in events(sent):
+            assert time.monotonic() < deadline, events(sent)
+            time.sleep(0.01)
+        t0 = time.monotonic()
+        with pytest.raises(Refused, match=r"the control loop has ended \(the board's watchdog expired.*close this "
+                                          r"session and open a new one") as refused:
+            s.command({"type": "reset"}, time.monotonic() + 1.5)
+        assert refused.value.status == 409 and time.monotonic() - t0 < 0.2
+        assert s.command({"type": "stop"}, time.monotonic() + 1.5)["accepted"] == "stop"
+    finally:
+        s.close()
+    assert fake_quanser.writes()[-2][1] == 0.0
 
 
 def test_a_non_finite_law_never_puts_a_volt_on_the_motor():
@@ -253,16 +289,8 @@ def test_a_command_the_loop_did_not_take_in_time_is_never_run_later():
 def test_a_lease_excuses_an_absent_operator_on_the_twin_only(request, backend):
     """An unattended run's lease (the server standing in for the operator, on a loaded machine) holds on the
     twin for as long as it says, then lapses; on the board the rig ignores it: a real motor needs its operator."""
-    if backend == "quanser":
-        request.getfixturevalue("fake_quanser")
-        request.getfixturevalue("rig_priority")
-        from backend.plants.quanser import QuanserPlant
 
-        plant = QuanserPlant()
-    else:
-        plant = SimPlant(RIG, GantryParams())
-    s, sent = rig_session(plant, liveness_s=0.5)
-    try:
+    def scenario(s, sent, board=None):  # type: ignore[no-untyped-def]
         run_until(s, 0.2, 10)
         s.command({"type": "sine", "amplitude_v": 0.5, "omega_rad_s": 3.0}, time.monotonic() + 5)
         s.operator_beat(lease_s=1.5)
@@ -271,9 +299,18 @@ def test_a_lease_excuses_an_absent_operator_on_the_twin_only(request, backend):
         while "operator_lost" not in events(sent):
             assert time.monotonic() < deadline, events(sent)
             time.sleep(0.01)
-        lost = next(m for m in sent.messages if m.get("kind") == "operator_lost")
-    finally:
-        s.close()
+        return t_lease, next(m for m in sent.messages if m.get("kind") == "operator_lost")
+
+    if backend == "quanser":
+        request.getfixturevalue("rig_priority")
+        fake = request.getfixturevalue("fake_quanser")
+        (t_lease, lost), _ = on_the_board(fake, scenario, liveness_s=0.5)
+    else:
+        s, sent = rig_session(SimPlant(RIG, GantryParams()), liveness_s=0.5)
+        try:
+            t_lease, lost = scenario(s, sent)
+        finally:
+            s.close()
     after = lost["t_s"] - t_lease
     if backend == "sim":
         assert 1.5 - 0.05 < after < 1.5 + 0.1, after  # the lease, not the 0.5 s liveness, then at once
@@ -386,22 +423,44 @@ def test_a_dead_or_frozen_web_server_leaves_the_board_at_0v_within_100_ms(fake_q
     proc, base = _serve(tmp_path, "--backend", "quanser", env=env)
     try:
         with httpx.Client(base_url=base, timeout=30) as c:
-            s = c.post("/api/sessions", json={"backend": "quanser"}).json()
-            st = Stream(base, s["id"], s["operator_token"])
-            r = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "sine", "amplitude_v": 2, "omega_rad_s": 3},
-                       headers=auth(s["operator_token"]))
-            assert r.status_code == 200, r.text
-            deadline = time.monotonic() + 5
-            while not any(abs(v or 0) > 1.0 for _, v in fake_quanser.writes()[-20:]):
-                assert time.monotonic() < deadline, ("the motor was never driven", fake_quanser.writes()[-5:],
-                                                     st.of("state")[-1:], st.of("event"))
-                time.sleep(0.01)
+            # Under full load this machine's hypervisor can stall every thread of a process for 100 ms or more
+            # (a SCHED_FIFO thread alone sees 101 ms gaps beside two spinning processes: benchmarks/README). The
+            # board's watchdog then cuts the motor and the board closes, as it must; the test then opens a new
+            # session and drives again (three tries).
+            for _ in range(3):
+                s = c.post("/api/sessions", json={"backend": "quanser"}).json()
+                st = Stream(base, s["id"], s["operator_token"])
+                h = auth(s["operator_token"])
+
+                def stalled(st: Stream = st) -> bool:
+                    return any(e["kind"] == "watchdog" for e in st.of("event"))
+
+                r = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "sine", "amplitude_v": 2,
+                                                                       "omega_rad_s": 3}, headers=h)
+                if r.status_code != 200:  # refused: only because the loop had stalled (its event follows)
+                    time.sleep(0.3)
+                    assert stalled(), r.text
+                deadline = time.monotonic() + 5
+                while not any(abs(v or 0) > 1.0 for _, v in fake_quanser.writes()[-20:]) and not stalled():
+                    assert time.monotonic() < deadline, ("the motor was never driven", fake_quanser.writes()[-5:],
+                                                         st.of("state")[-1:], st.of("event"))
+                    time.sleep(0.01)
+                time.sleep(0.05)  # a stall just now shows as its watchdog event
+                if not stalled():
+                    break
+                st.close()
+                c.delete(f"/api/sessions/{s['id']}", headers=h)
+            else:
+                raise AssertionError("the loop stalled past the board's watchdog in all three tries")
         t_gone = time.monotonic()
         proc.send_signal(signal.SIGKILL if how == "killed" else signal.SIGSTOP)
         deadline = time.monotonic() + 3
         while True:
-            after = [(t, v) for t, v in fake_quanser.writes() if t > t_gone]
-            zero = next((t for t, v in after if v == 0.0), None)
+            writes = fake_quanser.writes()
+            # the board at 0 V from then on: the rig's own 0 V, or the board's watchdog cutting the outputs
+            # (logged at its deadline: a stalled host cannot delay the board's timer)
+            last_live = max(i for i, (_, v) in enumerate(writes) if v not in (0.0, None))
+            zero = writes[last_live + 1][0] if last_live + 1 < len(writes) else None
             if zero is not None:
                 break
             assert time.monotonic() < deadline, "the rig never wrote 0 V"

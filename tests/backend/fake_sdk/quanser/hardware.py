@@ -3,8 +3,11 @@ what backend/plants/quanser.py happens to call: anything else is an AttributeErr
 
 Behind it, gantry_core's twin plant moves as a real cart and pendulum would; the hardware clock runs in real
 time from ``task_start`` and keeps a backlog for a late reader; the watchdog expires on the wall clock and then
-holds the analog outputs at their expiration state until cleared. The double runs in whichever process opens
-the board (the rig process), so a test reaches it from outside through two files named in the environment:
+holds the analog outputs at their expiration state until cleared. A board's watchdog is a timer on the board: it
+cuts the outputs at its deadline even when the host is stalled (by a hypervisor, say, with every thread of the
+rig process, this double's too); the double notices later, but logs the cut at the deadline, as the board made
+it. The double runs in whichever process opens the board (the rig process), so a test reaches it from outside
+through two files named in the environment:
 
 - ``GANTRY_HIL_DOUBLE_LOG``: every analog write is appended as ``<time.monotonic()> <volts>`` (within 5 ms), and
   ``closed`` when the board closes, so a test sees when the motor reached 0 V, across processes;
@@ -138,6 +141,7 @@ class HIL:
         self._tasks: list[_Task] = []
         self._ticks = 0  # hardware clock ticks the plant has moved through
         self.stop_ticks = 0  # ticks the cart spent against an end stop (for the tests: it never should)
+        self.x_range = [math.inf, -math.inf]  # the cart's true travel, tick by tick (for the tests)
         path = os.environ.get("GANTRY_HIL_DOUBLE_LOG")
         self._log = _Log(path) if path else None
         self._control_path = os.environ.get("GANTRY_HIL_DOUBLE_CONTROL")
@@ -231,8 +235,8 @@ class HIL:
         if self._wd_timeout is not None and not self._wd_expired and time.monotonic() - self._wd_last > self._wd_timeout:
             self._wd_expired = True
             self.analog[:] = self._wd_state
-            if self._log:
-                self._log.write(f"{time.monotonic()} {self.analog[0]}\n")
+            if self._log:  # the board's timer cut the outputs at its deadline, however late the host noticed
+                self._log.write(f"{self._wd_last + self._wd_timeout} {self.analog[0]}\n")
 
     def watchdog_reload(self) -> bool:
         self._check("watchdog_reload")
@@ -288,6 +292,11 @@ class HIL:
                 self._watchdog_tick()
                 if self.plant.apply(float(self.analog[0])):
                     self.stop_ticks += 1
+                x = float(self.plant.x[0])
+                if x < self.x_range[0]:
+                    self.x_range[0] = x
+                if x > self.x_range[1]:
+                    self.x_range[1] = x
                 self._ticks += 1
             counts = self._counts()
             for c, ch in enumerate(task.channels):
