@@ -265,9 +265,13 @@ def test_an_unattended_run_is_for_the_twin_only(fake_quanser, tmp_path: Path):
         c.delete(f"/api/sessions/{s['id']}", headers=auth(s["operator_token"]))
 
 
-def test_a_run_on_a_frozen_rig_fails_saying_its_samples_stopped(tmp_path: Path):
+def test_a_run_on_a_frozen_rig_fails_saying_its_samples_stopped(tmp_path: Path, monkeypatch):
     """The rig process frozen (SIGSTOP) mid-run, its session neither tripped nor closed as the server sees it:
-    the run does not wait for ever on a clock that has stopped; it fails, naming what it was doing."""
+    the run does not wait for ever on a clock that has stopped; it fails, naming what it was doing. (The
+    server runs in this process: its 10 s of silence is cut to 3 s here.)"""
+    from backend.runs import context
+
+    monkeypatch.setattr(context, "CLOCK_STALL_S", 3.0)
     before = set(multiprocessing.active_children())
     with running_server(tmp_path, twin_speed=4.0) as base, httpx.Client(base_url=base, timeout=30) as c:
         rig = next(p for p in multiprocessing.active_children() if p not in before and p.name == "gantry-twin-rig")
@@ -287,8 +291,8 @@ def test_a_run_on_a_frozen_rig_fails_saying_its_samples_stopped(tmp_path: Path):
         finally:
             o.close()
     assert run["state"] == "failed", run
-    assert "no samples from the rig for 10 s" in run["reason"] and f"while {step})" in run["reason"], run["reason"]
-    assert 10 <= took < 20, took  # CLOCK_STALL_S, then the motor-off and record-stop requests' 2 s each
+    assert "no samples from the rig for 3 s" in run["reason"] and f"while {step})" in run["reason"], run["reason"]
+    assert 3 <= took < 12, took  # CLOCK_STALL_S, then the motor-off and record-stop requests' 2 s each
     assert run["step"] is None and run["result"] is None
 
 
