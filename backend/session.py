@@ -51,6 +51,7 @@ class Session:
         self.params, self.rig = params or GantryParams(), rig or RigConfig()
         self.gaps: deque[tuple[float, float]] = deque(maxlen=100)
         self._desc = described
+        self.t_samples_s = float(described["t_s"])  # the last sample that reached this server (a run's clock)
         self.backend = described["backend"]
         self.created_at = time.time()
         self.events: deque[dict[str, Any]] = deque(maxlen=100)
@@ -84,8 +85,9 @@ class Session:
             self._on_rows(np.frombuffer(msg["rows"], dtype=np.float64).reshape(-1, 4), msg["lag_s"])
             return
         if kind == "state":
-            self._desc = {k: v for k, v in msg.items() if k not in ("sid", "type")}
-            self.hub.publish_threadsafe({"type": "state", **self.describe()})
+            if self._newer(msg):
+                self._desc = {k: v for k, v in msg.items() if k not in ("sid", "type")}
+                self.hub.publish_threadsafe({"type": "state", **self.describe()})
             return
         if kind == "recording":
             self._on_recording(msg)
@@ -96,7 +98,14 @@ class Session:
             self.events.append({k: v for k, v in msg.items() if k != "sid"})
         self.hub.publish_threadsafe({k: v for k, v in msg.items() if k != "sid"})
 
+    def _newer(self, snapshot: dict[str, Any]) -> bool:
+        """Is this describe() of the rig's newer than ours? A command's reply reaches the event loop after the
+        reader thread has handled what the rig sent after it (a 'centred, motor off' state, say): the older
+        snapshot must not undo the newer one."""
+        return int(snapshot.get("seq", 0)) > int(self._desc.get("seq", 0))
+
     def _on_rows(self, rows: np.ndarray, lag_s: float) -> None:
+        self.t_samples_s = float(rows[-1, 0])
         self._desc["t_s"] = float(rows[-1, 0])
         self._desc["lag_s"] = lag_s
         self._window.append(rows)
@@ -184,7 +193,8 @@ class Session:
                                              "deadline": time.monotonic() + COMMAND_DEADLINE_S})
         except Refused as exc:
             raise_refused(exc)
-        self._desc = reply["session"]
+        if self._newer(reply["session"]):
+            self._desc = reply["session"]
         out = {"accepted": reply["accepted"], "warnings": reply["warnings"], "session": self.describe()}
         if "t_applied_s" in reply:  # the sample the command took effect at, and the state just after it
             out |= {"t_applied_s": reply["t_applied_s"], "state_applied": reply["state_applied"]}

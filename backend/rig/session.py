@@ -9,6 +9,7 @@ the outbox, which drops (and the loop marks a gap) rather than wait.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import logging
 import math
 import os
@@ -158,6 +159,7 @@ class RigSession:
         self._late = np.zeros(10_000)  # lateness of the last 10 s of samples (1 kHz), s
         self._n_late = 0
         self.loop_stats: dict[str, float] = {}
+        self._snapshots = itertools.count(1)  # each describe() is numbered: the server keeps only the newest
         self._tls = threading.local()
         self._still = 0  # samples the cart has been at its centre target and at rest
         self._thread = threading.Thread(target=self._run, name=f"gantry-loop-{sid}", daemon=True)
@@ -192,7 +194,8 @@ class RigSession:
 
     def describe(self) -> dict[str, Any]:
         lo, hi = self.rig.window_m
-        return {"id": self.id, "backend": self.backend, "state": self.state.value, "mode": self.mode,
+        return {"seq": next(self._snapshots), "id": self.id, "backend": self.backend, "state": self.state.value,
+                "mode": self.mode,
                 "t_s": self.t_s, "sample_rate_hz": self.plant.sample_rate_hz, "v_max": self.rig.v_max,
                 "x_max_m": self.rig.x_max_m, "window_m": [lo, hi], "stops_m": list(self.rig.stops_m),
                 "tap_limit_rad_s": self.tap_limit_rad_s if self.mode in ("regulate", "track") else 0.0,

@@ -73,7 +73,8 @@ class RunContext:
 
     @property
     def t_s(self) -> float:
-        return float(self.s.describe()["t_s"])
+        """The session's clock as its samples tell it: every sample up to t_s is in the rolling window."""
+        return self.s.t_samples_s
 
     def _clock_moving(self) -> None:
         """RunFailedError when the rig's samples have stopped arriving (not its trip: that is check's)."""

@@ -16,7 +16,7 @@ from backend.plants.sim import SimPlant
 from gantry_core.twin import RigConfig
 
 from ..conftest import running_server
-from .streams import Stream
+from .conftest import driven_board
 
 
 def make_sim() -> SimPlant:
@@ -147,11 +147,10 @@ def test_quanser_session_through_the_server(fake_quanser, tmp_path):
         h = auth(s["operator_token"])
         tap = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "tap", "alpha_dot_rad_s": 1}, headers=h)
         assert tap.status_code == 422 and "by hand" in tap.json()["detail"][0]["msg"]
-        op = Stream(base, s["id"], s["operator_token"])
-        op.wait(lambda st: len(st.t) > 50, 5, "samples from the board")
-        assert c.post(f"/api/sessions/{s['id']}/commands", json={"type": "sine", "amplitude_v": 1, "omega_rad_s": 3},
-                      headers=h).status_code == 200
-        op.wait(lambda st: any(abs(v) > 0.5 for v in st.v[-20:]), 3, "the motor driven")
+        c.delete(f"/api/sessions/{s['id']}", headers=h)
+        s, op = driven_board(c, base, fake_quanser, amplitude_v=1.0)  # the board free again: a session, driven
+        h = auth(s["operator_token"])
+        op.wait(lambda st: any(abs(v) > 0.5 for v in st.v[-20:]), 3, "the motor driven, on the stream")
         fake_quanser.faults(stall=True)  # the host stalls: the board's own watchdog cuts the motor
         op.wait(lambda st: any(e["kind"] == "watchdog" for e in st.of("event")), 5, "the watchdog event")
         op.close()
@@ -162,11 +161,8 @@ def test_quanser_session_through_the_server(fake_quanser, tmp_path):
 
 def test_server_shutdown_while_driving_the_board_leaves_it_at_zero_volts(fake_quanser, tmp_path):
     with running_server(tmp_path, backend="quanser") as base, httpx.Client(base_url=base, timeout=30) as c:
-        s = c.post("/api/sessions", json={"backend": "quanser"}).json()
-        op = Stream(base, s["id"], s["operator_token"])
-        assert c.post(f"/api/sessions/{s['id']}/commands", json={"type": "sine", "amplitude_v": 2, "omega_rad_s": 3},
-                      headers=auth(s["operator_token"])).status_code == 200
-        op.wait(lambda st: any(abs(v) > 0.5 for v in st.v[-20:]), 3, "the motor driven")
+        _, op = driven_board(c, base, fake_quanser)
+        op.wait(lambda st: any(abs(v) > 0.5 for v in st.v[-20:]), 3, "the motor driven, on the stream")
         op.close()
     writes = fake_quanser.writes()
     assert any(abs(v or 0) > 0.5 for _, v in writes)

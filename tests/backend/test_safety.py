@@ -35,6 +35,7 @@ from gantry_core import GantryParams
 from gantry_core.twin import DigitalController, Regulator, RigConfig
 
 from ..conftest import cli_env, running_server
+from .conftest import driven_board
 from .streams import Stream
 
 K5 = [40.13189, -63.95054, 19.30092, 2.16577]
@@ -423,35 +424,7 @@ def test_a_dead_or_frozen_web_server_leaves_the_board_at_0v_within_100_ms(fake_q
     proc, base = _serve(tmp_path, "--backend", "quanser", env=env)
     try:
         with httpx.Client(base_url=base, timeout=30) as c:
-            # Under full load this machine's hypervisor can stall every thread of a process for 100 ms or more
-            # (a SCHED_FIFO thread alone sees 101 ms gaps beside two spinning processes: benchmarks/README). The
-            # board's watchdog then cuts the motor and the board closes, as it must; the test then opens a new
-            # session and drives again (three tries).
-            for _ in range(3):
-                s = c.post("/api/sessions", json={"backend": "quanser"}).json()
-                st = Stream(base, s["id"], s["operator_token"])
-                h = auth(s["operator_token"])
-
-                def stalled(st: Stream = st) -> bool:
-                    return any(e["kind"] == "watchdog" for e in st.of("event"))
-
-                r = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "sine", "amplitude_v": 2,
-                                                                       "omega_rad_s": 3}, headers=h)
-                if r.status_code != 200:  # refused: only because the loop had stalled (its event follows)
-                    time.sleep(0.3)
-                    assert stalled(), r.text
-                deadline = time.monotonic() + 5
-                while not any(abs(v or 0) > 1.0 for _, v in fake_quanser.writes()[-20:]) and not stalled():
-                    assert time.monotonic() < deadline, ("the motor was never driven", fake_quanser.writes()[-5:],
-                                                         st.of("state")[-1:], st.of("event"))
-                    time.sleep(0.01)
-                time.sleep(0.05)  # a stall just now shows as its watchdog event
-                if not stalled():
-                    break
-                st.close()
-                c.delete(f"/api/sessions/{s['id']}", headers=h)
-            else:
-                raise AssertionError("the loop stalled past the board's watchdog in all three tries")
+            _, st = driven_board(c, base, fake_quanser)
         t_gone = time.monotonic()
         proc.send_signal(signal.SIGKILL if how == "killed" else signal.SIGSTOP)
         deadline = time.monotonic() + 3

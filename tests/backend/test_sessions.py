@@ -271,3 +271,34 @@ def test_idle_session_expires_and_closes(tmp_path):
             assert r.status_code == 409
         finally:
             watcher.close()
+
+
+def test_an_older_snapshot_of_the_rig_never_undoes_a_newer_one(tmp_path):
+    """A command's reply reaches the event loop after the link's reader thread has handled what the rig sent
+    after it (a re-centring's 'centred, motor off' state, say): the reply's older describe() must not put the
+    session back in 'centre' (a run waiting for the motor to go off would then wait for a state that never
+    comes). Every describe() of the rig is numbered; the proxy keeps the newest."""
+    import asyncio
+
+    from backend.hub import Hub
+    from backend.session import Session
+
+    described = {"seq": 5, "id": "s", "backend": "sim", "state": "idle", "mode": "off", "t_s": 1.0,
+                 "sample_rate_hz": 1000.0}
+
+    class Link:  # the rig's answer to the centre command, numbered before the state the rig published next
+        async def request(self, msg, timeout_s=2.0):  # type: ignore[no-untyped-def]
+            return {"ok": True, "accepted": "centre", "warnings": [], "session": described | {
+                "seq": 6, "state": "running", "mode": "centre", "t_s": 1.2}}
+
+    async def scenario() -> Session:
+        s = Session("s", "token", Link(), Hub(asyncio.get_running_loop()), None, "me", dict(described))  # type: ignore[arg-type]
+        s.on_message({"type": "state", "sid": "s", **described, "seq": 7, "mode": "off", "t_s": 1.5})
+        reply = await s.command({"type": "centre"})
+        assert reply["accepted"] == "centre"
+        return s
+
+    s = asyncio.run(scenario())
+    assert s.describe()["mode"] == "off" and s.describe()["seq"] == 7
+    s.on_message({"type": "rows", "sid": "s", "rows": np.array([[1.6, 0.0, 0.0, 0.0]]).tobytes(), "lag_s": 0.0})
+    assert s.t_samples_s == 1.6 and s.describe()["t_s"] == 1.6  # the clock a run reads comes from samples only
