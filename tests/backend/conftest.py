@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import pytest
+
+from .streams import Stream
 
 FAKE_SDK = Path(__file__).parent / "fake_sdk"
 
@@ -68,9 +71,6 @@ def driven_board(c: Any, base: str, fake_quanser: BoardDouble, amplitude_v: floa
     On this VM a saturated machine can stop a whole process for ~100 ms (benchmarks/README, machine.py): the
     board's watchdog then cuts the motor and the board closes, as it must, before the test has begun. Such a
     session is closed and a new one opened (three tries); the test's own scenario starts from a driven motor."""
-    import time
-
-    from .streams import Stream
 
     for _ in range(tries):
         r = c.post("/api/sessions", json={"backend": "quanser"})

@@ -122,6 +122,17 @@ def events(sent: Sent) -> list[str]:
     return [m["kind"] for m in sent.messages if m.get("type") == "event"]
 
 
+def wait_event(sent: Sent, *kinds: str, timeout_s: float) -> dict:
+    """The first event of one of these kinds the rig sent, waiting up to timeout_s for it."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        found = next((m for m in list(sent.messages) if m.get("type") == "event" and m["kind"] in kinds), None)
+        if found is not None:
+            return found
+        assert time.monotonic() < deadline, (f"no {' or '.join(kinds)} event in {timeout_s:g} s", events(sent))
+        time.sleep(0.01)
+
+
 @pytest.mark.parametrize("start", [0.0, MID], ids=["start position", "mid-track"])
 @pytest.mark.parametrize("law", ["table 5", "table 8"])
 def test_tap_sweep_on_the_twin_never_reaches_a_stop(law, start):
@@ -184,10 +195,7 @@ def test_hand_taps_on_the_board_double_never_reach_a_stop(fake_quanser, rig_prio
             with pytest.raises(Refused, match="room"):  # from the start position: no room for the lab's tap
                 s.command({"type": "regulate", "K": K5}, time.monotonic() + 5)
             s.command({"type": "centre"}, time.monotonic() + 5)
-            deadline = time.monotonic() + 15
-            while "centred" not in events(sent):
-                assert time.monotonic() < deadline, events(sent)
-                time.sleep(0.05)
+            wait_event(sent, "centred", timeout_s=15)
         cmd = {"type": "regulate", "K": K5} if law == "table 5" else {"type": "track", "K": K8, "target_m": 0.0}
         s.command(cmd, time.monotonic() + 5)
         run_until(s, s.t_s + 0.5, 10)
@@ -210,10 +218,7 @@ def test_a_stop_sensed_from_the_encoders_trips_the_board(fake_quanser, rig_prior
     def scenario(s, sent, board):  # type: ignore[no-untyped-def]
         run_until(s, 0.2, 10)
         s.command({"type": "track", "K": K8, "target_m": 0.3}, time.monotonic() + 5)  # the cart runs left instead
-        deadline = time.monotonic() + 10
-        while "stall" not in events(sent) and "x_limit" not in events(sent):
-            assert time.monotonic() < deadline, events(sent)
-            time.sleep(0.01)
+        wait_event(sent, "stall", "x_limit", timeout_s=10)
         run_until(s, s.t_s + 0.5, 5)
         return board
 
@@ -236,10 +241,7 @@ def test_after_the_boards_watchdog_the_session_says_to_open_a_new_one(fake_quans
         run_until(s, 0.1, 10)
         s.command({"type": "sine", "amplitude_v": 1.0, "omega_rad_s": 3.0}, time.monotonic() + 5)
         fake_quanser.faults(stall=True)  # the host stops reading and reloading for 3 x the watchdog's 100 ms
-        deadline = time.monotonic() + 5
-        while "watchdog" not in events(sent):
-            assert time.monotonic() < deadline, events(sent)
-            time.sleep(0.01)
+        wait_event(sent, "watchdog", timeout_s=5)
         t0 = time.monotonic()
         with pytest.raises(Refused, match=r"the control loop has ended \(the board's watchdog expired.*close this "
                                           r"session and open a new one") as refused:
@@ -296,11 +298,7 @@ def test_a_lease_excuses_an_absent_operator_on_the_twin_only(request, backend):
         s.command({"type": "sine", "amplitude_v": 0.5, "omega_rad_s": 3.0}, time.monotonic() + 5)
         s.operator_beat(lease_s=1.5)
         t_lease = s.t_s
-        deadline = time.monotonic() + 5
-        while "operator_lost" not in events(sent):
-            assert time.monotonic() < deadline, events(sent)
-            time.sleep(0.01)
-        return t_lease, next(m for m in sent.messages if m.get("kind") == "operator_lost")
+        return t_lease, wait_event(sent, "operator_lost", timeout_s=5)
 
     if backend == "quanser":
         request.getfixturevalue("rig_priority")
