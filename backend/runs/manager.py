@@ -19,6 +19,7 @@ from typing import Any
 from fastapi import HTTPException
 
 from gantry_core import LinearModel
+from gantry_core.twin import check_gains
 
 from ..errors import SessionStateError, unprocessable
 from ..session import Session, State
@@ -70,6 +71,11 @@ class RunManager:
         if plan.unattended and session.backend != "sim":
             raise unprocessable("unattended", "a real rig needs its operator present: send heartbeats while the run "
                                               "lasts (the page does), or watch it from the page")
+        if getattr(plan, "K", None) is not None:
+            try:  # the rig's own bound on gains, checked before the run moves the cart (the rig checks it again)
+                check_gains(plan.K, session.rig)
+            except ValueError as exc:
+                raise unprocessable("K", str(exc)) from None
         nid = plan.notebook_id
         if nid is not None and await asyncio.to_thread(self.store.notebook, nid) is None:
             raise unprocessable("notebook_id", f"no notebook {nid!r}: create one with POST /api/notebooks")

@@ -207,11 +207,17 @@ def test_one_run_at_a_time_and_only_the_operator(op):
     ({"plan": "free_swing", "alpha0_deg": 0.2}, "alpha0_deg"),
     ({"plan": "juggle"}, "plan"),
     ({"plan": "centre", "notebook_id": "nope"}, "notebook_id"),
-], ids=["both-kinds", "empty-range", "slow-omega", "short-K", "no-swing", "unknown-plan", "no-notebook"])
+    ({"plan": "tap_response", "K": [1e308, 0, 0, 0]}, "K"),
+    ({"plan": "step_response", "K": [1e6, -28.2, 31.3, 9.0, -134.1]}, "K"),
+], ids=["both-kinds", "empty-range", "slow-omega", "short-K", "no-swing", "unknown-plan", "no-notebook", "absurd-K5",
+        "absurd-K8"])
 def test_bad_plans_are_422_naming_the_field(op, plan, field):
     r = op.c.post(f"/api/sessions/{op.id}/runs", json=plan, headers=auth(op.token))
     assert r.status_code == 422, r.text
     assert field in r.text
+    if plan.get("K") and len(plan["K"]) in (4, 5):  # absurd gains: refused before the run moves the cart
+        assert r.json()["detail"][0]["loc"] == ["body", "K"], r.text
+        assert op.c.get(f"/api/sessions/{op.id}").json()["mode"] == "off"
 
 
 @pytest.mark.slow
