@@ -44,6 +44,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             await asyncio.to_thread(app.state.pool.close)
 
     app = FastAPI(title="gantry-lab", version=__version__, lifespan=lifespan, responses=COMMON_ERRORS,
+                  docs_url=None, redoc_url=None,  # served by static.mount from local assets, not a CDN
                   description="The Quanser IP02 cart-and-pendulum lab: model, design, twin and live sessions.")
     app.state.settings = settings
     errors.install(app)
