@@ -31,22 +31,6 @@ export function showError(el, err) {
   el.textContent = err ? (err.message || String(err)) : "";
 }
 
-// "-1.8182+1.9067j, -10" -> ["-1.8182+1.9067j", "-1.8182-1.9067j", "-10"]: a complex pole's partner is added
-export function polesFromText(text) {
-  const items = text.split(/[,;\s]+(?=[-+]?\d|[-+]?\.)/).map((s) => s.trim()).filter(Boolean);
-  const out = [];
-  for (const item of items) {
-    out.push(item);
-    const m = item.replace(/\s+/g, "").match(/^([-+]?[\d.]+(?:e[-+]?\d+)?)([-+])([\d.]+(?:e[-+]?\d+)?)[ij]$/i);
-    if (m && Number(m[3]) !== 0) {
-      const partner = `${m[1]}${m[2] === "+" ? "-" : "+"}${m[3]}j`;
-      const has = items.some((o) => o.replace(/\s+/g, "").replace(/i$/i, "j") === partner);
-      if (!has) out.push(partner);
-    }
-  }
-  return out;
-}
-
 // text typed by a user (a recording's label) goes into HTML escaped: a watcher's page must not run it
 export const esc = (v) => String(v).replace(/[&<>"']/g, (c) => `&#${c.charCodeAt(0)};`);
 

@@ -2,7 +2,8 @@
 import { esc, fmt, get, showError } from "./api.js";
 import { ControlPart } from "./control.js";
 import { Explorer } from "./explore.js";
-import { Live, LiveCharts } from "./live.js";
+import { setBounds } from "./form.js";
+import { Live, LiveView } from "./live.js";
 import { Notebook, hashParams, setHash } from "./notebook.js";
 import { BodePart, ModelPart } from "./parts.js";
 
@@ -10,7 +11,9 @@ const $ = (id) => document.getElementById(id);
 const live = new Live();
 const state = { model: null, onModel: [] };
 const notebook = new Notebook(live);
-window.gantry = { live, state, notebook }; // for notebooks in the browser console and for the browser tests
+// the rig's limits until the server's arrive (GET /api/limits) and then the session's own
+const limits = { v_max: 10, x_max_m: 0.6, window_m: [-0.05, 0.6], stops_m: [-0.1, 0.714], tap_max_rad_s: 5, tap_limit_rad_s: 0 };
+window.gantry = { live, state, notebook, limits }; // for notebooks in the browser console and for the browser tests
 
 function operatorControls() {
   const op = live.isOperator && live.session && live.session.state !== "closed";
@@ -48,15 +51,37 @@ async function returned(msg) {
   $("session-notice").textContent = `You are the operator again. The motor stopped${ev ? ` (${ev.kind.replace(/_/g, " ")}: ${ev.detail})` : ""}; press Reset to go on.`;
 }
 
+let controls = [];
+function applyLimits(src) {
+  for (const k of ["v_max", "x_max_m", "window_m", "stops_m", "tap_max_rad_s", "tap_limit_rad_s"]) if (src[k] !== undefined) limits[k] = src[k];
+  view.setLimits(limits);
+  for (const c of controls) c.setLimits(limits);
+  setBounds("sine-amp", 0.1, limits.v_max);
+}
+
+// the readout under the rig, 4 times a second (a screen reader's user reads it when they want to)
+let readAt = 0;
+function readout() {
+  const now = performance.now(); if (now - readAt < 250 || !live.t.length) return;
+  readAt = now;
+  const i = live.t.length - 1;
+  $("live-info").textContent = `t = ${fmt(live.t[i], 1)} s · α = ${fmt((live.alpha[i] * 180) / Math.PI, 2)}° · ` +
+    `x_c = ${fmt(live.x[i], 3)} m · V = ${fmt(live.v[i], 2)} V`;
+}
+
 live.on((msg) => {
-  if (msg.type === "hello") returned(msg);
+  if (msg.type === "hello") { returned(msg); view.restart(); }
+  if (msg.type === "hello" || msg.type === "state") {
+    const changed = msg.tap_limit_rad_s !== limits.tap_limit_rad_s || String(msg.window_m) !== String(limits.window_m) || msg.v_max !== limits.v_max;
+    if (changed) applyLimits(msg);
+  }
   if (msg.type === "state" && msg.state !== "tripped") $("session-notice").textContent = "";
   if (msg.type === "hello" || msg.type === "state") sessionBar();
   else if (msg.type === "event") addEvent(msg);
   else if (msg.type === "recording") { $("rec-status").textContent = `recording ${msg.state}: ${msg.label}`; loadRecordings(); }
-  else if (msg.type === "dropped") $("live-info").textContent = `slow connection: ${msg.frames} frames skipped`;
+  else if (msg.type === "dropped") $("session-notice").textContent = `slow connection: ${msg.frames} frames skipped`;
   else if (msg.type === "closed") { $("session-error").textContent = msg.reason; }
-  else if (msg.type === "samples") $("live-info").textContent = `t = ${fmt(live.latestT, 1)} s`;
+  else if (msg.type === "samples") readout();
 });
 
 async function start(backend) {
@@ -76,16 +101,26 @@ $("centre").addEventListener("click", () => live.command({ type: "centre" }).cat
 $("reset").addEventListener("click", () => live.command({ type: "reset" }).catch((e) => showError($("session-error"), e)));
 document.addEventListener("keydown", (e) => { if (e.key === "Escape" && live.isOperator) stop(); });
 $("pause").addEventListener("click", () => {
-  live.paused = !live.paused; live.dirty = true;
+  live.paused = !live.paused; live.dirty = true; view.invalidate();
   $("pause").textContent = live.paused ? "Resume" : "Pause";
   $("pause").setAttribute("aria-pressed", String(live.paused));
 });
 
-for (const tab of document.querySelectorAll("[role=tab]")) {
-  tab.addEventListener("click", () => {
-    for (const t of document.querySelectorAll("[role=tab]")) t.setAttribute("aria-selected", String(t === tab));
-    for (const p of document.querySelectorAll(".part")) p.hidden = p.id !== tab.dataset.tab;
-    window.dispatchEvent(new Event("resize")); // let Plotly size charts that were hidden
+// the WAI-ARIA tabs pattern: one tab in the Tab order (the selected one), arrows, Home and End move between them
+const tabs = [...document.querySelectorAll("[role=tab]")];
+function select(tab, focus = false) {
+  for (const t of tabs) { t.setAttribute("aria-selected", String(t === tab)); t.tabIndex = t === tab ? 0 : -1; }
+  for (const p of document.querySelectorAll(".part")) p.hidden = p.id !== tab.dataset.tab;
+  if (focus) tab.focus();
+  window.dispatchEvent(new Event("resize")); // let Plotly size charts that were hidden
+}
+for (const tab of tabs) {
+  tab.addEventListener("click", () => select(tab));
+  tab.addEventListener("keydown", (e) => {
+    const i = tabs.indexOf(tab), n = tabs.length;
+    const to = { ArrowRight: (i + 1) % n, ArrowLeft: (i - 1 + n) % n, Home: 0, End: n - 1 }[e.key];
+    if (to === undefined) return;
+    e.preventDefault(); select(tabs[to], true);
   });
 }
 
@@ -117,14 +152,16 @@ notebook.on((nb) => {
   loadRecordings();
 });
 
-new LiveCharts(live);
+const view = new LiveView(live, limits);
+window.gantry.view = view;
 const model = new ModelPart(live, state, notebook);
 new BodePart(live, state, notebook);
-new ControlPart("part3", live, state, notebook);
-new ControlPart("part4", live, state, notebook);
+controls = [new ControlPart("part3", live, state, notebook), new ControlPart("part4", live, state, notebook)];
 window.gantry.explorer = new Explorer();
+applyLimits(limits);
 sessionBar();
 get("/api/health").then((h) => { $("start-hw").hidden = h.backend !== "quanser"; });
+get("/api/limits").then((l) => { if (!live.session) applyLimits(l); window.gantry.limitsLoaded = true; });
 model.load();
 notebook.open().catch((e) => showError($("session-error"), e));
 const sid = hashParams().get("session");

@@ -1,6 +1,9 @@
 // Parts (iii) and (iv): pole placement, the twin's prediction, the run on the rig, the overlay.
-import { cx, fmt, polesFromText, post, showError } from "./api.js";
+import { cx, fmt, post, showError } from "./api.js";
+import { HUE, plot } from "./charts.js";
+import { fieldError, nums, polesFromText } from "./form.js";
 import { renderTable } from "./notebook.js";
+import { RigView, stateAt } from "./rig.js";
 
 const CONFIG = {
   part3: { controller: "regulator", title: "Part (iii): a regulator that damps a tapped pendulum",
@@ -17,65 +20,103 @@ export class ControlPart {
     el.innerHTML = `<h2>${this.cfg.title}</h2>
       <div class="row"><label>Poles (${this.cfg.n}; a complex pole's conjugate is added)
         <input id="${id}-poles" size="42" value="${this.cfg.poles}"></label>
-        ${reg ? "" : `<label>Target (m) <input id="${id}-target" type="number" value="0.5" step="0.05" min="-0.6" max="0.6"></label>
-          <label>from (m) <input id="${id}-start" type="number" value="0" step="0.05" min="-0.04" max="0.59"></label>`}
-        ${reg ? `<label>Tap α̇ (rad/s) <input id="${id}-tap" type="number" value="1.571" step="0.1" min="-5" max="5"></label>` : ""}
+        ${reg ? "" : `<label>Target (m) <input id="${id}-target" type="number" value="0.5" step="0.05"></label>
+          <label>from (m) <input id="${id}-start" type="number" value="0" step="0.05"></label>`}
+        ${reg ? `<label>Tap α̇ (rad/s) <input id="${id}-tap" type="number" value="1.571" step="0.1"></label>` : ""}
         <button id="${id}-compute" type="button">Compute gains and predict</button>
-        <span class="error" id="${id}-poles-error" role="alert"></span></div>
+        </div>
+      <div class="error" id="${id}-poles-error" role="alert"></div>
       <div class="row muted">Spec helper:
-        <label>overshoot (%) <input id="${id}-os" type="number" value="5" step="0.5"></label>
-        <label>settling time, 2 % (s) <input id="${id}-ts" type="number" value="2.2" step="0.1"></label>
+        <label>overshoot (%) <input id="${id}-os" type="number" value="5" step="0.5" min="0.01" max="99"></label>
+        <label>settling time, 2 % (s) <input id="${id}-ts" type="number" value="2.2" step="0.1" min="0.01" max="1000"></label>
         <label>extra poles <input id="${id}-extra" size="14" value="${this.cfg.extra}"></label>
         <button id="${id}-spec" type="button">Poles from spec</button>
         <span id="${id}-spec-out"></span></div>
       <div class="row"><strong>K =</strong> <span id="${id}-K" class="mono">—</span>
         <span id="${id}-cl" class="muted"></span></div>
       <div id="${id}-warnings" class="warn"></div>
-      <div id="${id}-chart" class="chart mid"></div>
+      <div id="${id}-chart" class="chart mid" role="figure" aria-describedby="${id}-table"
+        aria-label="the twin's prediction (solid) and the last run measured (dashed): α and x_c against time; the figures are in the table below">
+        <p class="placeholder">Compute the gains to see the twin's prediction here; a run's measured response is drawn over it.</p></div>
+      <div class="row"><button id="${id}-replay" type="button" disabled>Replay the run beside its prediction</button>
+        <span class="muted" id="${id}-replay-info"></span></div>
+      <canvas id="${id}-rig" class="rigview" hidden role="img" aria-label="the last run replayed: the measured rig, and the prediction as a pale dashed ghost"></canvas>
       <div class="row">
         <button id="${id}-run" type="button" data-operator>${reg ? "Run: regulate, then tap" : "Run: move the cart"}</button>
         <button id="${id}-off" type="button" data-operator>Motor off</button>
         <span id="${id}-status" class="muted" aria-live="polite"></span><span class="error" id="${id}-run-error" role="alert"></span></div>
-      <table id="${id}-table"><caption>The last run: measured, and the twin's prediction from the same start state</caption>
+      <table id="${id}-table" tabindex="0"><caption>The last run: measured, and the twin's prediction from the same start state</caption>
         <thead><tr><th scope="col"></th><th scope="col">predicted (twin)</th><th scope="col">measured</th></tr></thead><tbody></tbody></table>
       <table id="${id}-notebook"></table>`;
     const $ = (s) => document.getElementById(`${id}-${s}`);
     this.$ = $;
     $("compute").addEventListener("click", () => this.compute());
     $("poles").addEventListener("keydown", (e) => { if (e.key === "Enter") this.compute(); });
+    // a K and a prediction belong to the inputs they were computed from: a change makes them stale
+    for (const f of ["poles", "tap", "target", "start"]) {
+      const el = $(f); if (el) el.addEventListener("input", () => this.stale(f === "poles"));
+    }
+    $("replay").addEventListener("click", () => this.replay());
     $("spec").addEventListener("click", () => this.spec());
     $("run").addEventListener("click", () => this.run());
     $("off").addEventListener("click", () => this.live.command({ type: "stop" }).catch((e) => showError($("run-error"), e)));
     notebook.on(() => { renderTable($("notebook"), notebook.table(this.cfg.table)); this.showRun(notebook.latest(this.cfg.plan)); });
   }
 
+  // the rig's limits (GET /api/limits, or the session's own): the fields' bounds, checked before anything is sent
+  setLimits(lim) {
+    const el = (f) => this.$(f);
+    // the tap: the largest a run may ask for (the regulator in the session may allow less: the rig says so)
+    if (el("tap")) { const t = lim.tap_max_rad_s; el("tap").min = String(-t); el("tap").max = String(t); }
+    if (el("target")) for (const f of ["target", "start"]) { el(f).min = String(lim.window_m[0]); el(f).max = String(lim.window_m[1]); }
+  }
+
+  stale(polesChanged) {
+    const $ = this.$;
+    if (polesChanged && this.K) { this.K = null; $("K").textContent = "— (the poles changed: compute again)"; $("cl").textContent = ""; }
+    if (this.prediction) { this.prediction = null; $("warnings").textContent = "the prediction is for the old inputs: compute again"; }
+  }
+
   async spec() {
     const $ = this.$;
     showError($("poles-error"));
+    const f = nums({ overshoot_pct: `${this.id}-os`, settling_time_s: `${this.id}-ts` });
+    if (!f) return;
     try {
-      const r = await post("/api/poles/from-spec", { overshoot_pct: Number($("os").value),
-        settling_time_s: Number($("ts").value), extra_poles: polesFromText($("extra").value) });
+      const r = await post("/api/poles/from-spec", { ...f, extra_poles: polesFromText($("extra").value) });
       $("spec-out").textContent = `ζ = ${fmt(r.zeta, 4)}, ω_n = ${fmt(r.omega_n_rad_s, 4)} rad/s`;
       $("poles").value = r.poles.filter((p) => p[1] >= 0).map(cx).join(", ").replace(/−/g, "-");
+      this.stale(true);
     } catch (err) { showError($("poles-error"), err); }
   }
 
-  scenario() {
-    const $ = this.$;
+  // the tap (iii) or the target and start (iv), each checked against the rig's limits; null if any is wrong
+  inputs() {
+    const id = this.id;
+    return this.cfg.controller === "regulator" ? nums({ tap: `${id}-tap` }) : nums({ target: `${id}-target`, start: `${id}-start` });
+  }
+
+  scenario(f) {
     return this.cfg.controller === "regulator"
-      ? { controller: { type: "regulator", K: this.K }, tap: { alpha_dot_rad_s: Number($("tap").value), at_s: 0 } }
-      : { controller: { type: "integral", K: this.K, target_m: Number($("target").value) } };
+      ? { controller: { type: "regulator", K: this.K }, tap: { alpha_dot_rad_s: f.tap, at_s: 0 } }
+      : { controller: { type: "integral", K: this.K, target_m: f.target } }; // from x_c = 0; a run predicts from its own start
   }
 
   async compute() {
     const $ = this.$;
-    showError($("poles-error")); $("warnings").textContent = "";
+    showError($("poles-error")); showError($("run-error")); $("warnings").textContent = "";
+    fieldError($("poles"), "");
+    this.K = null; this.prediction = null; $("K").textContent = "—"; $("cl").textContent = "";
+    const f = this.inputs();
+    let poles;
+    try { poles = polesFromText($("poles").value); } catch (err) { fieldError($("poles"), err.message); return; }
+    if (!f) return;
     try {
-      const g = await post("/api/gains", { controller: this.cfg.controller, poles: polesFromText($("poles").value) });
-      this.K = g.K;
+      const g = await post("/api/gains", { controller: this.cfg.controller, poles });
       $("K").textContent = `[${g.K.map((k) => fmt(k, 2)).join(", ")}]`;
       $("cl").textContent = `closed-loop poles: ${g.closed_loop_poles.map(cx).join(", ")}`;
-      const p = await post("/api/simulate", { ...this.scenario(), duration_s: this.cfg.duration, output_rate_hz: 200 });
+      this.K = g.K; this.computedFor = f;
+      const p = await post("/api/simulate", { ...this.scenario(f), duration_s: this.cfg.duration, output_rate_hz: 200 });
       this.prediction = p; this.shown = "prediction";
       const warn = [...g.warnings, ...p.events.map((e) => `predicted ${e.kind.replace(/_/g, " ")} at ${fmt(e.t_s, 2)} s: ${e.detail}`)];
       $("warnings").textContent = warn.join(" · ");
@@ -88,11 +129,12 @@ export class ControlPart {
   async run() {
     const $ = this.$;
     showError($("run-error"));
-    if (!this.K) { showError($("run-error"), new Error("compute the gains first")); return; }
+    const f = this.inputs();
+    if (!f) return;
+    if (!this.K) { showError($("run-error"), new Error("compute the gains first: Run uses exactly the K shown, from the poles above")); return; }
     const plan = this.cfg.controller === "regulator"
-      ? { plan: "tap_response", K: this.K, alpha_dot_rad_s: Number($("tap").value), duration_s: this.cfg.duration }
-      : { plan: "step_response", K: this.K, target_m: Number($("target").value), start_m: Number($("start").value),
-        duration_s: this.cfg.duration };
+      ? { plan: "tap_response", K: this.K, alpha_dot_rad_s: f.tap, duration_s: this.cfg.duration }
+      : { plan: "step_response", K: this.K, target_m: f.target, start_m: f.start, duration_s: this.cfg.duration };
     $("status").textContent = "run in progress…";
     try {
       const run = await this.nb.run(plan);
@@ -103,7 +145,25 @@ export class ControlPart {
   showRun(run) {
     if (!run) return;
     this.lastRun = run; this.shown = "run";
+    this.$("replay").disabled = !(run.result && run.result.series);
     this.draw(); this.table();
+  }
+
+  // the last run played back at its own speed on a drawing of the rig, the prediction as a ghost beside it
+  replay() {
+    const r = this.lastRun; if (!r || !r.result.series) return;
+    const cv = this.$("rig"); cv.hidden = false;
+    const lim = window.gantry.limits, view = new RigView(cv, lim);
+    const m = r.result.series, p = r.prediction.series, t0 = m.t_s[0], t1 = m.t_s[m.t_s.length - 1];
+    const start = performance.now();
+    const step = (now) => {
+      const t = Math.min(t1, t0 + (now - start) / 1000);
+      view.draw(stateAt(t, m.t_s, m.x_m, m.alpha_rad, m.voltage_v), stateAt(t - t0 + p.t_s[0], p.t_s, p.x_m, p.alpha_rad, null),
+        `t = ${(t - t0).toFixed(2)} s · measured (solid) and predicted (ghost)`);
+      this.$("replay-info").textContent = t < t1 ? "replaying…" : "replayed";
+      if (t < t1) requestAnimationFrame(step);
+    };
+    requestAnimationFrame(step);
   }
 
   draw() {
@@ -112,18 +172,18 @@ export class ControlPart {
     const p = r ? r.prediction.series : this.prediction; if (!p) return;
     const deg = (a) => a.map((v) => (v * 180) / Math.PI);
     const traces = [
-      { x: p.t_s, y: deg(p.alpha_rad), name: "α predicted (deg)", mode: "lines" },
-      { x: p.t_s, y: p.x_m, name: "x_c predicted (m)", mode: "lines", yaxis: "y2" },
+      { x: p.t_s, y: deg(p.alpha_rad), name: "α predicted (deg)", mode: "lines", line: { color: HUE.alpha } },
+      { x: p.t_s, y: p.x_m, name: "x_c predicted (m)", mode: "lines", yaxis: "y2", line: { color: HUE.x } },
     ];
     if (r && r.result && r.result.series) {
       const m = r.result.series;
-      traces.push({ x: m.t_s, y: deg(m.alpha_rad), name: "α measured (deg)", mode: "lines", line: { dash: "dot" } });
-      traces.push({ x: m.t_s, y: m.x_m, name: "x_c measured (m)", mode: "lines", yaxis: "y2", line: { dash: "dot" } });
+      traces.push({ x: m.t_s, y: deg(m.alpha_rad), name: "α measured (deg)", mode: "lines", line: { color: HUE.alpha, dash: "dash" } });
+      traces.push({ x: m.t_s, y: m.x_m, name: "x_c measured (m)", mode: "lines", yaxis: "y2", line: { color: HUE.x, dash: "dash" } });
     }
-    Plotly.react(`${this.id}-chart`, traces, {
+    plot(`${this.id}-chart`, traces, {
       margin: { l: 56, r: 56, t: 20, b: 36 }, xaxis: { title: { text: "t (s)" } }, yaxis: { title: { text: "α (deg)" } },
       yaxis2: { title: { text: "x_c (m)" }, overlaying: "y", side: "right", showgrid: false, zeroline: false, tickmode: "auto", nticks: 6 }, legend: { orientation: "h", y: 1.15 },
-    }, { responsive: true, displaylogo: false });
+    });
   }
 
   table() {

@@ -1,5 +1,7 @@
 // The design explorer: a map of designs drawn as its cells stream in, the report's designs on it, auto-tune.
 import { ApiError, cx, esc, fmt, post, showError } from "./api.js";
+import { plot } from "./charts.js";
+import { nums } from "./form.js";
 
 const AXES = { zeta: "ζ (damping of the dominant pair)", omega_n_rad_s: "ω_n of the dominant pair (rad/s)",
   extra_scale: "speed of the extra poles (× the base pattern)" };
@@ -70,7 +72,7 @@ export class Explorer {
         <button id="ex-tune" type="button">Auto-tune: the fastest design within the limits</button>
         <span class="error" id="ex-error" role="alert"></span>
       </div>
-      <div id="ex-chart" class="chart tall" role="img" aria-label="map of designs"></div>
+      <div id="ex-chart" class="chart tall" role="figure" aria-label="map of designs"><p class="placeholder">Choose the axes and draw the map: each cell is a twin run of that design.</p></div>
       <p id="ex-pick" aria-live="polite"></p>
       <div id="ex-tuned"></div>`;
     this.$ = (s) => document.getElementById(`ex-${s}`);
@@ -89,21 +91,22 @@ export class Explorer {
     }
   }
 
+  // null (each wrong field marked, nothing sent) unless every field is a number within its limits
   constraints() {
-    return { v_margin: Number(this.$("vm").value), chatter_v: Number(this.$("chatter").value),
-      overshoot_pct: Number(this.$("os").value) };
+    return nums({ v_margin: "ex-vm", chatter_v: "ex-chatter", overshoot_pct: "ex-os" });
   }
 
   body() {
-    const axis = (a) => ({ param: this.$(a).value, lo: Number(this.$(`${a}-lo`).value), hi: Number(this.$(`${a}-hi`).value),
-      count: Math.round(Number(this.$(`${a}-n`).value)) });
-    return { controller: this.$("controller").value, x: axis("x"), y: axis("y"), metric: this.$("metric").value,
-      constraints: this.constraints() };
+    const c = this.constraints(), ax = nums({ xlo: "ex-x-lo", xhi: "ex-x-hi", xn: "ex-x-n", ylo: "ex-y-lo", yhi: "ex-y-hi", yn: "ex-y-n" });
+    if (!c || !ax) return null;
+    const axis = (a) => ({ param: this.$(a).value, lo: ax[`${a}lo`], hi: ax[`${a}hi`], count: Math.round(ax[`${a}n`]) });
+    return { controller: this.$("controller").value, x: axis("x"), y: axis("y"), metric: this.$("metric").value, constraints: c };
   }
 
   async draw() {
     showError(this.$("error"));
     const body = this.body();
+    if (!body) return;
     this.head = null; this.cells = [];
     this.$("progress").value = 0; this.$("status").textContent = "starting the twin runs…";
     this.$("draw").disabled = true;
@@ -152,13 +155,16 @@ export class Explorer {
     const layout = { margin: { l: 60, r: 10, t: 10, b: 45 }, showlegend: true, legend: { orientation: "h", y: -0.2 },
       xaxis: { title: { text: AXES[h.x.param] } }, yaxis: { title: { text: AXES[h.y.param] } } };
     const el = this.$("chart");
-    Plotly.react(el, traces, layout, { displaylogo: false, responsive: true, modeBarButtonsToRemove: ["sendDataToCloud"] });
+    plot(el.id, traces, layout).then(() => this.clicks(el));
+    this.$("chart").setAttribute("aria-label", `map of ${h.cells} designs, ${bad.x.length} of the computed ones break a limit; ` +
+      pins.map((p) => `${p.name} ${p.feasible ? "feasible" : `breaks ${p.broken.join(", ")}`}`).join("; "));
+  }
+
+  clicks(el) {
     if (!el.dataset.clicks) {
       el.dataset.clicks = "1";
       el.on("plotly_click", (ev) => this.pick(ev.points[0]));
     }
-    this.$("chart").setAttribute("aria-label", `map of ${h.cells} designs, ${bad.x.length} of the computed ones break a limit; ` +
-      pins.map((p) => `${p.name} ${p.feasible ? "feasible" : `breaks ${p.broken.join(", ")}`}`).join("; "));
   }
 
   cellAt(pt) {
@@ -186,11 +192,12 @@ export class Explorer {
 
   async tune() {
     showError(this.$("error"));
-    const controller = this.$("controller").value;
+    const controller = this.$("controller").value, constraints = this.constraints();
+    if (!constraints) return;
     this.$("tuned").textContent = "auto-tune: searching on the twin…";
     this.$("tune").disabled = true;
     try {
-      const t = await post("/api/autotune", { controller, constraints: this.constraints() });
+      const t = await post("/api/autotune", { controller, constraints });
       if (!t.best) { this.$("tuned").textContent = `auto-tune: ${t.explanation}`; return; }
       const b = t.best;
       this.$("tuned").innerHTML = `<p><strong>Auto-tune</strong> (${t.runs} twin runs, ${fmt(t.elapsed_s, 1)} s):

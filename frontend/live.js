@@ -1,8 +1,12 @@
-// The live session: websocket stream, operator/observer role, state and events, the rolling charts.
+// The live session: websocket stream, operator/observer role, state and events; the live strips and the rig
+// drawn at the display's frame rate (requestAnimationFrame), from the full-rate samples kept here.
 import { post } from "./api.js";
+import { RigView, stateAt } from "./rig.js";
+import { StripChart } from "./strip.js";
 
 const WINDOW_S = 30;
 const KEEP_S = 600; // samples kept in the page for the live charts (pause never loses data)
+const LAG_S = 0.08; // the rig is drawn this far behind the newest sample, so there is a sample either side
 
 export class Live {
   constructor() {
@@ -10,6 +14,8 @@ export class Live {
     this.t = []; this.x = []; this.alpha = []; this.v = [];
     this.paused = false; this.listeners = new Set(); this.vmax = 10;
     this.heartbeat = null; this.dirty = false;
+    this.removed = 0; // samples cut from the front of the arrays (the charts' cursors are absolute)
+    this.rate = 1; this.arrived = null; // session seconds per wall second (a twin may run faster), and when
   }
 
   on(fn) { this.listeners.add(fn); }
@@ -28,7 +34,7 @@ export class Live {
 
   connect(id, token) {
     if (this.ws) this.ws.close();
-    this.t = []; this.x = []; this.alpha = []; this.v = [];
+    this.t = []; this.x = []; this.alpha = []; this.v = []; this.removed = 0; this.arrived = null; this.rate = 1;
     this.token = token || null;
     // the token goes as the first message, never in the URL (URLs end up in logs)
     const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/api/sessions/${id}/stream`);
@@ -45,9 +51,18 @@ export class Live {
 
   receive(msg) {
     if (msg.type === "samples") {
+      const before = this.latestT, now = performance.now();
       this.t.push(...msg.t_s); this.x.push(...msg.x_m); this.alpha.push(...msg.alpha_rad); this.v.push(...msg.voltage_v);
-      const cut = this.t.findIndex((tt) => tt >= this.latestT - KEEP_S);
-      if (cut > 2000) for (const a of [this.t, this.x, this.alpha, this.v]) a.splice(0, cut);
+      if (this.arrived && now > this.arrived.wall) {
+        const r = (this.latestT - before) / ((now - this.arrived.wall) / 1000);
+        if (r > 0 && r < 50) this.rate = 0.9 * this.rate + 0.1 * r;
+      }
+      this.arrived = { wall: now, t: this.latestT };
+      if (this.t[0] < this.latestT - KEEP_S - 10) { // cut in large blocks: the arrays shift seldom
+        const cut = this.t.findIndex((tt) => tt >= this.latestT - KEEP_S);
+        for (const a of [this.t, this.x, this.alpha, this.v]) a.splice(0, cut);
+        this.removed += cut;
+      }
       this.dirty = true;
     } else if (msg.type === "hello" || msg.type === "state") {
       if (msg.type === "hello" && (msg.role === "operator" || !this.token)) this.role = msg.role;
@@ -62,38 +77,62 @@ export class Live {
   }
 }
 
-const layout = (title, unit, extra = {}) => ({
-  margin: { l: 56, r: 12, t: 22, b: 26 }, title: { text: title, font: { size: 13 }, x: 0.01 },
-  xaxis: { title: { text: "" }, showgrid: true }, yaxis: { title: { text: unit } }, showlegend: false, ...extra,
-});
+const DEG = 180 / Math.PI;
+const ALPHA_STEPS = [2, 5, 10, 20, 45, 90, 180]; // deg: the α strip's range grows through these (never shrinks in a session)
 
-export class LiveCharts {
-  constructor(live) {
-    this.live = live;
-    this.ids = ["chart-alpha", "chart-x", "chart-v"];
-    const opts = { responsive: true, displaylogo: false };
-    Plotly.newPlot("chart-alpha", [{ x: [], y: [], mode: "lines", line: { width: 1.5 } }], layout("α (deg)", "deg"), opts);
-    Plotly.newPlot("chart-x", [{ x: [], y: [], mode: "lines", line: { width: 1.5, color: "#2c7d35" } }], layout("x_c (m)", "m"), opts);
-    Plotly.newPlot("chart-v", [{ x: [], y: [], mode: "lines", line: { width: 1.2, color: "#b35a0b" } }], layout("voltage (V)", "V"), opts);
-    setInterval(() => this.draw(), 100);
+// the live strips and the rig, drawn in one requestAnimationFrame loop: only what moved is drawn
+export class LiveView {
+  constructor(live, limits) {
+    this.live = live; this.limits = limits; this.frames = 0;
+    const L = () => this.limits;
+    const strip = (id, o) => new StripChart(document.getElementById(id), { windowS: WINDOW_S, ...o });
+    this.strips = [
+      [strip("chart-alpha", { title: () => "α (deg)", color: "#0b5fb3", scale: (a) => a * DEG, initial: [-5, 5],
+        range: (lo, hi) => { const need = Math.max(Math.abs(lo), Math.abs(hi)); const s = ALPHA_STEPS.find((v) => v >= need) || 180; return [-s, s]; } }),
+      () => live.alpha],
+      [strip("chart-x", { title: () => "x_c (m), the travel window dashed", color: "#2c7d35", scale: (v) => v,
+        initial: [-0.3, 0.7], range: (lo, hi, r) => [Math.min(r[0], Math.floor(lo * 10) / 10), Math.max(r[1], Math.ceil(hi * 10) / 10)],
+        lines: () => L().window_m.map((y) => ({ y, color: "#0b5fb3" })) }), () => live.x],
+      [strip("chart-v", { title: () => `voltage (V), limits ±${L().v_max} V`, color: "#b35a0b", scale: (v) => v,
+        initial: [-11.5, 11.5], range: (lo, hi, r) => r, lines: () => [-1, 1].map((s) => ({ y: s * L().v_max, color: "#b3261e" })) }),
+      () => live.v],
+    ];
+    this.rig = new RigView(document.getElementById("rig"), limits);
+    this.shown = null; // the session time the rig shows (runs at the stream's rate, LAG_S behind)
+    this.wall = null;
+    new ResizeObserver(() => this.invalidate()).observe(document.getElementById("live"));
+    const tick = (now) => { this.frames++; this.frame(now); requestAnimationFrame(tick); };
+    requestAnimationFrame(tick);
   }
 
-  draw() {
+  setLimits(limits) {
+    this.limits = limits; this.rig.setLimits(limits);
+    const [strip] = this.strips[1]; strip.reset([Math.min(-0.1, limits.window_m[0] - 0.05), Math.max(0.1, limits.window_m[1] + 0.1)]);
+    this.invalidate();
+  }
+
+  invalidate() { for (const [s] of this.strips) s.invalidate(); this.rig.key = ""; }
+  restart() { for (const [s] of this.strips) s.reset(); this.shown = null; this.setLimits(this.limits); }
+
+  // the time the rig shows: advanced by the wall clock at the stream's own rate, pulled gently to LAG_S
+  // behind the newest sample (snapped when it is far off), so the cart moves at the frame rate between messages
+  clock(now) {
+    const L = this.live, target = L.latestT - LAG_S;
+    if (this.shown === null || Math.abs(this.shown - target) > 0.25) this.shown = target;
+    else this.shown = Math.min(L.latestT, this.shown + ((now - this.wall) / 1000) * L.rate + 0.05 * (target - this.shown));
+    this.wall = now;
+    return this.shown;
+  }
+
+  frame(now) {
     const L = this.live;
-    if (this.live.paused || !L.dirty || !L.t.length) return;
-    L.dirty = false;
-    const t1 = L.latestT, t0 = Math.max(0, t1 - WINDOW_S);
-    let i0 = L.t.findIndex((tt) => tt >= t0); if (i0 < 0) i0 = 0;
-    const t = L.t.slice(i0);
-    const range = [t0, Math.max(t1, t0 + WINDOW_S)];
-    const vm = L.vmax;
-    const limits = [-vm, vm].map((y) => ({ type: "line", xref: "paper", x0: 0, x1: 1, y0: y, y1: y,
-      line: { dash: "dash", color: "#b3261e", width: 1 } }));
-    Plotly.react("chart-alpha", [{ x: t, y: L.alpha.slice(i0).map((a) => (a * 180) / Math.PI), mode: "lines", line: { width: 1.5 } }],
-      layout("α (deg)", "deg", { xaxis: { range } }));
-    Plotly.react("chart-x", [{ x: t, y: L.x.slice(i0), mode: "lines", line: { width: 1.5, color: "#2c7d35" } }],
-      layout("x_c (m)", "m", { xaxis: { range } }));
-    Plotly.react("chart-v", [{ x: t, y: L.v.slice(i0), mode: "lines", line: { width: 1.2, color: "#b35a0b" } }],
-      layout(`voltage (V), limits ±${vm} V`, "V", { xaxis: { range }, yaxis: { range: [-vm * 1.15, vm * 1.15] }, shapes: limits }));
+    if (!L.t.length) {
+      for (const [s] of this.strips) s.frame({ t: L.t, y: [], removed: 0 }, 0);
+      this.rig.draw(null); return;
+    }
+    const t = this.clock(now);
+    if (L.paused) return;
+    for (const [s, y] of this.strips) s.frame({ t: L.t, y: y(), removed: L.removed }, L.latestT);
+    this.rig.draw(stateAt(t, L.t, L.x, L.alpha, L.v));
   }
 }

@@ -16,6 +16,7 @@ const cell = (v) => (v === null || v === undefined ? "—" : typeof v === "numbe
 
 export function renderTable(el, table) {
   if (!el || !table) return;
+  el.tabIndex = 0; // a wide table scrolls inside its box: the keyboard can reach it
   el.innerHTML = `<caption>${esc(table.title)}</caption><thead><tr>${table.columns.map((c) => `<th scope="col">${esc(c)}</th>`).join("")}</tr></thead>` +
     `<tbody>${table.rows.length ? table.rows.map((r) => `<tr>${r.map((v) => `<td>${cell(v)}</td>`).join("")}</tr>`).join("")
       : `<tr><td colspan="${table.columns.length}" class="muted">no runs of this part yet</td></tr>`}</tbody>`;

@@ -1,5 +1,7 @@
 // Parts (i) and (ii): the model and the free-swing run; the Bode plot, sine-test runs and sweeps.
 import { cx, fmt, post, showError } from "./api.js";
+import { HUE, plot } from "./charts.js";
+import { nums } from "./form.js";
 import { renderTable } from "./notebook.js";
 
 const $ = (id) => document.getElementById(id);
@@ -43,9 +45,11 @@ export class ModelPart {
   // a free-swing run: the server releases the pendulum (or, on a rig, tells you to), records and measures
   async swing() {
     showError($("swing-error"));
+    const f = nums({ alpha0_deg: "alpha0", duration_s: "swing-length" });
+    if (!f) return;
     $("swing-status").textContent = "free swing running…";
     try {
-      const run = await this.nb.run({ plan: "free_swing", alpha0_deg: Number($("alpha0").value), duration_s: Number($("swing-length").value) });
+      const run = await this.nb.run({ plan: "free_swing", ...f });
       $("swing-status").textContent = `ω_p = ${fmt(run.result.omega_p_rad_s, 4)} rad/s from ${run.result.peaks} peaks ` +
         `(${fmt(run.result.error_vs_eq11_pct, 2)} % from eq. 11)`;
     } catch (err) { showError($("swing-error"), err); $("swing-status").textContent = ""; }
@@ -59,13 +63,18 @@ export class BodePart {
     for (const b of document.querySelectorAll(".preset")) {
       b.addEventListener("click", () => {
         $("sine-omega").value = b.dataset.omega === "wn" ? fmt(this.wn, 4) : b.dataset.omega;
+        $("sine-omega").dispatchEvent(new Event("input")); // clears an old error on the field
       });
     }
-    $("run-sine").addEventListener("click", () => this.run({ plan: "sine_test", amplitude_v: Number($("sine-amp").value),
-      omega_rad_s: Number($("sine-omega").value), cycles: Number($("sine-cycles").value) }));
-    $("run-sweep").addEventListener("click", () => this.run({ plan: "bode_sweep", amplitude_v: Number($("sine-amp").value),
-      omega_min_rad_s: Number($("sweep-min").value), omega_max_rad_s: Number($("sweep-max").value),
-      count: Number($("sweep-count").value), cycles: Number($("sine-cycles").value) }));
+    $("run-sine").addEventListener("click", () => {
+      const f = nums({ amplitude_v: "sine-amp", omega_rad_s: "sine-omega", cycles: "sine-cycles" });
+      if (f) this.run({ plan: "sine_test", ...f });
+    });
+    $("run-sweep").addEventListener("click", () => {
+      const f = nums({ amplitude_v: "sine-amp", omega_min_rad_s: "sweep-min", omega_max_rad_s: "sweep-max", count: "sweep-count",
+        cycles: "sine-cycles" });
+      if (f) this.run({ plan: "bode_sweep", ...f });
+    });
     notebook.on(() => { renderTable($("table4"), notebook.table("table4")); this.draw(); });
   }
 
@@ -79,29 +88,32 @@ export class BodePart {
       pendulum: $("pendulum").value, cart_weight: $("cart-weight").checked } };
     const b = await post("/api/bode", body);
     this.bode = b; this.wn = b.omega_n_rad_s;
-    $("preset-wn").textContent = `ω_n = ${fmt(this.wn, 3)}`;
+    $("preset-wn").textContent = `ω_n = ${fmt(this.wn, 3)} rad/s`;
     this.draw();
   }
 
   draw() {
     const b = this.bode; if (!b) return;
     const pts = this.points;
+    // the measured phase is on the model's branch (the server puts it there), as in Table 4
     const traces = [
-      { x: b.omega_rad_s, y: b.magnitude_db, name: "|G| model (dB)", mode: "lines" },
-      { x: b.omega_rad_s, y: b.phase_deg, name: "phase model (deg)", mode: "lines", yaxis: "y2", xaxis: "x2" },
-      { x: pts.map((p) => p.omega), y: pts.map((p) => p.db), name: "measured |G| (dB)",
-        mode: "markers", marker: { size: 11, color: "#b3261e", symbol: "x" } },
+      { x: b.omega_rad_s, y: b.magnitude_db, name: "model", mode: "lines", line: { color: HUE.model }, legendgroup: "model" },
+      { x: b.omega_rad_s, y: b.phase_deg, name: "phase model (deg)", mode: "lines", yaxis: "y2", xaxis: "x2",
+        line: { color: HUE.model }, legendgroup: "model", showlegend: false },
+      { x: pts.map((p) => p.omega), y: pts.map((p) => p.db), name: "measured (sine tests)", legendgroup: "measured",
+        mode: "markers", marker: { size: 11, color: HUE.measured, symbol: "x" } },
       { x: pts.map((p) => p.omega), y: pts.map((p) => p.phase), name: "measured phase (deg)", yaxis: "y2", xaxis: "x2",
-        mode: "markers", marker: { size: 9, color: "#b3261e", symbol: "x" }, showlegend: false },
+        mode: "markers", marker: { size: 9, color: HUE.measured, symbol: "x" }, showlegend: false, legendgroup: "measured" },
     ];
     const wnLine = (yref) => ({ type: "line", x0: this.wn, x1: this.wn, yref, y0: 0, y1: 1, line: { dash: "dot", color: "#555" } });
-    Plotly.react("chart-bode", traces, {
+    plot("chart-bode", traces, {
       margin: { l: 60, r: 20, t: 24, b: 40 }, grid: { rows: 2, columns: 1, pattern: "independent" },
-      xaxis: { type: "log", title: { text: "" } }, xaxis2: { type: "log", title: { text: "ω (rad/s)" } },
+      // one frequency axis: a zoom on either plot zooms both, and the ω_n line stays put
+      xaxis: { type: "log", title: { text: "" }, matches: "x2" }, xaxis2: { type: "log", title: { text: "ω (rad/s)" } },
       yaxis: { title: { text: "|G| (dB)" } }, yaxis2: { title: { text: "phase (deg)" } },
       shapes: [wnLine("y domain"), wnLine("y2 domain")], legend: { orientation: "h", y: 1.12 },
       annotations: [{ x: Math.log10(this.wn), y: 1, yref: "y domain", text: `ω_n ${fmt(this.wn, 3)} rad/s`, showarrow: false, xanchor: "left" }],
-    }, { responsive: true, displaylogo: false });
+    });
   }
 
   // a sine test or a sweep: the server re-centres, drives, waits for the steady state and fits whole cycles

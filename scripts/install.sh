@@ -13,3 +13,12 @@ install_project() {  # $1: the extras, e.g. "dev" or ""
     .venv/bin/python -m pip install -q -c constraints.txt -e ".${extras:+[$extras]}"
     echo "$want $extras" > "$stamp"
 }
+
+# the npm packages of package-lock.json (the browser tests' axe-core), again only when the lock file changed
+install_npm() {
+    local stamp=node_modules/.gantry-installed want
+    want=$(sha256sum package-lock.json | cut -d' ' -f1)
+    [ "$(cat "$stamp" 2>/dev/null || true)" = "$want" ] && return 0
+    npm ci --no-audit --no-fund --silent
+    echo "$want" > "$stamp"
+}

@@ -43,6 +43,7 @@ def test_page_loads_with_no_request_leaving_the_machine(page, base, shots):
     assert "A =" in page.inner_text("#model-ab")
     hosts = {urlparse(u).hostname for u in page.requests if not u.startswith("data:")}
     assert hosts == {"127.0.0.1"}, hosts
+    page.wait_for_function("window.Plotly !== undefined")  # loaded after the page is up, from this server
     assert any(u.endswith("/vendor/plotly.min.js") for u in page.requests)
     assert page.errors == []
 
@@ -126,7 +127,7 @@ def test_integral_table8_moves_the_cart_to_half_a_metre(page, shots):
     page.screenshot(path=str(shots / "part4-integral.png"), full_page=True)
 
 
-@pytest.mark.parametrize(("poles", "message"), [("abc, -1, -2", "not a complex number"),
+@pytest.mark.parametrize(("poles", "message"), [("abc, -1, -2", 'could not read "abc" as a pole'),
                                                 ("1, -2, -3, -4", "right half-plane"),
                                                 ("-1+2j, -3, -4", None)], ids=["text", "rhp", "conjugate added"])
 def test_bad_poles_show_a_readable_error(page, poles, message):
@@ -135,7 +136,8 @@ def test_bad_poles_show_a_readable_error(page, poles, message):
     page.click("#part3-compute")
     if message:
         page.wait_for_function(f"document.getElementById('part3-poles-error').innerText.includes('{message}')")
-        assert page.inner_text("#part3-poles-error").startswith("poles")
+        # text the page cannot read is refused before anything is sent; the server names the field otherwise
+        assert page.inner_text("#part3-poles-error").startswith("could not read" if poles.startswith("abc") else "poles")
     else:
         page.wait_for_function("document.getElementById('part3-cl').innerText.includes('-1.0000+2.0000j')")
         assert page.inner_text("#part3-poles-error") == ""
@@ -225,7 +227,7 @@ def test_a_reload_brings_back_the_notebook_and_the_operator(page, base, shots):
     assert page.locator("#part3-notebook tbody tr").count() >= 1  # Tables 5-6 are back
     assert page.locator("#part3-notebook tbody tr td.muted").count() == 0
     assert page.locator("#part3-table tbody tr").count() >= 5  # and the last tap run's figures
-    assert page.evaluate("document.getElementById('part3-chart').data.length") == 4
+    page.wait_for_function("(document.getElementById('part3-chart').data || []).length === 4")  # once Plotly is in
     assert page.locator("#table1 tbody tr").count() >= 1
     page.click("#reset")
     page.wait_for_function("window.gantry.live.session.state === 'idle'")
