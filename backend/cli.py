@@ -71,8 +71,8 @@ def check_data_dir(path: Path) -> None:
         fail(f"--data-dir {path}: its database {db.name} cannot be opened for writing ({exc}); {hint}")
 
 
-def check_backend(backend: str) -> None:
-    if backend != "quanser":
+def check_backend(backend: str, sdk: str = "installed") -> None:
+    if backend != "quanser" or sdk == "emulated":
         return
     try:
         import quanser.hardware  # noqa: F401
@@ -99,16 +99,19 @@ def main(argv: list[str] | None = None) -> None:
     serve = sub.add_parser("serve", help="serve the dashboard and the API")
     serve.add_argument("--host", default=None, help="address to listen on (default 127.0.0.1)")
     serve.add_argument("--port", type=int, default=None, help="port (default 8000)")
-    serve.add_argument("--backend", choices=["sim", "quanser"], default=None,
-                       help="rig: the digital twin (sim, default) or a Quanser board")
+    serve.add_argument("--backend", choices=["sim", "quanser", "quanser-emulated"], default=None, metavar="BACKEND",
+                       help="rig: sim (the digital twin, default), quanser (a Quanser board), or quanser-emulated "
+                            "(the hardware path on an emulated board: Quanser's API over the twin)")
     serve.add_argument("--data-dir", type=Path, default=None,
                        help="where recordings, runs, notebooks and the compiled twin are kept (SQLite)")
     args = parser.parse_args(argv)
     overrides = {k: v for k, v in {"host": args.host, "port": args.port, "backend": args.backend,
                                    "data_dir": args.data_dir}.items() if v is not None}
+    if overrides.get("backend") == "quanser-emulated":
+        overrides.update(backend="quanser", quanser_sdk="emulated")
     settings = settings_or_fail(overrides)
     check_data_dir(settings.data_dir)
-    check_backend(settings.backend)
+    check_backend(settings.backend, settings.quanser_sdk)
     # numba's compile cache beside the data (a Docker volume keeps it), for this process and the ones it spawns
     os.environ.setdefault("NUMBA_CACHE_DIR", str((settings.data_dir / "numba-cache").resolve()))
 
@@ -125,7 +128,8 @@ def main(argv: list[str] | None = None) -> None:
         fail(f"--host {settings.host} --port {settings.port}: cannot listen there ({exc.strerror}); "
              "choose another address with --host or a port with --port")
     host = f"[{settings.host}]" if ":" in settings.host else settings.host
-    print(f"gantry-lab: the dashboard is on http://{host}:{sock.getsockname()[1]}/ ({settings.backend} rig, "
+    rig = "emulated Quanser" if settings.backend == "quanser" and settings.quanser_sdk == "emulated" else settings.backend
+    print(f"gantry-lab: the dashboard is on http://{host}:{sock.getsockname()[1]}/ ({rig} rig, "
           f"data in {settings.data_dir.resolve()}); Ctrl+C stops it", flush=True)
     with contextlib.suppress(KeyboardInterrupt):  # uvicorn re-raises Ctrl+C after its clean shutdown: a normal end
         server.run(sockets=[sock])

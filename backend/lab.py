@@ -45,9 +45,22 @@ class Lab:
         sys.setswitchinterval(0.001)
         self.loop = asyncio.get_running_loop()
         self.storage = Storage(self.settings.db_path, max_pending_chunks=self.settings.storage_buffer_chunks)
-        self.runs = RunManager(RunStore(self.settings.db_path))
+        self.runs = RunManager(RunStore(self.settings.db_path), board=self.board)
         self.twin_link = self._link("sim")  # twin sessions share one rig process, started now (imports take ~2 s)
         self._reaper = asyncio.create_task(self._expire_idle())
+
+    @property
+    def board(self) -> str:
+        """The board this server drives, as its commissioning runs name it."""
+        s = self.settings
+        return f"{s.quanser_board}:{s.quanser_board_id}" + (" (emulated)" if s.quanser_sdk == "emulated" else "")
+
+    async def commissioned(self, session: Session) -> dict[str, Any] | None:
+        """Tell a new board session what the rig's last commissioning found (until it passed, no law)."""
+        last = await asyncio.to_thread(self.runs.store.latest_commission, self.board)
+        if last and last["result"].get("passed"):
+            await session.command({"type": "commissioned", "passed": True})
+        return last
 
     def rig(self) -> RigConfig:
         """The rig's own limits: the server's owner sets them (flags, environment), never a client."""
@@ -62,6 +75,10 @@ class Lab:
                            liveness_timeout_s=s.liveness_timeout_s, server_timeout_s=s.server_timeout_s,
                            server_pid=os.getpid(),
                            quanser_board=s.quanser_board, quanser_board_id=s.quanser_board_id,
+                           quanser_sdk=s.quanser_sdk,
+                           quanser_wiring={"motor_sign": s.quanser_motor_sign, "cart_sign": s.quanser_cart_encoder_sign,
+                                           "pendulum_sign": s.quanser_pendulum_encoder_sign, "k_ec": s.quanser_k_ec,
+                                           "amplifier_gain": s.quanser_amplifier_gain},
                            twin_speed=s.twin_speed if kind == "sim" else 1.0)
         return RigLink(cfg, self._dispatch, name=name)
 
@@ -121,6 +138,8 @@ class Lab:
                           speed=s.twin_speed if backend == "sim" else 1.0)
         self.sessions[sid] = session
         self._prune()
+        if backend == "quanser":
+            await self.commissioned(session)
         return session
 
     def _prune(self, keep: int = 100) -> None:

@@ -198,6 +198,8 @@ class Session:
         out = {"accepted": reply["accepted"], "warnings": reply["warnings"], "session": self.describe()}
         if "t_applied_s" in reply:  # the sample the command took effect at, and the state just after it
             out |= {"t_applied_s": reply["t_applied_s"], "state_applied": reply["state_applied"]}
+        if "watchdog" in reply:  # commissioning's watchdog test
+            out["watchdog"] = reply["watchdog"]
         return out
 
     async def close(self) -> None:

@@ -20,6 +20,15 @@ class Settings(BaseSettings):
     data_dir: Path = Path("gantry-data")
     quanser_board: str = "q2_usb"
     quanser_board_id: str = "0"
+    # "emulated": the board is the package's double of Quanser's API (backend/plants/hil_double.py), for trying
+    # the hardware path (commissioning included) without a board; `--backend quanser-emulated` sets it
+    quanser_sdk: Literal["installed", "emulated"] = "installed"
+    # the board's wiring and scales, as commissioning finds them (its messages name these)
+    quanser_motor_sign: Literal[1, -1] = 1
+    quanser_cart_encoder_sign: Literal[1, -1] = 1
+    quanser_pendulum_encoder_sign: Literal[1, -1] = 1
+    quanser_k_ec: float = Field(22.75e-6, gt=0, le=1e-3, description="cart encoder, m/count")
+    quanser_amplifier_gain: float = Field(1.0, ge=0.1, le=10.0)
     sample_rate_hz: float = Field(1000.0, gt=0, le=10_000)
     stream_rate_hz: float = Field(25.0, gt=0, le=200)
     v_max: float = Field(10.0, gt=0, le=10.0)

@@ -2,10 +2,11 @@
 import { esc, fmt, get, showError } from "./api.js";
 import { ControlPart } from "./control.js";
 import { Explorer } from "./explore.js";
-import { setBounds } from "./form.js";
+import { num, setBounds } from "./form.js";
 import { Live, LiveView } from "./live.js";
 import { Notebook, hashParams, setHash } from "./notebook.js";
 import { BodePart, ModelPart } from "./parts.js";
+import { RigCheck } from "./rigcheck.js";
 
 const $ = (id) => document.getElementById(id);
 const live = new Live();
@@ -27,7 +28,8 @@ function operatorControls() {
 
 function sessionBar() {
   const s = live.session;
-  $("session-info").textContent = s ? `session ${s.id} · ${s.backend === "sim" ? "digital twin" : "Quanser rig"} · ${s.mode}` : "no session";
+  $("session-info").textContent = s ? `session ${s.id} · ${s.backend === "sim" ? "digital twin" : "Quanser rig"} · ${s.mode}` +
+    (s.commissioned === false ? " · not commissioned: see Rig check" : "") : "no session";
   $("role").textContent = live.role ? (live.isOperator ? "you are the operator" : "observer (watching only)") : "";
   $("state").textContent = s ? s.state : "";
   $("state").className = `badge state ${s ? s.state : ""}`;
@@ -135,8 +137,12 @@ async function loadRecordings() {
   }).join("");
 }
 
-$("record").addEventListener("click", () => live.command({ type: "record", label: $("rec-label").value,
-  duration_s: Number($("rec-length").value) }).catch((e) => showError($("rec-error"), e)));
+$("record").addEventListener("click", () => {
+  showError($("rec-error"));
+  const duration = num("rec-length");
+  if (duration === null) return;
+  live.command({ type: "record", label: $("rec-label").value, duration_s: duration }).catch((e) => showError($("rec-error"), e));
+});
 $("record-stop").addEventListener("click", () => live.command({ type: "record_stop" }).catch((e) => showError($("rec-error"), e)));
 
 notebook.onRun((run) => {
@@ -158,6 +164,7 @@ const model = new ModelPart(live, state, notebook);
 new BodePart(live, state, notebook);
 controls = [new ControlPart("part3", live, state, notebook), new ControlPart("part4", live, state, notebook)];
 window.gantry.explorer = new Explorer();
+window.gantry.rigcheck = new RigCheck(live, notebook);
 applyLimits(limits);
 sessionBar();
 get("/api/health").then((h) => { $("start-hw").hidden = h.backend !== "quanser"; });

@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import importlib
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -22,7 +23,9 @@ K_EC = 22.75e-6  # m/count, cart encoder
 K_EP = 2 * math.pi / 4096  # rad/count, pendulum encoder
 
 
-def _sdk() -> Any:
+def _sdk(emulated: bool = False) -> Any:
+    if emulated:  # the package's double of Quanser's published API, whatever SDK this machine has
+        return importlib.import_module("backend.plants.hil_double")
     try:
         return importlib.import_module("quanser.hardware")
     except ImportError as exc:
@@ -38,8 +41,12 @@ class QuanserPlant:
     kind = "quanser"
 
     def __init__(self, board: str = "q2_usb", board_id: str = "0", sample_rate_hz: float = 1000.0,
-                 watchdog_s: float = 0.1, v_max: float = 10.0) -> None:
-        hw = _sdk()
+                 watchdog_s: float = 0.1, v_max: float = 10.0, emulated: bool = False, motor_sign: float = 1,
+                 cart_sign: float = 1, pendulum_sign: float = 1, k_ec: float = K_EC, amplifier_gain: float = 1.0) -> None:
+        hw = _sdk(emulated)
+        # the wiring as commissioning found it: counts to SI with these signs and K_EC; volts through the gain
+        self._kx, self._ka = float(cart_sign) * k_ec, float(pendulum_sign) * K_EP
+        self._v_out = float(motor_sign) / float(amplifier_gain)
         self._hw = hw
         self.sample_rate_hz = sample_rate_hz
         self.v_max = v_max
@@ -87,18 +94,35 @@ class QuanserPlant:
             self._fail(exc, "reading the encoders")
         t = self._k / self.sample_rate_hz
         self._k += 1
-        return Sample(t, float(self._counts[0]) * K_EC, float(self._counts[1]) * K_EP)
+        return Sample(t, float(self._counts[0]) * self._kx, float(self._counts[1]) * self._ka)
 
     def write(self, volts: float) -> None:
         if self.closed:
             return
         v = float(volts)
         # min/max would map NaN to -v_max: a non-finite command is 0 V, never full reverse
-        self._volts[0] = min(self.v_max, max(-self.v_max, v)) if math.isfinite(v) else 0.0
+        out = min(self.v_max, max(-self.v_max, v)) * self._v_out if math.isfinite(v) else 0.0
+        self._volts[0] = min(10.0, max(-10.0, out))  # the board's own range, whatever the gain
         try:
             self.card.write_analog(self._aout, 1, self._volts)
         except self._hw.HILError as exc:
             self._fail(exc, "writing the motor voltage")
+
+    def watchdog_test(self, volts: float = 0.5) -> dict[str, float | bool]:
+        """Commissioning: stop reloading the watchdog for three timeouts with a small voltage out; the board
+        must expire it (the motor held at the expiration state, 0 V) and refuse a reload; then it starts again.
+        Runs in the loop's thread (the only one that touches the board); the hardware clock keeps its samples."""
+        self.write(volts)
+        time.sleep(3 * self._watchdog_s)
+        try:
+            expired = bool(self.card.watchdog_is_expired())
+            refused = not self.card.watchdog_reload()
+            self.card.watchdog_clear()
+            self.card.watchdog_start(self._watchdog_s)
+            self.card.write_analog(self._aout, 1, np.zeros(1, dtype=np.float64))
+        except self._hw.HILError as exc:
+            self._fail(exc, "testing the watchdog")
+        return {"expired": expired, "reload_refused": refused, "timeout_s": self._watchdog_s}
 
     def close(self) -> None:
         if self.closed:

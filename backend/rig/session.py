@@ -26,7 +26,9 @@ from typing import Any
 import numpy as np
 
 from gantry_core import GantryParams
+from gantry_core.commission import LATE_MS
 from gantry_core.twin import (
+    ConstantVoltage,
     ControllerSpec,
     DigitalController,
     IntegralTracker,
@@ -57,13 +59,20 @@ TRANSITIONS: dict[State, frozenset[State]] = {
     State.TRIPPED: frozenset({State.IDLE, State.CLOSED}),
     State.CLOSED: frozenset(),
 }
-DRIVE = frozenset({"free_swing", "release", "sine", "regulate", "track", "tap", "centre"})
+DRIVE = frozenset({"free_swing", "release", "sine", "regulate", "track", "tap", "centre", "pulse"})
 ALLOWED: dict[State, frozenset[str]] = {
-    State.IDLE: DRIVE | {"stop", "reset", "record", "record_stop"},
-    State.RUNNING: DRIVE | {"stop", "reset", "record", "record_stop"},
-    State.TRIPPED: frozenset({"stop", "reset", "record", "record_stop"}),
+    State.IDLE: DRIVE | {"stop", "reset", "record", "record_stop", "watchdog_test", "commissioned"},
+    State.RUNNING: DRIVE | {"stop", "reset", "record", "record_stop", "commissioned"},
+    State.TRIPPED: frozenset({"stop", "reset", "record", "record_stop", "commissioned"}),
     State.CLOSED: frozenset(),
 }
+# what a board takes before it has passed commissioning: open-loop pulses (bounded here) and motor off; a law
+# (or a centring, or a sine) on a rig whose motor or encoder is wired the other way drives the cart into a stop
+BEFORE_COMMISSIONING = frozenset({"pulse", "free_swing", "stop", "reset", "record", "record_stop", "watchdog_test",
+                                  "commissioned"})
+PULSE_MAX_V, PULSE_MAX_S = 1.5, 0.5
+PULSE_ROOM_M = 0.03  # the room a pulse of PULSE_MAX_V for 0.2 s needs (about 2 cm with the coast), and a margin
+LATE_S = LATE_MS / 1e3  # a sample handled more than this after its due time counts as late (commissioning)
 COMMAND_DEADLINE_S = 1.5  # the server waits 2 s: what the loop has not taken by 1.5 s is cancelled
 
 
@@ -162,6 +171,10 @@ class RigSession:
         self._snapshots = itertools.count(1)  # each describe() is numbered: the server keeps only the newest
         self._tls = threading.local()
         self._still = 0  # samples the cart has been at its centre target and at rest
+        # a board takes no law until the server says it passed commissioning (the twin is always ready)
+        self.commissioned = plant.kind != "quanser"
+        self._pulse_end: float | None = None
+        self.n_late = 0  # samples handled more than LATE_S after their due time, since the session began
         self._thread = threading.Thread(target=self._run, name=f"gantry-loop-{sid}", daemon=True)
         self._thread.start()
 
@@ -201,7 +214,8 @@ class RigSession:
                 "tap_limit_rad_s": self.tap_limit_rad_s if self.mode in ("regulate", "track") else 0.0,
                 "controller": controller_dict(self.controller.controller),
                 "recording": dict(self.recording) if self.recording else None, "lag_s": self.lag_s,
-                "loop": self.loop_stats}
+                "loop": self.loop_stats, "commissioned": self.commissioned,
+                "samples": self._n_late, "samples_late": self.n_late}
 
     # ---- liveness (rig process's reader thread) ----------------------------------------------
 
@@ -249,6 +263,14 @@ class RigSession:
             last = next((e for e in reversed(self.events) if e["kind"] in ("watchdog", "plant_error")), None)
             why = f" ({last['detail']})" if last else ""
             raise state_error(f"the control loop has ended{why}: close this session and open a new one")
+        if not self.commissioned and kind not in BEFORE_COMMISSIONING:
+            raise state_error(f"'{kind}' is refused: this rig has not passed commissioning. Run the commissioning "
+                              "check first (a run with plan 'commission': small open-loop pulses check the motor's "
+                              "direction, the encoders and the watchdog); until it passes the rig takes only "
+                              "pulses and motor off")
+        if kind == "commissioned":  # from the server: the rig's stored commissioning result
+            self.commissioned = bool(cmd.get("passed")) or self.backend != "quanser"
+            return {"accepted": kind, "warnings": [], "session": self.describe()}
         self.operator_beat()
         warnings: list[str] = []
         x0 = self.present_state()
@@ -299,6 +321,29 @@ class RigSession:
             if self.mode != "off":
                 env.vet_tap(self.controller.controller, tap, x0, self.params, self.rig)
             self._apply(lambda: self.plant.tap(tap), deadline)  # type: ignore[attr-defined]
+        elif kind == "pulse":
+            v, d = float(cmd["voltage_v"]), float(cmd["duration_s"])
+            if not (abs(v) <= PULSE_MAX_V and 0 < d <= PULSE_MAX_S):
+                raise unprocessable("voltage_v", f"a pulse is at most +/-{PULSE_MAX_V:g} V for {PULSE_MAX_S:g} s")
+            lo, hi = self.rig.window_m
+            room = (hi - x0[0]) if v > 0 else (x0[0] - lo)
+            need = PULSE_ROOM_M * (abs(v) / PULSE_MAX_V) * (d / 0.2)
+            if room < need:
+                raise unprocessable("voltage_v", f"from x_c {x0[0]:+.3f} m a {v:+.2g} V pulse for {d:g} s could "
+                                                 f"leave {env.window_text(self.rig)}; move the cart towards the "
+                                                 "middle by hand (motor off) first")
+
+            def pulse() -> None:
+                self._drive("pulse", ConstantVoltage(v))
+                self._pulse_end = self.t_s + d
+            self._apply(pulse, deadline)
+        elif kind == "watchdog_test":
+            test = getattr(self.plant, "watchdog_test", None)
+            if test is None:
+                raise unprocessable("type", "the digital twin has no board watchdog to test")
+            found: dict[str, Any] = {}
+            self._apply(lambda: found.update(test()), deadline + 1.0)
+            return {"accepted": kind, "warnings": [], "session": self.describe(), "watchdog": found}
         elif kind == "stop":
             self._apply(self._motor_off, deadline)
         elif kind == "reset":
@@ -423,11 +468,17 @@ class RigSession:
                 now = time.monotonic()
                 if self._n_late == 0:
                     t_wall0 = now - s.t_s / speed
-                late[self._n_late % n_late] = now - t_wall0 - s.t_s / speed  # behind the sample's due time
+                behind = now - t_wall0 - s.t_s / speed  # behind the sample's due time
+                late[self._n_late % n_late] = behind
                 self._n_late += 1
+                if behind > LATE_S:
+                    self.n_late += 1
                 self.t_s = s.t_s
                 while not self._commands.empty():
                     self._commands.get_nowait()()
+                if self.mode == "pulse" and self._pulse_end is not None and s.t_s >= self._pulse_end:
+                    self._pulse_end = None
+                    self._motor_off()  # the rig ends its own pulses, to the sample
                 v_cmd, v = ctrl.step(s.x_m, s.alpha_rad, s.t_s)
                 if self.state is State.RUNNING:
                     why = self._guard()

@@ -45,6 +45,8 @@ class WorkerConfig:
     server_pid: int | None = None  # the web server's process, watched through the OS (None: a remote server)
     quanser_board: str = "q2_usb"
     quanser_board_id: str = "0"
+    quanser_sdk: str = "installed"  # or "emulated": the package's double of the SDK
+    quanser_wiring: dict[str, float] = field(default_factory=dict)  # QuanserPlant's signs, K_EC, amplifier gain
     twin_speed: float = 1.0  # the twin's clock against the wall's (>1: faster than real time)
 
 
@@ -52,7 +54,8 @@ def _plant(cfg: WorkerConfig, params: GantryParams) -> Plant:
     if cfg.kind == "quanser":
         from ..plants.quanser import QuanserPlant
 
-        return QuanserPlant(cfg.quanser_board, cfg.quanser_board_id, cfg.rig.sample_rate_hz, v_max=cfg.rig.v_max)
+        return QuanserPlant(cfg.quanser_board, cfg.quanser_board_id, cfg.rig.sample_rate_hz, v_max=cfg.rig.v_max,
+                            emulated=cfg.quanser_sdk == "emulated", **cfg.quanser_wiring)
     from ..plants.sim import SimPlant
 
     return SimPlant(cfg.rig, params, speed=cfg.twin_speed)

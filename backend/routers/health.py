@@ -18,6 +18,7 @@ def health(settings: SettingsDep, request: Request) -> dict[str, object]:
     gap = max((link.max_beat_gap_s for link in links), default=0.0)
     pool = getattr(request.app.state, "pool", None)
     return {"status": "ok", "version": __version__, "backend": settings.backend,
+            "quanser_sdk": settings.quanser_sdk if settings.backend == "quanser" else None,
             "warm": bool(pool is not None and pool.ready and lab is not None and lab.twin_link is not None),
             "rig_heartbeat_max_gap_ms": round(1e3 * gap, 1)}
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Header, HTTPException, Path, Query, Request
@@ -26,7 +27,7 @@ def lab_of(request: Request) -> Lab:
 @router.post("/api/sessions/{sid}/runs", status_code=202, response_model=RunCreated)
 async def start_run(sid: Id, request: Request, body: Annotated[RunIn, Body()],
                     authorization: Annotated[str | None, Header()] = None) -> dict[str, Any]:
-    """Start a run from a plan (free_swing, sine_test, bode_sweep, tap_response, step_response, centre).
+    """Start a run from a plan (free_swing, sine_test, bode_sweep, tap_response, step_response, centre, commission).
 
     One run at a time per session: a second is 409, not queued. The stream carries
     ``{"type": "run", "id", "state", "progress", "step"}``; ``GET /api/runs/{id}`` has the result.
@@ -64,3 +65,15 @@ async def abort_run(rid: Id, request: Request, authorization: Annotated[str | No
         raise HTTPException(404, detail=f"the session of run {rid} is gone")
     operator(s, authorization)
     return await lab.runs.abort(rid)
+
+
+@router.get("/api/rig/commissioning")
+async def rig_commissioning(request: Request) -> dict[str, Any]:
+    """The server's board: whether it must pass commissioning (a Quanser board does; the twin does not), and
+    its last commissioning run's checks (each passed or failed, with the sentence that says what to fix)."""
+    lab = lab_of(request)
+    board = lab.settings.backend == "quanser"
+    last = await asyncio.to_thread(lab.runs.store.latest_commission, lab.board) if board else None
+    return {"board": lab.board if board else None, "required": board,
+            "passed": bool(last["result"]["passed"]) if last else (None if board else True),
+            "run_id": last["id"] if last else None, "checks": last["result"]["checks"] if last else []}

@@ -35,8 +35,9 @@ BUDGET_FACTOR, BUDGET_MARGIN_S = 3.0, 60.0
 
 
 class RunManager:
-    def __init__(self, store: RunStore) -> None:
+    def __init__(self, store: RunStore, board: str | None = None) -> None:
         self.store = store
+        self.board = board  # the server's Quanser board ("q2_usb:0"), whose commissioning runs are its record
         self.active: dict[str, tuple[dict[str, Any], asyncio.Task[None]]] = {}  # by session id
         n = store.interrupt_unfinished("the server stopped while the run was in progress")
         if n:
@@ -127,6 +128,8 @@ class RunManager:
             try:
                 async with asyncio.timeout(budget_s):
                     await run_plan(ctx, plan, run)
+                if plan.plan == "commission" and session.backend == "quanser":
+                    run["result"]["board"] = self.board
             except TimeoutError:
                 log.warning("run %s overran its %.0f s while %s", run["id"], budget_s, ctx.step, exc_info=True)
                 raise RunFailedError(f"the run did not end within {budget_s:.3g} s (it was {ctx.step}): "

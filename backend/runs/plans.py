@@ -27,11 +27,13 @@ from gantry_core.twin import runs as measure
 from ..schemas.runs import (
     BodeSweepPlan,
     CentrePlan,
+    CommissionPlan,
     FreeSwingPlan,
     SineTestPlan,
     StepResponsePlan,
     TapResponsePlan,
 )
+from .commission import COMMISSION_LENGTH_S, commission
 from .context import RunContext, RunFailedError
 
 MOVE_ALLOWANCE_S = 25.0  # how long a re-centring may take, for the recording's length
@@ -62,6 +64,8 @@ def expected_length_s(plan: Any, model: LinearModel) -> float:
         return sum(measure.sine_length_s(w, settle, plan.cycles) + MOVE_ALLOWANCE_S for w in omegas)
     if isinstance(plan, TapResponsePlan | StepResponsePlan):
         return plan.duration_s + 2 * MOVE_ALLOWANCE_S
+    if isinstance(plan, CommissionPlan):
+        return COMMISSION_LENGTH_S
     return MOVE_ALLOWANCE_S
 
 
@@ -78,6 +82,8 @@ async def run_plan(ctx: RunContext, plan: Any, run: dict[str, Any]) -> None:
         await _tap(ctx, plan, run)
     elif isinstance(plan, StepResponsePlan):
         await _step(ctx, plan, run)
+    elif isinstance(plan, CommissionPlan):
+        await commission(ctx, plan, run)
     elif isinstance(plan, CentrePlan):
         reply = await ctx.move()
         run["t_stimulus_s"] = reply.get("t_applied_s")

@@ -92,6 +92,17 @@ class RunStore:
         with self._connect() as db:
             return [self._run(r) for r in db.execute(sql, args).fetchall()]
 
+    def latest_commission(self, board: str) -> dict[str, Any] | None:
+        """The last finished commissioning run of this board: its result says whether the rig is ready."""
+        with self._connect() as db:
+            rows = db.execute("SELECT * FROM runs WHERE plan = 'commission' AND backend = 'quanser' AND state = 'done' "
+                              "ORDER BY created_at DESC").fetchall()
+        for row in rows:
+            run = self._run(row)
+            if (run["result"] or {}).get("board") == board:
+                return run
+        return None
+
     def interrupt_unfinished(self, reason: str) -> int:
         """At start-up: runs that a stopped server left running or queued are interrupted, not left hanging."""
         with self._lock, self._connect() as db:

@@ -109,8 +109,17 @@ class CentrePlan(_Plan):
     plan: Literal["centre"]
 
 
-RunIn = Annotated[FreeSwingPlan | SineTestPlan | BodeSweepPlan | TapResponsePlan | StepResponsePlan | CentrePlan,
-                  Field(discriminator="plan")]
+class CommissionPlan(_Plan):
+    """Is the rig wired and scaled as the model assumes? The pendulum at rest, a small open-loop pulse out and
+    one back, the loop's timing, the board's watchdog; a board takes no law until this passes."""
+
+    plan: Literal["commission"]
+    voltage_v: float = Field(1.0, ge=0.3, le=1.5, description="the pulses' voltage, V (small: open loop)")
+    pulse_s: float = Field(0.15, ge=0.05, le=0.3, description="each pulse's length, s")
+
+
+RunIn = Annotated[FreeSwingPlan | SineTestPlan | BodeSweepPlan | TapResponsePlan | StepResponsePlan | CentrePlan
+                  | CommissionPlan, Field(discriminator="plan")]
 RunState = Literal["queued", "running", "done", "interrupted", "failed"]
 
 

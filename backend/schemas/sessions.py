@@ -45,6 +45,14 @@ class TapCmd(Strict):
     alpha_dot_rad_s: float = Field(ge=-5, le=5)
 
 
+class PulseCmd(Strict):
+    """An open-loop voltage pulse that the rig ends itself (a board takes these before commissioning)."""
+
+    type: Literal["pulse"]
+    voltage_v: float = Field(ge=-1.5, le=1.5)
+    duration_s: float = Field(gt=0, le=0.5)
+
+
 class SimpleCmd(Strict):
     type: Literal["stop", "reset", "record_stop", "heartbeat", "centre"]
 
@@ -56,8 +64,8 @@ class RecordCmd(Strict):
     pre_s: float = Field(0.0, ge=0, le=60, description="also keep this much of what came before (the last 60 s are held)")
 
 
-Command = Annotated[FreeSwingCmd | ReleaseCmd | SineCmd | RegulateCmd | TrackCmd | TapCmd | SimpleCmd | RecordCmd,
-                    Field(discriminator="type")]
+Command = Annotated[FreeSwingCmd | ReleaseCmd | SineCmd | RegulateCmd | TrackCmd | TapCmd | PulseCmd | SimpleCmd
+                    | RecordCmd, Field(discriminator="type")]
 
 
 class CommandIn(Strict):

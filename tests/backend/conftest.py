@@ -46,6 +46,21 @@ class BoardDouble:
         return out
 
 
+def commissioned(data_dir: Path, board: str = "q2_usb:0") -> None:
+    """The data directory of a server whose board passed commissioning (the record a passing run leaves): the
+    tests of the loop, the watchdog and the safety layer start from there; test_commissioning.py from nothing."""
+    import time as _time
+
+    from backend.runs.store import RunStore
+
+    data_dir.mkdir(parents=True, exist_ok=True)
+    RunStore(data_dir / "gantry.sqlite3").save({
+        "id": "commissioned", "session_id": "earlier", "notebook_id": None, "plan": "commission", "params": {},
+        "state": "done", "progress": 1.0, "t_start_s": 0.0, "t_stimulus_s": 1.0, "t_end_s": 12.0, "prediction": None,
+        "result": {"passed": True, "board": board, "checks": []}, "recording_id": None, "reason": None,
+        "created_at": _time.time(), "backend": "quanser", "rig_params": None})
+
+
 @pytest.fixture
 def fake_quanser(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Iterator[BoardDouble]:
     monkeypatch.syspath_prepend(str(FAKE_SDK))
@@ -58,6 +73,8 @@ def fake_quanser(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Iterator[Bo
     monkeypatch.setenv("GANTRY_HIL_DOUBLE_LOG", str(log))
     monkeypatch.setenv("GANTRY_HIL_DOUBLE_CONTROL", str(control))
     control.write_text("{}")
+    commissioned(tmp_path)  # a server on tmp_path (test_plants) or tmp_path / "data" (the CLI's) finds the board
+    commissioned(tmp_path / "data")  # commissioned; a test of commissioning itself uses a data directory of its own
     hardware.HIL.close_all()
     hardware.HIL._instances.clear()
     yield BoardDouble(hardware, log, control)

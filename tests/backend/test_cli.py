@@ -193,3 +193,41 @@ def test_the_first_design_request_after_warm_is_fast_on_a_fresh_compile_cache(tm
     finally:
         proc.send_signal(signal.SIGINT)
         ended(proc)
+
+
+def test_quanser_emulated_serves_the_hardware_path_on_the_packaged_double(tmp_path, numba_cache):
+    """No SDK on this machine (the tests' fake one is not on the path here): the emulated board opens in its rig
+    process, and a board session is the hardware path (uncommissioned: it takes pulses, not laws)."""
+    env = {k: v for k, v in numba_cache.items() if k != "PYTHONPATH"}
+    proc = subprocess.Popen([str(COMMAND), "serve", "--port", "0", "--data-dir", str(tmp_path / "data"),
+                             "--backend", "quanser-emulated"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, env=env)
+    try:
+        assert proc.stdout is not None
+        first = proc.stdout.readline()
+        m = re.search(r"http://127\.0\.0\.1:(\d+)/ \(emulated Quanser rig", first)
+        assert m, first
+        base = f"http://127.0.0.1:{m.group(1)}"
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                health = httpx.get(base + "/api/health", timeout=2).json()
+                break
+            except httpx.TransportError:
+                assert time.monotonic() < deadline, "the server did not answer"
+                time.sleep(0.1)
+        assert health["backend"] == "quanser" and health["quanser_sdk"] == "emulated"
+        s = httpx.post(base + "/api/sessions", json={"backend": "quanser"}, timeout=60).json()
+        assert s["backend"] == "quanser" and s["session"]["commissioned"] is False
+        h = {"Authorization": f"Bearer {s['operator_token']}"}
+        r = httpx.post(f"{base}/api/sessions/{s['id']}/commands", json={"type": "centre"}, headers=h, timeout=10)
+        assert r.status_code == 409 and "commissioning" in r.json()["detail"]
+        r = httpx.post(f"{base}/api/sessions/{s['id']}/commands", json={"type": "pulse", "voltage_v": 0.5,
+                                                                         "duration_s": 0.05}, headers=h, timeout=10)
+        assert r.status_code == 200, r.text
+        assert httpx.get(base + "/api/rig/commissioning").json()["board"] == "q2_usb:0 (emulated)"
+        httpx.delete(f"{base}/api/sessions/{s['id']}", headers=h, timeout=10)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        rest = ended(proc)
+    assert proc.returncode == 0 and "Traceback" not in rest, rest

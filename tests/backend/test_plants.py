@@ -167,3 +167,35 @@ def test_server_shutdown_while_driving_the_board_leaves_it_at_zero_volts(fake_qu
     writes = fake_quanser.writes()
     assert any(abs(v or 0) > 0.5 for _, v in writes)
     assert writes[-1][1] is None and writes[-2][1] == 0.0
+
+
+# Quanser's published HIL API (shared/reference/quanser-hil-api.md, from Quanser's Python examples and hil.py)
+PUBLISHED_CARD = {"open", "close", "read_encoder", "write_analog", "set_encoder_counts", "task_create_encoder_reader",
+                  "task_start", "task_read_encoder", "task_stop", "task_delete", "watchdog_set_analog_expiration_state",
+                  "watchdog_start", "watchdog_reload", "watchdog_stop", "watchdog_is_expired", "watchdog_clear"}
+PUBLISHED_MODULE = {"HIL", "HILError", "Clock"}
+
+
+def test_the_adapter_calls_only_the_published_api_and_the_double_offers_exactly_it():
+    import ast
+    import inspect
+
+    from backend.plants import hil_double, quanser
+
+    tree = ast.parse(inspect.getsource(quanser))
+    on_card, on_sdk = set(), set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute):
+            base = ast.unparse(node.value)
+            if base in ("self.card", "card"):
+                on_card.add(node.attr)
+            elif base in ("hw", "self._hw"):
+                on_sdk.add(node.attr)
+    assert on_card and on_card <= PUBLISHED_CARD, on_card - PUBLISHED_CARD
+    assert on_sdk <= PUBLISHED_MODULE, on_sdk - PUBLISHED_MODULE
+    methods = {n for n, v in vars(hil_double.HIL).items() if callable(v) and not n.startswith("_")}
+    assert methods == PUBLISHED_CARD | {"close_all"}
+    assert hil_double.HIL.INFINITE == -1 and hil_double.Clock.HARDWARE_CLOCK_0 == 0
+    assert [hil_double.Clock.SYSTEM_CLOCK_1, hil_double.Clock.SYSTEM_CLOCK_4] == [-1, -4]
+    params = inspect.signature(hil_double.HIL).parameters
+    assert list(params) == ["card_type", "card_identifier"] and all(p.default is None for p in params.values())

@@ -80,6 +80,7 @@ def rig_session(plant, liveness_s: float = 1e9) -> tuple[RigSession, Sent]:  # t
     sent = Sent()
     out = Outbox(sent)
     s = RigSession("t", plant, RIG, GantryParams(), out, ServerWatch(1e9), 25.0, liveness_s)
+    s.commissioned = True  # a board that passed commissioning (test_commissioning.py tests the gate)
     close = s.close
 
     def close_all() -> None:  # the outbox's sender thread too, or every test leaves one behind

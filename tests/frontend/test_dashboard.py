@@ -234,3 +234,19 @@ def test_a_reload_brings_back_the_notebook_and_the_operator(page, base, shots):
     assert page.inner_text("#session-notice") == ""
     page.screenshot(path=str(shots / "reloaded.png"), full_page=True)
     assert page.errors == []
+
+
+def test_the_rig_check_runs_on_the_twin_and_shows_each_check(page, shots):
+    ensure_session(page)
+    tab(page, "commission")
+    page.wait_for_function("document.getElementById('rc-status').innerText.includes('digital twin')")
+    page.fill("#rc-volts", "2")  # over the 1.5 V a pulse may have: refused next to the field, nothing sent
+    page.click("#rc-run")
+    assert "between 0.3 and 1.5" in page.inner_text("#rc-volts-error")
+    page.fill("#rc-volts", "1")
+    page.click("#rc-run")
+    page.wait_for_function("document.querySelectorAll('#rc-table tbody tr').length === 7", timeout=90_000)
+    results = page.evaluate("Array.from(document.querySelectorAll('#rc-table tbody tr')).map(r => r.cells[1].innerText)")
+    assert results == ["passed"] * 6 + ["n/a"]  # the twin has no board watchdog
+    assert "positive volts move the cart towards +x" in page.inner_text("#rc-table")
+    page.screenshot(path=str(shots / "rig-check.png"), full_page=True)

@@ -1,0 +1,181 @@
+"""Commissioning on the board double (Quanser's published API over the twin): a real server, its rig process,
+the hardware path. A healthy rig passes in under 60 s of rig time and takes laws after; each wiring fault is
+caught with its own sentence, and the rig takes no law until a commissioning run passes."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+
+from gantry_core.commission import pulse_checks, replay
+from gantry_core.params import GantryParams
+from gantry_core.twin import RigConfig
+
+from ..conftest import running_server
+from .conftest import BoardDouble
+
+REGULATE = {"type": "regulate", "K": [40.13, -63.95, 19.30, 2.16]}
+
+
+def auth(token: str) -> dict[str, str]:
+    return {"Authorization": f"Bearer {token}"}
+
+
+class Rig:
+    """A session on the board and its operator's stream; a new one if this VM stalled the loop past the board's
+    watchdog (benchmarks/README: the hypervisor can stop a process for ~100 ms), which closes the board."""
+
+    def __init__(self, c: httpx.Client, base: str) -> None:
+        self.c, self.base, self.stalls = c, base, 0
+        self.open()
+
+    def open(self) -> None:
+        from .streams import Stream
+
+        self.s = self.c.post("/api/sessions", json={"backend": "quanser"}).json()
+        self.h = auth(self.s["operator_token"])
+        self.op = Stream(self.base, self.s["id"], self.s["operator_token"])
+
+    def close(self) -> None:
+        self.op.close()
+        self.c.delete(f"/api/sessions/{self.s['id']}", headers=self.h)
+
+    def command(self, cmd: dict[str, Any]) -> httpx.Response:
+        return self.c.post(f"/api/sessions/{self.s['id']}/commands", json=cmd, headers=self.h)
+
+    def commission(self, tries: int = 3) -> dict[str, Any]:
+        for _ in range(tries):
+            r = self.c.post(f"/api/sessions/{self.s['id']}/runs", json={"plan": "commission"}, headers=self.h)
+            assert r.status_code == 202, r.text
+            deadline = time.monotonic() + 60
+            while (run := self.c.get(f"/api/runs/{r.json()['id']}").json())["state"] in ("queued", "running"):
+                assert time.monotonic() < deadline, run
+                time.sleep(0.2)
+            if run["state"] == "done":
+                return run
+            assert "watchdog expired" in (run["reason"] or ""), run["reason"]
+            self.stalls += 1
+            print("board watchdog during commissioning, retried:", run["reason"], run.get("t_end_s"))
+            self.close()
+            self.open()
+        raise AssertionError(f"the loop stalled past the board's watchdog in all {tries} tries")
+
+
+def failed(run: dict[str, Any]) -> dict[str, str]:
+    return {ch["name"]: ch["message"] for ch in run["result"]["checks"] if ch["passed"] is False}
+
+
+@pytest.fixture(scope="module")
+def server_q(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    """A server whose board has never been commissioned (a data directory of its own): only the healthy test
+    passes commissioning on it, and every fault test's failing run closes the gate again."""
+    with running_server(tmp_path_factory.mktemp("fresh"), backend="quanser") as base:
+        yield base
+
+
+@pytest.fixture
+def board(fake_quanser: BoardDouble, server_q: str):  # type: ignore[no-untyped-def]
+    """A session on the board (its own rig process, the double opened fresh, with this test's faults)."""
+    with httpx.Client(base_url=server_q, timeout=30) as c:
+        rig = Rig(c, server_q)
+        try:
+            yield c, rig, fake_quanser
+        finally:
+            rig.close()
+
+
+def test_a_healthy_board_takes_no_law_until_commissioning_passes_in_under_60_s(board):
+    c, rig, _ = board
+    s, h = rig.s, rig.h
+    before = c.get("/api/rig/commissioning").json()
+    assert before["board"] == "q2_usb:0" and before["required"] is True and before["passed"] is not True
+    for cmd in (REGULATE, {"type": "centre"}, {"type": "sine", "amplitude_v": 0.5, "omega_rad_s": 3}):
+        r = c.post(f"/api/sessions/{s['id']}/commands", json=cmd, headers=h)
+        assert r.status_code == 409 and "has not passed commissioning" in r.json()["detail"], (cmd, r.text)
+    r = c.post(f"/api/sessions/{s['id']}/runs", json={"plan": "sine_test", "omega_rad_s": 3}, headers=h)
+    if r.status_code == 202:  # the run asks the rig to centre the cart first: refused, so the run fails
+        rid = r.json()["id"]
+        for _ in range(100):
+            run = c.get(f"/api/runs/{rid}").json()
+            if run["state"] != "running" and run["state"] != "queued":
+                break
+            time.sleep(0.1)
+        assert run["state"] == "failed" and "commissioning" in run["reason"]
+    run = rig.commission()
+    s, h = rig.s, rig.h  # (a new session if the VM stalled the first past its watchdog)
+    assert failed(run) == {}
+    assert run["result"]["passed"] is True and run["result"]["board"] == "q2_usb:0"
+    assert run["result"]["rig_time_s"] < 60
+    names = [ch["name"] for ch in run["result"]["checks"]]
+    assert len(names) == 7 and all(ch["passed"] for ch in run["result"]["checks"]), names
+    state = c.get(f"/api/sessions/{s['id']}").json()
+    assert state["commissioned"] is True
+    r = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "centre"}, headers=h)  # closed loop: taken now
+    assert r.status_code == 200, r.text
+    c.post(f"/api/sessions/{s['id']}/commands", json={"type": "stop"}, headers=h)
+    rec = c.get("/api/rig/commissioning").json()
+    assert rec["passed"] is True and rec["run_id"] == run["id"] and len(rec["checks"]) == 7
+    # the record stays with the rig: a new session on it takes laws at once
+    rig.close()
+    rig.open()
+    assert c.get(f"/api/sessions/{rig.s['id']}").json()["commissioned"] is True
+
+
+FAULTS = [
+    ({"motor_sign": -1}, "positive volts move the cart towards +x", "the motor runs backwards"),
+    ({"cart_encoder_sign": -1}, "positive volts move the cart towards +x", "the cart's encoder counts the other way"),
+    ({"pendulum_encoder_sign": -1}, "positive volts move the cart towards +x", "the pendulum's encoder counts the other"),
+    ({"cart_counts_scale": 2.0}, "the cart's counts per metre and the motor's force", "its counts per metre are off"),
+    ({"amplifier_gain": 0.5}, "the cart's counts per metre and the motor's force", "the amplifier's gain is not 1"),
+    ({"pendulum_offset_deg": 2.0}, "pendulum at rest", "it was not hanging still when its counts were zeroed"),
+    ({"stuck_encoder": "cart"}, "both encoders respond to the pulse", "the cart encoder is stuck or unplugged"),
+    ({"motor_disconnected": True}, "both encoders respond to the pulse", "neither encoder saw the pulse"),
+    ({"missed_samples": 0.03}, "the loop keeps the board's clock", "fell more than 5 ms behind the board's clock"),
+]
+
+
+@pytest.mark.parametrize(("fault", "check", "words"), FAULTS, ids=[next(iter(f)) for f, _, _ in FAULTS])
+def test_each_fault_is_caught_with_its_own_sentence_and_the_rig_takes_no_law(board, fault, check, words):
+    _, rig, double = board
+    double.faults(**fault)
+    run = rig.commission()
+    assert run["result"]["passed"] is False
+    assert list(failed(run)) == [check], "\n".join(f"{k}: {v}" for k, v in failed(run).items())
+    assert words in failed(run)[check]
+    r = rig.command(REGULATE)
+    assert r.status_code == 409 and "commissioning" in r.json()["detail"]
+
+
+def test_a_reversed_motor_passes_once_the_configuration_says_so(fake_quanser, tmp_path, monkeypatch):
+    """The fix the message names works: GANTRY_QUANSER_MOTOR_SIGN=-1 with the leads still reversed."""
+    fake_quanser.faults(motor_sign=-1)
+    with running_server(tmp_path / "fixed", backend="quanser", quanser_motor_sign=-1) as base, \
+            httpx.Client(base_url=base, timeout=30) as c:
+        rig = Rig(c, base)
+        try:
+            run = rig.commission()
+            assert failed(run) == {} and run["result"]["passed"] is True
+        finally:
+            rig.close()
+
+
+def test_the_checks_read_each_faults_signature_from_the_twin_replay():
+    """gantry_core alone: the replay of a 1 V pulse, mirrored or scaled as each fault would, is judged so."""
+    rig, n = RigConfig(), 5000
+    v = np.zeros(n)
+    v[:150] = 1.0
+    t = np.arange(n) / rig.sample_rate_hz
+    pred = replay(v, [0, 0, 0, 0], GantryParams(), rig)
+    assert np.ptp(pred[:, 0]) == pytest.approx(0.02, rel=0.3)  # about 2 cm: room on either side of the start
+    verdict = {"healthy": (pred[:, 0], pred[:, 1]), "motor": (-pred[:, 0], -pred[:, 1]),
+               "cart": (-pred[:, 0], pred[:, 1]), "scale": (2 * pred[:, 0], pred[:, 1])}
+    got = {k: [ch.passed for ch in pulse_checks(t, x, a, pred, 0.15)] for k, (x, a) in verdict.items()}
+    assert got == {"healthy": [True] * 4, "motor": [True, False, True, True], "cart": [True, False, True, True],
+                   "scale": [True, True, False, True]}
+    half = replay(0.5 * v, [0, 0, 0, 0], GantryParams(), rig)  # an amplifier at gain 0.5: both halve
+    assert [ch.passed for ch in pulse_checks(t, half[:, 0], half[:, 1], pred, 0.15)] == [True, True, False, True]
