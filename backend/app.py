@@ -53,12 +53,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                        max_inflight=settings.max_inflight)
     for r in (health.router, model.router, design.router, simulate.router, analysis.router):
         app.include_router(r)
-    from .routers import explore, notebooks, recordings, runs, sessions
+    from .routers import calibrate, explore, notebooks, recordings, runs, sessions
 
     app.include_router(explore.router)
     app.include_router(sessions.router)
     app.include_router(runs.router)
     app.include_router(notebooks.router)
     app.include_router(recordings.router)
+    app.include_router(calibrate.router)
     static.mount(app)
     return app

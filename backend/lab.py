@@ -121,8 +121,11 @@ class Lab:
             link = self.twin_link
         assert self.loop is not None and self.storage is not None
         # on a twin the pendulum preset is the rig's physical make-up; a client's overrides never reach the rig
-        if backend == "quanser":
-            rig_params = plant_params = None
+        if backend == "quanser":  # the board's accepted calibration is its model (for predictions and pre-checks)
+            cal = await asyncio.to_thread(self.runs.store.calibration, self.board)
+            fitted = {k: v for k, v in (cal or {}).get("fitted", {}).items() if k != "gain"}
+            rig_params = GantryParams(**fitted) if fitted else None
+            plant_params = None
         else:
             rig_params = GantryParams.preset(pendulum, cart_weight)  # type: ignore[arg-type]
             plant_params = GantryParams.preset(pendulum, cart_weight, **s.twin_overrides)  # type: ignore[arg-type]

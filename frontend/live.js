@@ -15,6 +15,7 @@ export class Live {
     this.paused = false; this.listeners = new Set(); this.vmax = 10;
     this.heartbeat = null; this.dirty = false;
     this.removed = 0; // samples cut from the front of the arrays (the charts' cursors are absolute)
+    this.shadow = { t: [], x: [], alpha: [], removed: 0 }; // the shadow twin's residual, while a law runs
     this.rate = 1; this.arrived = null; // session seconds per wall second (a twin may run faster), and when
   }
 
@@ -35,6 +36,7 @@ export class Live {
   connect(id, token) {
     if (this.ws) this.ws.close();
     this.t = []; this.x = []; this.alpha = []; this.v = []; this.removed = 0; this.arrived = null; this.rate = 1;
+    this.shadow = { t: [], x: [], alpha: [], removed: 0 };
     this.token = token || null;
     // the token goes as the first message, never in the URL (URLs end up in logs)
     const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/api/sessions/${id}/stream`);
@@ -64,6 +66,10 @@ export class Live {
         this.removed += cut;
       }
       this.dirty = true;
+    } else if (msg.type === "shadow") {
+      const sh = this.shadow;
+      sh.t.push(msg.t_s); sh.x.push(msg.x_res_m); sh.alpha.push(msg.alpha_res_rad);
+      if (sh.t.length > 20000) { for (const a of [sh.t, sh.x, sh.alpha]) a.splice(0, 5000); sh.removed += 5000; }
     } else if (msg.type === "hello" || msg.type === "state") {
       if (msg.type === "hello" && (msg.role === "operator" || !this.token)) this.role = msg.role;
       this.session = msg; this.vmax = msg.v_max;
@@ -97,6 +103,14 @@ export class LiveView {
         initial: [-11.5, 11.5], range: (lo, hi, r) => r, lines: () => [-1, 1].map((s) => ({ y: s * L().v_max, color: "#b3261e" })) }),
       () => live.v],
     ];
+    // the shadow twin's residual (measured minus the model fed with the same volts), while a law runs
+    const sym = (lo, hi, r) => { const m = Math.max(Math.abs(lo), Math.abs(hi), r[1]); return [-m * 1.25, m * 1.25]; };
+    this.residual = [
+      [strip("chart-res-x", { title: () => "shadow residual x_c (mm), bound ±1 mm dashed", color: "#2c7d35", scale: (v) => v * 1e3,
+        initial: [-2, 2], range: sym, lines: () => [-1, 1].map((y) => ({ y, color: "#b3261e" })) }), () => live.shadow.x],
+      [strip("chart-res-a", { title: () => "shadow residual α (deg), bound ±0.5° dashed", color: "#0b5fb3", scale: (a) => a * DEG,
+        initial: [-1, 1], range: sym, lines: () => [-0.5, 0.5].map((y) => ({ y, color: "#b3261e" })) }), () => live.shadow.alpha],
+    ];
     this.rig = new RigView(document.getElementById("rig"), limits);
     this.shown = null; // the session time the rig shows (runs at the stream's rate, LAG_S behind)
     this.wall = null;
@@ -111,8 +125,12 @@ export class LiveView {
     this.invalidate();
   }
 
-  invalidate() { for (const [s] of this.strips) s.invalidate(); this.rig.key = ""; }
-  restart() { for (const [s] of this.strips) s.reset(); this.shown = null; this.setLimits(this.limits); }
+  invalidate() { for (const [s] of [...this.strips, ...this.residual]) s.invalidate(); this.rig.key = ""; }
+  restart() {
+    for (const [s] of [...this.strips, ...this.residual]) s.reset();
+    document.getElementById("shadow-box").hidden = true;
+    this.shown = null; this.setLimits(this.limits);
+  }
 
   // the time the rig shows: advanced by the wall clock at the stream's own rate, pulled gently to LAG_S
   // behind the newest sample (snapped when it is far off), so the cart moves at the frame rate between messages
@@ -133,6 +151,11 @@ export class LiveView {
     const t = this.clock(now);
     if (L.paused) return;
     for (const [s, y] of this.strips) s.frame({ t: L.t, y: y(), removed: L.removed }, L.latestT);
+    const sh = L.shadow;
+    if (sh.t.length) {
+      document.getElementById("shadow-box").hidden = false;
+      for (const [s, y] of this.residual) s.frame({ t: sh.t, y: y(), removed: sh.removed }, L.latestT);
+    }
     this.rig.draw(stateAt(t, L.t, L.x, L.alpha, L.v));
   }
 }

@@ -89,7 +89,7 @@ export class StripChart {
         if (t[i] >= c * colDt) {
           const v = scale(y[i]);
           if (!(v >= lo)) lo = v; if (!(v <= hi)) hi = v;
-          this.prev = v; any = true;
+          this.prev = v; any = true; this.seen = t[i];
         }
         i++;
       }
@@ -98,7 +98,7 @@ export class StripChart {
         if (lo < this.range[0] || hi > this.range[1]) grow = [Math.min(lo, grow ? grow[0] : lo), Math.max(hi, grow ? grow[1] : hi)];
         const a = this.yPx(g, hi), b = this.yPx(g, lo);
         ctx.fillRect(px - (lw >> 1), Math.floor(a - lw / 2), lw, Math.max(lw, b - a + lw));
-      } else this.prev = NaN; // a gap in the data is a gap in the line
+      } else if (!(c * colDt - this.seen < 0.5)) this.prev = NaN; // half a second without data is a gap in the line
       this.timeTick(g, px, c, colDt);
       // the limit lines, dashed by the column's own index so that the dashes move with the strip
       if (((c >> 2) & 1) === 0) for (const line of lines) { ctx.fillStyle = line.color; ctx.fillRect(px, Math.round(this.yPx(g, line.y)), 1, g.dpr); }

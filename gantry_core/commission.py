@@ -33,7 +33,9 @@ from numpy.typing import ArrayLike, NDArray
 from .errors import GantryError
 from .experiment import free_swing
 from .params import GantryParams
-from .twin import RigConfig, TwinPlantCore
+from .twin import RigConfig
+from .twin import _kernel as kn
+from .twin.simulate import _plant_args
 
 REST_DEG = 0.5  # the pendulum must read 0 +/- this at rest, deg
 SWING_DEG = 1.0  # a pendulum moving more than this at "rest" was still swinging
@@ -59,16 +61,17 @@ class Check:
         return asdict(self)
 
 
-def replay(volts: ArrayLike, x0: Sequence[float], params: GantryParams, rig: RigConfig) -> NDArray[np.float64]:
+def replay(volts: ArrayLike, x0: Sequence[float], params: GantryParams, rig: RigConfig,
+           hold_cart: bool = False, quantise: bool = True) -> NDArray[np.float64]:
     """The twin driven by the voltages the rig applied, sample by sample, from state x0: rows [x_m, alpha_rad]
     as the encoders would read them (a sample's reading comes before its voltage, as on the rig)."""
-    plant = TwinPlantCore(params=params, rig=rig)
-    plant.x[:] = np.asarray(x0, dtype=float)
-    v = np.asarray(volts, dtype=float)
+    phys, rv, _, A, B = _plant_args(params, rig, hold_cart)
+    v = np.ascontiguousarray(volts, dtype=float)
     out = np.empty((v.size, 2))
-    for k in range(v.size):
-        out[k] = plant.measure()
-        plant.apply(float(v[k]))
+    kn.replay(np.array(x0, dtype=float), v, phys, rv, A, B, out)
+    if quantise and rig.K_EC > 0 and rig.K_EP > 0:
+        out[:, 0] = np.round(out[:, 0] / rig.K_EC) * rig.K_EC
+        out[:, 1] = np.round(out[:, 1] / rig.K_EP) * rig.K_EP
     return out
 
 

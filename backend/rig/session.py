@@ -37,6 +37,7 @@ from gantry_core.twin import (
     SineVoltage,
     ZeroVoltage,
 )
+from gantry_core.twin.shadow import ShadowTwin
 
 from ..plants import Plant, PlantError
 from . import envelope as env
@@ -72,6 +73,9 @@ BEFORE_COMMISSIONING = frozenset({"pulse", "free_swing", "stop", "reset", "recor
                                   "commissioned"})
 PULSE_MAX_V, PULSE_MAX_S = 1.5, 0.5
 PULSE_ROOM_M = 0.03  # the room a pulse of PULSE_MAX_V for 0.2 s needs (about 2 cm with the coast), and a margin
+# the shadow twin's bounds over its 1 s horizon: a pendulum 20 % heavier than the model's, tapped, is 2.4 mm
+# and 0.12 deg off within the second (the twin's own residual is its encoders' quantisation, 0.01 mm, 0.04 deg)
+SHADOW_X_M, SHADOW_ALPHA_RAD = 1.0e-3, math.radians(0.5)
 LATE_S = LATE_MS / 1e3  # a sample handled more than this after its due time counts as late (commissioning)
 COMMAND_DEADLINE_S = 1.5  # the server waits 2 s: what the loop has not taken by 1.5 s is cancelled
 
@@ -175,6 +179,11 @@ class RigSession:
         self.commissioned = plant.kind != "quanser"
         self._pulse_end: float | None = None
         self.n_late = 0  # samples handled more than LATE_S after their due time, since the session began
+        # while a law runs: the model fed with the same volts beside the rig (its residual on the stream)
+        self.shadow = ShadowTwin(params, rig)
+        self.shadow_trip = False  # trip (not only tell) on a residual beyond the bounds
+        self._shadow_res = (0.0, 0.0, 0.0)
+        self._shadow_told = False
         self._thread = threading.Thread(target=self._run, name=f"gantry-loop-{sid}", daemon=True)
         self._thread.start()
 
@@ -320,7 +329,10 @@ class RigSession:
                                                        f"+/-{self.tap_limit_rad_s:.3g} rad/s; {env.WAY_OUT}")
             if self.mode != "off":
                 env.vet_tap(self.controller.controller, tap, x0, self.params, self.rig)
-            self._apply(lambda: self.plant.tap(tap), deadline)  # type: ignore[attr-defined]
+            def tapped() -> None:
+                self.plant.tap(tap)  # type: ignore[attr-defined]
+                self.shadow.tap(tap)  # the twin's own tap is known: the shadow gets it too
+            self._apply(tapped, deadline)
         elif kind == "pulse":
             v, d = float(cmd["voltage_v"]), float(cmd["duration_s"])
             if not (abs(v) <= PULSE_MAX_V and 0 < d <= PULSE_MAX_S):
@@ -400,6 +412,11 @@ class RigSession:
         if hasattr(self.plant, "hold_cart"):
             self.plant.hold_cart(False)
         self.controller.set_controller(spec, x_m=self._last[1])  # the last measured position
+        if mode in ("regulate", "track"):
+            self.shadow.start(self.present_state())
+            self._shadow_told = False
+        else:
+            self.shadow.stop()
         self.mode = mode
         self.tap_limit_rad_s = tap_limit
         self._to(State.RUNNING if driven else State.IDLE)
@@ -501,6 +518,11 @@ class RigSession:
                     v = 0.0
                 if not math.isfinite(v) or abs(v) > vmax:  # belt and braces: never more than v_max, never NaN
                     v = 0.0
+                if self.shadow.active:
+                    if self.state is State.RUNNING:
+                        self._shadowed(s.t_s, s.x_m, s.alpha_rad, v)
+                    else:
+                        self.shadow.stop()
                 plant.write(v)
                 hit = getattr(plant, "end_stop", 0)
                 if hit:
@@ -525,6 +547,19 @@ class RigSession:
             self._safe_off()
             if i:
                 self._flush(buf[:i])
+
+    def _shadowed(self, t_s: float, x_m: float, alpha_rad: float, v: float) -> None:
+        rx, ra = self.shadow.step(x_m, alpha_rad, v, self.present_state)
+        self._shadow_res = (t_s, rx, ra)
+        if (abs(rx) > SHADOW_X_M or abs(ra) > SHADOW_ALPHA_RAD) and not self._shadow_told:
+            self._shadow_told = True
+            detail = (f"the rig moved unlike its model fed with the same volts (x_c {1e3 * rx:+.1f} mm, alpha "
+                      f"{math.degrees(ra):+.2f} deg off within 1 s): a loose or different pendulum, a bump or a hand on "
+                      "the cart, or a model that is not this rig's (calibrate it)")
+            if self.shadow_trip:
+                self._trip("shadow_residual", detail)
+            else:
+                self._event("shadow_residual", detail)
 
     def _detail(self, why: str, x_m: float, v_cmd: float) -> str:
         if why == "x_limit":
@@ -559,6 +594,9 @@ class RigSession:
                                "late_p99_ms": 1e3 * float(np.percentile(w, 99)), "late_max_ms": 1e3 * float(w.max()),
                                "server_gap_max_ms": 1e3 * self.server.max_gap_s}
             msg["loop"] = self.loop_stats
+        if self.shadow.active:  # the residual with the samples it belongs to (the page plots it)
+            t, rx, ra = self._shadow_res
+            self._publish({"type": "shadow", "t_s": t, "x_res_m": rx, "alpha_res_rad": ra})
         if self.out.rows(msg):
             if self._gap_from is not None:
                 self._publish({"type": "gap", "t0_s": self._gap_from, "t1_s": t0})

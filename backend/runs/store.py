@@ -21,6 +21,7 @@ CREATE TABLE IF NOT EXISTS runs (
     prediction TEXT, result TEXT, recording_id TEXT, reason TEXT, created_at REAL NOT NULL, backend TEXT, rig_params TEXT);
 CREATE INDEX IF NOT EXISTS runs_by_notebook ON runs (notebook_id, created_at);
 CREATE INDEX IF NOT EXISTS runs_by_session ON runs (session_id, created_at);
+CREATE TABLE IF NOT EXISTS calibrations (board TEXT NOT NULL, fitted TEXT NOT NULL, at REAL NOT NULL);
 """
 JSON_FIELDS = ("params", "prediction", "result", "rig_params")
 COLUMNS = ("id", "session_id", "notebook_id", "plan", "params", "state", "progress", "t_start_s", "t_stimulus_s",
@@ -102,6 +103,16 @@ class RunStore:
             if (run["result"] or {}).get("board") == board:
                 return run
         return None
+
+    def save_calibration(self, board: str, fitted: dict[str, float]) -> None:
+        """An accepted calibration: the board's model from now on (the last accepted one counts)."""
+        with self._lock, self._connect() as db:
+            db.execute("INSERT INTO calibrations VALUES (?, ?, ?)", (board, json.dumps(finite(fitted)), time.time()))
+
+    def calibration(self, board: str) -> dict[str, Any] | None:
+        with self._connect() as db:
+            row = db.execute("SELECT * FROM calibrations WHERE board = ? ORDER BY at DESC LIMIT 1", (board,)).fetchone()
+        return {"fitted": json.loads(row["fitted"]), "at": row["at"]} if row else None
 
     def interrupt_unfinished(self, reason: str) -> int:
         """At start-up: runs that a stopped server left running or queued are interrupted, not left hanging."""

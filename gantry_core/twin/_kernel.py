@@ -92,6 +92,17 @@ def plant_step(x, v, phys, rig, A, B):
 
 
 @njit(cache=True, nogil=True)
+def replay(x, volts, phys, rig, A, B, out):
+    """The plant driven by a recorded voltage series from state ``x`` (in place): out[k] = (x_c, alpha) before
+    sample k's voltage is applied, as the rig reads its encoders before it writes. Commissioning and
+    calibration compare a rig with its model through this."""
+    for k in range(volts.size):
+        out[k, 0] = x[0]
+        out[k, 1] = x[1]
+        plant_step(x, volts[k], phys, rig, A, B)
+
+
+@njit(cache=True, nogil=True)
 def _gauss(seed, stream, k, channel):
     """A standard normal from a counter-based hash (splitmix64 + Box-Muller).
 

@@ -250,3 +250,23 @@ def test_the_rig_check_runs_on_the_twin_and_shows_each_check(page, shots):
     assert results == ["passed"] * 6 + ["n/a"]  # the twin has no board watchdog
     assert "positive volts move the cart towards +x" in page.inner_text("#rc-table")
     page.screenshot(path=str(shots / "rig-check.png"), full_page=True)
+
+
+def test_calibration_fits_the_notebooks_runs_and_shows_the_error_before_and_after(page, shots):
+    ensure_session(page)
+    if not page.evaluate("window.gantry.notebook.data.runs.some(r => r.state === 'done' && r.plan === 'free_swing')"):
+        page.evaluate("window.gantry.notebook.run({plan: 'free_swing', alpha0_deg: 10, duration_s: 10})")
+        page.wait_for_function("window.gantry.notebook.data.runs.some(r => r.state === 'done' && r.plan === 'free_swing')",
+                               timeout=60_000)
+    tab(page, "commission")
+    page.wait_for_selector("#cal-runs input[type=checkbox]")
+    page.click("#cal-fit")
+    page.wait_for_function("document.querySelectorAll('#cal-table tbody tr').length === 3", timeout=60_000)
+    rows = page.evaluate("Array.from(document.querySelectorAll('#cal-table tbody tr')).map(r => "
+                         "Array.from(r.cells).map(c => c.innerText))")
+    assert [r[0] for r in rows] == ["B_eq", "B_p", "gain"]
+    for name, model, fitted, _ in rows:  # the twin is the model: the fit finds the model's own values
+        assert float(fitted) == pytest.approx(float(model), rel=0.05), name
+    assert page.locator("#cal-runs-table tbody tr").count() >= 1
+    assert page.is_hidden("#cal-accept")  # nothing to accept on the twin
+    page.screenshot(path=str(shots / "calibration.png"), full_page=True)
