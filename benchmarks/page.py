@@ -45,6 +45,7 @@ def cold_load(browser: object, base: str) -> tuple[float, int]:
     cdp.on("Network.loadingFinished", lambda e: sizes.__setitem__(e["requestId"], e["encodedDataLength"]))
     page.goto(base + "/")
     page.wait_for_function("window.gantry && window.gantry.state.model !== null && window.Plotly", timeout=60_000)
+    page.wait_for_load_state("networkidle")
     page.wait_for_timeout(500)
     dcl = page.evaluate("performance.getEntriesByType('navigation')[0].domContentLoadedEventEnd")
     ctx.close()
@@ -83,7 +84,8 @@ def main(seconds: float) -> None:
         after = metrics(cdp)
         f1, long = page.evaluate("[window.__bench.frames, window.__bench.long]")
         long = long[n0:]
-        draws = page.evaluate("[window.gantry.view.strips.map((s) => s[0].draws), window.gantry.view.rig.draws]")
+        draws = page.evaluate("window.gantry.view ? [window.gantry.view.strips.map((s) => s[0].draws), "
+                              "window.gantry.view.rig.draws] : ['n/a (no live view)', 'n/a']")
         busy = (after["TaskDuration"] - before["TaskDuration"]) / wall
         share = {k: 100 * (after[k] - before[k]) / wall for k in ("ScriptDuration", "LayoutDuration")}
         print(f"streaming {wall:.0f} s at 1440 x 900, the twin sine-driven:")
