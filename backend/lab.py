@@ -12,6 +12,8 @@ import time
 import uuid
 from typing import Any
 
+from fastapi import HTTPException
+
 from gantry_core import GantryParams
 from gantry_core.twin import RigConfig
 
@@ -73,6 +75,7 @@ class Lab:
         s = self.settings
         cfg = WorkerConfig(kind=kind, rig=self.rig(), stream_rate_hz=s.stream_rate_hz,
                            liveness_timeout_s=s.liveness_timeout_s, server_timeout_s=s.server_timeout_s,
+                           shadow_trip=s.shadow_trip,
                            server_pid=os.getpid(),
                            quanser_board=s.quanser_board, quanser_board_id=s.quanser_board_id,
                            quanser_sdk=s.quanser_sdk,
@@ -141,8 +144,9 @@ class Lab:
                           speed=s.twin_speed if backend == "sim" else 1.0)
         self.sessions[sid] = session
         self._prune()
-        if backend == "quanser":
-            await self.commissioned(session)
+        if backend == "quanser":  # a rig that cannot be told keeps its gate shut: no law (safe), and no dead session
+            with contextlib.suppress(HTTPException, SessionStateError):
+                await self.commissioned(session)
         return session
 
     def _prune(self, keep: int = 100) -> None:

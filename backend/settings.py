@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -24,9 +24,9 @@ class Settings(BaseSettings):
     # the hardware path (commissioning included) without a board; `--backend quanser-emulated` sets it
     quanser_sdk: Literal["installed", "emulated"] = "installed"
     # the board's wiring and scales, as commissioning finds them (its messages name these)
-    quanser_motor_sign: Literal[1, -1] = 1
-    quanser_cart_encoder_sign: Literal[1, -1] = 1
-    quanser_pendulum_encoder_sign: Literal[1, -1] = 1
+    quanser_motor_sign: int = 1  # 1 or -1 (checked below: a Literal would refuse the environment's "-1")
+    quanser_cart_encoder_sign: int = 1
+    quanser_pendulum_encoder_sign: int = 1
     quanser_k_ec: float = Field(22.75e-6, gt=0, le=1e-3, description="cart encoder, m/count")
     quanser_amplifier_gain: float = Field(1.0, ge=0.1, le=10.0)
     sample_rate_hz: float = Field(1000.0, gt=0, le=10_000)
@@ -39,6 +39,7 @@ class Settings(BaseSettings):
     server_timeout_s: float = Field(1.0, gt=0, le=5.0)
     idle_timeout_s: float = Field(900.0, gt=0)
     liveness_timeout_s: float = Field(0.5, gt=0)
+    shadow_trip: bool = False  # a shadow-twin residual beyond its bounds trips the rig (not only an event)
     max_sessions: int = Field(8, ge=1)
     max_sessions_per_client: int = Field(4, ge=1)
     recording_default_s: float = Field(30.0, gt=0)
@@ -58,6 +59,13 @@ class Settings(BaseSettings):
     header_timeout_s: float = Field(10.0, gt=0)
     design_workers: int = Field(1, ge=1, le=64)
     design_queue: int = Field(4, ge=0, le=1000)
+
+    @field_validator("quanser_motor_sign", "quanser_cart_encoder_sign", "quanser_pendulum_encoder_sign")
+    @classmethod
+    def _sign(cls, v: int) -> int:
+        if v not in (1, -1):
+            raise ValueError("must be 1 or -1")
+        return v
 
     @property
     def db_path(self) -> Path:

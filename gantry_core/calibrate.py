@@ -59,7 +59,7 @@ class Calibration:
     std: dict[str, float]  # standard errors
     rms_before: dict[str, float]  # residual RMS, x_c in m and alpha in rad, with the model's values
     rms_after: dict[str, float]
-    evaluations: int
+    evaluations: int  # twin runs of all the records (each least-squares step and its Jacobian's differences)
     params: GantryParams = field(repr=False)  # the model with the fitted values (the gain apart)
 
     @property
@@ -89,10 +89,11 @@ def _rms(records: Sequence[Record], params: GantryParams, rig: RigConfig, gain: 
 
 
 def fit(records: Sequence[Record], params: GantryParams | None = None, rig: RigConfig | None = None,
-        names: Sequence[str] = ("B_eq", "B_p", GAIN), every: int = 5) -> Calibration:
+        names: Sequence[str] = ("B_eq", "B_p", GAIN), every: int = 5, max_evaluations: int = 60) -> Calibration:
     """Least squares on the nonlinear twin: the parameters ``names`` that make its response to the records'
     volts match what was measured (residuals every ``every``-th sample, weighted by SIGMA_X_M and
-    SIGMA_ALPHA_RAD; a held cart's x_c is not a residual)."""
+    SIGMA_ALPHA_RAD; a held cart's x_c is not a residual). At most ``max_evaluations`` least-squares steps, each
+    of len(names) + 1 twin runs of the records."""
     params, rig = params or GantryParams(), rig or RigConfig()
     if not records:
         raise AnalysisError("calibration needs at least one record")
@@ -102,7 +103,10 @@ def fit(records: Sequence[Record], params: GantryParams | None = None, rig: RigC
         raise AnalysisError(f"cannot fit {bad}: the parameters are {sorted(fields)} and {GAIN!r}")
     start = np.array([1.0 if n == GAIN else float(getattr(params, n)) for n in names])
 
+    calls = [0]  # every evaluation of the twin, the Jacobian's finite differences included
+
     def residuals(m: NDArray[np.float64]) -> NDArray[np.float64]:
+        calls[0] += 1
         p, gain = _params(params, names, (start * m).tolist())
         out = []
         for r in records:
@@ -113,7 +117,8 @@ def fit(records: Sequence[Record], params: GantryParams | None = None, rig: RigC
         res = np.concatenate(out)
         return np.where(np.isfinite(res), res, 1e6)
 
-    sol = least_squares(residuals, np.ones(len(names)), bounds=(0.05, 20.0), x_scale=1.0, diff_step=1e-4)
+    sol = least_squares(residuals, np.ones(len(names)), bounds=(0.05, 20.0), x_scale=1.0, diff_step=1e-4,
+                        max_nfev=max_evaluations)
     dof = max(1, sol.fun.size - len(names))
     s2 = float(sol.fun @ sol.fun) / dof
     try:
@@ -125,4 +130,4 @@ def fit(records: Sequence[Record], params: GantryParams | None = None, rig: RigC
     fitted_p, gain = _params(params, names, values.tolist())
     return Calibration(tuple(names), dict(zip(names, start.tolist(), strict=True)),
                        dict(zip(names, values.tolist(), strict=True)), dict(zip(names, (start * std_m).tolist(), strict=True)),
-                       _rms(records, params, rig, 1.0), _rms(records, fitted_p, rig, gain), int(sol.nfev), fitted_p)
+                       _rms(records, params, rig, 1.0), _rms(records, fitted_p, rig, gain), calls[0], fitted_p)

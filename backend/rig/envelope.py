@@ -136,3 +136,19 @@ class StallWatch:
             return (f"the cart has not moved ({x_m:+.4f} m) for {self.HOLD_S:g} s while {v:+.1f} V pushes it: "
                     "an end stop or a jam; motor cut to 0 V")
         return ""
+
+
+PULSE_MAX_V, PULSE_MAX_S = 1.5, 0.5  # what a board takes before commissioning (and any rig, open loop)
+PULSE_ROOM_M = 0.03  # the room a pulse of PULSE_MAX_V for 0.2 s needs (about 2 cm with the coast), and a margin
+
+
+def vet_pulse(v: float, duration_s: float, x_m: float, rig: RigConfig) -> None:
+    """A pulse is small (at most PULSE_MAX_V for PULSE_MAX_S) and has room inside the window on its side."""
+    if not (abs(v) <= PULSE_MAX_V and 0 < duration_s <= PULSE_MAX_S):
+        raise unprocessable("voltage_v", f"a pulse is at most +/-{PULSE_MAX_V:g} V for {PULSE_MAX_S:g} s")
+    lo, hi = rig.window_m
+    room = (hi - x_m) if v > 0 else (x_m - lo)
+    if room < PULSE_ROOM_M * (abs(v) / PULSE_MAX_V) * (duration_s / 0.2):
+        raise unprocessable("voltage_v", f"from x_c {x_m:+.3f} m a {v:+.2g} V pulse for {duration_s:g} s could leave "
+                                         f"{window_text(rig)}; move the cart towards the middle by hand (motor off) "
+                                         "first")

@@ -71,11 +71,6 @@ ALLOWED: dict[State, frozenset[str]] = {
 # (or a centring, or a sine) on a rig whose motor or encoder is wired the other way drives the cart into a stop
 BEFORE_COMMISSIONING = frozenset({"pulse", "free_swing", "stop", "reset", "record", "record_stop", "watchdog_test",
                                   "commissioned"})
-PULSE_MAX_V, PULSE_MAX_S = 1.5, 0.5
-PULSE_ROOM_M = 0.03  # the room a pulse of PULSE_MAX_V for 0.2 s needs (about 2 cm with the coast), and a margin
-# the shadow twin's bounds over its 1 s horizon: a pendulum 20 % heavier than the model's, tapped, is 2.4 mm
-# and 0.12 deg off within the second (the twin's own residual is its encoders' quantisation, 0.01 mm, 0.04 deg)
-SHADOW_X_M, SHADOW_ALPHA_RAD = 1.0e-3, math.radians(0.5)
 LATE_S = LATE_MS / 1e3  # a sample handled more than this after its due time counts as late (commissioning)
 COMMAND_DEADLINE_S = 1.5  # the server waits 2 s: what the loop has not taken by 1.5 s is cancelled
 
@@ -182,8 +177,6 @@ class RigSession:
         # while a law runs: the model fed with the same volts beside the rig (its residual on the stream)
         self.shadow = ShadowTwin(params, rig)
         self.shadow_trip = False  # trip (not only tell) on a residual beyond the bounds
-        self._shadow_res = (0.0, 0.0, 0.0)
-        self._shadow_told = False
         self._thread = threading.Thread(target=self._run, name=f"gantry-loop-{sid}", daemon=True)
         self._thread.start()
 
@@ -335,15 +328,7 @@ class RigSession:
             self._apply(tapped, deadline)
         elif kind == "pulse":
             v, d = float(cmd["voltage_v"]), float(cmd["duration_s"])
-            if not (abs(v) <= PULSE_MAX_V and 0 < d <= PULSE_MAX_S):
-                raise unprocessable("voltage_v", f"a pulse is at most +/-{PULSE_MAX_V:g} V for {PULSE_MAX_S:g} s")
-            lo, hi = self.rig.window_m
-            room = (hi - x0[0]) if v > 0 else (x0[0] - lo)
-            need = PULSE_ROOM_M * (abs(v) / PULSE_MAX_V) * (d / 0.2)
-            if room < need:
-                raise unprocessable("voltage_v", f"from x_c {x0[0]:+.3f} m a {v:+.2g} V pulse for {d:g} s could "
-                                                 f"leave {env.window_text(self.rig)}; move the cart towards the "
-                                                 "middle by hand (motor off) first")
+            env.vet_pulse(v, d, x0[0], self.rig)
 
             def pulse() -> None:
                 self._drive("pulse", ConstantVoltage(v))
@@ -414,7 +399,6 @@ class RigSession:
         self.controller.set_controller(spec, x_m=self._last[1])  # the last measured position
         if mode in ("regulate", "track"):
             self.shadow.start(self.present_state())
-            self._shadow_told = False
         else:
             self.shadow.stop()
         self.mode = mode
@@ -549,17 +533,9 @@ class RigSession:
                 self._flush(buf[:i])
 
     def _shadowed(self, t_s: float, x_m: float, alpha_rad: float, v: float) -> None:
-        rx, ra = self.shadow.step(x_m, alpha_rad, v, self.present_state)
-        self._shadow_res = (t_s, rx, ra)
-        if (abs(rx) > SHADOW_X_M or abs(ra) > SHADOW_ALPHA_RAD) and not self._shadow_told:
-            self._shadow_told = True
-            detail = (f"the rig moved unlike its model fed with the same volts (x_c {1e3 * rx:+.1f} mm, alpha "
-                      f"{math.degrees(ra):+.2f} deg off within 1 s): a loose or different pendulum, a bump or a hand on "
-                      "the cart, or a model that is not this rig's (calibrate it)")
-            if self.shadow_trip:
-                self._trip("shadow_residual", detail)
-            else:
-                self._event("shadow_residual", detail)
+        detail = self.shadow.alarm(t_s, *self.shadow.step(x_m, alpha_rad, v, self.present_state))
+        if detail:
+            (self._trip if self.shadow_trip else self._event)("shadow_residual", detail)
 
     def _detail(self, why: str, x_m: float, v_cmd: float) -> str:
         if why == "x_limit":
@@ -595,7 +571,7 @@ class RigSession:
                                "server_gap_max_ms": 1e3 * self.server.max_gap_s}
             msg["loop"] = self.loop_stats
         if self.shadow.active:  # the residual with the samples it belongs to (the page plots it)
-            t, rx, ra = self._shadow_res
+            t, rx, ra = self.shadow.last
             self._publish({"type": "shadow", "t_s": t, "x_res_m": rx, "alpha_res_rad": ra})
         if self.out.rows(msg):
             if self._gap_from is not None:

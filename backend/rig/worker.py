@@ -41,6 +41,7 @@ class WorkerConfig:
     params: GantryParams = field(default_factory=GantryParams)
     stream_rate_hz: float = 25.0
     liveness_timeout_s: float = 0.5
+    shadow_trip: bool = False
     server_timeout_s: float = 1.0
     server_pid: int | None = None  # the web server's process, watched through the OS (None: a remote server)
     quanser_board: str = "q2_usb"
@@ -118,6 +119,7 @@ def main(channel: Any, cfg: WorkerConfig) -> None:
             except PlantError as exc:
                 raise Refused(422, str(exc), "backend") from None
             s = RigSession(msg["sid"], plant, cfg.rig, params, out, watch, cfg.stream_rate_hz, cfg.liveness_timeout_s)
+            s.shadow_trip = cfg.shadow_trip
             sessions[s.id] = s
             return {"session": s.describe()}
         if op == "command":

@@ -29,6 +29,8 @@ from .sessions import operator
 router = APIRouter(tags=["calibration"], responses={422: {"model": ErrorOut, "description": "bad runs or names"}})
 FITTABLE = Literal["B_eq", "B_p", "gain", "M_p", "l_p", "J_m", "K_g", "eta_g", "eta_m", "M_w"]
 PLANS = ("free_swing", "sine_test", "tap_response", "step_response")
+MAX_SAMPLES = 300_000  # a request's records, at most 5 min at 1 kHz: ~60 twin runs of them take ~10 s of a worker
+ACCEPT_RANGE = (0.2, 5.0)  # an accepted value within this factor of the model's (the rig's pre-checks use it)
 
 
 class CalibrateIn(Strict):
@@ -90,6 +92,10 @@ async def calibrate(request: Request, body: Annotated[CalibrateIn, Body()]) -> d
             raise unprocessable("run_ids", f"no run {rid!r}")
         runs.append(run)
     recs, params, rate = await asyncio.to_thread(records, lab.storage, runs)
+    n = sum(r.volts.size for r in recs)
+    if n > MAX_SAMPLES:
+        raise unprocessable("run_ids", f"these runs hold {n} samples, over the limit of {MAX_SAMPLES} per request: "
+                                       "fit fewer or shorter runs")
     out = await request.app.state.pool.run(_fit, recs, params, rate, list(body.names))
     for r, run in zip(out["per_run"], runs, strict=True):
         r |= {"id": run["id"], "plan": run["plan"]}
@@ -118,8 +124,14 @@ async def accept(request: Request, body: Annotated[AcceptIn, Body()],
                                 "the twin is its own model")
     operator(board, authorization)
     fitted = {k: float(v) for k, v in body.fitted.items() if k != "gain"}
+    model = GantryParams()
+    for k, v in body.fitted.items():
+        ref = 1.0 if k == "gain" else float(getattr(model, k))
+        if not ACCEPT_RANGE[0] * ref <= v <= ACCEPT_RANGE[1] * ref:
+            raise unprocessable("fitted", f"{k} = {v:g} is more than {ACCEPT_RANGE[1]:g} times from the model's "
+                                          f"{ref:g}: that is not a calibration of this rig; fit again")
     try:
-        dataclasses.replace(GantryParams(), **fitted)
+        dataclasses.replace(model, **fitted)
     except (TypeError, ValueError) as exc:
         raise unprocessable("fitted", str(exc)) from None
     await asyncio.to_thread(lab.runs.store.save_calibration, lab.board, dict(body.fitted))

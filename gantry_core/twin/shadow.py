@@ -9,6 +9,7 @@ residual beyond the bound. A tap the rig itself applies (the twin's) is applied 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -17,6 +18,10 @@ from ..params import GantryParams
 from . import _kernel as kn
 from .config import RigConfig
 from .simulate import _plant_args
+
+# the bounds over the 1 s horizon: a pendulum 20 % heavier than the model's, tapped, is 2.4 mm and 0.12 deg off
+# within the second; the twin's own residual is its encoders' quantisation (0.01 mm, 0.04 deg)
+BOUND_X_M, BOUND_ALPHA_RAD = 1.0e-3, math.radians(0.5)
 
 
 class ShadowTwin:
@@ -34,11 +39,14 @@ class ShadowTwin:
         self.sync_n = max(1, round(sync_s * rig.sample_rate_hz))
         self._k = 0
         self.active = False
+        self.last = (0.0, 0.0, 0.0)  # (t_s, x_c residual, alpha residual) of the last sample
+        self._told = False
 
     def start(self, state: Sequence[float]) -> None:
         self.x[:] = np.asarray(state, dtype=float)
         self._k = 0
         self.active = True
+        self._told = False
 
     def stop(self) -> None:
         self.active = False
@@ -57,3 +65,13 @@ class ShadowTwin:
             self.x[:] = np.asarray(state_now(), dtype=float)
         kn.plant_step(self.x, float(v), self._phys, self._rv, self._A, self._B)
         return rx, ra
+
+    def alarm(self, t_s: float, rx: float, ra: float) -> str:
+        """The sentence for a residual beyond the bounds, once per engagement ('' otherwise)."""
+        self.last = (t_s, rx, ra)
+        if self._told or (abs(rx) <= BOUND_X_M and abs(ra) <= BOUND_ALPHA_RAD):
+            return ""
+        self._told = True
+        return (f"the rig moved unlike its model fed with the same volts (x_c {1e3 * rx:+.1f} mm, alpha "
+                f"{math.degrees(ra):+.2f} deg off within 1 s): a loose or different pendulum, a bump or a hand on the "
+                "cart, or a model that is not this rig's (calibrate it)")

@@ -69,6 +69,8 @@ def test_an_accepted_calibration_is_the_boards_model_for_later_sessions(fake_qua
         try:
             nobody = c.post("/api/rig/calibration", json={"fitted": TRUE})
             assert nobody.status_code == 401  # the board's operator accepts, no one else
+            absurd = c.post("/api/rig/calibration", json={"fitted": {"M_p": 1e6}}, headers=auth(s["operator_token"]))
+            assert absurd.status_code == 422 and "not a calibration of this rig" in absurd.text
             r = c.post("/api/rig/calibration", json={"fitted": {**TRUE, "gain": 1.0}}, headers=auth(s["operator_token"]))
             assert r.status_code == 200, r.text
             assert c.get("/api/rig/calibration").json()["fitted"] == pytest.approx({**TRUE, "gain": 1.0})

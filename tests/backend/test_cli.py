@@ -29,23 +29,27 @@ def numba_cache() -> dict[str, str]:
     return cli_env()
 
 
+def answering(proc: subprocess.Popen[str], rig: str) -> tuple[str, httpx.Response]:
+    """The base URL the server's first line names (with its rig), once /api/health answers."""
+    assert proc.stdout is not None
+    first = proc.stdout.readline()
+    m = re.search(rf"http://127\.0\.0\.1:(\d+)/ \({rig} rig", first)
+    assert m, first
+    base = f"http://127.0.0.1:{m.group(1)}"
+    deadline = time.monotonic() + 30
+    while True:
+        try:
+            return base, httpx.get(base + "/api/health", timeout=2)
+        except httpx.TransportError:
+            assert time.monotonic() < deadline, "the server did not answer"
+            time.sleep(0.1)
+
+
 def test_serve_answers_health_and_the_page_and_stops_on_ctrl_c(tmp_path, numba_cache):
     proc = subprocess.Popen([str(COMMAND), "serve", "--port", "0", "--data-dir", str(tmp_path / "data")],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=numba_cache)
     try:
-        assert proc.stdout is not None
-        first = proc.stdout.readline()
-        m = re.search(r"http://127\.0\.0\.1:(\d+)/ \(sim rig", first)
-        assert m, first
-        base = f"http://127.0.0.1:{m.group(1)}"
-        deadline = time.monotonic() + 30
-        while True:
-            try:
-                health = httpx.get(base + "/api/health", timeout=2)
-                break
-            except httpx.TransportError:
-                assert time.monotonic() < deadline, "the server did not answer"
-                time.sleep(0.1)
+        base, health = answering(proc, "sim")
         assert health.status_code == 200 and health.json()["status"] == "ok"
         page = httpx.get(base + "/")
         assert page.status_code == 200 and "<title>gantry-lab" in page.text
@@ -105,11 +109,23 @@ def test_an_unusable_data_directory_names_the_flag_and_the_fix(tmp_path, case):
 
 @pytest.mark.parametrize(("env", "named"), [({"GANTRY_PORT": "abc"}, "--port or GANTRY_PORT"),
                                             ({"GANTRY_BACKEND": "gpu"}, "--backend or GANTRY_BACKEND"),
-                                            ({"GANTRY_V_MAX": "50"}, "GANTRY_V_MAX")],
-                         ids=["port", "backend", "v_max"])
+                                            ({"GANTRY_V_MAX": "50"}, "GANTRY_V_MAX"),
+                                            ({"GANTRY_QUANSER_MOTOR_SIGN": "2"}, "GANTRY_QUANSER_MOTOR_SIGN")],
+                         ids=["port", "backend", "v_max", "motor sign"])
 def test_a_bad_setting_names_its_variable(tmp_path, env, named):
     (line,) = mistake(tmp_path, "serve", **env)
     assert named in line and repr(next(iter(env.values()))) in line
+
+
+def test_the_wiring_settings_commissioning_names_are_read_from_the_environment(monkeypatch):
+    from backend.settings import Settings
+
+    for name, value in (("MOTOR_SIGN", "-1"), ("CART_ENCODER_SIGN", "-1"), ("PENDULUM_ENCODER_SIGN", "-1"),
+                        ("K_EC", "45.5e-6"), ("AMPLIFIER_GAIN", "0.5")):
+        monkeypatch.setenv(f"GANTRY_QUANSER_{name}", value)
+    s = Settings()
+    assert (s.quanser_motor_sign, s.quanser_cart_encoder_sign, s.quanser_pendulum_encoder_sign) == (-1, -1, -1)
+    assert (s.quanser_k_ec, s.quanser_amplifier_gain) == (45.5e-6, 0.5)
 
 
 def test_quanser_without_its_sdk_is_refused_at_start(tmp_path):
@@ -203,19 +219,8 @@ def test_quanser_emulated_serves_the_hardware_path_on_the_packaged_double(tmp_pa
                              "--backend", "quanser-emulated"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, env=env)
     try:
-        assert proc.stdout is not None
-        first = proc.stdout.readline()
-        m = re.search(r"http://127\.0\.0\.1:(\d+)/ \(emulated Quanser rig", first)
-        assert m, first
-        base = f"http://127.0.0.1:{m.group(1)}"
-        deadline = time.monotonic() + 30
-        while True:
-            try:
-                health = httpx.get(base + "/api/health", timeout=2).json()
-                break
-            except httpx.TransportError:
-                assert time.monotonic() < deadline, "the server did not answer"
-                time.sleep(0.1)
+        base, answer = answering(proc, "emulated Quanser")
+        health = answer.json()
         assert health["backend"] == "quanser" and health["quanser_sdk"] == "emulated"
         s = httpx.post(base + "/api/sessions", json={"backend": "quanser"}, timeout=60).json()
         assert s["backend"] == "quanser" and s["session"]["commissioned"] is False

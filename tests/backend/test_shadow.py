@@ -16,10 +16,11 @@ from .streams import Stream
 TABLE5 = [40.13, -63.95, 19.30, 2.16]
 
 
-def tapped(tmp_path, overrides):  # type: ignore[no-untyped-def]
+def tapped(tmp_path, overrides, **settings):  # type: ignore[no-untyped-def]
     """Regulate, tap, watch for 3 s of session time: (the tap's time, the stream's shadow_residual events, the
     shadow messages)."""
-    with running_server(tmp_path, twin_overrides=overrides) as base, httpx.Client(base_url=base, timeout=30) as c:
+    with running_server(tmp_path, twin_overrides=overrides, **settings) as base, \
+            httpx.Client(base_url=base, timeout=30) as c:
         s = c.post("/api/sessions", json={}).json()
         h = {"Authorization": f"Bearer {s['operator_token']}"}
         st = Stream(base, s["id"], s["operator_token"])
@@ -34,6 +35,8 @@ def tapped(tmp_path, overrides):  # type: ignore[no-untyped-def]
             t_tap = r.json()["t_applied_s"]
             st.wait(lambda x: bool(x.t) and x.t[-1] > t_tap + 3.0, 10, "3 s after the tap")
             events = [e for e in st.of("event") if e["kind"] == "shadow_residual"]
+            if settings.get("shadow_trip"):
+                assert c.get(f"/api/sessions/{s['id']}").json()["state"] == "tripped"
             return t_tap, events, st.of("shadow")
         finally:
             st.close()
@@ -61,3 +64,8 @@ def test_the_models_own_rig_raises_nothing_and_its_residual_is_its_encoders(tmp_
     assert len(after) > 50  # the residual streams with the samples (25 a second)
     assert max(abs(m["x_res_m"]) for m in after) < 0.2e-3  # a few counts of 22.75 um
     assert max(abs(m["alpha_res_rad"]) for m in after) == pytest.approx(0, abs=0.004)  # a few counts of 1.5 mrad
+
+
+def test_a_rig_configured_so_trips_on_the_residual(tmp_path):
+    _, events, _ = tapped(tmp_path / "trip", {"M_p": GantryParams().M_p * 1.2}, shadow_trip=True)
+    assert events and "unlike its model" in events[0]["detail"]  # the trip's own event, the motor off

@@ -112,6 +112,13 @@ def test_sine_test_run_puts_a_point_near_the_bode_curve(page, shots):
     assert model == pytest.approx(0.0635, rel=0.01)
     assert measured == pytest.approx(model, rel=0.05)
     assert len(chart_y(page, "chart-bode", 2)) == 1  # the measured point on the Bode plot
+    # one phase branch for the table and the plot: the table's model phase is the plotted curve's at omega, and
+    # the measured phase (in the table and as the plotted cross) lies beside it, not 360 deg away
+    w = page.evaluate("document.getElementById('chart-bode').data[1].x")
+    model_phase = float(np.interp(float(row[0]), w, chart_y(page, "chart-bode", 1)))
+    assert float(row[7]) == pytest.approx(model_phase, abs=1.0)
+    assert chart_y(page, "chart-bode", 3) == [pytest.approx(float(row[8]), rel=1e-4, abs=0.01)]  # 5 digits shown
+    assert abs(float(row[8]) - model_phase) < 30
     page.screenshot(path=str(shots / "part2-frequency-response.png"), full_page=True)
 
 
