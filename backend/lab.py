@@ -66,10 +66,7 @@ class Lab:
 
     def rig(self) -> RigConfig:
         """The rig's own limits: the server's owner sets them (flags, environment), never a client."""
-        s = self.settings
-        return RigConfig(sample_rate_hz=s.sample_rate_hz, v_max=s.v_max, x_max_m=s.x_max_m,
-                         track_travel_m=s.track_travel_m, start_from_left_m=s.start_from_left_m,
-                         stop_margin_m=s.stop_margin_m)
+        return self.settings.rig()
 
     def _link(self, kind: str, name: str = "twin-rig") -> RigLink:
         s = self.settings

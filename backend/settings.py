@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+if TYPE_CHECKING:
+    from gantry_core.twin import RigConfig
 
 
 class Settings(BaseSettings):
@@ -66,6 +69,14 @@ class Settings(BaseSettings):
         if v not in (1, -1):
             raise ValueError("must be 1 or -1")
         return v
+
+    def rig(self) -> RigConfig:
+        """The rig's own limits: the server's owner sets them (flags, environment), never a client."""
+        from gantry_core.twin import RigConfig  # here, not at the top: `gantry-lab --help` stays light
+
+        return RigConfig(sample_rate_hz=self.sample_rate_hz, v_max=self.v_max, x_max_m=self.x_max_m,
+                         track_travel_m=self.track_travel_m, start_from_left_m=self.start_from_left_m,
+                         stop_margin_m=self.stop_margin_m)
 
     @property
     def db_path(self) -> Path:

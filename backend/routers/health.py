@@ -24,20 +24,14 @@ def health(settings: SettingsDep, request: Request) -> dict[str, object]:
 
 
 @router.get("/limits")
-def limits(settings: SettingsDep, request: Request) -> dict[str, object]:
+def limits(settings: SettingsDep) -> dict[str, object]:
     """The rig's limits, the one source the page's inputs are checked against before anything is sent (a
     session's own state carries the same window): the voltage limit, the travel window (X_MAX within the end
     stops less their margin), the end stops, and the largest tap a run may ask for (a regulator's own tap
     limit, in its session's state, may be smaller)."""
     from ..rig.envelope import TAP_STEPS_RAD_S
 
-    lab = getattr(request.app.state, "lab", None)
-    rig = lab.rig() if lab is not None else None
-    if rig is None:
-        from gantry_core.twin.config import RigConfig
-
-        rig = RigConfig(v_max=settings.v_max, x_max_m=settings.x_max_m, track_travel_m=settings.track_travel_m,
-                        start_from_left_m=settings.start_from_left_m, stop_margin_m=settings.stop_margin_m)
+    rig = settings.rig()
     lo, hi = rig.window_m
     return {"v_max": rig.v_max, "x_max_m": rig.x_max_m, "window_m": [lo, hi], "stops_m": list(rig.stops_m),
             "tap_max_rad_s": TAP_STEPS_RAD_S[0]}

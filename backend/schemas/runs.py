@@ -7,6 +7,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Field, model_validator
 
+from ..rig.envelope import PULSE_MAX_V
 from .common import IntegralGains, RegulatorGains, Strict
 
 NotebookId = Annotated[str | None, Field(None, min_length=1, max_length=40, pattern=r"^[A-Za-z0-9_-]+$",
@@ -114,7 +115,7 @@ class CommissionPlan(_Plan):
     one back, the loop's timing, the board's watchdog; a board takes no law until this passes."""
 
     plan: Literal["commission"]
-    voltage_v: float = Field(1.0, ge=0.3, le=1.5, description="the pulses' voltage, V (small: open loop)")
+    voltage_v: float = Field(1.0, ge=0.3, le=PULSE_MAX_V, description="the pulses' voltage, V (small: open loop)")
     pulse_s: float = Field(0.15, ge=0.05, le=0.3, description="each pulse's length, s")
 
 

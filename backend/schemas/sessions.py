@@ -6,6 +6,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field
 
+from ..rig.envelope import PULSE_MAX_S, PULSE_MAX_V
 from .common import IntegralGains, ModelSelector, RegulatorGains, Strict
 
 
@@ -49,8 +50,8 @@ class PulseCmd(Strict):
     """An open-loop voltage pulse that the rig ends itself (a board takes these before commissioning)."""
 
     type: Literal["pulse"]
-    voltage_v: float = Field(ge=-1.5, le=1.5)
-    duration_s: float = Field(gt=0, le=0.5)
+    voltage_v: float = Field(ge=-PULSE_MAX_V, le=PULSE_MAX_V)
+    duration_s: float = Field(gt=0, le=PULSE_MAX_S)
 
 
 class SimpleCmd(Strict):

@@ -22,8 +22,10 @@ def auth(token: str) -> dict[str, str]:
     return {"Authorization": f"Bearer {token}"}
 
 
-def run(c: httpx.Client, s: dict[str, Any], plan: dict[str, Any]) -> dict[str, Any]:
-    r = c.post(f"/api/sessions/{s['id']}/runs", json={**plan, "unattended": True}, headers=auth(s["operator_token"]))
+def run(c: httpx.Client, s: dict[str, Any], plan: dict[str, Any], unattended: bool = True) -> dict[str, Any]:
+    """The plan's run, done (unattended on a twin: no operator stream needed; a board's needs its operator)."""
+    r = c.post(f"/api/sessions/{s['id']}/runs", json={**plan, "unattended": unattended},
+               headers=auth(s["operator_token"]))
     assert r.status_code == 202, r.text
     deadline = time.monotonic() + 120
     while (got := c.get(f"/api/runs/{r.json()['id']}").json())["state"] in ("queued", "running"):
@@ -80,19 +82,10 @@ def test_an_accepted_calibration_is_the_boards_model_for_later_sessions(fake_qua
         s = c.post("/api/sessions", json={"backend": "quanser"}).json()
         op = Stream(base, s["id"], s["operator_token"])
         try:
-            got = run_attended(c, s, {"plan": "centre"})
+            got = run(c, s, {"plan": "centre"}, unattended=False)
             assert got["rig_params"]["B_eq"] == pytest.approx(TRUE["B_eq"])
             assert got["rig_params"]["B_p"] == pytest.approx(TRUE["B_p"])
         finally:
             op.close()
             c.delete(f"/api/sessions/{s['id']}", headers=auth(s["operator_token"]))
 
-
-def run_attended(c: httpx.Client, s: dict[str, Any], plan: dict[str, Any]) -> dict[str, Any]:
-    r = c.post(f"/api/sessions/{s['id']}/runs", json=plan, headers=auth(s["operator_token"]))
-    assert r.status_code == 202, r.text
-    deadline = time.monotonic() + 60
-    while (got := c.get(f"/api/runs/{r.json()['id']}").json())["state"] in ("queued", "running"):
-        assert time.monotonic() < deadline, got
-        time.sleep(0.2)
-    return got
