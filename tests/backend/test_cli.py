@@ -222,14 +222,21 @@ def test_quanser_emulated_serves_the_hardware_path_on_the_packaged_double(tmp_pa
         base, answer = answering(proc, "emulated Quanser")
         health = answer.json()
         assert health["backend"] == "quanser" and health["quanser_sdk"] == "emulated"
-        s = httpx.post(base + "/api/sessions", json={"backend": "quanser"}, timeout=60).json()
+        for _ in range(3):  # a board whose loop stalled past its watchdog at the very start (this VM, as in
+            s = httpx.post(base + "/api/sessions", json={"backend": "quanser"}, timeout=60).json()  # driven_board):
+            h = {"Authorization": f"Bearer {s['operator_token']}"}  # closed, and a new session opened
+            time.sleep(0.3)
+            got = httpx.get(f"{base}/api/sessions/{s['id']}").json()
+            if not any(e["kind"] == "watchdog" for e in got.get("events", [])):
+                break
+            httpx.delete(f"{base}/api/sessions/{s['id']}", headers=h, timeout=10)
         assert s["backend"] == "quanser" and s["session"]["commissioned"] is False
-        h = {"Authorization": f"Bearer {s['operator_token']}"}
         r = httpx.post(f"{base}/api/sessions/{s['id']}/commands", json={"type": "centre"}, headers=h, timeout=10)
-        assert r.status_code == 409 and "commissioning" in r.json()["detail"]
+        assert r.status_code == 409 and "commissioning" in r.json()["detail"], \
+            (r.text, httpx.get(f"{base}/api/sessions/{s['id']}").json().get("events"))
         r = httpx.post(f"{base}/api/sessions/{s['id']}/commands", json={"type": "pulse", "voltage_v": 0.5,
                                                                          "duration_s": 0.05}, headers=h, timeout=10)
-        assert r.status_code == 200, r.text
+        assert r.status_code == 200, (r.text, httpx.get(f"{base}/api/sessions/{s['id']}").json().get("events"))
         assert httpx.get(base + "/api/rig/commissioning").json()["board"] == "q2_usb:0 (emulated)"
         httpx.delete(f"{base}/api/sessions/{s['id']}", headers=h, timeout=10)
     finally:
