@@ -39,6 +39,23 @@ def ended(proc: subprocess.Popen[str], timeout_s: float = 20.0) -> str:
         raise
 
 
+def warm(base: str, timeout_s: float = 90.0) -> dict[str, object]:
+    """/api/health once the server says it is warm: its rig and design processes have imported and loaded their
+    kernels. A board session opened before then shares both cores with those imports, and a saturated VM here
+    loses its vCPUs to the host for 100 ms at a time (benchmarks/machine.py: a SCHED_FIFO canary in a process of
+    its own stalls with it, and the steal counter jumps), long enough for the board's watchdog to cut the motor."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            health = httpx.get(base + "/api/health", timeout=5).json()
+            if health["warm"]:
+                return health
+        except httpx.TransportError:
+            pass
+        assert time.monotonic() < deadline, "the server never said it was warm"
+        time.sleep(0.1)
+
+
 @contextmanager
 def running_server(data_dir: Path, **settings: object) -> Iterator[str]:
     """The app on a real uvicorn, started exactly as ``gantry-lab serve`` starts it, on a free port."""
@@ -54,6 +71,8 @@ def running_server(data_dir: Path, **settings: object) -> Iterator[str]:
             raise RuntimeError("uvicorn did not start")
         time.sleep(0.05)
     try:
+        if settings.get("backend") == "quanser":  # a board's loop must not start beside the rigs' imports
+            warm(base)
         yield base
     finally:
         server.should_exit = True

@@ -48,6 +48,9 @@ class RigLink:
         self._write = threading.Lock()  # the sender and the heartbeat share the pipe
         self.closed = False
         self.alive = True
+        # the rig process has imported and loaded its kernels (its first message): until then it is busy on
+        # a core, and a board loop started beside it can be starved past its watchdog on a loaded machine
+        self.ready = False
         self.max_beat_gap_s = 0.0  # the longest time between two heartbeats this side managed to send
         for target, what in ((self._send, "sender"), (self._read, "reader"), (self._beat, "heartbeat")):
             threading.Thread(target=target, name=f"gantry-{name}-{what}", daemon=True).start()
@@ -123,6 +126,9 @@ class RigLink:
                 if entry is not None:
                     loop, fut = entry
                     loop.call_soon_threadsafe(_resolve, fut, msg)
+                continue
+            if msg.get("type") == "ready":
+                self.ready = True
                 continue
             try:
                 self._on_message(msg)

@@ -88,6 +88,7 @@ def main(channel: Any, cfg: WorkerConfig) -> None:
     gc.collect()
     gc.freeze()
     out = Outbox(channel)
+    out.control({"type": "ready"})  # the kernels are loaded: the server may call itself warm
     watch = ServerWatch(cfg.server_timeout_s, cfg.server_pid)
     sessions: dict[str, RigSession] = {}
     pool = ThreadPoolExecutor(4, thread_name_prefix="gantry-rig-cmd")

@@ -10,16 +10,16 @@ router = APIRouter(prefix="/api", tags=["health"])
 
 @router.get("/health")
 def health(settings: SettingsDep, request: Request) -> dict[str, object]:
-    """Server status, version, which rig backend it drives, whether the design workers have warmed up
-    (compiled or loaded the twin's kernels: until then a first design request waits for them), and how
-    steadily it has spoken to its rigs."""
+    """Server status, version, which rig backend it drives, whether it is warm (the design workers and the rig
+    processes have compiled or loaded the twin's kernels: until then a first design request waits for them,
+    and a board's loop would share the cores with their imports), and how steadily it has spoken to its rigs."""
     lab = getattr(request.app.state, "lab", None)
     links = [lab.twin_link, *lab.board_links.values()] if lab is not None and lab.twin_link else []
     gap = max((link.max_beat_gap_s for link in links), default=0.0)
     pool = getattr(request.app.state, "pool", None)
     return {"status": "ok", "version": __version__, "backend": settings.backend,
             "quanser_sdk": settings.quanser_sdk if settings.backend == "quanser" else None,
-            "warm": bool(pool is not None and pool.ready and lab is not None and lab.twin_link is not None),
+            "warm": bool(pool is not None and pool.ready and links and all(link.ready for link in links)),
             "rig_heartbeat_max_gap_ms": round(1e3 * gap, 1)}
 
 

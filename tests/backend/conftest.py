@@ -96,8 +96,8 @@ def driven_board(c: Any, base: str, fake_quanser: BoardDouble, amplitude_v: floa
         st = Stream(base, s["id"], s["operator_token"])
         h = {"Authorization": f"Bearer {s['operator_token']}"}
 
-        def stalled(st: Stream = st) -> bool:
-            return any(e["kind"] == "watchdog" for e in st.of("event"))
+        def stalled(sid: str = s["id"]) -> bool:  # the session's own events: a trip may precede the stream
+            return any(e["kind"] == "watchdog" for e in c.get(f"/api/sessions/{sid}").json().get("events", []))
 
         r = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "sine", "amplitude_v": amplitude_v,
                                                                "omega_rad_s": 3}, headers=h)
@@ -105,7 +105,8 @@ def driven_board(c: Any, base: str, fake_quanser: BoardDouble, amplitude_v: floa
             time.sleep(0.3)
             assert stalled(), r.text
         deadline = time.monotonic() + 5
-        while not any(abs(v or 0) > 0.5 * amplitude_v for _, v in fake_quanser.writes()[-20:]) and not stalled():
+        while not any(abs(v or 0) > 0.5 * amplitude_v for _, v in fake_quanser.writes()[-20:]) \
+                and not any(e["kind"] == "watchdog" for e in st.of("event")):
             assert time.monotonic() < deadline, ("the motor was never driven", fake_quanser.writes()[-5:],
                                                  st.of("state")[-1:], st.of("event"))
             time.sleep(0.01)

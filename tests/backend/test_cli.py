@@ -18,7 +18,7 @@ import pytest
 
 from backend.cli import main
 
-from ..conftest import cli_env, ended
+from ..conftest import cli_env, ended, warm
 
 COMMAND = Path(sys.executable).with_name("gantry-lab")  # the installed console script, beside this interpreter
 
@@ -219,11 +219,11 @@ def test_quanser_emulated_serves_the_hardware_path_on_the_packaged_double(tmp_pa
                              "--backend", "quanser-emulated"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, env=env)
     try:
-        base, answer = answering(proc, "emulated Quanser")
-        health = answer.json()
+        base, _ = answering(proc, "emulated Quanser")
+        health = warm(base)  # a board's loop must not start beside the rigs' imports (conftest.warm)
         assert health["backend"] == "quanser" and health["quanser_sdk"] == "emulated"
-        for _ in range(3):  # a board whose loop stalled past its watchdog at the very start (this VM, as in
-            s = httpx.post(base + "/api/sessions", json={"backend": "quanser"}, timeout=60).json()  # driven_board):
+        for _ in range(3):  # a board whose loop the VM stalled past its watchdog at the very start (rarer once
+            s = httpx.post(base + "/api/sessions", json={"backend": "quanser"}, timeout=60).json()  # warm):
             h = {"Authorization": f"Bearer {s['operator_token']}"}  # closed, and a new session opened
             time.sleep(0.3)
             got = httpx.get(f"{base}/api/sessions/{s['id']}").json()

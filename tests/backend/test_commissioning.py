@@ -48,9 +48,19 @@ class Rig:
     def command(self, cmd: dict[str, Any]) -> httpx.Response:
         return self.c.post(f"/api/sessions/{self.s['id']}/commands", json=cmd, headers=self.h)
 
+    def watchdog(self) -> bool:
+        got = self.c.get(f"/api/sessions/{self.s['id']}").json()
+        return any(e["kind"] == "watchdog" for e in got.get("events", []))
+
     def commission(self, tries: int = 3) -> dict[str, Any]:
         for _ in range(tries):
             r = self.c.post(f"/api/sessions/{self.s['id']}/runs", json={"plan": "commission"}, headers=self.h)
+            if r.status_code == 409 and self.watchdog():  # the loop stalled before the run was asked for
+                self.stalls += 1
+                print("board watchdog before commissioning, retried")
+                self.close()
+                self.open()
+                continue
             assert r.status_code == 202, r.text
             deadline = time.monotonic() + 60
             while (run := self.c.get(f"/api/runs/{r.json()['id']}").json())["state"] in ("queued", "running"):

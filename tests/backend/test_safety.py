@@ -34,7 +34,7 @@ from backend.rig.session import RigSession, ServerWatch
 from gantry_core import GantryParams
 from gantry_core.twin import DigitalController, Regulator, RigConfig
 
-from ..conftest import cli_env, running_server
+from ..conftest import cli_env, running_server, warm
 from .conftest import driven_board
 from .streams import Stream
 
@@ -407,14 +407,8 @@ def _serve(tmp_path: Path, *args: str, env: dict[str, str] | None = None) -> tup
     assert m
     base = f"http://127.0.0.1:{m.group(1)}"
     threading.Thread(target=proc.stdout.read, daemon=True).start()  # keep the pipe drained
-    deadline = time.monotonic() + 30
-    while True:
-        try:
-            httpx.get(base + "/api/health", timeout=2)
-            return proc, base
-        except httpx.TransportError:
-            assert time.monotonic() < deadline, "the server did not answer"
-            time.sleep(0.1)
+    warm(base)  # a board's loop must not start beside the rigs' imports
+    return proc, base
 
 
 @pytest.mark.parametrize("how", ["killed", "frozen"])
