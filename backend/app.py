@@ -53,7 +53,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                        max_inflight=settings.max_inflight)
     for r in (health.router, model.router, design.router, simulate.router, analysis.router):
         app.include_router(r)
-    from .routers import calibrate, explore, notebooks, recordings, runs, sessions
+    from .routers import calibrate, explore, notebooks, people, recordings, rigs, runs, sessions
 
     app.include_router(explore.router)
     app.include_router(sessions.router)
@@ -61,5 +61,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(notebooks.router)
     app.include_router(recordings.router)
     app.include_router(calibrate.router)
+    app.include_router(people.router)
+    app.include_router(rigs.router)
     static.mount(app)
     return app

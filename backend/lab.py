@@ -19,6 +19,7 @@ from gantry_core.twin import RigConfig
 
 from .errors import SessionStateError, unprocessable
 from .hub import Hub
+from .people import People
 from .rig.errors import Refused
 from .rig.link import RigLink
 from .rig.worker import WorkerConfig
@@ -27,6 +28,7 @@ from .runs.store import RunStore
 from .session import Session, State, raise_refused
 from .settings import Settings
 from .storage import Storage
+from .turns import Turns
 
 log = logging.getLogger("gantry.lab")
 
@@ -39,7 +41,10 @@ class Lab:
         self.twin_link: RigLink | None = None
         self.board_links: dict[str, RigLink] = {}
         self._reaper: asyncio.Task[None] | None = None
+        self._turns_task: asyncio.Task[None] | None = None
         self.runs: RunManager
+        self.people: People
+        self.turns: Turns | None = None  # the board's queue (a server with a board)
         self.loop: asyncio.AbstractEventLoop | None = None
 
     async def start(self) -> None:
@@ -48,8 +53,16 @@ class Lab:
         self.loop = asyncio.get_running_loop()
         self.storage = Storage(self.settings.db_path, max_pending_chunks=self.settings.storage_buffer_chunks)
         self.runs = RunManager(RunStore(self.settings.db_path), board=self.board)
+        self.people = await asyncio.to_thread(People, self.settings.db_path, self.settings.instructor_key)
+        if self.people.new_key:  # the one time it is shown: only its hash is kept
+            print(f"instructor key (shown once; kept hashed in {self.settings.db_path}; set GANTRY_INSTRUCTOR_KEY "
+                  f"to choose your own): {self.people.new_key}", file=sys.stderr, flush=True)
+        s = self.settings
+        self.turns = Turns(self, s.rig_id, s.slot_s, s.turn_timeout_s) if s.backend == "quanser" else None
         self.twin_link = self._link("sim")  # twin sessions share one rig process, started now (imports take ~2 s)
         self._reaper = asyncio.create_task(self._expire_idle())
+        if self.turns is not None:
+            self._turns_task = asyncio.create_task(self._tick_turns())
 
     @property
     def board(self) -> str:
@@ -160,7 +173,12 @@ class Lab:
             raise HTTPException(404, detail=f"no session {sid!r}")
         return session
 
-    async def close(self, session: Session) -> None:
+    async def close(self, session: Session, ticketed: bool = True) -> None:
+        """Motor off and close; a session that is a student's turn on the board ends the turn (the hand-over)."""
+        t = self.turns.holder if self.turns is not None else None
+        if ticketed and t is not None and t.session is session:
+            await self.turns.leave(t)  # type: ignore[union-attr]
+            return
         await session.close()
         link = self.board_links.pop(session.id, None)
         if link is not None:
@@ -177,13 +195,24 @@ class Lab:
                     log.info("session %s expired after %.0f s idle", session.id, self.settings.idle_timeout_s)
                     await self.close(session)
 
+    async def _tick_turns(self) -> None:
+        """The board queue's clock, in a task of its own: a hand-over (tens of seconds) delays nothing else."""
+        assert self.turns is not None
+        while True:
+            await asyncio.sleep(0.5)
+            try:
+                await self.turns.advance()
+            except Exception:  # the queue's clock must keep going
+                log.exception("the board's queue could not advance")
+
     async def shutdown(self) -> None:
         await self.runs.shutdown()  # each run turns its motor off as it ends
-        if self._reaper:
-            self._reaper.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._reaper
-        await asyncio.gather(*(self.close(s) for s in self.sessions.values()), return_exceptions=True)
+        for task in (self._reaper, self._turns_task):
+            if task:
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await task
+        await asyncio.gather(*(self.close(s, ticketed=False) for s in self.sessions.values()), return_exceptions=True)
         links = [*self.board_links.values(), *([self.twin_link] if self.twin_link else [])]
         await asyncio.gather(*(asyncio.to_thread(link.close) for link in links))
         if self.storage:

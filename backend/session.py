@@ -56,6 +56,7 @@ class Session:
         self.created_at = time.time()
         self.events: deque[dict[str, Any]] = deque(maxlen=100)
         self.operator_sockets = 0
+        self.operated = False  # an operator has shown up (a queue's turn passes on when nobody does)
         self.last_activity = time.monotonic()
         self.recording: dict[str, Any] | None = None
         # windows to store by recording id, the recent stopped ones too: the rig sends "stopped" ahead of
@@ -174,6 +175,7 @@ class Session:
 
     def operator_connected(self) -> None:
         self.operator_sockets += 1
+        self.operated = True
         self.heartbeat()
 
     def operator_disconnected(self) -> None:

@@ -43,6 +43,12 @@ class Settings(BaseSettings):
     idle_timeout_s: float = Field(900.0, gt=0)
     liveness_timeout_s: float = Field(0.5, gt=0)
     shadow_trip: bool = False  # a shadow-twin residual beyond its bounds trips the rig (not only an event)
+    # the instructor's key (a Bearer for every instructor action); unset: made at the first start, printed once
+    instructor_key: str | None = Field(None, min_length=16, max_length=512)
+    rig_id: str = Field("board", pattern=r"^[A-Za-z0-9_-]{1,40}$", description="the board's id in /api/rigs")
+    rig_name: str = Field("", max_length=80, description="the board's name for people (default: its board type)")
+    slot_s: float = Field(1200.0, ge=1, le=4 * 3600, description="a queued student's turn on the board")
+    turn_timeout_s: float = Field(60.0, ge=1, le=3600, description="a called student who does not show up loses the turn")
     max_sessions: int = Field(8, ge=1)
     max_sessions_per_client: int = Field(4, ge=1)
     recording_default_s: float = Field(30.0, gt=0)

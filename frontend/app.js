@@ -7,6 +7,7 @@ import { Live, LiveView } from "./live.js";
 import { Notebook, hashParams, setHash } from "./notebook.js";
 import { BodePart, ModelPart } from "./parts.js";
 import { RigCheck } from "./rigcheck.js";
+import { Turn } from "./turn.js";
 
 const $ = (id) => document.getElementById(id);
 const live = new Live();
@@ -89,8 +90,8 @@ live.on((msg) => {
 async function start(backend) {
   showError($("session-error"));
   try {
-    const s = await live.start(backend);
-    setHash({ session: s.id });
+    const s = backend === "quanser" ? await turn.start() : await live.start(backend);
+    if (s) setHash({ session: s.id });
   } catch (err) { showError($("session-error"), err); }
 }
 
@@ -167,7 +168,9 @@ window.gantry.explorer = new Explorer();
 window.gantry.rigcheck = new RigCheck(live, notebook);
 applyLimits(limits);
 sessionBar();
-get("/api/health").then((h) => { $("start-hw").hidden = h.backend !== "quanser"; });
+const turn = new Turn(live);
+get("/api/health").then((h) => { $("start-hw").hidden = h.backend !== "quanser"; return turn.show(h.backend); })
+  .catch((e) => showError($("session-error"), e));
 get("/api/limits").then((l) => { if (!live.session) applyLimits(l); window.gantry.limitsLoaded = true; });
 model.load();
 notebook.open().catch((e) => showError($("session-error"), e));

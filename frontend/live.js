@@ -24,8 +24,8 @@ export class Live {
   get isOperator() { return this.role === "operator"; }
   get latestT() { return this.t.length ? this.t[this.t.length - 1] : 0; }
 
-  async start(backend) {
-    const s = await post("/api/sessions", { backend });
+  async start(backend, person) {
+    const s = await post("/api/sessions", { backend }, person);
     sessionStorage.setItem(`gantry-token-${s.id}`, s.operator_token);
     this.connect(s.id, s.operator_token);
     return s;

@@ -25,8 +25,13 @@ from backend.settings import Settings
 CLI_NUMBA_CACHE = Path(tempfile.gettempdir()) / "gantry-tests-numba-cache"
 
 
+# the instructor's key of every server the tests start (a board is operated by a student or the instructor)
+INSTRUCTOR_KEY = "tests-instructor-key-0123456789"
+INSTRUCTOR = {"Authorization": f"Bearer {INSTRUCTOR_KEY}"}
+
+
 def cli_env(**extra: str) -> dict[str, str]:
-    return {**os.environ, "NUMBA_CACHE_DIR": str(CLI_NUMBA_CACHE), **extra}
+    return {**os.environ, "NUMBA_CACHE_DIR": str(CLI_NUMBA_CACHE), "GANTRY_INSTRUCTOR_KEY": INSTRUCTOR_KEY, **extra}
 
 
 def ended(proc: subprocess.Popen[str], timeout_s: float = 20.0) -> str:
@@ -59,6 +64,7 @@ def warm(base: str, timeout_s: float = 90.0) -> dict[str, object]:
 @contextmanager
 def running_server(data_dir: Path, **settings: object) -> Iterator[str]:
     """The app on a real uvicorn, started exactly as ``gantry-lab serve`` starts it, on a free port."""
+    settings.setdefault("instructor_key", INSTRUCTOR_KEY)
     server, sock = make_server(create_app(Settings(data_dir=data_dir, **settings)),  # type: ignore[arg-type]
                                "127.0.0.1", 0, log_level="warning")
     port = sock.getsockname()[1]

@@ -122,7 +122,7 @@ async def accept(request: Request, body: Annotated[AcceptIn, Body()],
     if board is None:
         raise SessionStateError("accept a calibration from the board's session (open one on the board first); "
                                 "the twin is its own model")
-    operator(board, authorization)
+    await operator(board, authorization, lab)
     fitted = {k: float(v) for k, v in body.fitted.items() if k != "gain"}
     model = GantryParams()
     for k, v in body.fitted.items():

@@ -35,7 +35,7 @@ async def start_run(sid: Id, request: Request, body: Annotated[RunIn, Body()],
     """
     lab = lab_of(request)
     s = lab.get(sid)
-    operator(s, authorization)
+    await operator(s, authorization, lab)
     run = await lab.runs.start(s, body)
     return {"id": run["id"], "state": run["state"]}
 
@@ -63,7 +63,7 @@ async def abort_run(rid: Id, request: Request, authorization: Annotated[str | No
     s = lab.sessions.get(sid)
     if s is None:
         raise HTTPException(404, detail=f"the session of run {rid} is gone")
-    operator(s, authorization)
+    await operator(s, authorization, lab)
     return await lab.runs.abort(rid)
 
 

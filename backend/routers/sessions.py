@@ -13,6 +13,7 @@ from starlette.websockets import WebSocketState
 
 from ..errors import field_errors, unprocessable
 from ..lab import Lab
+from ..people import ANYONE, Principal
 from ..schemas.common import ErrorOut, resolve
 from ..schemas.sessions import Command, SessionIn
 from ..session import Session
@@ -34,13 +35,29 @@ def token_matches(given: str, expected: str) -> bool:
     return hmac.compare_digest(given.encode("utf-8", "surrogateescape"), expected.encode())
 
 
-def operator(session: Session, authorization: str | None) -> None:
-    """401 without a bearer token, 403 with the wrong one: one operator per rig."""
+async def operator(session: Session, authorization: str | None, lab: Lab | None = None) -> None:
+    """401 without a bearer token, 403 with the wrong one: one operator per rig. The session's token, or its
+    student's own token, or the instructor's key (who may stop, reset or end any session)."""
     if not authorization or not authorization.lower().startswith("bearer "):
         raise HTTPException(401, detail="this needs the operator's token: Authorization: Bearer <operator_token>",
                             headers={"WWW-Authenticate": "Bearer"})
-    if not token_matches(authorization[7:].strip(), session.token):
+    token = authorization[7:].strip()
+    if token_matches(token, session.token):
+        session.operated = True
+        return
+    who = await asyncio.to_thread(lab.people.principal, authorization) if lab is not None else None
+    if who is None or not (who.kind == "instructor" or (who.kind == "student" and who.owner == session.owner)):
         raise HTTPException(403, detail="only the session's operator may do this; observers can watch the stream")
+
+
+async def person(lab: Lab, authorization: str | None) -> Principal:
+    """The bearer as a person (the instructor, a student, or anyone); 401 for a token nobody issued."""
+    who = await asyncio.to_thread(lab.people.principal, authorization) if authorization else ANYONE
+    if who is None:
+        raise HTTPException(401, detail="unknown token: join the class (POST /api/auth/join with the class code and "
+                                        "your name) and send Authorization: Bearer <token>",
+                            headers={"WWW-Authenticate": "Bearer"})
+    return who
 
 
 def client_of(request: Request) -> str:
@@ -48,9 +65,12 @@ def client_of(request: Request) -> str:
 
 
 @router.post("", status_code=201)
-async def create(request: Request, body: Annotated[SessionIn | None, Body()] = None) -> dict[str, Any]:
+async def create(request: Request, body: Annotated[SessionIn | None, Body()] = None,
+                 authorization: Annotated[str | None, Header()] = None) -> dict[str, Any]:
     """Start a session on the twin ("sim") or the server's Quanser board (default: the server's backend);
-    you are its operator.
+    you are its operator. Anyone may practise on the twin; the board is for a student of the class (their
+    token from ``POST /api/auth/join``) or the instructor, one at a time: while it is in use, 409 and the way
+    to its queue.
 
     On a twin, ``model.pendulum`` and ``model.cart_weight`` choose the rig's physical make-up; model
     overrides are for predictions and designs only and never reach the rig or its safety envelope.
@@ -63,8 +83,20 @@ async def create(request: Request, body: Annotated[SessionIn | None, Body()] = N
     sel = body.model
     lab = lab_of(request)
     backend = body.backend or lab.settings.backend  # on a board's server, {} is the board, not a twin
+    who = await person(lab, authorization)
+    if backend == "quanser" and lab.turns is not None:
+        if who.kind == "anyone":
+            raise HTTPException(401, detail="the board is operated by a student of the class or the instructor: "
+                                            "join with POST /api/auth/join {code, name} and send Authorization: "
+                                            "Bearer <token> (anyone may practise on the twin: backend 'sim')",
+                                headers={"WWW-Authenticate": "Bearer"})
+        if who.kind == "student":  # a student's turn: the queue's bookkeeping (slot, hand-over)
+            s = await lab.turns.take_now(who)
+            return {"id": s.id, "operator_token": s.token, "backend": s.backend, "state": s.state.value,
+                    "session": s.describe()}
     s = await lab.create(backend, (sel.pendulum if sel else None) or "long",
-                         True if sel is None or sel.cart_weight is None else sel.cart_weight, client_of(request))
+                         True if sel is None or sel.cart_weight is None else sel.cart_weight,
+                         who.owner or client_of(request))
     return {"id": s.id, "operator_token": s.token, "backend": s.backend, "state": s.state.value,
             "session": s.describe()}
 
@@ -86,7 +118,7 @@ async def delete(sid: str, request: Request, authorization: Annotated[str | None
     """Motor off, then close (operator only)."""
     lab = lab_of(request)
     s = lab.get(sid)
-    operator(s, authorization)
+    await operator(s, authorization, lab)
     await lab.close(s)
     return s.describe()
 
@@ -99,8 +131,9 @@ async def command(sid: str, cmd: Command, request: Request,
     The rig vets every driving command on the twin from the cart's present state and refuses (422,
     with the reason and a way out) what would leave the travel window.
     """
-    s = lab_of(request).get(sid)
-    operator(s, authorization)
+    lab = lab_of(request)
+    s = lab.get(sid)
+    await operator(s, authorization, lab)
     if cmd.type == "heartbeat":
         s.heartbeat()
         return {"accepted": "heartbeat", "warnings": [], "session": s.describe()}
@@ -108,10 +141,10 @@ async def command(sid: str, cmd: Command, request: Request,
 
 
 @router.post("/{sid}/heartbeat")
-def heartbeat(sid: str, request: Request, authorization: Annotated[str | None, Header()] = None) -> dict[str, str]:
+async def heartbeat(sid: str, request: Request, authorization: Annotated[str | None, Header()] = None) -> dict[str, str]:
     """Keeps an operator alive: the motor stops 0.5 s after the last sign of the operator."""
     s = lab_of(request).get(sid)
-    operator(s, authorization)
+    await operator(s, authorization)
     s.heartbeat()
     return {"status": "ok"}
 

@@ -55,7 +55,14 @@ class PulseCmd(Strict):
 
 
 class SimpleCmd(Strict):
-    type: Literal["stop", "reset", "record_stop", "heartbeat", "centre"]
+    type: Literal["stop", "reset", "record_stop", "heartbeat"]
+
+
+class CentreCmd(Strict):
+    """The cart gently to mid-window, or to ``to_m`` (inside the travel window with 1 cm to spare)."""
+
+    type: Literal["centre"]
+    to_m: float | None = Field(None, ge=-1.0, le=1.0)
 
 
 class RecordCmd(Strict):
@@ -66,7 +73,7 @@ class RecordCmd(Strict):
 
 
 Command = Annotated[FreeSwingCmd | ReleaseCmd | SineCmd | RegulateCmd | TrackCmd | TapCmd | PulseCmd | SimpleCmd
-                    | RecordCmd, Field(discriminator="type")]
+                    | CentreCmd | RecordCmd, Field(discriminator="type")]
 
 
 class CommandIn(Strict):

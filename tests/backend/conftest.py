@@ -12,6 +12,7 @@ from typing import Any
 
 import pytest
 
+from ..conftest import INSTRUCTOR
 from .streams import Stream
 
 FAKE_SDK = Path(__file__).parent / "fake_sdk"
@@ -90,7 +91,7 @@ def driven_board(c: Any, base: str, fake_quanser: BoardDouble, amplitude_v: floa
     session is closed and a new one opened (three tries); the test's own scenario starts from a driven motor."""
 
     for _ in range(tries):
-        r = c.post("/api/sessions", json={"backend": "quanser"})
+        r = c.post("/api/sessions", json={"backend": "quanser"}, headers=INSTRUCTOR)
         assert r.status_code == 201, r.text
         s = r.json()
         st = Stream(base, s["id"], s["operator_token"])

@@ -11,7 +11,7 @@ import pytest
 
 from gantry_core.params import GantryParams
 
-from ..conftest import running_server
+from ..conftest import INSTRUCTOR, running_server
 from .streams import Stream
 
 MODEL = GantryParams()
@@ -66,7 +66,7 @@ def test_the_fit_of_a_twins_runs_finds_its_friction_and_predicts_better(tmp_path
 
 def test_an_accepted_calibration_is_the_boards_model_for_later_sessions(fake_quanser, tmp_path):
     with running_server(tmp_path, backend="quanser") as base, httpx.Client(base_url=base, timeout=60) as c:
-        s = c.post("/api/sessions", json={"backend": "quanser"}).json()
+        s = c.post("/api/sessions", json={"backend": "quanser"}, headers=INSTRUCTOR).json()
         op = Stream(base, s["id"], s["operator_token"])
         try:
             nobody = c.post("/api/rig/calibration", json={"fitted": TRUE})
@@ -79,7 +79,7 @@ def test_an_accepted_calibration_is_the_boards_model_for_later_sessions(fake_qua
         finally:
             op.close()
             c.delete(f"/api/sessions/{s['id']}", headers=auth(s["operator_token"]))
-        s = c.post("/api/sessions", json={"backend": "quanser"}).json()
+        s = c.post("/api/sessions", json={"backend": "quanser"}, headers=INSTRUCTOR).json()
         op = Stream(base, s["id"], s["operator_token"])
         try:
             got = run(c, s, {"plan": "centre"}, unattended=False)

@@ -18,7 +18,7 @@ import pytest
 
 from backend.cli import main
 
-from ..conftest import cli_env, ended, warm
+from ..conftest import INSTRUCTOR, cli_env, ended, warm
 
 COMMAND = Path(sys.executable).with_name("gantry-lab")  # the installed console script, beside this interpreter
 
@@ -223,7 +223,7 @@ def test_quanser_emulated_serves_the_hardware_path_on_the_packaged_double(tmp_pa
         health = warm(base)  # a board's loop must not start beside the rigs' imports (conftest.warm)
         assert health["backend"] == "quanser" and health["quanser_sdk"] == "emulated"
         for _ in range(3):  # a board whose loop the VM stalled past its watchdog at the very start (rarer once
-            s = httpx.post(base + "/api/sessions", json={"backend": "quanser"}, timeout=60).json()  # warm):
+            s = httpx.post(base + "/api/sessions", json={"backend": "quanser"}, headers=INSTRUCTOR, timeout=60).json()  # warm):
             h = {"Authorization": f"Bearer {s['operator_token']}"}  # closed, and a new session opened
             time.sleep(0.3)
             got = httpx.get(f"{base}/api/sessions/{s['id']}").json()

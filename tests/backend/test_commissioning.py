@@ -16,7 +16,7 @@ from gantry_core.commission import pulse_checks, replay
 from gantry_core.params import GantryParams
 from gantry_core.twin import RigConfig
 
-from ..conftest import running_server
+from ..conftest import INSTRUCTOR, running_server
 from .conftest import BoardDouble
 
 REGULATE = {"type": "regulate", "K": [40.13, -63.95, 19.30, 2.16]}
@@ -37,7 +37,7 @@ class Rig:
     def open(self) -> None:
         from .streams import Stream
 
-        self.s = self.c.post("/api/sessions", json={"backend": "quanser"}).json()
+        self.s = self.c.post("/api/sessions", json={"backend": "quanser"}, headers=INSTRUCTOR).json()
         self.h = auth(self.s["operator_token"])
         self.op = Stream(self.base, self.s["id"], self.s["operator_token"])
 
@@ -189,3 +189,12 @@ def test_the_checks_read_each_faults_signature_from_the_twin_replay():
                    "scale": [True, True, False, True]}
     half = replay(0.5 * v, [0, 0, 0, 0], GantryParams(), rig)  # an amplifier at gain 0.5: both halve
     assert [ch.passed for ch in pulse_checks(t, half[:, 0], half[:, 1], pred, 0.15)] == [True, True, False, True]
+
+
+def test_the_loop_timing_is_judged_on_a_board_and_only_shown_on_the_twin():
+    from gantry_core.commission import late_check
+
+    assert late_check(119, 12_000, 12).passed is True  # 0.99 %: a VM's stall or two
+    assert late_check(121, 12_000, 12).passed is False  # 1.01 %
+    shown = late_check(400, 12_000, 3, twin=True)  # one 100 ms stall of a twin run at 4x real time
+    assert shown.passed is None and "400 of 12000" in shown.message

@@ -15,7 +15,7 @@ from backend.plants import Plant, PlantError, Sample
 from backend.plants.sim import SimPlant
 from gantry_core.twin import RigConfig
 
-from ..conftest import running_server
+from ..conftest import INSTRUCTOR, running_server
 from .conftest import driven_board
 
 
@@ -140,9 +140,9 @@ def auth(token: str) -> dict[str, str]:
 
 def test_quanser_session_through_the_server(fake_quanser, tmp_path):
     with running_server(tmp_path, backend="quanser") as base, httpx.Client(base_url=base, timeout=30) as c:
-        s = c.post("/api/sessions", json={"backend": "quanser"}).json()
+        s = c.post("/api/sessions", json={"backend": "quanser"}, headers=INSTRUCTOR).json()
         assert s["backend"] == "quanser"
-        second = c.post("/api/sessions", json={"backend": "quanser"})
+        second = c.post("/api/sessions", json={"backend": "quanser"}, headers=INSTRUCTOR)
         assert second.status_code == 409 and "one operator per rig" in second.json()["detail"]
         h = auth(s["operator_token"])
         tap = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "tap", "alpha_dot_rad_s": 1}, headers=h)

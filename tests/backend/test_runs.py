@@ -20,7 +20,7 @@ import pytest
 from gantry_core import LinearModel, frequency_response, pendulum_frequency
 from gantry_core.twin import RigConfig
 
-from ..conftest import running_server
+from ..conftest import INSTRUCTOR, running_server
 from .streams import Stream
 
 K5 = [40.13189, -63.95054, 19.30092, 2.16577]
@@ -263,7 +263,7 @@ def test_a_stop_during_a_run_interrupts_it_and_nothing_is_measured(op):
 
 def test_an_unattended_run_is_for_the_twin_only(fake_quanser, tmp_path: Path):
     with running_server(tmp_path, backend="quanser") as base, httpx.Client(base_url=base, timeout=30) as c:
-        s = c.post("/api/sessions", json={"backend": "quanser"}).json()
+        s = c.post("/api/sessions", json={"backend": "quanser"}, headers=INSTRUCTOR).json()
         r = c.post(f"/api/sessions/{s['id']}/runs", json={"plan": "centre", "unattended": True},
                    headers=auth(s["operator_token"]))
         assert r.status_code == 422 and "operator present" in r.text

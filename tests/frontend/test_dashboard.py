@@ -254,7 +254,8 @@ def test_the_rig_check_runs_on_the_twin_and_shows_each_check(page, shots):
     page.click("#rc-run")
     page.wait_for_function("document.querySelectorAll('#rc-table tbody tr').length === 7", timeout=90_000)
     results = page.evaluate("Array.from(document.querySelectorAll('#rc-table tbody tr')).map(r => r.cells[1].innerText)")
-    assert results == ["passed"] * 6 + ["n/a"]  # the twin has no board watchdog
+    # the twin has no board watchdog, and its physics waits for its loop: the loop's timing is shown, not judged
+    assert results == ["passed"] * 5 + ["n/a", "n/a"]
     assert "positive volts move the cart towards +x" in page.inner_text("#rc-table")
     page.screenshot(path=str(shots / "rig-check.png"), full_page=True)
 

@@ -1,0 +1,129 @@
+"""Who is asking: the instructor, a student of a class, or anyone (a twin needs no login).
+
+The instructor's key is set by the server's owner (``GANTRY_INSTRUCTOR_KEY``) or made at the first start and
+printed once; only its scrypt hash is kept, in the data directory's database. Students join with a class code
+the instructor made and a name, and get a token of 192 random bits; only its SHA-256 is kept (a random token
+needs no slow hash: nothing can be guessed from it). Both go as ``Authorization: Bearer ...``.
+
+The seam for a university login (OIDC, or LTI 1.3 from the learning platform) is ``People.principal``: a
+request that carries the platform's identity becomes a ``Principal`` there, and nothing else changes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import secrets
+import sqlite3
+import threading
+import time
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+SCRYPT = {"n": 2**14, "r": 8, "p": 1, "dklen": 32}  # OpenSSL's scrypt, about 50 ms a check: once per key (cached)
+CODE_ALPHABET = "ABCDEFGHJKLMNPQRSTUVWXYZ23456789"  # no 0/O, 1/I: read out in a lab
+
+
+@dataclass(frozen=True)
+class Principal:
+    kind: Literal["instructor", "student", "anyone"]
+    id: str = ""
+    name: str = ""
+
+    @property
+    def owner(self) -> str:
+        """What a session or a notebook records as its owner."""
+        return f"{self.kind}:{self.id}" if self.kind != "anyone" else ""
+
+
+ANYONE = Principal("anyone")
+INSTRUCTOR = Principal("instructor", "instructor", "instructor")
+
+
+def _sha(token: str) -> str:
+    return hashlib.sha256(token.encode("utf-8", "surrogateescape")).hexdigest()
+
+
+class People:
+    def __init__(self, db_path: Path, instructor_key: str | None = None) -> None:
+        self._path = db_path
+        self._lock = threading.Lock()
+        self._scrypt = threading.Lock()
+        self._known_keys: set[str] = set()  # SHA-256 of keys that passed scrypt once: no 50 ms per request
+        with self._connect() as db:
+            db.execute("CREATE TABLE IF NOT EXISTS instructor (salt BLOB, hash BLOB, created_at REAL)")
+            db.execute("CREATE TABLE IF NOT EXISTS classes (code TEXT PRIMARY KEY, created_at REAL)")
+            db.execute("CREATE TABLE IF NOT EXISTS students (id TEXT PRIMARY KEY, name TEXT, class_code TEXT, "
+                       "token_sha TEXT UNIQUE, created_at REAL)")
+        self.new_key = self._ensure_instructor(instructor_key)
+
+    def _connect(self) -> sqlite3.Connection:
+        db = sqlite3.connect(self._path, timeout=10)
+        db.execute("PRAGMA busy_timeout = 10000")
+        return db
+
+    def _ensure_instructor(self, key: str | None) -> str | None:
+        """The owner's key replaces any stored one; with none, a key is made once and returned (to print)."""
+        with self._lock, self._connect() as db:
+            stored = db.execute("SELECT salt FROM instructor").fetchone()
+            if key is None and stored is not None:
+                return None
+            made = key is None
+            key = key or secrets.token_urlsafe(24)
+            salt = secrets.token_bytes(16)
+            db.execute("DELETE FROM instructor")
+            db.execute("INSERT INTO instructor VALUES (?, ?, ?)", (salt, hashlib.scrypt(key.encode(), salt=salt, **SCRYPT),
+                                                                    time.time()))
+            return key if made else None
+
+    def is_instructor(self, token: str) -> bool:
+        sha = _sha(token)
+        if sha in self._known_keys:
+            return True
+        with self._connect() as db:
+            row = db.execute("SELECT salt, hash FROM instructor").fetchone()
+        if row is None or len(token) > 512:
+            return False
+        with self._scrypt:  # one at a time: wrong tokens sent in a flood cost one core at most, in threads
+            ok = hmac.compare_digest(hashlib.scrypt(token.encode("utf-8", "surrogateescape"), salt=row[0], **SCRYPT),
+                                     row[1])
+        if ok:
+            self._known_keys.add(sha)
+        return ok
+
+    def new_class(self) -> str:
+        code = "".join(secrets.choice(CODE_ALPHABET) for _ in range(8))  # 40 bits: a code for a room, not a key
+        with self._lock, self._connect() as db:
+            db.execute("INSERT INTO classes VALUES (?, ?)", (code, time.time()))
+        return code
+
+    def classes(self) -> list[str]:
+        with self._connect() as db:
+            return [r[0] for r in db.execute("SELECT code FROM classes ORDER BY created_at")]
+
+    def join(self, code: str, name: str) -> tuple[str, str] | None:
+        """A new student of the class: (token, student_id), or None if there is no such class."""
+        with self._lock, self._connect() as db:
+            if db.execute("SELECT 1 FROM classes WHERE code = ?", (code.strip().upper(),)).fetchone() is None:
+                return None
+            token, sid = secrets.token_urlsafe(24), uuid.uuid4().hex[:12]
+            db.execute("INSERT INTO students VALUES (?, ?, ?, ?, ?)",
+                       (sid, name.strip(), code.strip().upper(), _sha(token), time.time()))
+        return token, sid
+
+    def student(self, token: str) -> Principal | None:
+        with self._connect() as db:
+            row = db.execute("SELECT id, name FROM students WHERE token_sha = ?", (_sha(token),)).fetchone()
+        return Principal("student", row[0], row[1]) if row else None
+
+    def principal(self, authorization: str | None) -> Principal | None:
+        """The bearer's identity; ANYONE without a header; None for a token nobody issued. Blocking (a first
+        instructor check is a 50 ms scrypt): call it in a thread."""
+        if not authorization:
+            return ANYONE
+        if not authorization.lower().startswith("bearer "):
+            return None
+        token = authorization[7:].strip()
+        return self.student(token) or (INSTRUCTOR if self.is_instructor(token) else None)

@@ -1,0 +1,143 @@
+"""The lab's rigs and the board's queue: who holds a rig, who waits, and the instructor's hand on each."""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Header, HTTPException, Path, Request
+
+from ..errors import SessionStateError
+from ..lab import Lab
+from ..schemas.common import ErrorOut
+from ..session import State
+from ..turns import Ticket, Turns
+from .people import instructor
+from .sessions import person
+
+router = APIRouter(prefix="/api", tags=["rigs"], responses={
+    401: {"model": ErrorOut, "description": "no token, or one nobody issued"},
+    403: {"model": ErrorOut, "description": "not yours, or the instructor's only"},
+    404: {"model": ErrorOut, "description": "no such rig or ticket"},
+    409: {"model": ErrorOut, "description": "not now (the rig is flagged, or the turn cannot be extended)"},
+})
+RigId = Annotated[str, Path(min_length=1, max_length=40)]
+TicketId = Annotated[str, Path(min_length=1, max_length=40)]
+
+
+def lab_of(request: Request) -> Lab:
+    return request.app.state.lab
+
+
+def _turns(lab: Lab, rig_id: str) -> Turns:
+    t = lab.turns
+    if t is None or t.rig_id != rig_id:
+        if rig_id == "twin":
+            raise HTTPException(422, detail=[{"loc": ["path", "rig_id"], "type": "value_error",
+                                              "msg": "the twin needs no queue: anyone may open a session on it "
+                                                     "(POST /api/sessions with backend 'sim')"}])
+        raise HTTPException(404, detail=f"no rig {rig_id!r} here (GET /api/rigs lists them)")
+    return t
+
+
+@router.get("/rigs")
+def rigs(request: Request) -> list[dict[str, Any]]:
+    """Every rig of this lab: the twin pool (anyone, no queue) and the board if the server drives one."""
+    lab = lab_of(request)
+    twins = [x for x in lab.live() if x.backend == "sim"]
+    out: list[dict[str, Any]] = [{
+        "id": "twin", "name": "Digital twin", "kind": "twin", "state": "free", "queue_length": 0, "holder": None,
+        "sessions": len(twins), "slot_s": None}]
+    t = lab.turns
+    if t is not None:
+        s = lab.settings
+        board = next((x for x in lab.live() if x.backend == "quanser"), None)
+        h = t.holder
+        holder = ({"kind": h.owner.kind, "id": h.owner.id, "name": h.owner.name} if h is not None
+                  else {"kind": "instructor", "id": "instructor", "name": "instructor"} if board is not None else None)
+        out.append({"id": t.rig_id, "name": s.rig_name or f"IP02 on {lab.board}", "kind": "quanser",
+                    "state": t.state() if h is not None or t.flag else ("in_use" if board else "free"),
+                    "queue_length": len(t.waiting), "holder": holder, "sessions": int(board is not None),
+                    "session_id": board.id if board else None, "slot_s": t.slot_s, "flag": t.flag or None})
+    return out
+
+
+@router.post("/rigs/{rig_id}/queue", status_code=201)
+async def queue(rig_id: RigId, request: Request, authorization: Annotated[str | None, Header()] = None) -> dict[str, Any]:
+    """Ask for the board (a student, or the instructor): a ticket and your place. At the head, with the rig
+    free and ready, the ticket is granted: ``GET /api/tickets/{ticket}`` then has your session and its token.
+    Asking again returns the ticket you already have."""
+    lab = lab_of(request)
+    t = _turns(lab, rig_id)
+    who = await person(lab, authorization)
+    if who.kind == "anyone":
+        raise HTTPException(401, detail="join the class first: POST /api/auth/join {code, name}, then send "
+                                        "Authorization: Bearer <token>", headers={"WWW-Authenticate": "Bearer"})
+    ticket = await t.join(who)
+    return t.view(ticket, who)
+
+
+async def _ticket(request: Request, tid: str, authorization: str | None, own: bool = True) -> tuple[Turns, Ticket]:
+    lab = lab_of(request)
+    t = lab.turns
+    ticket = t.tickets.get(tid) if t is not None else None
+    if t is None or ticket is None:
+        raise HTTPException(404, detail=f"no ticket {tid!r}")
+    who = await person(lab, authorization)
+    if own and who != ticket.owner and who.kind != "instructor":
+        raise HTTPException(403, detail="this ticket is another student's")
+    return t, ticket
+
+
+@router.get("/tickets/{tid}")
+async def ticket(tid: TicketId, request: Request, authorization: Annotated[str | None, Header()] = None) -> dict[str, Any]:
+    """Your place (``position``, 1 = next; ``wait_s`` the longest wait), or your turn once ``granted``:
+    ``session_id`` and ``operator_token`` (to the ticket's owner only) and ``slot_left_s``."""
+    t, tk = await _ticket(request, tid, authorization, own=False)
+    who = await person(lab_of(request), authorization)
+    return t.view(tk, who)
+
+
+@router.post("/tickets/{tid}/extend")
+async def extend(tid: TicketId, request: Request, authorization: Annotated[str | None, Header()] = None) -> dict[str, Any]:
+    """A whole slot more from now, while nobody waits (409 if someone does)."""
+    t, tk = await _ticket(request, tid, authorization)
+    await t.extend(tk)
+    return t.view(tk, tk.owner)
+
+
+@router.delete("/tickets/{tid}")
+async def leave(tid: TicketId, request: Request, authorization: Annotated[str | None, Header()] = None) -> dict[str, Any]:
+    """Leave the queue, or end your turn (the rig is made ready for the next student)."""
+    t, tk = await _ticket(request, tid, authorization)
+    await t.leave(tk)
+    return t.view(tk, tk.owner)
+
+
+@router.post("/rigs/{rig_id}/stop")
+async def stop(rig_id: RigId, request: Request, authorization: Annotated[str | None, Header()] = None) -> dict[str, Any]:
+    """STOP every session on the rig (instructor): the motor off now, the session kept (reset to go on)."""
+    lab = lab_of(request)
+    await instructor(lab, authorization)
+    kind = "sim" if rig_id == "twin" else "quanser"
+    if kind == "quanser":
+        _turns(lab, rig_id)
+    stopped = []
+    for s in [x for x in lab.live() if x.backend == kind]:
+        with contextlib.suppress(HTTPException, SessionStateError):
+            await s.command({"type": "stop"})
+            stopped.append(s.id)
+    return {"stopped": stopped}
+
+
+@router.post("/rigs/{rig_id}/clear")
+async def clear(rig_id: RigId, request: Request, authorization: Annotated[str | None, Header()] = None) -> dict[str, Any]:
+    """The instructor has looked at a flagged rig (after an end stop, a watchdog, a fault): call the next student."""
+    lab = lab_of(request)
+    await instructor(lab, authorization)
+    t = _turns(lab, rig_id)
+    if any(x.backend == "quanser" and x.state is State.TRIPPED for x in lab.live()) and t.holder is not None:
+        raise SessionStateError("the rig's session is tripped: reset it (or end it) first")
+    t.clear()
+    await t.advance()
+    return {"id": t.rig_id, "state": t.state(), "queue_length": len(t.waiting)}

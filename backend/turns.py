@@ -1,0 +1,235 @@
+"""Turns on a hardware rig: one holder at a time, a FIFO queue, slots, abandoned turns, the hand-over.
+
+A student asks for the rig (``join``) and waits; at the head, when the rig is free and ready, the queue opens
+a session for them (they get its operator token through their ticket). A turn ends when the student closes
+the session, when the slot is over, or when nobody operated it within ``turn_timeout_s`` of being called.
+
+Between two students the rig is made ready in the ending session, before it closes: a benign trip (the
+operator lost, the travel window's guard) is reset, the cart is driven back to where the session started
+(its encoders are zeroed there, and the next session's travel window is measured from there) and the
+pendulum is waited to rest. The server stands in for the operator during that move: it is the gentle,
+vetted centring move of the Centre button, inside the rig's own limits, with the watchdog and the server's
+heartbeat still in force. A rig that ended in a serious trip (an end stop, the board's watchdog, a plant
+error, a stall, the shadow twin) is not moved: it is flagged, and nobody is called until the instructor has
+looked at it and cleared it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import secrets
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from fastapi import HTTPException
+
+from .errors import SessionStateError
+from .people import Principal
+from .session import Session, State
+
+if TYPE_CHECKING:
+    from .lab import Lab
+
+log = logging.getLogger("gantry.turns")
+SERIOUS = {"end_stop", "watchdog", "plant_error", "stall", "shadow_residual", "rig_lost"}
+CENTRE_WAIT_S = 20.0
+REST_WAIT_S = 20.0
+REST_RANGE_RAD = 0.01  # the pendulum at rest: alpha within 0.6 degrees over the last second
+
+
+@dataclass
+class Ticket:
+    id: str
+    owner: Principal
+    created_at: float
+    state: str = "waiting"  # waiting | granted | expired | done
+    session: Session | None = None
+    called_at: float | None = None
+    slot_end: float | None = None
+    reason: str = ""
+
+
+class Turns:
+    """The queue of the server's hardware rig (one board per server; a registry of several comes with the broker)."""
+
+    def __init__(self, lab: Lab, rig_id: str, slot_s: float, turn_timeout_s: float) -> None:
+        self.lab, self.rig_id, self.slot_s, self.turn_timeout_s = lab, rig_id, slot_s, turn_timeout_s
+        self.tickets: dict[str, Ticket] = {}
+        self.waiting: deque[Ticket] = deque()
+        self.holder: Ticket | None = None
+        self.flag = ""  # why the rig waits for the instructor
+        self.readying = False
+        self._lock = asyncio.Lock()
+
+    # ---- what the page and the registry read --------------------------------------------------
+
+    def position(self, t: Ticket) -> int:
+        return next((i + 1 for i, w in enumerate(self.waiting) if w is t), 0)
+
+    def wait_s(self, t: Ticket) -> float:
+        """The longest the ticket can wait: the holder's slot left, then a whole slot per ticket ahead."""
+        now = time.monotonic()
+        left = max(0.0, (self.holder.slot_end or now) - now) if self.holder else 0.0
+        return left + (self.position(t) - 1) * self.slot_s
+
+    def view(self, t: Ticket, me: Principal) -> dict[str, Any]:
+        mine = me == t.owner or me.kind == "instructor"
+        out: dict[str, Any] = {"ticket": t.id, "rig": self.rig_id, "state": t.state, "position": self.position(t),
+                               "reason": t.reason, "session_id": t.session.id if t.session else None,
+                               "operator_token": None, "slot_left_s": None, "wait_s": None,
+                               "readying": self.readying and t.state == "waiting" and self.position(t) == 1}
+        if t.state == "waiting":
+            out["wait_s"] = round(self.wait_s(t), 1)
+        if t.state == "granted" and t.slot_end is not None:
+            out["slot_left_s"] = round(max(0.0, t.slot_end - time.monotonic()), 1)
+            if mine and t.session is not None:
+                out["operator_token"] = t.session.token
+        return out
+
+    def state(self) -> str:
+        if self.flag:
+            return "tripped"
+        h = self.holder
+        if h is None or h.session is None:
+            return "free"
+        if h.session.state is State.TRIPPED:
+            return "tripped"
+        run = self.lab.runs.active.get(h.session.id)
+        if run is not None and run[0].get("plan") == "commission":
+            return "commissioning"
+        return "in_use"
+
+    # ---- asking and leaving -------------------------------------------------------------------
+
+    def _mine(self, who: Principal) -> Ticket | None:
+        return next((t for t in self.tickets.values() if t.owner == who and t.state in ("waiting", "granted")), None)
+
+    async def join(self, who: Principal) -> Ticket:
+        t = self._mine(who)
+        if t is None:
+            t = Ticket(secrets.token_urlsafe(16), who, time.monotonic())
+            self.tickets[t.id] = t
+            self.waiting.append(t)
+        if not self._lock.locked():  # a hand-over in progress: the queue's clock calls them when it is done
+            await self.advance()
+        return t
+
+    async def take_now(self, who: Principal) -> Session:
+        """A session at once, if the rig is free and nobody waits; else 409 and the way to the queue."""
+        if self.flag:
+            raise SessionStateError(f"the rig waits for the instructor: {self.flag}")
+        if self.holder is not None or self.waiting:
+            raise SessionStateError(f"the rig is in use ({len(self.waiting)} waiting): join the queue with "
+                                    f"POST /api/rigs/{self.rig_id}/queue")
+        t = await self.join(who)
+        if t.state != "granted" or t.session is None:
+            await self.leave(t)
+            raise SessionStateError(t.reason or "the rig could not be opened")
+        t.session.operated = True  # asked for this very moment: present (the slot and idle expiry still bound it)
+        return t.session
+
+    async def leave(self, t: Ticket) -> None:
+        """The student is done (or gives up their place)."""
+        if t.state == "waiting":
+            with contextlib.suppress(ValueError):
+                self.waiting.remove(t)
+            t.state = "done"
+        elif t.state == "granted":
+            await self._end(t, "done", "the student ended the turn")
+        await self.advance()
+
+    async def extend(self, t: Ticket) -> None:
+        if t.state != "granted":
+            raise SessionStateError("only a turn that holds the rig can be extended")
+        if self.waiting:
+            raise SessionStateError(f"{len(self.waiting)} student(s) wait for this rig: the turn cannot be extended")
+        t.slot_end = time.monotonic() + self.slot_s
+
+    def clear(self) -> None:
+        self.flag = ""
+
+    # ---- the queue's clock --------------------------------------------------------------------
+
+    async def advance(self) -> None:
+        """End what is over, then call the next student. Run every half second and after every change."""
+        async with self._lock:
+            h, now = self.holder, time.monotonic()
+            if h is not None and h.session is not None:
+                s = h.session
+                if s.state is State.CLOSED:
+                    self._closed(h, "done", "the session ended")
+                elif h.slot_end is not None and now >= h.slot_end:
+                    await self._end(h, "done", "the slot is over: the motor was stopped and the session closed",
+                                    locked=True)
+                elif not h.session.operated and h.called_at is not None and now - h.called_at > self.turn_timeout_s:
+                    await self._end(h, "expired", f"nobody operated the rig within {self.turn_timeout_s:g} s of "
+                                                  "the call: the turn passed to the next student", locked=True)
+            others = any(x.backend == "quanser" for x in self.lab.live())  # the instructor's own session
+            if self.holder is None and self.waiting and not self.flag and not others:
+                t = self.waiting[0]
+                try:
+                    session = await self.lab.create("quanser", "long", True, t.owner.owner)
+                except (HTTPException, SessionStateError) as exc:  # not opened again every half second:
+                    t.reason = str(getattr(exc, "detail", exc))  # the instructor looks first
+                    self.flag = f"the board could not be opened: {t.reason}"
+                    return
+                self.waiting.popleft()
+                t.session, t.state, t.called_at = session, "granted", time.monotonic()
+                t.slot_end = t.called_at + self.slot_s
+                t.reason = ""
+                self.holder = t
+
+    async def _end(self, t: Ticket, state: str, reason: str, locked: bool = False) -> None:
+        if not locked:
+            async with self._lock:
+                return await self._end(t, state, reason, locked=True)
+        s = t.session
+        if s is not None and s.state is not State.CLOSED:
+            await self._ready(s)
+            await self.lab.close(s, ticketed=False)
+        self._closed(t, state, reason)
+
+    def _closed(self, t: Ticket, state: str, reason: str) -> None:
+        t.state, t.reason = state, reason
+        if self.holder is t:
+            self.holder = None
+        s = t.session
+        last = next((e for e in reversed(s.events) if e.get("kind") in SERIOUS), None) if s is not None else None
+        if last is not None and not self.flag:
+            self.flag = f"{last['kind']}: {last.get('detail', '')}".strip()
+
+    async def _ready(self, s: Session) -> None:
+        """The hand-over: the cart back to where the session started, the pendulum at rest (see the module)."""
+        self.readying = True
+        try:
+            await s.command({"type": "stop"})
+            if any(e.get("kind") in SERIOUS for e in s.events):
+                return  # not moved: flagged for the instructor as the turn closes
+            if s.state is State.TRIPPED:  # a benign trip: the operator lost, the travel window's guard
+                await s.command({"type": "reset"})
+            if not s.describe().get("commissioned", True):
+                return  # a board that has not passed commissioning takes no centring move
+            before = len(s.events)
+            await s.command({"type": "centre", "to_m": 0.0})
+            deadline = time.monotonic() + CENTRE_WAIT_S
+            while time.monotonic() < deadline and s.state is State.RUNNING:
+                s.heartbeat()  # the server stands in for the operator during the hand-over move
+                if any(e.get("kind") == "centred" for e in list(s.events)[before:]):
+                    break
+                await asyncio.sleep(0.1)
+            deadline = time.monotonic() + REST_WAIT_S
+            while time.monotonic() < deadline:
+                t1 = s.t_samples_s
+                rows = s.rows_between(t1 - 1.0, t1)
+                if len(rows) > 10 and float(np.ptp(rows[:, 2])) < REST_RANGE_RAD:
+                    break
+                await asyncio.sleep(0.2)
+        except (HTTPException, SessionStateError) as exc:
+            log.warning("hand-over of session %s: %s", s.id, getattr(exc, "detail", exc))
+        finally:
+            self.readying = False

@@ -1,0 +1,75 @@
+// The board is a student's (or the instructor's): joining the class, asking for the board, waiting in its queue.
+import { api, esc, showError } from "./api.js";
+
+const $ = (id) => document.getElementById(id);
+const KEY = "gantry-person"; // the personal token from joining (a Bearer, kept on this computer)
+
+export class Turn {
+  constructor(live) {
+    this.live = live; this.ticket = null; this.timer = null; this.rig = null;
+    $("join").addEventListener("submit", (e) => { e.preventDefault(); this.join(); });
+    $("leave-turn").addEventListener("click", () => this.leave());
+  }
+
+  get token() { return localStorage.getItem(KEY); }
+
+  async show(backend) {
+    if (backend !== "quanser") return;
+    const rigs = await api("GET", "/api/rigs");
+    this.rig = rigs.find((r) => r.kind === "quanser") || null;
+    $("join").hidden = Boolean(this.token);
+  }
+
+  async join() {
+    showError($("join-error"));
+    try {
+      const got = await api("POST", "/api/auth/join", { code: $("class-code").value.trim(), name: $("your-name").value.trim() });
+      localStorage.setItem(KEY, got.token);
+      $("join").hidden = true;
+      $("turn-info").textContent = `joined as ${$("your-name").value.trim()}`;
+    } catch (err) { showError($("join-error"), err); }
+  }
+
+  // a session at once if the board is free; else a place in its queue, and the session when the turn comes
+  async start() {
+    try {
+      return await this.live.start("quanser", this.token);
+    } catch (err) {
+      if (err.status !== 409 || !this.rig || !/queue/.test(err.message)) throw err;
+      this.ticket = await api("POST", `/api/rigs/${this.rig.id}/queue`, undefined, this.token);
+      this.poll();
+      return null;
+    }
+  }
+
+  poll() {
+    clearInterval(this.timer);
+    const tick = async () => {
+      try {
+        const t = await api("GET", `/api/tickets/${this.ticket.ticket}`, undefined, this.token);
+        this.render(t);
+        if (t.state === "granted" && (!this.live.session || this.live.session.id !== t.session_id)) {
+          sessionStorage.setItem(`gantry-token-${t.session_id}`, t.operator_token);
+          this.live.connect(t.session_id, t.operator_token);
+        }
+        if (t.state === "done" || t.state === "expired") { clearInterval(this.timer); this.ticket = null; }
+      } catch (err) { showError($("session-error"), err); }
+    };
+    tick();
+    this.timer = setInterval(tick, 1000);
+  }
+
+  render(t) {
+    $("leave-turn").hidden = !(t.state === "waiting" || t.state === "granted");
+    $("leave-turn").textContent = t.state === "granted" ? "End my turn" : "Leave the queue";
+    const min = (s) => `${Math.ceil(s / 60)} min`;
+    $("turn-info").innerHTML = t.state === "waiting"
+      ? (t.readying ? "the rig is being made ready for you…" : `in the queue: place ${t.position}, at most ${min(t.wait_s)}`)
+      : t.state === "granted" ? `your turn: ${min(t.slot_left_s)} left` : esc(t.reason || t.state);
+  }
+
+  async leave() {
+    if (!this.ticket) return;
+    try { this.render(await api("DELETE", `/api/tickets/${this.ticket.ticket}`, undefined, this.token)); } catch (err) { showError($("session-error"), err); }
+  }
+}

@@ -1,0 +1,192 @@
+"""People and turns on a real server with the board double: who may drive the board, the queue, the hand-over."""
+
+from __future__ import annotations
+
+import sqlite3
+import time
+from typing import Any
+
+import httpx
+import pytest
+
+from backend.people import People
+
+from ..conftest import INSTRUCTOR, running_server
+from .streams import Stream
+
+
+def bearer(token: str) -> dict[str, str]:
+    return {"Authorization": f"Bearer {token}"}
+
+
+def student(c: httpx.Client, code: str, name: str) -> dict[str, str]:
+    r = c.post("/api/auth/join", json={"code": code, "name": name})
+    assert r.status_code == 200, r.text
+    return bearer(r.json()["token"])
+
+
+def ticket(c: httpx.Client, tid: str, who: dict[str, str]) -> dict[str, Any]:
+    r = c.get(f"/api/tickets/{tid}", headers=who)
+    assert r.status_code == 200, r.text
+    return r.json()
+
+
+def until(c: httpx.Client, tid: str, who: dict[str, str], state: str, timeout_s: float = 40) -> dict[str, Any]:
+    deadline = time.monotonic() + timeout_s
+    while (t := ticket(c, tid, who))["state"] != state:
+        assert time.monotonic() < deadline, (state, t)
+        time.sleep(0.1)
+    return t
+
+
+def test_the_instructors_key_is_made_once_and_kept_only_as_its_scrypt_hash(tmp_path):
+    db = tmp_path / "people.sqlite3"
+    made = People(db).new_key
+    assert made and len(made) >= 32  # 24 random bytes
+    again = People(db)
+    assert again.new_key is None  # shown once: a restart does not make (or show) another
+    assert again.is_instructor(made) and not again.is_instructor(made + "x") and not again.is_instructor("")
+    assert made.encode() not in db.read_bytes()
+    salt, digest = sqlite3.connect(db).execute("SELECT salt, hash FROM instructor").fetchone()
+    import hashlib
+    assert digest == hashlib.scrypt(made.encode(), salt=salt, n=2**14, r=8, p=1, dklen=32)
+    chosen = People(db, "the-owners-own-key-123")  # the owner's key replaces the made one
+    assert chosen.is_instructor("the-owners-own-key-123") and not chosen.is_instructor(made)
+
+
+def test_classes_and_joining_answer_each_mistake_with_its_own_status(tmp_path):
+    with running_server(tmp_path) as base, httpx.Client(base_url=base, timeout=30) as c:
+        assert c.post("/api/classes").status_code == 403  # anyone: not the instructor
+        assert c.post("/api/classes", headers=bearer("guess-guess-guess")).status_code == 401
+        code = c.post("/api/classes", headers=INSTRUCTOR)
+        assert code.status_code == 201 and len(code.json()["code"]) == 8
+        code = code.json()["code"]
+        wrong = c.post("/api/auth/join", json={"code": "NOSUCH99", "name": "Ada"})
+        assert wrong.status_code == 404 and "check it with your instructor" in wrong.json()["detail"]
+        blank = c.post("/api/auth/join", json={"code": code, "name": "  "})
+        assert blank.status_code == 422 and blank.json()["detail"][0]["loc"] == ["body", "name"]
+        ada = student(c, code.lower(), "Ada")  # codes are read out in a room: case does not matter
+        me = c.get("/api/auth/me", headers=ada).json()
+        assert me["kind"] == "student" and me["name"] == "Ada"
+        assert c.post("/api/classes", headers=ada).status_code == 403  # a student is not the instructor
+        assert c.get("/api/classes", headers=INSTRUCTOR).json() == [code]
+        rigs = c.get("/api/rigs").json()  # a twin server: the twin pool, no queue
+        assert [r["id"] for r in rigs] == ["twin"]
+        r = c.post("/api/rigs/twin/queue", headers=ada)
+        assert r.status_code == 422 and "needs no queue" in r.text
+        twin = c.post("/api/sessions", json={})  # anyone practises on the twin, no login
+        assert twin.status_code == 201
+
+
+@pytest.fixture
+def lab(fake_quanser, tmp_path):
+    with running_server(tmp_path, backend="quanser", slot_s=4.0, turn_timeout_s=3.0) as base, \
+            httpx.Client(base_url=base, timeout=60) as c:
+        code = c.post("/api/classes", headers=INSTRUCTOR).json()["code"]
+        yield c, base, code, fake_quanser
+
+
+def test_the_board_is_a_students_or_the_instructors_and_nobody_drives_anothers(lab):
+    c, _, code, _ = lab
+    anyone = c.post("/api/sessions", json={"backend": "quanser"})
+    assert anyone.status_code == 401 and "POST /api/auth/join" in anyone.json()["detail"]
+    assert c.post("/api/sessions", json={"backend": "sim"}).status_code == 201  # the twin, as ever
+    ada, bob = student(c, code, "Ada"), student(c, code, "Bob")
+    s = c.post("/api/sessions", json={"backend": "quanser"}, headers=ada)
+    assert s.status_code == 201, s.text
+    s = s.json()
+    board = next(r for r in c.get("/api/rigs").json() if r["kind"] == "quanser")
+    assert board["state"] == "in_use" and board["holder"]["name"] == "Ada" and board["queue_length"] == 0
+    busy = c.post("/api/sessions", json={"backend": "quanser"}, headers=bob)
+    assert busy.status_code == 409 and "/api/rigs/board/queue" in busy.json()["detail"]
+    url = f"/api/sessions/{s['id']}"
+    assert c.post(url + "/commands", json={"type": "stop"}, headers=bob).status_code == 403
+    assert c.post(url + "/commands", json={"type": "stop"}).status_code == 401  # an observer
+    assert c.delete(url, headers=bob).status_code == 403
+    assert c.post("/api/rigs/board/stop", headers=bob).status_code == 403
+    stop = c.post("/api/rigs/board/stop", headers=INSTRUCTOR)  # the instructor stops any rig
+    assert stop.status_code == 200 and stop.json()["stopped"] == [s["id"]]
+    queued = c.post("/api/rigs/board/queue", headers=bob)
+    assert queued.status_code == 201 and queued.json()["position"] == 1 and queued.json()["operator_token"] is None
+    assert queued.json()["wait_s"] == pytest.approx(4.0, abs=4.0)  # at most Ada's slot left
+    assert c.post("/api/rigs/board/queue", headers=bob).json()["ticket"] == queued.json()["ticket"]  # one each
+    peek = ticket(c, queued.json()["ticket"], ada)  # another student sees the place, never the token
+    assert peek["operator_token"] is None
+    ended = c.delete(url, headers=INSTRUCTOR)  # the instructor ends any session: Bob is called
+    assert ended.status_code == 200
+    got = until(c, queued.json()["ticket"], bob, "granted")
+    assert got["operator_token"] and got["session_id"] != s["id"]
+    assert ticket(c, queued.json()["ticket"], ada)["operator_token"] is None
+
+
+def test_the_queue_serves_in_order_expires_slots_skips_the_absent_and_extends_only_while_nobody_waits(lab):
+    c, base, code, _ = lab
+    ada, bob, cy, dee = (student(c, code, n) for n in ("Ada", "Bob", "Cy", "Dee"))
+    a = c.post("/api/rigs/board/queue", headers=ada).json()
+    assert a["state"] == "granted" and a["position"] == 0
+    b = c.post("/api/rigs/board/queue", headers=bob).json()
+    cc = c.post("/api/rigs/board/queue", headers=cy).json()
+    assert (b["position"], cc["position"]) == (1, 2)
+    assert next(r for r in c.get("/api/rigs").json() if r["kind"] == "quanser")["queue_length"] == 2
+    op = Stream(base, a["session_id"], a["operator_token"])  # Ada operates; her 4 s slot runs out
+    try:
+        over = until(c, a["ticket"], ada, "done", 30)
+        assert "slot is over" in over["reason"]
+    finally:
+        op.close()
+    got_b = until(c, b["ticket"], bob, "granted")  # Bob is called and never shows up: his turn passes
+    assert ticket(c, cc["ticket"], cy)["position"] == 1
+    gone = until(c, b["ticket"], bob, "expired", 30)
+    assert "nobody operated the rig within 3 s" in gone["reason"]
+    assert c.get(f"/api/sessions/{got_b['session_id']}").json()["state"] == "closed"
+    got_c = until(c, cc["ticket"], cy, "granted")
+    op = Stream(base, got_c["session_id"], got_c["operator_token"])
+    try:
+        ext = c.post(f"/api/tickets/{cc['ticket']}/extend", headers=cy)
+        assert ext.status_code == 200 and ext.json()["slot_left_s"] == pytest.approx(4.0, abs=0.5)
+        assert c.post(f"/api/tickets/{cc['ticket']}/extend", headers=dee).status_code == 403  # not Dee's
+        d = c.post("/api/rigs/board/queue", headers=dee).json()
+        no = c.post(f"/api/tickets/{cc['ticket']}/extend", headers=cy)
+        assert no.status_code == 409 and "1 student(s) wait" in no.json()["detail"]
+        left = c.delete(f"/api/tickets/{cc['ticket']}", headers=cy)  # Cy is done early: Dee is called
+        assert left.status_code == 200 and left.json()["state"] == "done"
+    finally:
+        op.close()
+    assert until(c, d["ticket"], dee, "granted")["operator_token"]
+
+
+def test_between_two_students_the_cart_goes_back_to_its_start_and_a_serious_trip_waits_for_the_instructor(lab):
+    c, base, code, double = lab
+    ada, bob = student(c, code, "Ada"), student(c, code, "Bob")
+    a = c.post("/api/rigs/board/queue", headers=ada).json()
+    op = Stream(base, a["session_id"], a["operator_token"])
+    watch = Stream(base, a["session_id"])
+    try:
+        r = c.post(f"/api/sessions/{a['session_id']}/commands", json={"type": "centre", "to_m": 0.1},
+                   headers=bearer(a["operator_token"]))
+        assert r.status_code == 200, r.text
+        op.wait(lambda st: any(e["kind"] == "centred" for e in st.of("event")), 20, "the cart at +0.1 m")
+        assert op.x[-1] == pytest.approx(0.1, abs=0.004)
+        b = c.post("/api/rigs/board/queue", headers=bob).json()
+        assert c.delete(f"/api/tickets/{a['ticket']}", headers=ada).status_code == 200  # the hand-over
+    finally:
+        op.close()
+    assert watch.x[-1] == pytest.approx(0.0, abs=0.004), "the cart back where Ada's session started"
+    watch.close()
+    got = until(c, b["ticket"], bob, "granted")
+    op = Stream(base, got["session_id"], got["operator_token"])
+    try:
+        double.faults(stall=True)  # the host stalls: the board's watchdog cuts the motor, the loop ends
+        op.wait(lambda st: any(e["kind"] == "watchdog" for e in st.of("event")), 10, "the watchdog")
+        double.faults()
+        ada2 = c.post("/api/rigs/board/queue", headers=ada).json()
+        assert c.delete(f"/api/tickets/{b['ticket']}", headers=bob).status_code == 200
+    finally:
+        op.close()
+    board = next(r for r in c.get("/api/rigs").json() if r["kind"] == "quanser")
+    assert board["state"] == "tripped" and board["flag"].startswith("watchdog")
+    time.sleep(1.5)
+    assert ticket(c, ada2["ticket"], ada)["state"] == "waiting"  # nobody is called onto a flagged rig
+    assert c.post("/api/rigs/board/clear", headers=ada).status_code == 403
+    assert c.post("/api/rigs/board/clear", headers=INSTRUCTOR).status_code == 200
+    assert until(c, ada2["ticket"], ada, "granted")["operator_token"]
