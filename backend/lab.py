@@ -17,6 +17,7 @@ from fastapi import HTTPException
 from gantry_core import GantryParams
 from gantry_core.twin import RigConfig
 
+from .bookings import Bookings
 from .errors import SessionStateError, unprocessable
 from .hub import Hub
 from .people import People
@@ -58,7 +59,8 @@ class Lab:
             print(f"instructor key (shown once; kept hashed in {self.settings.db_path}; set GANTRY_INSTRUCTOR_KEY "
                   f"to choose your own): {self.people.new_key}", file=sys.stderr, flush=True)
         s = self.settings
-        self.turns = Turns(self, s.rig_id, s.slot_s, s.turn_timeout_s) if s.backend == "quanser" else None
+        self.bookings = Bookings(s.db_path)
+        self.turns = Turns(self, s.rig_id, s.slot_s, s.turn_timeout_s, self.bookings) if s.backend == "quanser" else None
         self.twin_link = self._link("sim")  # twin sessions share one rig process, started now (imports take ~2 s)
         self._reaper = asyncio.create_task(self._expire_idle())
         if self.turns is not None:

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Literal
 
 SCRYPT = {"n": 2**14, "r": 8, "p": 1, "dklen": 32}  # OpenSSL's scrypt, about 50 ms a check: once per key (cached)
+SCRYPT_PER_S = 10  # beyond this, an unknown token is refused unchecked (the instructor's key, once seen, is cached)
 CODE_ALPHABET = "ABCDEFGHJKLMNPQRSTUVWXYZ23456789"  # no 0/O, 1/I: read out in a lab
 
 
@@ -51,6 +52,9 @@ class People:
         self._path = db_path
         self._lock = threading.Lock()
         self._scrypt = threading.Lock()
+        self._bucket_lock = threading.Lock()
+        self._tokens, self._refill = float(SCRYPT_PER_S), time.monotonic()
+        self._wrong: dict[str, None] = {}  # the latest wrong guesses (insertion-ordered): not checked again
         self._known_keys: set[str] = set()  # SHA-256 of keys that passed scrypt once: no 50 ms per request
         with self._connect() as db:
             db.execute("CREATE TABLE IF NOT EXISTS instructor (salt BLOB, hash BLOB, created_at REAL)")
@@ -84,13 +88,24 @@ class People:
             return True
         with self._connect() as db:
             row = db.execute("SELECT salt, hash FROM instructor").fetchone()
-        if row is None or len(token) > 512:
+        if row is None or len(token) > 512 or sha in self._wrong:
             return False
+        now = time.monotonic()
+        with self._bucket_lock:  # at most SCRYPT_PER_S checks a second: a flood of guesses cannot fill the workers
+            self._tokens = min(SCRYPT_PER_S, self._tokens + (now - self._refill) * SCRYPT_PER_S)
+            self._refill = now
+            if self._tokens < 1:
+                return False
+            self._tokens -= 1
         with self._scrypt:  # one at a time: wrong tokens sent in a flood cost one core at most, in threads
             ok = hmac.compare_digest(hashlib.scrypt(token.encode("utf-8", "surrogateescape"), salt=row[0], **SCRYPT),
                                      row[1])
         if ok:
             self._known_keys.add(sha)
+        else:
+            self._wrong[sha] = None
+            while len(self._wrong) > 4096:
+                self._wrong.pop(next(iter(self._wrong)))
         return ok
 
     def new_class(self) -> str:

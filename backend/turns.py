@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from fastapi import HTTPException
 
+from .bookings import Booking, Bookings
 from .errors import SessionStateError
 from .people import Principal
 from .session import Session, State
@@ -57,8 +58,10 @@ class Ticket:
 class Turns:
     """The queue of the server's hardware rig (one board per server; a registry of several comes with the broker)."""
 
-    def __init__(self, lab: Lab, rig_id: str, slot_s: float, turn_timeout_s: float) -> None:
+    def __init__(self, lab: Lab, rig_id: str, slot_s: float, turn_timeout_s: float,
+                 bookings: Bookings | None = None) -> None:
         self.lab, self.rig_id, self.slot_s, self.turn_timeout_s = lab, rig_id, slot_s, turn_timeout_s
+        self.bookings = bookings
         self.tickets: dict[str, Ticket] = {}
         self.waiting: deque[Ticket] = deque()
         self.holder: Ticket | None = None
@@ -109,24 +112,37 @@ class Turns:
     def _mine(self, who: Principal) -> Ticket | None:
         return next((t for t in self.tickets.values() if t.owner == who and t.state in ("waiting", "granted")), None)
 
-    async def join(self, who: Principal) -> Ticket:
+    async def join(self, who: Principal, wait: bool = False) -> Ticket:
+        """The principal's ticket (a new one at the back, or the one they hold). Granted at once if the rig is
+        free; during a hand-over (tens of seconds) the queue's clock calls them when it is done, unless ``wait``."""
         t = self._mine(who)
         if t is None:
+            self._prune()
             t = Ticket(secrets.token_urlsafe(16), who, time.monotonic())
             self.tickets[t.id] = t
             self.waiting.append(t)
-        if not self._lock.locked():  # a hand-over in progress: the queue's clock calls them when it is done
+        if wait or not self._lock.locked():
             await self.advance()
         return t
+
+    def _prune(self, keep_s: float = 3600.0) -> None:
+        """Finished tickets are kept an hour (their owners may still ask how the turn ended)."""
+        now = time.monotonic()
+        for tid in [k for k, t in self.tickets.items() if t.state in ("done", "expired") and now - t.created_at > keep_s]:
+            del self.tickets[tid]
 
     async def take_now(self, who: Principal) -> Session:
         """A session at once, if the rig is free and nobody waits; else 409 and the way to the queue."""
         if self.flag:
             raise SessionStateError(f"the rig waits for the instructor: {self.flag}")
-        if self.holder is not None or self.waiting:
+        booked = self._booked()
+        if booked is not None and booked.owner != who:
+            raise SessionStateError(f"the rig is booked by {booked.owner.name} until {_clock(booked.end)} UTC: "
+                                    f"join the queue with POST /api/rigs/{self.rig_id}/queue")
+        if self.holder is not None or (self.waiting and booked is None):
             raise SessionStateError(f"the rig is in use ({len(self.waiting)} waiting): join the queue with "
                                     f"POST /api/rigs/{self.rig_id}/queue")
-        t = await self.join(who)
+        t = await self.join(who, wait=True)
         if t.state != "granted" or t.session is None:
             await self.leave(t)
             raise SessionStateError(t.reason or "the rig could not be opened")
@@ -158,10 +174,13 @@ class Turns:
     async def advance(self) -> None:
         """End what is over, then call the next student. Run every half second and after every change."""
         async with self._lock:
-            h, now = self.holder, time.monotonic()
+            h, now, booked = self.holder, time.monotonic(), self._booked()
             if h is not None and h.session is not None:
                 s = h.session
-                if s.state is State.CLOSED:
+                if booked is not None and h.owner != booked.owner and s.state is not State.CLOSED:
+                    await self._end(h, "done", f"the rig is booked from now by {booked.owner.name}: the motor was "
+                                               "stopped and the session closed", locked=True)
+                elif s.state is State.CLOSED:
                     self._closed(h, "done", "the session ended")
                 elif h.slot_end is not None and now >= h.slot_end:
                     await self._end(h, "done", "the slot is over: the motor was stopped and the session closed",
@@ -170,19 +189,33 @@ class Turns:
                     await self._end(h, "expired", f"nobody operated the rig within {self.turn_timeout_s:g} s of "
                                                   "the call: the turn passed to the next student", locked=True)
             others = any(x.backend == "quanser" for x in self.lab.live())  # the instructor's own session
-            if self.holder is None and self.waiting and not self.flag and not others:
-                t = self.waiting[0]
+            # in a booked slot only its owner is called (wherever they stand in the queue)
+            first = next((w for w in self.waiting if booked is None or w.owner == booked.owner), None)
+            if self.holder is None and first is not None and not self.flag and not others:
+                t = first
                 try:
                     session = await self.lab.create("quanser", "long", True, t.owner.owner)
                 except (HTTPException, SessionStateError) as exc:  # not opened again every half second:
                     t.reason = str(getattr(exc, "detail", exc))  # the instructor looks first
                     self.flag = f"the board could not be opened: {t.reason}"
                     return
-                self.waiting.popleft()
+                self.waiting.remove(t)
                 t.session, t.state, t.called_at = session, "granted", time.monotonic()
-                t.slot_end = t.called_at + self.slot_s
+                t.slot_end = self._slot_end(t, booked)
                 t.reason = ""
                 self.holder = t
+
+    def _booked(self) -> Booking | None:
+        return self.bookings.now(self.rig_id) if self.bookings is not None else None
+
+    def _slot_end(self, t: Ticket, booked: Booking | None) -> float:
+        """A slot from now, to the end of the owner's booking, or to the start of someone else's."""
+        now, wall = time.monotonic(), time.time()
+        if booked is not None:
+            return now + (booked.end - wall)
+        end = now + self.slot_s
+        nxt = self.bookings.next_start(self.rig_id, t.owner, wall) if self.bookings is not None else None
+        return min(end, now + (nxt - wall)) if nxt is not None else end
 
     async def _end(self, t: Ticket, state: str, reason: str, locked: bool = False) -> None:
         if not locked:
@@ -233,3 +266,7 @@ class Turns:
             log.warning("hand-over of session %s: %s", s.id, getattr(exc, "detail", exc))
         finally:
             self.readying = False
+
+
+def _clock(wall: float) -> str:
+    return time.strftime("%H:%M", time.gmtime(wall))

@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
+import time
+from datetime import UTC, datetime
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Header, HTTPException, Path, Request
+from fastapi import APIRouter, Header, HTTPException, Path, Query, Request
 
-from ..errors import SessionStateError
+from ..bookings import MAX_S, OverlapError
+from ..errors import SessionStateError, unprocessable
 from ..lab import Lab
 from ..schemas.common import ErrorOut
+from ..schemas.people import BookingIn
 from ..session import State
 from ..turns import Ticket, Turns
 from .people import instructor
@@ -141,3 +146,54 @@ async def clear(rig_id: RigId, request: Request, authorization: Annotated[str | 
     t.clear()
     await t.advance()
     return {"id": t.rig_id, "state": t.state(), "queue_length": len(t.waiting)}
+
+
+@router.post("/bookings", status_code=201)
+async def book(body: BookingIn, request: Request, authorization: Annotated[str | None, Header()] = None) -> dict[str, Any]:
+    """Book the board for a time slot (a student or the instructor): ahead of the queue for its whole length;
+    a turn granted before it ends where it begins. 409 if it overlaps another booking."""
+    lab = lab_of(request)
+    _turns(lab, body.rig_id)
+    who = await person(lab, authorization)
+    if who.kind == "anyone":
+        raise HTTPException(401, detail="join the class first: POST /api/auth/join {code, name}",
+                            headers={"WWW-Authenticate": "Bearer"})
+    start, end = body.start.timestamp(), body.end.timestamp()
+    if end <= start:
+        raise unprocessable("end", f"the slot must end after it starts ({body.start.isoformat()})")
+    if end - start > MAX_S:
+        raise unprocessable("end", f"a booking lasts at most {MAX_S / 3600:g} h")
+    if end <= time.time():
+        raise unprocessable("end", "the slot is over already: book a time to come")
+    try:
+        b = await asyncio.to_thread(lab.bookings.add, body.rig_id, who, start, end)
+    except OverlapError as exc:
+        o = exc.other
+        raise SessionStateError(f"the rig is booked from {_iso(o.start)} to {_iso(o.end)} by {o.owner.name}: "
+                                "choose a slot that does not overlap it") from None
+    return b.wire() | {"start": _iso(b.start), "end": _iso(b.end)}
+
+
+@router.get("/bookings")
+async def bookings(request: Request, rig_id: Annotated[str | None, Query(max_length=40)] = None) -> list[dict[str, Any]]:
+    """The bookings still to come or running, soonest first."""
+    got = await asyncio.to_thread(lab_of(request).bookings.list, rig_id)
+    return [b.wire() | {"start": _iso(b.start), "end": _iso(b.end)} for b in got]
+
+
+@router.delete("/bookings/{bid}")
+async def cancel(bid: TicketId, request: Request, authorization: Annotated[str | None, Header()] = None) -> dict[str, str]:
+    """Cancel a booking (its owner, or the instructor)."""
+    lab = lab_of(request)
+    b = await asyncio.to_thread(lab.bookings.get, bid)
+    if b is None:
+        raise HTTPException(404, detail=f"no booking {bid!r}")
+    who = await person(lab, authorization)
+    if who != b.owner and who.kind != "instructor":
+        raise HTTPException(403, detail="this booking is someone else's")
+    await asyncio.to_thread(lab.bookings.cancel, bid)
+    return {"cancelled": bid}
+
+
+def _iso(wall: float) -> str:
+    return datetime.fromtimestamp(wall, tz=UTC).isoformat().replace("+00:00", "Z")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from pydantic import Field
+from pydantic import AwareDatetime, Field
 
 from .common import Strict
 
@@ -10,3 +10,9 @@ from .common import Strict
 class JoinIn(Strict):
     code: str = Field(min_length=4, max_length=16, description="the class code the instructor gave out")
     name: str = Field(min_length=1, max_length=80, pattern=r"\S", description="your name, as the instructor sees it")
+
+
+class BookingIn(Strict):
+    rig_id: str = Field(min_length=1, max_length=40, description="a rig of GET /api/rigs (the board)")
+    start: AwareDatetime = Field(description="ISO 8601 with its time zone, e.g. 2026-12-18T09:00:00Z")
+    end: AwareDatetime

@@ -54,6 +54,24 @@ def test_the_instructors_key_is_made_once_and_kept_only_as_its_scrypt_hash(tmp_p
     assert chosen.is_instructor("the-owners-own-key-123") and not chosen.is_instructor(made)
 
 
+def test_a_flood_of_wrong_keys_costs_at_most_ten_scrypt_checks_a_second_and_the_key_still_works(tmp_path,
+                                                                                                monkeypatch):
+    import hashlib
+
+    people = People(tmp_path / "p.sqlite3", "the-owners-own-key-123")
+    assert people.is_instructor("the-owners-own-key-123")  # seen once: cached
+    real, calls = hashlib.scrypt, []
+    monkeypatch.setattr(hashlib, "scrypt", lambda *a, **k: calls.append(1) or real(*a, **k))
+    t0 = time.monotonic()
+    assert not any(people.is_instructor(f"guess-{i:04d}-guess-guess") for i in range(100))
+    spent = time.monotonic() - t0
+    assert len(calls) <= 10 + 10 * spent + 1  # the bucket holds 10 and refills by 10 a second
+    assert len(calls) < 100
+    n = len(calls)
+    assert not people.is_instructor("guess-0000-guess-guess") and len(calls) == n  # a known wrong guess: unchecked
+    assert people.is_instructor("the-owners-own-key-123")  # the real key, with the bucket empty
+
+
 def test_classes_and_joining_answer_each_mistake_with_its_own_status(tmp_path):
     with running_server(tmp_path) as base, httpx.Client(base_url=base, timeout=30) as c:
         assert c.post("/api/classes").status_code == 403  # anyone: not the instructor
@@ -190,3 +208,54 @@ def test_between_two_students_the_cart_goes_back_to_its_start_and_a_serious_trip
     assert c.post("/api/rigs/board/clear", headers=ada).status_code == 403
     assert c.post("/api/rigs/board/clear", headers=INSTRUCTOR).status_code == 200
     assert until(c, ada2["ticket"], ada, "granted")["operator_token"]
+
+
+def iso(wall: float) -> str:
+    from datetime import UTC, datetime
+    return datetime.fromtimestamp(wall, tz=UTC).isoformat()
+
+
+def test_bookings_refuse_overlaps_and_bad_slots_and_go_ahead_of_the_queue(lab):
+    c, base, code, _ = lab
+    ada, bob, cy = (student(c, code, n) for n in ("Ada", "Bob", "Cy"))
+    now = time.time()
+    mine = c.post("/api/bookings", json={"rig_id": "board", "start": iso(now + 3600), "end": iso(now + 7200)},
+                  headers=ada)
+    assert mine.status_code == 201, mine.text
+    over = c.post("/api/bookings", json={"rig_id": "board", "start": iso(now + 5400), "end": iso(now + 9000)},
+                  headers=bob)
+    assert over.status_code == 409 and "by Ada" in over.json()["detail"]
+    touching = c.post("/api/bookings", json={"rig_id": "board", "start": iso(now + 7200), "end": iso(now + 9000)},
+                      headers=bob)
+    assert touching.status_code == 201  # end to start: no overlap
+    for body, field in (({"start": iso(now + 100), "end": iso(now + 50)}, "end"),
+                        ({"start": iso(now - 200), "end": iso(now - 100)}, "end"),
+                        ({"start": iso(now + 100), "end": iso(now + 100 + 5 * 3600)}, "end"),
+                        ({"start": "2026-12-18T09:00:00", "end": iso(now + 200)}, "start")):  # no time zone
+        r = c.post("/api/bookings", json={"rig_id": "board", **body}, headers=bob)
+        assert r.status_code == 422 and field in r.json()["detail"][0]["loc"], (body, r.text)
+    assert c.post("/api/bookings", json={"rig_id": "board", "start": iso(now + 10), "end": iso(now + 20)}).status_code == 401
+    assert c.delete(f"/api/bookings/{mine.json()['id']}", headers=bob).status_code == 403
+    assert c.delete(f"/api/bookings/{mine.json()['id']}", headers=INSTRUCTOR).status_code == 200
+    assert [b["owner"]["name"] for b in c.get("/api/bookings").json()] == ["Bob"]
+
+    b = c.post("/api/rigs/board/queue", headers=bob).json()  # Bob holds the board, Cy waits
+    op_b = Stream(base, b["session_id"], b["operator_token"])
+    try:
+        cc = c.post("/api/rigs/board/queue", headers=cy).json()
+        soon = time.time()
+        r = c.post("/api/bookings", json={"rig_id": "board", "start": iso(soon + 2), "end": iso(soon + 12)}, headers=ada)
+        assert r.status_code == 201, r.text
+        a = c.post("/api/rigs/board/queue", headers=ada).json()
+        assert (ticket(c, cc["ticket"], cy)["position"], a["position"]) == (1, 2)
+        ended = until(c, b["ticket"], bob, "done", 30)
+        assert "booked from now by Ada" in ended["reason"]
+    finally:
+        op_b.close()
+    got = until(c, a["ticket"], ada, "granted")  # Ada, booked, goes ahead of Cy
+    op_a = Stream(base, got["session_id"], got["operator_token"])
+    try:
+        assert got["slot_left_s"] == pytest.approx(12 - (time.time() - soon), abs=2.5)  # to her booking's end
+        assert ticket(c, cc["ticket"], cy)["state"] == "waiting"
+    finally:
+        op_a.close()
