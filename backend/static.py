@@ -113,6 +113,10 @@ def mount(app: FastAPI) -> None:
     def _index(request: Request) -> Response:
         return files.response(request, root / "index.html", OWN_CACHE)
 
+    @app.api_route("/instructor", methods=["GET", "HEAD"], include_in_schema=False)
+    def _instructor(request: Request) -> Response:
+        return files.response(request, root / "instructor.html", OWN_CACHE)
+
     @app.get("/docs", include_in_schema=False)
     def _docs() -> HTMLResponse:
         return get_swagger_ui_html(openapi_url="/openapi.json", title="gantry-lab API",

@@ -13,6 +13,7 @@ from fastapi import APIRouter, Header, HTTPException, Path, Query, Request
 from ..bookings import MAX_S, OverlapError
 from ..errors import SessionStateError, unprocessable
 from ..lab import Lab
+from ..people import ANYONE
 from ..schemas.common import ErrorOut
 from ..schemas.people import BookingIn
 from ..session import State
@@ -197,3 +198,15 @@ async def cancel(bid: TicketId, request: Request, authorization: Annotated[str |
 
 def _iso(wall: float) -> str:
     return datetime.fromtimestamp(wall, tz=UTC).isoformat().replace("+00:00", "Z")
+
+
+@router.get("/rigs/{rig_id}/queue")
+async def waiting(rig_id: RigId, request: Request, authorization: Annotated[str | None, Header()] = None) -> dict[str, Any]:
+    """Who holds the board and who waits, by name (instructor)."""
+    lab = lab_of(request)
+    await instructor(lab, authorization)
+    t = _turns(lab, rig_id)
+    h = t.holder
+    return {"holder": t.view(h, ANYONE) | {"name": h.owner.name} if h is not None else None,  # no token here
+            "waiting": [{"name": w.owner.name, "position": t.position(w), "wait_s": round(t.wait_s(w), 1)}
+                        for w in t.waiting], "flag": t.flag or None}

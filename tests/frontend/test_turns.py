@@ -15,8 +15,6 @@ def test_a_student_joins_queues_behind_another_and_gets_the_board_when_it_is_han
             httpx.Client(base_url=base, timeout=60) as c:
         code = c.post("/api/classes", headers=INSTRUCTOR).json()["code"]
         ada = {"Authorization": "Bearer " + c.post("/api/auth/join", json={"code": code, "name": "Ada"}).json()["token"]}
-        held = c.post("/api/sessions", json={"backend": "quanser"}, headers=ada)
-        assert held.status_code == 201, held.text
         context = browser.new_context(viewport=VIEW)
         pg = context.new_page()
         errors: list[str] = []
@@ -30,6 +28,9 @@ def test_a_student_joins_queues_behind_another_and_gets_the_board_when_it_is_han
         pg.fill("#class-code", code)
         pg.click("#join button[type=submit]")
         pg.wait_for_selector("#join", state="hidden")
+        # Ada's session once the page has loaded (Chromium's start beside a board loop: see test_console.py)
+        held = c.post("/api/sessions", json={"backend": "quanser"}, headers=ada)
+        assert held.status_code == 201, held.text
         pg.click("#start-hw")  # Ada holds the board: Bob is queued
         pg.wait_for_function("document.getElementById('turn-info').textContent.includes('place 1')")
         assert pg.is_visible("#leave-turn") and pg.inner_text("#leave-turn") == "Leave the queue"

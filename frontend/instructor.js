@@ -1,0 +1,99 @@
+// The instructor's console: every rig with its state, holder and queue, a live thumbnail, STOP and clear;
+// every open session, with reset and end; the class codes. The key stays in this tab (session storage).
+import { api, esc, showError } from "./api.js";
+
+const $ = (id) => document.getElementById(id);
+const KEY = "gantry-instructor";
+const key = () => sessionStorage.getItem(KEY);
+const call = (method, path, body) => api(method, path, body, key());
+const thumbs = new Map(); // session id -> {ws, t, a, x}
+const shown = new Map(); // what each table body shows: rewritten only when it changes (focus stays put)
+function fill(el, html) { if (shown.get(el) !== html) { el.innerHTML = html; shown.set(el, html); } }
+
+function thumb(sid) {
+  if (!sid) return null;
+  let th = thumbs.get(sid);
+  if (!th) {
+    const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/api/sessions/${sid}/stream`);
+    th = { ws, t: [], a: [], x: [] };
+    ws.onmessage = (ev) => {
+      const m = JSON.parse(ev.data);
+      if (m.type !== "samples") return;
+      th.t.push(...m.t_s); th.a.push(...m.alpha_rad); th.x.push(...m.x_m);
+      const keep = th.t.length - 2500; // the last 10 s at 250 samples a second
+      if (keep > 0) { th.t.splice(0, keep); th.a.splice(0, keep); th.x.splice(0, keep); }
+    };
+    thumbs.set(sid, th);
+  }
+  return th;
+}
+
+function draw(canvas, th) {
+  const g = canvas.getContext("2d"), w = canvas.width, h = canvas.height;
+  g.clearRect(0, 0, w, h);
+  if (!th || th.t.length < 2) return;
+  const t1 = th.t[th.t.length - 1], t0 = t1 - 10;
+  for (const [ys, scale, colour] of [[th.a, 0.3, "#0b5fb3"], [th.x, 0.5, "#b35c0b"]]) {
+    g.strokeStyle = colour; g.beginPath();
+    ys.forEach((y, i) => { const px = ((th.t[i] - t0) / 10) * w, py = h / 2 - (y / scale) * (h / 2); i ? g.lineTo(px, py) : g.moveTo(px, py); });
+    g.stroke();
+  }
+  canvas.setAttribute("aria-label", `α ${(th.a[th.a.length - 1] * 180 / Math.PI).toFixed(1)}°, x_c ${th.x[th.x.length - 1].toFixed(3)} m`);
+}
+
+async function act(fn) {
+  showError($("console-error"));
+  try { await fn(); await refresh(); } catch (err) { showError($("console-error"), err); }
+}
+
+async function refresh() {
+  const [rigs, sessions, classes] = await Promise.all([api("GET", "/api/rigs"), api("GET", "/api/sessions"), call("GET", "/api/classes")]);
+  const board = rigs.find((r) => r.kind === "quanser");
+  fill($("rigs").tBodies[0], rigs.map((r) => `<tr data-rig="${esc(r.id)}">
+    <th scope="row">${esc(r.name)} <span class="muted">(${esc(r.id)})</span></th>
+    <td class="rig-state">${esc(r.state)}${r.flag ? `: ${esc(r.flag)}` : ""}</td>
+    <td>${r.holder ? esc(r.holder.name) : r.kind === "twin" ? `${r.sessions} session(s)` : "—"}</td>
+    <td>${r.queue_length}</td>
+    <td>${r.session_id ? `<canvas width="200" height="40" role="img" data-sid="${esc(r.session_id)}" aria-label="no samples yet"></canvas>` : ""}</td>
+    <td><button type="button" class="stop" data-stop="${esc(r.id)}">STOP</button>
+        ${r.flag ? `<button type="button" data-clear="${esc(r.id)}">Clear (I have looked at it)</button>` : ""}</td></tr>`).join(""));
+  if (board) {
+    const q = await call("GET", `/api/rigs/${board.id}/queue`);
+    $("queue").textContent = q.waiting.length ? `waiting for ${board.id}: ` + q.waiting.map((w) => `${w.position}. ${w.name}`).join(", ") : "";
+  }
+  const open = sessions.filter((s) => s.state !== "closed");
+  fill($("sessions").tBodies[0], open.map((s) => `<tr data-session="${esc(s.id)}"><th scope="row">${esc(s.id)}</th>
+    <td>${s.backend === "sim" ? "twin" : "board"}</td><td>${esc(s.state)}</td><td>${esc(s.mode)}</td><td>${s.observers}</td>
+    <td><button type="button" data-reset="${esc(s.id)}">Reset</button> <button type="button" data-end="${esc(s.id)}">End</button></td></tr>`).join(""));
+  fill($("classes"), classes.map((c) => `<li><code>${esc(c)}</code></li>`).join(""));
+  for (const c of document.querySelectorAll("canvas[data-sid]")) draw(c, thumb(c.dataset.sid));
+  for (const [sid, th] of thumbs) if (!open.some((s) => s.id === sid)) { th.ws.close(); thumbs.delete(sid); }
+}
+
+document.addEventListener("click", (e) => {
+  const b = e.target.closest("button");
+  if (!b) return;
+  if (b.dataset.stop) act(() => call("POST", `/api/rigs/${b.dataset.stop}/stop`));
+  else if (b.dataset.clear) act(() => call("POST", `/api/rigs/${b.dataset.clear}/clear`));
+  else if (b.dataset.reset) act(() => call("POST", `/api/sessions/${b.dataset.reset}/commands`, { type: "reset" }));
+  else if (b.dataset.end) act(() => call("DELETE", `/api/sessions/${b.dataset.end}`));
+});
+$("new-class").addEventListener("click", () => act(() => call("POST", "/api/classes")));
+
+async function signIn(k) {
+  sessionStorage.setItem(KEY, k);
+  const me = await call("GET", "/api/auth/me");
+  if (me.kind !== "instructor") { sessionStorage.removeItem(KEY); throw new Error("that is not the instructor's key"); }
+  $("signin").hidden = true; $("console").hidden = false;
+  await refresh();
+  setInterval(() => refresh().catch((err) => showError($("console-error"), err)), 2000);
+  setInterval(() => { for (const c of document.querySelectorAll("canvas[data-sid]")) draw(c, thumbs.get(c.dataset.sid)); }, 250);
+}
+
+$("signin").addEventListener("submit", (e) => {
+  e.preventDefault();
+  showError($("signin-error"));
+  signIn($("key").value).catch((err) => { sessionStorage.removeItem(KEY); showError($("signin-error"), err); });
+});
+if (key()) signIn(key()).catch(() => sessionStorage.removeItem(KEY));
+window.gantryConsole = { refresh, thumbs };

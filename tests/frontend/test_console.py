@@ -1,0 +1,67 @@
+"""The instructor's console on a board's server: every rig, its holder and queue, a live thumbnail, STOP, end."""
+
+from __future__ import annotations
+
+import time
+
+import httpx
+
+from ..backend.conftest import fake_quanser  # noqa: F401 (the board double, a fixture)
+from ..backend.streams import Stream
+from ..conftest import INSTRUCTOR, INSTRUCTOR_KEY, running_server
+from .conftest import VIEW
+from .test_layout import axe_violations
+
+
+def test_the_instructor_sees_every_rig_and_stops_and_ends_a_students_session(browser, fake_quanser, tmp_path):  # noqa: F811
+    with running_server(tmp_path, backend="quanser", slot_s=600.0) as base, \
+            httpx.Client(base_url=base, timeout=60) as c:
+        code = c.post("/api/classes", headers=INSTRUCTOR).json()["code"]
+        ada, bob = ({"Authorization": "Bearer " + c.post("/api/auth/join", json={"code": code, "name": n}).json()["token"]}
+                    for n in ("Ada", "Bob"))
+        context = browser.new_context(viewport=VIEW)
+        pg = context.new_page()
+        errors: list[str] = []
+        op = None
+        pg.on("pageerror", lambda e: errors.append(str(e)))
+        try:
+            pg.goto(base + "/instructor")
+            pg.fill("#key", "not-the-key-at-all")
+            pg.click("#signin button[type=submit]")
+            pg.wait_for_function("document.getElementById('signin-error').textContent.length > 0")
+            pg.fill("#key", INSTRUCTOR_KEY)
+            pg.click("#signin button[type=submit]")
+            pg.wait_for_selector("#console:not([hidden])")
+            # the board's session after the page has loaded: Chromium's start beside a board loop saturates both
+            # vCPUs, and this VM's host then stalls it past the board's watchdog (benchmarks/README)
+            s = c.post("/api/sessions", json={"backend": "quanser"}, headers=ada).json()
+            op = Stream(base, s["id"], s["operator_token"])
+            bob_t = c.post("/api/rigs/board/queue", headers=bob).json()
+            sine = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "sine", "amplitude_v": 1.0,
+                                                                     "omega_rad_s": 5},
+                          headers={"Authorization": f"Bearer {s['operator_token']}"})
+            assert sine.status_code == 200, sine.text
+            row = "#rigs tr[data-rig=board]"
+            pg.wait_for_function(f"document.querySelector('{row}') && document.querySelector('{row}').innerText.includes('Ada')")
+            assert "in_use" in pg.inner_text(row + " .rig-state")
+            assert "1. Bob" in pg.inner_text("#queue")
+            pg.wait_for_function(f"document.querySelector('{row} canvas').getAttribute('aria-label').startsWith('α')")
+            assert axe_violations(pg) == []
+            pg.click(f"{row} button[data-stop]")  # STOP: the motor off, Ada's session kept
+            deadline = time.monotonic() + 10
+            while c.get(f"/api/sessions/{s['id']}").json()["mode"] != "off":
+                assert time.monotonic() < deadline, "the instructor's STOP did not turn the motor off"
+                time.sleep(0.1)
+            pg.click(f"#sessions tr[data-session='{s['id']}'] button[data-end]")  # end it: Bob is called
+            deadline = time.monotonic() + 40
+            while c.get(f"/api/tickets/{bob_t['ticket']}", headers=bob).json()["state"] != "granted":
+                assert time.monotonic() < deadline, "Bob was not called after the instructor ended Ada's session"
+                time.sleep(0.2)
+            pg.wait_for_function(f"document.querySelector('{row}').innerText.includes('Bob')", timeout=10_000)
+            pg.click("#new-class")
+            pg.wait_for_function("document.querySelectorAll('#classes li').length === 2")
+            assert errors == []
+        finally:
+            if op is not None:
+                op.close()
+            context.close()
