@@ -5,13 +5,13 @@ from __future__ import annotations
 import asyncio
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Header, HTTPException, Request
+from fastapi import APIRouter, Header, HTTPException, Request, Response
 
 from ..lab import Lab
 from ..people import Principal
 from ..schemas.common import ErrorOut
 from ..schemas.people import JoinIn
-from .sessions import person
+from .sessions import COOKIE, person
 
 router = APIRouter(prefix="/api", tags=["people"], responses={
     401: {"model": ErrorOut, "description": "no token, or one nobody issued"},
@@ -48,16 +48,26 @@ async def classes(request: Request, authorization: Annotated[str | None, Header(
 
 
 @router.post("/auth/join")
-async def join(body: JoinIn, request: Request) -> dict[str, str]:
-    """Join a class: a personal token (keep it: it is shown once) for ``Authorization: Bearer``."""
+async def join(body: JoinIn, request: Request, response: Response) -> dict[str, str]:
+    """Join a class: a personal token (keep it: it is shown once) for ``Authorization: Bearer``; the page
+    gets it as an HttpOnly, SameSite=Strict cookie too."""
     got = await asyncio.to_thread(lab_of(request).people.join, body.code, body.name)
     if got is None:
         raise HTTPException(404, detail=f"no class with the code {body.code!r}: check it with your instructor")
+    response.set_cookie(COOKIE, got[0], httponly=True, samesite="strict", path="/", max_age=180 * 24 * 3600,
+                        secure=request.url.scheme == "https")
     return {"token": got[0], "student_id": got[1]}
+
+
+@router.post("/auth/leave")
+def leave(response: Response) -> dict[str, str]:
+    """Sign this browser out (the cookie goes; the token still works for scripts that hold it)."""
+    response.delete_cookie(COOKIE, path="/")
+    return {"status": "signed out"}
 
 
 @router.get("/auth/me")
 async def me(request: Request, authorization: Annotated[str | None, Header()] = None) -> dict[str, Any]:
     """Who the server takes the bearer to be."""
-    who = await person(lab_of(request), authorization)
+    who = await person(lab_of(request), authorization, request)
     return {"kind": who.kind, "id": who.id or None, "name": who.name or None}

@@ -75,7 +75,7 @@ async def queue(rig_id: RigId, request: Request, authorization: Annotated[str | 
     Asking again returns the ticket you already have."""
     lab = lab_of(request)
     t = _turns(lab, rig_id)
-    who = await person(lab, authorization)
+    who = await person(lab, authorization, request)
     if who.kind == "anyone":
         raise HTTPException(401, detail="join the class first: POST /api/auth/join {code, name}, then send "
                                         "Authorization: Bearer <token>", headers={"WWW-Authenticate": "Bearer"})
@@ -89,7 +89,7 @@ async def _ticket(request: Request, tid: str, authorization: str | None, own: bo
     ticket = t.tickets.get(tid) if t is not None else None
     if t is None or ticket is None:
         raise HTTPException(404, detail=f"no ticket {tid!r}")
-    who = await person(lab, authorization)
+    who = await person(lab, authorization, request)
     if own and who != ticket.owner and who.kind != "instructor":
         raise HTTPException(403, detail="this ticket is another student's")
     return t, ticket
@@ -100,7 +100,7 @@ async def ticket(tid: TicketId, request: Request, authorization: Annotated[str |
     """Your place (``position``, 1 = next; ``wait_s`` the longest wait), or your turn once ``granted``:
     ``session_id`` and ``operator_token`` (to the ticket's owner only) and ``slot_left_s``."""
     t, tk = await _ticket(request, tid, authorization, own=False)
-    who = await person(lab_of(request), authorization)
+    who = await person(lab_of(request), authorization, request)
     return t.view(tk, who)
 
 
@@ -155,7 +155,7 @@ async def book(body: BookingIn, request: Request, authorization: Annotated[str |
     a turn granted before it ends where it begins. 409 if it overlaps another booking."""
     lab = lab_of(request)
     _turns(lab, body.rig_id)
-    who = await person(lab, authorization)
+    who = await person(lab, authorization, request)
     if who.kind == "anyone":
         raise HTTPException(401, detail="join the class first: POST /api/auth/join {code, name}",
                             headers={"WWW-Authenticate": "Bearer"})
@@ -189,7 +189,7 @@ async def cancel(bid: TicketId, request: Request, authorization: Annotated[str |
     b = await asyncio.to_thread(lab.bookings.get, bid)
     if b is None:
         raise HTTPException(404, detail=f"no booking {bid!r}")
-    who = await person(lab, authorization)
+    who = await person(lab, authorization, request)
     if who != b.owner and who.kind != "instructor":
         raise HTTPException(403, detail="this booking is someone else's")
     await asyncio.to_thread(lab.bookings.cancel, bid)

@@ -36,6 +36,16 @@ async def start_run(sid: Id, request: Request, body: Annotated[RunIn, Body()],
     lab = lab_of(request)
     s = lab.get(sid)
     await operator(s, authorization, lab)
+    nb = await asyncio.to_thread(lab.runs.store.notebook, body.notebook_id) if body.notebook_id else None
+    if nb is not None and nb.get("owner"):  # a student's notebook: only they (their token or cookie) write in it
+        from .notebooks import readable
+
+        try:  # the bearer may be their own token; an operator token says nothing of a person: then the cookie
+            await readable(request, nb["id"], authorization)
+        except HTTPException as exc:
+            if exc.status_code != 401:
+                raise
+            await readable(request, nb["id"], None)
     run = await lab.runs.start(s, body)
     return {"id": run["id"], "state": run["state"]}
 

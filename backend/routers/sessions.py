@@ -50,8 +50,15 @@ async def operator(session: Session, authorization: str | None, lab: Lab | None 
         raise HTTPException(403, detail="only the session's operator may do this; observers can watch the stream")
 
 
-async def person(lab: Lab, authorization: str | None) -> Principal:
-    """The bearer as a person (the instructor, a student, or anyone); 401 for a token nobody issued."""
+COOKIE = "gantry_person"  # the page's sign-in: HttpOnly, SameSite=Strict (and the guard's same-origin rule)
+
+
+async def person(lab: Lab, authorization: str | None, request: Request | None = None) -> Principal:
+    """The bearer (or the page's cookie) as a person (the instructor, a student, or anyone); 401 for a token
+    nobody issued."""
+    cookie = request.cookies.get(COOKIE) if request is not None and not authorization else None
+    if cookie:
+        authorization = f"Bearer {cookie}"
     who = await asyncio.to_thread(lab.people.principal, authorization) if authorization else ANYONE
     if who is None:
         raise HTTPException(401, detail="unknown token: join the class (POST /api/auth/join with the class code and "
@@ -83,7 +90,7 @@ async def create(request: Request, body: Annotated[SessionIn | None, Body()] = N
     sel = body.model
     lab = lab_of(request)
     backend = body.backend or lab.settings.backend  # on a board's server, {} is the board, not a twin
-    who = await person(lab, authorization)
+    who = await person(lab, authorization, request)
     if backend == "quanser" and lab.turns is not None:
         if who.kind == "anyone":
             raise HTTPException(401, detail="the board is operated by a student of the class or the instructor: "

@@ -34,6 +34,8 @@ class RunStore:
         self._lock = threading.Lock()
         with self._connect() as db:
             db.executescript(SCHEMA)
+            if "owner" not in {r[1] for r in db.execute("PRAGMA table_info(notebooks)")}:  # a data directory
+                db.execute("ALTER TABLE notebooks ADD COLUMN owner TEXT NOT NULL DEFAULT ''")  # from before owners
 
     @contextlib.contextmanager
     def _connect(self) -> Iterator[sqlite3.Connection]:
@@ -49,11 +51,17 @@ class RunStore:
 
     # ---- notebooks ---------------------------------------------------------------------------
 
-    def create_notebook(self, nid: str, title: str) -> dict[str, Any]:
-        nb = {"id": nid, "title": title, "created_at": time.time()}
+    def create_notebook(self, nid: str, title: str, owner: str = "") -> dict[str, Any]:
+        """A notebook; ``owner`` a student ("student:<id>": theirs and the instructor's) or "" (anyone's)."""
+        nb = {"id": nid, "title": title, "created_at": time.time(), "owner": owner}
         with self._lock, self._connect() as db:
-            db.execute("INSERT INTO notebooks VALUES (?, ?, ?)", (nid, title, nb["created_at"]))
+            db.execute("INSERT INTO notebooks (id, title, created_at, owner) VALUES (?, ?, ?, ?)",
+                       (nid, title, nb["created_at"], owner))
         return nb
+
+    def notebooks(self) -> list[dict[str, Any]]:
+        with self._connect() as db:
+            return [dict(r) for r in db.execute("SELECT * FROM notebooks ORDER BY created_at")]
 
     def notebook(self, nid: str) -> dict[str, Any] | None:
         with self._connect() as db:

@@ -22,6 +22,7 @@ def bearer(token: str) -> dict[str, str]:
 def student(c: httpx.Client, code: str, name: str) -> dict[str, str]:
     r = c.post("/api/auth/join", json={"code": code, "name": name})
     assert r.status_code == 200, r.text
+    c.cookies.clear()  # a script's student: the Bearer, not the page's cookie
     return bearer(r.json()["token"])
 
 
@@ -259,3 +260,43 @@ def test_bookings_refuse_overlaps_and_bad_slots_and_go_ahead_of_the_queue(lab):
         assert ticket(c, cc["ticket"], cy)["state"] == "waiting"
     finally:
         op_a.close()
+
+
+def test_a_students_notebook_is_theirs_and_the_instructors_by_token_or_by_the_pages_cookie(tmp_path):
+    with running_server(tmp_path, twin_speed=4.0) as base, httpx.Client(base_url=base, timeout=30) as c, \
+            httpx.Client(base_url=base, timeout=30) as page:
+        code = c.post("/api/classes", headers=INSTRUCTOR).json()["code"]
+        joined = page.post("/api/auth/join", json={"code": code, "name": "Ada"})  # the page: its cookie
+        cookie = joined.headers["set-cookie"].lower()
+        assert "httponly" in cookie and "samesite=strict" in cookie and "path=/" in cookie
+        ada = bearer(joined.json()["token"])
+        bob = student(c, code, "Bob")
+        nb = page.post("/api/notebooks", json={"title": "Ada's lab"}).json()
+        assert nb["owner"] == f"student:{joined.json()['student_id']}"
+        url = f"/api/notebooks/{nb['id']}"
+        assert page.get(url).status_code == 200  # by the cookie
+        assert c.get(url, headers=ada).status_code == 200  # by her token
+        assert c.get(url, headers=bob).status_code == 403
+        assert c.get(url + "/report", headers=bob).status_code == 403
+        assert c.get(url).status_code == 401  # anyone: sign in
+        assert c.get(url, headers=INSTRUCTOR).status_code == 200  # the instructor reads every notebook
+        listed = c.get("/api/notebooks", headers=INSTRUCTOR).json()
+        assert [n["owner"] for n in listed if n["id"] == nb["id"]] == [nb["owner"]]
+        assert c.get("/api/notebooks", headers=ada).status_code == 403
+        evil = page.post("/api/notebooks", json={}, headers={"Origin": "http://evil.example"})
+        assert evil.status_code == 403  # the cookie never works from another site's page (and is SameSite)
+        anyone = c.post("/api/notebooks", json={}).json()  # no sign-in: anyone's with the id, as before
+        assert anyone["owner"] == "" and c.get(f"/api/notebooks/{anyone['id']}", headers=bob).status_code == 200
+
+        s = c.post("/api/sessions", json={"backend": "sim"}, headers=bob).json()  # Bob's twin session
+        op = bearer(s["operator_token"])
+        plan = {"plan": "free_swing", "alpha0_deg": 5, "duration_s": 3, "notebook_id": nb["id"]}
+        into = c.post(f"/api/sessions/{s['id']}/runs", json=plan, headers=op)
+        assert into.status_code == 401, into.text  # an operator token says nobody's name: sign in
+        into = c.post(f"/api/sessions/{s['id']}/runs", json=plan, headers=bob)
+        assert into.status_code == 403, into.text  # Bob, signed in: not into Ada's notebook
+        mine = c.post("/api/notebooks", json={}, headers=bob).json()
+        ok = c.post(f"/api/sessions/{s['id']}/runs", json={**plan, "notebook_id": mine["id"]}, headers=bob)
+        assert ok.status_code == 202, ok.text  # his own token operates his session and writes in his notebook
+        assert page.post("/api/auth/leave").status_code == 200
+        assert page.get(url).status_code == 401  # the cookie is gone
