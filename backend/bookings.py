@@ -16,6 +16,7 @@ from pathlib import Path
 from .people import Principal
 
 MAX_S = 4 * 3600.0
+MAX_AHEAD = 2  # a student's bookings to come at once (the instructor's are not counted)
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ operator lost, the travel window's guard) is reset, the cart is driven back to w
 pendulum is waited to rest. The server stands in for the operator during that move: it is the gentle,
 vetted centring move of the Centre button, inside the rig's own limits, with the watchdog and the server's
 heartbeat still in force. A rig that ended in a serious trip (an end stop, the board's watchdog, a plant
-error, a stall, the shadow twin) is not moved: it is flagged, and nobody is called until the instructor has
+error, a stall, a lost rig process) is not moved: it is flagged, and nobody is called until the instructor has
 looked at it and cleared it.
 """
 
@@ -37,7 +37,9 @@ if TYPE_CHECKING:
     from .lab import Lab
 
 log = logging.getLogger("gantry.turns")
-SERIOUS = {"end_stop", "watchdog", "plant_error", "stall", "shadow_residual", "rig_lost"}
+# a trip that a person should look at before the next student (a shadow-twin residual is a model that does not
+# fit this rig: it shows in the events, but it does not stop the queue)
+SERIOUS = {"end_stop", "watchdog", "plant_error", "stall", "rig_lost"}
 CENTRE_WAIT_S = 20.0
 REST_WAIT_S = 20.0
 REST_RANGE_RAD = 0.01  # the pendulum at rest: alpha within 0.6 degrees over the last second
@@ -121,8 +123,7 @@ class Turns:
             t = Ticket(secrets.token_urlsafe(16), who, time.monotonic())
             self.tickets[t.id] = t
             self.waiting.append(t)
-        if wait or not self._lock.locked():
-            await self.advance()
+        await (self.advance() if wait else self.poke())
         return t
 
     def _prune(self, keep_s: float = 3600.0) -> None:
@@ -157,7 +158,7 @@ class Turns:
             t.state = "done"
         elif t.state == "granted":
             await self._end(t, "done", "the student ended the turn")
-        await self.advance()
+        await self.poke()
 
     async def extend(self, t: Ticket) -> None:
         if t.state != "granted":
@@ -170,6 +171,11 @@ class Turns:
         self.flag = ""
 
     # ---- the queue's clock --------------------------------------------------------------------
+
+    async def poke(self) -> None:
+        """Advance now, unless a hand-over (tens of seconds) holds the queue: its end calls the next student."""
+        if not self._lock.locked():
+            await self.advance()
 
     async def advance(self) -> None:
         """End what is over, then call the next student. Run every half second and after every change."""

@@ -10,7 +10,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Header, HTTPException, Path, Query, Request
 
-from ..bookings import MAX_S, OverlapError
+from ..bookings import MAX_AHEAD, MAX_S, OverlapError
 from ..errors import SessionStateError, unprocessable
 from ..lab import Lab
 from ..people import ANYONE
@@ -145,7 +145,7 @@ async def clear(rig_id: RigId, request: Request, authorization: Annotated[str | 
     if any(x.backend == "quanser" and x.state is State.TRIPPED for x in lab.live()) and t.holder is not None:
         raise SessionStateError("the rig's session is tripped: reset it (or end it) first")
     t.clear()
-    await t.advance()
+    await t.poke()
     return {"id": t.rig_id, "state": t.state(), "queue_length": len(t.waiting)}
 
 
@@ -166,6 +166,11 @@ async def book(body: BookingIn, request: Request, authorization: Annotated[str |
         raise unprocessable("end", f"a booking lasts at most {MAX_S / 3600:g} h")
     if end <= time.time():
         raise unprocessable("end", "the slot is over already: book a time to come")
+    if who.kind == "student":
+        ahead = [b for b in await asyncio.to_thread(lab.bookings.list, body.rig_id) if b.owner == who]
+        if len(ahead) >= MAX_AHEAD:
+            raise SessionStateError(f"you have {len(ahead)} bookings to come (at most {MAX_AHEAD} each): cancel one "
+                                    "first (DELETE /api/bookings/{id})")
     try:
         b = await asyncio.to_thread(lab.bookings.add, body.rig_id, who, start, end)
     except OverlapError as exc:

@@ -236,6 +236,13 @@ def test_bookings_refuse_overlaps_and_bad_slots_and_go_ahead_of_the_queue(lab):
         r = c.post("/api/bookings", json={"rig_id": "board", **body}, headers=bob)
         assert r.status_code == 422 and field in r.json()["detail"][0]["loc"], (body, r.text)
     assert c.post("/api/bookings", json={"rig_id": "board", "start": iso(now + 10), "end": iso(now + 20)}).status_code == 401
+    again = c.post("/api/bookings", json={"rig_id": "board", "start": iso(now + 9000), "end": iso(now + 9600)},
+                   headers=bob)
+    assert again.status_code == 201
+    third = c.post("/api/bookings", json={"rig_id": "board", "start": iso(now + 9600), "end": iso(now + 9900)},
+                   headers=bob)
+    assert third.status_code == 409 and "at most 2 each" in third.json()["detail"]  # no booking the whole term
+    assert c.delete(f"/api/bookings/{again.json()['id']}", headers=bob).status_code == 200
     assert c.delete(f"/api/bookings/{mine.json()['id']}", headers=bob).status_code == 403
     assert c.delete(f"/api/bookings/{mine.json()['id']}", headers=INSTRUCTOR).status_code == 200
     assert [b["owner"]["name"] for b in c.get("/api/bookings").json()] == ["Bob"]
