@@ -285,6 +285,9 @@ def test_a_run_on_a_frozen_rig_fails_saying_its_samples_stopped(tmp_path: Path, 
         try:
             rid = o.run({"plan": "tap_response", "K": K5}).json()["id"]
             o.stream.wait(lambda st: any(m.get("mode") == "centre" for m in st.of("state")), 30, "the re-centring")
+            # the rig publishes the new mode a moment before it answers the command: frozen in between, the
+            # run fails on the unanswered command (seen once in CI), not on the stopped clock this test is about
+            time.sleep(0.2)
             os.kill(rig.pid, signal.SIGSTOP)
             frozen = time.monotonic()
             step = c.get(f"/api/runs/{rid}").json()["step"]  # re-centring, or already waiting for the rest after it
