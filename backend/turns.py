@@ -97,14 +97,15 @@ class Turns:
         return out
 
     def state(self) -> str:
+        """The board's state: its holder's session, or the instructor's own (not a ticket), decides it."""
         if self.flag:
             return "tripped"
-        h = self.holder
-        if h is None or h.session is None:
+        s = self.holder.session if self.holder else next((x for x in self.lab.live() if x.backend == "quanser"), None)
+        if s is None:
             return "free"
-        if h.session.state is State.TRIPPED:
+        if s.state is State.TRIPPED:
             return "tripped"
-        run = self.lab.runs.active.get(h.session.id)
+        run = self.lab.runs.active.get(s.id)
         if run is not None and run[0].get("plan") == "commission":
             return "commissioning"
         return "in_use"
@@ -253,12 +254,12 @@ class Turns:
                 await s.command({"type": "reset"})
             if not s.describe().get("commissioned", True):
                 return  # a board that has not passed commissioning takes no centring move
-            before = len(s.events)
+            t0 = s.t_samples_s  # by time, not by index: the events are a deque of the last 100
             await s.command({"type": "centre", "to_m": 0.0})
             deadline = time.monotonic() + CENTRE_WAIT_S
             while time.monotonic() < deadline and s.state is State.RUNNING:
                 s.heartbeat()  # the server stands in for the operator during the hand-over move
-                if any(e.get("kind") == "centred" for e in list(s.events)[before:]):
+                if any(e.get("kind") == "centred" and e.get("t_s", 0.0) >= t0 for e in list(s.events)):
                     break
                 await asyncio.sleep(0.1)
             deadline = time.monotonic() + REST_WAIT_S

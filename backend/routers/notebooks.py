@@ -53,18 +53,22 @@ async def every(request: Request, authorization: Annotated[str | None, Header()]
 
 async def readable(request: Request, nid: str, authorization: str | None) -> dict[str, Any]:
     """The notebook, if the asker may read (or write into) it: a student's is theirs and the instructor's."""
-    lab = lab_of(request)
-    nb = await asyncio.to_thread(lab.runs.store.notebook, nid)
+    nb = await asyncio.to_thread(lab_of(request).runs.store.notebook, nid)
     if nb is None:
         raise HTTPException(404, detail=f"no notebook {nid!r}")
+    await may_use(request, nb, authorization)
+    return nb
+
+
+async def may_use(request: Request, nb: dict[str, Any], authorization: str | None) -> None:
+    """401 (not signed in) or 403 (another student) for a student's notebook; anyone may use an unowned one."""
     if nb.get("owner"):
-        who = await person(lab, authorization, request)
+        who = await person(lab_of(request), authorization, request)
         if who.kind == "anyone":
             raise HTTPException(401, detail="this notebook is a student's: sign in as them (join the class on the "
                                             "page) or send their token", headers={"WWW-Authenticate": "Bearer"})
         if who.kind != "instructor" and who.owner != nb["owner"]:
             raise HTTPException(403, detail="this notebook is another student's")
-    return nb
 
 
 async def _load(request: Request, nid: str, authorization: str | None) -> tuple[dict[str, Any], list[dict[str, Any]]]:

@@ -62,7 +62,7 @@ def rigs(request: Request) -> list[dict[str, Any]]:
         holder = ({"kind": h.owner.kind, "id": h.owner.id, "name": h.owner.name} if h is not None
                   else {"kind": "instructor", "id": "instructor", "name": "instructor"} if board is not None else None)
         out.append({"id": t.rig_id, "name": s.rig_name or f"IP02 on {lab.board}", "kind": "quanser",
-                    "state": t.state() if h is not None or t.flag else ("in_use" if board else "free"),
+                    "state": t.state(),
                     "queue_length": len(t.waiting), "holder": holder, "sessions": int(board is not None),
                     "session_id": board.id if board else None, "slot_s": t.slot_s, "flag": t.flag or None})
     return out

@@ -38,14 +38,14 @@ async def start_run(sid: Id, request: Request, body: Annotated[RunIn, Body()],
     await operator(s, authorization, lab)
     nb = await asyncio.to_thread(lab.runs.store.notebook, body.notebook_id) if body.notebook_id else None
     if nb is not None and nb.get("owner"):  # a student's notebook: only they (their token or cookie) write in it
-        from .notebooks import readable
+        from .notebooks import may_use
 
         try:  # the bearer may be their own token; an operator token says nothing of a person: then the cookie
-            await readable(request, nb["id"], authorization)
+            await may_use(request, nb, authorization)
         except HTTPException as exc:
             if exc.status_code != 401:
                 raise
-            await readable(request, nb["id"], None)
+            await may_use(request, nb, None)
     run = await lab.runs.start(s, body)
     return {"id": run["id"], "state": run["state"]}
 

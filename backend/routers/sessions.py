@@ -98,12 +98,14 @@ async def create(request: Request, body: Annotated[SessionIn | None, Body()] = N
                                             "Bearer <token> (anyone may practise on the twin: backend 'sim')",
                                 headers={"WWW-Authenticate": "Bearer"})
         if who.kind == "student":  # a student's turn: the queue's bookkeeping (slot, hand-over)
-            s = await lab.turns.take_now(who)
-            return {"id": s.id, "operator_token": s.token, "backend": s.backend, "state": s.state.value,
-                    "session": s.describe()}
-    s = await lab.create(backend, (sel.pendulum if sel else None) or "long",
-                         True if sel is None or sel.cart_weight is None else sel.cart_weight,
-                         who.owner or client_of(request))
+            return created(await lab.turns.take_now(who))
+    return created(await lab.create(backend, (sel.pendulum if sel else None) or "long",
+                                    True if sel is None or sel.cart_weight is None else sel.cart_weight,
+                                    who.owner or client_of(request)))
+
+
+def created(s: Session) -> dict[str, Any]:
+    """A new session as its operator sees it: with the token."""
     return {"id": s.id, "operator_token": s.token, "backend": s.backend, "state": s.state.value,
             "session": s.describe()}
 

@@ -184,16 +184,7 @@ def test_the_first_design_request_after_warm_is_fast_on_a_fresh_compile_cache(tm
     try:
         assert proc.stdout is not None
         base = "http://127.0.0.1:" + re.search(r"127\.0\.0\.1:(\d+)/", proc.stdout.readline()).group(1)
-        deadline = time.monotonic() + 120
-        while True:
-            try:
-                health = httpx.get(base + "/api/health", timeout=2).json()
-                if health["warm"]:
-                    break
-            except httpx.TransportError:
-                pass
-            assert time.monotonic() < deadline, "the server never said it was warm"
-            time.sleep(0.2)
+        warm(base, 120)
         def gains() -> float:
             t0 = time.perf_counter()
             r = httpx.post(base + "/api/gains", json={"controller": "integral",
