@@ -23,7 +23,7 @@ from . import __version__
 if TYPE_CHECKING:
     from .settings import Settings
 
-FLAGS = {"host": "--host", "port": "--port", "backend": "--backend", "data_dir": "--data-dir"}
+FLAGS = {"host": "--host", "port": "--port", "backend": "--backend", "data_dir": "--data-dir", "broker": "--broker"}
 
 
 def fail(message: str) -> NoReturn:
@@ -81,6 +81,37 @@ def check_backend(backend: str, sdk: str = "installed") -> None:
              "computer; install it from Quanser, or serve the digital twin with --backend sim")
 
 
+def check_broker(url: str) -> None:
+    import redis
+
+    try:
+        redis.Redis.from_url(url, socket_connect_timeout=2.0, socket_timeout=2.0).ping()
+    except (redis.RedisError, ValueError) as exc:
+        fail(f"--broker {url}: no Redis answers there ({exc}); start redis-server, or check the address")
+
+
+def run_rig(args: argparse.Namespace) -> NoReturn:
+    """``gantry-lab rig``: the rig agent (backend/rig/agent.py), until SIGTERM or Ctrl+C (motors off first)."""
+    import re
+
+    if not re.fullmatch(r"[A-Za-z0-9_-]{1,40}", args.id):
+        fail(f"--id {args.id!r}: use 1 to 40 letters, digits, _ or -")
+    overrides: dict[str, object] = {"broker": args.broker, "backend": args.backend}
+    if args.backend == "quanser-emulated":
+        overrides.update(backend="quanser", quanser_sdk="emulated")
+    s = settings_or_fail(overrides)
+    check_backend(s.backend, s.quanser_sdk)
+    assert s.broker is not None
+    check_broker(s.broker)
+    os.environ.setdefault("NUMBA_CACHE_DIR", str((s.data_dir / "numba-cache").resolve()))
+
+    from .rig.agent import serve_rig
+    cfg = s.worker_config(s.backend, server_pid=os.getpid())
+    print(f"gantry-lab: rig {args.id} ({args.backend}) on {s.broker}; Ctrl+C stops it (motor off first)", flush=True)
+    serve_rig(args.id, args.name or args.id, cfg, s.broker)
+    raise SystemExit(0)
+
+
 def free_port_near(host: str, port: int) -> int | None:
     for p in range(port + 1, port + 50):
         with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as s:
@@ -104,14 +135,27 @@ def main(argv: list[str] | None = None) -> None:
                             "(the hardware path on an emulated board: Quanser's API over the twin)")
     serve.add_argument("--data-dir", type=Path, default=None,
                        help="where recordings, runs, notebooks and the compiled twin are kept (SQLite)")
+    serve.add_argument("--broker", default=None, metavar="URL",
+                       help="redis://HOST:PORT: reach rig agents on other machines, and share sessions with other "
+                            "replicas of this server")
+    agent = sub.add_parser("rig", help="run a rig next to its board (or a twin rig), for servers on a broker")
+    agent.add_argument("--id", required=True, help="the rig's id, as GET /api/rigs lists it (letters, digits, _ and -)")
+    agent.add_argument("--name", default=None, help="its name for people (default: the id)")
+    agent.add_argument("--backend", choices=["sim", "quanser", "quanser-emulated"], default="sim", metavar="BACKEND",
+                     help="sim (a twin rig, default), quanser (the board on this computer) or quanser-emulated")
+    agent.add_argument("--broker", required=True, metavar="URL", help="redis://HOST:PORT, the servers' broker")
     args = parser.parse_args(argv)
+    if args.command == "rig":
+        run_rig(args)
     overrides = {k: v for k, v in {"host": args.host, "port": args.port, "backend": args.backend,
-                                   "data_dir": args.data_dir}.items() if v is not None}
+                                   "data_dir": args.data_dir, "broker": args.broker}.items() if v is not None}
     if overrides.get("backend") == "quanser-emulated":
         overrides.update(backend="quanser", quanser_sdk="emulated")
     settings = settings_or_fail(overrides)
     check_data_dir(settings.data_dir)
     check_backend(settings.backend, settings.quanser_sdk)
+    if settings.broker:
+        check_broker(settings.broker)
     # numba's compile cache beside the data (a Docker volume keeps it), for this process and the ones it spawns
     os.environ.setdefault("NUMBA_CACHE_DIR", str((settings.data_dir / "numba-cache").resolve()))
 

@@ -21,9 +21,9 @@ from .bookings import Bookings
 from .errors import SessionStateError, unprocessable
 from .hub import Hub
 from .people import People
+from .remote import Broker
 from .rig.errors import Refused
 from .rig.link import RigLink
-from .rig.worker import WorkerConfig
 from .runs.manager import RunManager
 from .runs.store import RunStore
 from .session import Session, State, raise_refused
@@ -47,6 +47,7 @@ class Lab:
         self.people: People
         self.turns: Turns | None = None  # the board's queue (a server with a board)
         self.loop: asyncio.AbstractEventLoop | None = None
+        self.broker: Broker | None = None  # rigs on other machines and the other replicas (--broker)
 
     async def start(self) -> None:
         # the heartbeat to the rig processes must get the GIL within a millisecond or two, not 5 ms turns
@@ -62,6 +63,8 @@ class Lab:
         self.bookings = Bookings(s.db_path)
         self.turns = Turns(self, s.rig_id, s.slot_s, s.turn_timeout_s, self.bookings) if s.backend == "quanser" else None
         self.twin_link = self._link("sim")  # twin sessions share one rig process, started now (imports take ~2 s)
+        if s.broker:
+            self.broker = await asyncio.to_thread(Broker, s.broker, self._dispatch, s.replica_id or None)
         self._reaper = asyncio.create_task(self._expire_idle())
         if self.turns is not None:
             self._turns_task = asyncio.create_task(self._tick_turns())
@@ -84,17 +87,7 @@ class Lab:
         return self.settings.rig()
 
     def _link(self, kind: str, name: str = "twin-rig") -> RigLink:
-        s = self.settings
-        cfg = WorkerConfig(kind=kind, rig=self.rig(), stream_rate_hz=s.stream_rate_hz,
-                           liveness_timeout_s=s.liveness_timeout_s, server_timeout_s=s.server_timeout_s,
-                           shadow_trip=s.shadow_trip,
-                           server_pid=os.getpid(),
-                           quanser_board=s.quanser_board, quanser_board_id=s.quanser_board_id,
-                           quanser_sdk=s.quanser_sdk,
-                           quanser_wiring={"motor_sign": s.quanser_motor_sign, "cart_sign": s.quanser_cart_encoder_sign,
-                                           "pendulum_sign": s.quanser_pendulum_encoder_sign, "k_ec": s.quanser_k_ec,
-                                           "amplifier_gain": s.quanser_amplifier_gain},
-                           twin_speed=s.twin_speed if kind == "sim" else 1.0)
+        cfg = self.settings.worker_config(kind, server_pid=os.getpid())
         return RigLink(cfg, self._dispatch, name=name)
 
     def _dispatch(self, msg: dict[str, Any]) -> None:
@@ -111,19 +104,22 @@ class Lab:
     def live(self) -> list[Session]:
         return [x for x in self.sessions.values() if x.state is not State.CLOSED]
 
-    async def create(self, backend: str, pendulum: str, cart_weight: bool, owner: str) -> Session:
+    async def create(self, backend: str, pendulum: str, cart_weight: bool, owner: str,
+                     rig: str | None = None) -> Session:
         s = self.settings
-        live = self.live()
+        live = [x for x in self.live() if not x.mirror]  # another replica's sessions count there
         if len(live) >= s.max_sessions:
             raise SessionStateError(f"this server runs at most {s.max_sessions} sessions; close one first")
         mine = [x for x in live if x.owner == owner]
         if len(mine) >= s.max_sessions_per_client:
             raise SessionStateError(f"you already have {len(mine)} open session(s) (at most "
                                     f"{s.max_sessions_per_client} per client): close one first")
+        if rig is not None:
+            return await self._create_remote(rig, pendulum, cart_weight, owner)
         if backend == "quanser":
             if s.backend != "quanser":
                 raise unprocessable("backend", "this server has no Quanser board (start it with --backend quanser)")
-            if any(x.backend == "quanser" for x in live):
+            if any(x.on_board for x in live):
                 raise SessionStateError("the rig already has a session and an operator: one operator per rig")
         sid = uuid.uuid4().hex[:12]
         if backend == "quanser":
@@ -167,10 +163,58 @@ class Lab:
         for x in closed[: max(0, len(closed) - keep)]:
             self.sessions.pop(x.id, None)
 
+    async def _create_remote(self, rig_id: str, pendulum: str, cart_weight: bool, owner: str) -> Session:
+        """A session on a rig agent's rig, through the broker: one at a time on each rig, whichever replica."""
+        if self.broker is None:
+            raise unprocessable("rig", "this server has no broker: start it with --broker redis://HOST:PORT to reach "
+                                       "rigs on other machines (or leave rig out for its own)")
+        reg = next((r for r in self.broker.rigs() if r["id"] == rig_id), None)
+        if reg is None:
+            raise unprocessable("rig", f"no rig {rig_id!r} on the broker (GET /api/rigs lists them)")
+        if not reg["alive"]:
+            raise SessionStateError(f"the rig {rig_id!r} is offline: its agent is not running")
+        sid = uuid.uuid4().hex[:12]
+        if not self.broker.hold(rig_id, sid):
+            raise SessionStateError(f"the rig {rig_id!r} already has a session and an operator: one operator per rig")
+        link = self.broker.link(rig_id)
+        rig = RigConfig(**reg["rig"])
+        params = GantryParams.preset(pendulum, cart_weight) if reg["backend"] == "sim" else None  # type: ignore[arg-type]
+        try:
+            reply = await link.request({"op": "open", "sid": sid, "params": params, "plant_params": None,
+                                        "home": self.broker.replica_id}, timeout_s=10.0)
+        except Refused as exc:
+            self.broker.release(rig_id, sid)
+            raise_refused(exc)
+        assert self.loop is not None and self.storage is not None
+        session = Session(sid, secrets.token_urlsafe(24), link, Hub(self.loop), self.storage, owner, reply["session"],
+                          params=params or GantryParams(), rig=rig, rig_id=rig_id)
+        self.sessions[sid] = session
+        self.broker.publish_session(sid, {"rig": rig_id, "owner": owner, "token_sha256": session.token_sha256,
+                                          "home": self.broker.replica_id, "described": reply["session"],
+                                          "params": session.params, "limits": reg["rig"]},
+                                    live=lambda: session.state is not State.CLOSED)
+        self._prune()
+        return session
+
+    def find(self, sid: str) -> Session | None:
+        """This server's session, or (with a broker) one another replica opened, served here as a mirror."""
+        session = self.sessions.get(sid)
+        if session is not None or self.broker is None or self.loop is None or self.storage is None:
+            return session
+        rec = self.broker.session(sid)
+        if rec is None:
+            return None
+        session = Session(sid, "", self.broker.link(rec["rig"]), Hub(self.loop), self.storage, rec["owner"],
+                          rec["described"], params=rec["params"], rig=RigConfig(**rec["limits"]), rig_id=rec["rig"],
+                          mirror=True, token_sha256=rec["token_sha256"])
+        self.sessions[sid] = session
+        self._prune()
+        return session
+
     def get(self, sid: str) -> Session:
         from fastapi import HTTPException
 
-        session = self.sessions.get(sid)
+        session = self.find(sid)
         if session is None:
             raise HTTPException(404, detail=f"no session {sid!r}")
         return session
@@ -191,7 +235,7 @@ class Lab:
             await asyncio.sleep(1.0)
             now = time.monotonic()
             for session in list(self.sessions.values()):
-                if session.state is State.CLOSED:
+                if session.state is State.CLOSED or session.mirror:  # a mirror's own replica expires it
                     continue
                 if session.operator_sockets == 0 and now - session.last_activity > self.settings.idle_timeout_s:
                     log.info("session %s expired after %.0f s idle", session.id, self.settings.idle_timeout_s)
@@ -214,7 +258,10 @@ class Lab:
                 task.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
                     await task
-        await asyncio.gather(*(self.close(s, ticketed=False) for s in self.sessions.values()), return_exceptions=True)
+        await asyncio.gather(*(self.close(s, ticketed=False) for s in self.sessions.values() if not s.mirror),
+                             return_exceptions=True)
+        if self.broker is not None:
+            await asyncio.to_thread(self.broker.close)
         links = [*self.board_links.values(), *([self.twin_link] if self.twin_link else [])]
         await asyncio.gather(*(asyncio.to_thread(link.close) for link in links))
         if self.storage:

@@ -7,6 +7,8 @@ the rig process, which decides. ``describe`` is the rig's latest word.
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import logging
 import time
 from collections import deque
@@ -21,7 +23,7 @@ from gantry_core.twin import RigConfig
 from .errors import SessionStateError, unprocessable
 from .hub import Hub
 from .rig.errors import Refused
-from .rig.link import RigLink
+from .rig.link import Link
 from .rig.session import COMMAND_DEADLINE_S, State
 from .storage import Storage
 
@@ -43,10 +45,14 @@ def raise_refused(exc: Refused) -> None:
 
 
 class Session:
-    def __init__(self, sid: str, token: str, link: RigLink, hub: Hub, storage: Storage, owner: str,
+    def __init__(self, sid: str, token: str, link: Link, hub: Hub, storage: Storage, owner: str,
                  described: dict[str, Any], params: GantryParams | None = None, rig: RigConfig | None = None,
-                 speed: float = 1.0) -> None:
+                 speed: float = 1.0, rig_id: str | None = None, mirror: bool = False, token_sha256: str = "") -> None:
         self.id, self.token, self.link, self.hub, self.storage, self.owner = sid, token, link, hub, storage, owner
+        # a remote rig's id (None: this server's own twin or board); a mirror is a session another replica
+        # opened and this one serves too (watch, command): it knows only the token's hash and stores nothing
+        self.rig_id, self.mirror = rig_id, mirror
+        self.token_sha256 = token_sha256 or hashlib.sha256(token.encode()).hexdigest()
         # what a run predicts with: the rig's own make-up and limits (never a client's overrides)
         self.params, self.rig = params or GantryParams(), rig or RigConfig()
         self.gaps: deque[tuple[float, float]] = deque(maxlen=100)
@@ -55,6 +61,7 @@ class Session:
         self.backend = described["backend"]
         self.created_at = time.time()
         self.events: deque[dict[str, Any]] = deque(maxlen=100)
+        self.events_seen = 0  # every event so far (the deque keeps the last 100): "what came after this point"
         self.operator_sockets = 0
         self.operated = False  # an operator has shown up (a queue's turn passes on when nobody does)
         self.last_activity = time.monotonic()
@@ -67,6 +74,16 @@ class Session:
         # 250 samples a second of the wall's clock: a twin run faster than real time is decimated more
         self._decimate = max(1, round(self._rate * speed / STREAM_SAMPLES_HZ))
         self.speed = speed  # session seconds per wall second (a run's time budget is in the wall's)
+
+    @property
+    def on_board(self) -> bool:
+        """A session on this server's own Quanser board (not a remote rig)."""
+        return self.backend == "quanser" and self.rig_id is None
+
+    def token_ok(self, given: str) -> bool:
+        """The operator's token? Constant-time, on hashes (a mirror has only the hash), safe for any text."""
+        digest = hashlib.sha256(given.encode("utf-8", "surrogateescape")).hexdigest()
+        return hmac.compare_digest(digest, self.token_sha256)
 
     @property
     def state(self) -> State:
@@ -94,9 +111,11 @@ class Session:
             self._on_recording(msg)
         elif kind == "gap":
             self.gaps.append((msg["t0_s"], msg["t1_s"]))
-            self.storage.mark_gap(self.id, msg["t0_s"], msg["t1_s"])
+            if not self.mirror:
+                self.storage.mark_gap(self.id, msg["t0_s"], msg["t1_s"])
         elif kind == "event":
             self.events.append({k: v for k, v in msg.items() if k != "sid"})
+            self.events_seen += 1
         self.hub.publish_threadsafe({k: v for k, v in msg.items() if k != "sid"})
 
     def _newer(self, snapshot: dict[str, Any]) -> bool:
@@ -124,6 +143,11 @@ class Session:
         rows = np.concatenate(chunks) if chunks else np.zeros((0, 4))
         return rows[(rows[:, 0] >= t0 - 1e-9) & (rows[:, 0] <= t1 + 1e-9)]
 
+    def events_since(self, seen: int) -> list[dict[str, Any]]:
+        """The events after the first ``seen`` (as many of them as the deque still holds)."""
+        new = self.events_seen - seen
+        return list(self.events)[-new:] if new > 0 else []
+
     def gap_in(self, t0: float, t1: float) -> tuple[float, float] | None:
         return next(((a, b) for a, b in list(self.gaps) if b >= t0 and a <= t1), None)
 
@@ -136,12 +160,17 @@ class Session:
 
     def _store(self, rows: np.ndarray, done: Iterable[tuple[float, float]] = ()) -> None:
         """The rows inside a recording's window, less those inside ``done`` (windows stored already)."""
+        if self.mirror:  # the replica that opened the session stores its recordings
+            return
         keep = rows[self._inside(rows, self._storing.values()) & ~self._inside(rows, done)]
         if keep.size:
             self.storage.put_samples(self.id, keep)
 
     def _on_recording(self, msg: dict[str, Any]) -> None:
         rec = {k: v for k, v in msg.items() if k not in ("sid", "type", "state")}
+        if self.mirror:
+            self.recording = rec if msg["state"] == "started" else None
+            return
         if msg["state"] == "started":
             self.recording = rec
             done = list(self._storing.values())  # an earlier recording the new one reaches back over
@@ -163,6 +192,7 @@ class Session:
         ev = {"type": "event", "kind": "rig_lost", "t_s": self._desc["t_s"],
               "detail": "the rig process ended; its own safety stopped the motor"}
         self.events.append(ev)
+        self.events_seen += 1
         self.hub.publish_threadsafe(ev)
         self.hub.publish_threadsafe({"type": "state", **self.describe()})
 
@@ -212,7 +242,7 @@ class Session:
             self._desc = reply["session"]
         except Refused:
             self._desc = {**self._desc, "state": State.CLOSED.value}
-        if self.recording:
+        if self.recording and not self.mirror:
             self.storage.stop_recording(self.recording["id"], self._desc["t_s"])
             self.recording = None
         self.hub.publish_threadsafe({"type": "state", **self.describe()})

@@ -11,6 +11,8 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 if TYPE_CHECKING:
     from gantry_core.twin import RigConfig
 
+    from .rig.worker import WorkerConfig
+
 
 class Settings(BaseSettings):
     """Server settings; every field can be set as GANTRY_<NAME> in the environment."""
@@ -66,6 +68,9 @@ class Settings(BaseSettings):
     max_inflight: int = Field(64, ge=1, description="requests in hand at once; operators' commands never count")
     max_connections: int = Field(1000, ge=16)
     header_timeout_s: float = Field(10.0, gt=0)
+    # rigs on other machines and several web replicas share one Redis (gantry-lab rig / serve --broker)
+    broker: str | None = Field(None, pattern=r"^rediss?://[^\s]+$", description="redis://HOST:PORT[/DB]")
+    replica_id: str = Field("", pattern=r"^[A-Za-z0-9_-]{0,40}$", description="this replica's name (default: random)")
     design_workers: int = Field(1, ge=1, le=64)
     design_queue: int = Field(4, ge=0, le=1000)
 
@@ -83,6 +88,20 @@ class Settings(BaseSettings):
         return RigConfig(sample_rate_hz=self.sample_rate_hz, v_max=self.v_max, x_max_m=self.x_max_m,
                          track_travel_m=self.track_travel_m, start_from_left_m=self.start_from_left_m,
                          stop_margin_m=self.stop_margin_m)
+
+    def worker_config(self, kind: str, server_pid: int | None) -> WorkerConfig:
+        """A rig process's configuration from these settings (this server's, or a rig agent's)."""
+        from .rig.worker import WorkerConfig
+
+        return WorkerConfig(kind=kind, rig=self.rig(), stream_rate_hz=self.stream_rate_hz,
+                            liveness_timeout_s=self.liveness_timeout_s, server_timeout_s=self.server_timeout_s,
+                            shadow_trip=self.shadow_trip, server_pid=server_pid, quanser_board=self.quanser_board,
+                            quanser_board_id=self.quanser_board_id, quanser_sdk=self.quanser_sdk,
+                            quanser_wiring={"motor_sign": self.quanser_motor_sign,
+                                            "cart_sign": self.quanser_cart_encoder_sign,
+                                            "pendulum_sign": self.quanser_pendulum_encoder_sign,
+                                            "k_ec": self.quanser_k_ec, "amplifier_gain": self.quanser_amplifier_gain},
+                            twin_speed=self.twin_speed if kind == "sim" else 1.0)
 
     @property
     def db_path(self) -> Path:

@@ -100,7 +100,7 @@ class Turns:
         """The board's state: its holder's session, or the instructor's own (not a ticket), decides it."""
         if self.flag:
             return "tripped"
-        s = self.holder.session if self.holder else next((x for x in self.lab.live() if x.backend == "quanser"), None)
+        s = self.holder.session if self.holder else next((x for x in self.lab.live() if x.on_board), None)
         if s is None:
             return "free"
         if s.state is State.TRIPPED:
@@ -195,7 +195,7 @@ class Turns:
                 elif not h.session.operated and h.called_at is not None and now - h.called_at > self.turn_timeout_s:
                     await self._end(h, "expired", f"nobody operated the rig within {self.turn_timeout_s:g} s of "
                                                   "the call: the turn passed to the next student", locked=True)
-            others = any(x.backend == "quanser" for x in self.lab.live())  # the instructor's own session
+            others = any(x.on_board for x in self.lab.live())  # the instructor's own session
             # in a booked slot only its owner is called (wherever they stand in the queue)
             first = next((w for w in self.waiting if booked is None or w.owner == booked.owner), None)
             if self.holder is None and first is not None and not self.flag and not others:
@@ -254,12 +254,14 @@ class Turns:
                 await s.command({"type": "reset"})
             if not s.describe().get("commissioned", True):
                 return  # a board that has not passed commissioning takes no centring move
-            t0 = s.t_samples_s  # by time, not by index: the events are a deque of the last 100
+            # by count, not by time or index: the student's own centring may have sent its "centred" event
+            # ahead of the samples before it (rows go in 40 ms chunks), and the deque keeps only the last 100
+            seen = s.events_seen
             await s.command({"type": "centre", "to_m": 0.0})
             deadline = time.monotonic() + CENTRE_WAIT_S
             while time.monotonic() < deadline and s.state is State.RUNNING:
                 s.heartbeat()  # the server stands in for the operator during the hand-over move
-                if any(e.get("kind") == "centred" and e.get("t_s", 0.0) >= t0 for e in list(s.events)):
+                if any(e.get("kind") == "centred" for e in s.events_since(seen)):
                     break
                 await asyncio.sleep(0.1)
             deadline = time.monotonic() + REST_WAIT_S

@@ -19,7 +19,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol
 
 from ..children import without_ctrl_c
 from .errors import Refused
@@ -31,8 +31,24 @@ _BEAT = pickle.dumps({"op": "hb"})  # made once: a beat is one write, the least 
 REPLY_TIMEOUT_S = 2.0  # > session.COMMAND_DEADLINE_S: by then the rig has either run a command or cancelled it
 
 
+class Link(Protocol):
+    """What a session needs of its rig: a rig process here (RigLink) or an agent's through the broker."""
+
+    alive: bool
+    ready: bool
+    max_beat_gap_s: float
+
+    def post(self, msg: dict[str, Any]) -> None: ...
+
+    async def request(self, msg: dict[str, Any], timeout_s: float = REPLY_TIMEOUT_S) -> dict[str, Any]: ...
+
+
 class RigLink:
-    def __init__(self, cfg: WorkerConfig, on_message: Callable[[dict[str, Any]], None], name: str = "rig") -> None:
+    def __init__(self, cfg: WorkerConfig, on_message: Callable[[dict[str, Any]], None], name: str = "rig",
+                 relay: bool = False, beat_while: Callable[[], bool] | None = None) -> None:
+        """``relay``: replies to requests not made here (a rig agent's, from the broker) go to ``on_message``
+        too, and so does the rig's "ready". ``beat_while``: the heartbeat is sent only while it says so (an
+        agent beats for its web servers while it hears them), so the rig's own server watch stops the motor."""
         ctx = mp.get_context("spawn")
         ours, theirs = ctx.Pipe(duplex=True)
         self.process = ctx.Process(target=main, args=(theirs, cfg), name=f"gantry-{name}", daemon=True)
@@ -41,8 +57,9 @@ class RigLink:
         theirs.close()  # only the rig holds its end: when we die, it reads EOF at once
         self._conn = ours
         self._on_message = on_message
+        self._relay, self._beat_while = relay, beat_while
         self._ids = itertools.count(1)
-        self._pending: dict[int, tuple[asyncio.AbstractEventLoop, asyncio.Future[dict[str, Any]]]] = {}
+        self._pending: Pending = {}
         self._queue: deque[dict[str, Any]] = deque()
         self._cv = threading.Condition()
         self._write = threading.Lock()  # the sender and the heartbeat share the pipe
@@ -67,20 +84,7 @@ class RigLink:
         """The rig's answer, or Refused: 409 when it does not answer in time (and then it has not acted)."""
         if not self.alive:
             raise Refused(503, "the rig process is not running")
-        loop = asyncio.get_running_loop()
-        rid = next(self._ids)
-        fut: asyncio.Future[dict[str, Any]] = loop.create_future()
-        self._pending[rid] = (loop, fut)
-        self.post({**msg, "re": rid})
-        try:
-            reply = await asyncio.wait_for(fut, timeout_s)
-        except TimeoutError:
-            raise Refused(409, "the rig did not answer in time: the command was not run") from None
-        finally:
-            self._pending.pop(rid, None)
-        if not reply.get("ok"):
-            raise Refused(int(reply.get("status", 500)), str(reply.get("msg", "")), str(reply.get("field", "")))
-        return reply
+        return await ask(self._pending, next(self._ids), self.post, msg, timeout_s)
 
     def _send(self) -> None:
         while True:
@@ -101,6 +105,10 @@ class RigLink:
         """Every 10 ms, straight onto the pipe (no queue, no second thread to wake)."""
         last = time.monotonic()
         while not self.closed and self.alive:
+            if self._beat_while is not None and not self._beat_while():
+                time.sleep(HEARTBEAT_S)
+                last = time.monotonic()
+                continue
             try:
                 with self._write:
                     self._conn.send_bytes(_BEAT)
@@ -125,18 +133,21 @@ class RigLink:
                 entry = self._pending.get(rid)
                 if entry is not None:
                     loop, fut = entry
-                    loop.call_soon_threadsafe(_resolve, fut, msg)
-                continue
+                    loop.call_soon_threadsafe(resolve_reply, fut, msg)
+                    continue
+                if not self._relay:
+                    continue
             if msg.get("type") == "ready":
                 self.ready = True
-                continue
+                if not self._relay:
+                    continue
             try:
                 self._on_message(msg)
             except Exception:
                 log.exception("message from the rig could not be handled")
         self.alive = False
         for loop, fut in list(self._pending.values()):  # nobody waits for an answer that cannot come
-            loop.call_soon_threadsafe(_resolve, fut, {"ok": False, "status": 503, "field": "",
+            loop.call_soon_threadsafe(resolve_reply, fut, {"ok": False, "status": 503, "field": "",
                                                       "msg": "the rig process ended before it answered"})
         if not self.closed:
             log.error("the rig process %s ended (exit code %s)", self.process.name, self.process.exitcode)
@@ -158,6 +169,27 @@ class RigLink:
         self._conn.close()
 
 
-def _resolve(fut: asyncio.Future[dict[str, Any]], msg: dict[str, Any]) -> None:
+Pending = dict[Any, tuple[asyncio.AbstractEventLoop, asyncio.Future[dict[str, Any]]]]
+
+
+async def ask(pending: Pending, rid: Any, post: Callable[[dict[str, Any]], None], msg: dict[str, Any],
+              timeout_s: float) -> dict[str, Any]:
+    """Send ``msg`` as request ``rid`` and wait for the reply that a reader thread resolves in ``pending``."""
+    loop = asyncio.get_running_loop()
+    fut: asyncio.Future[dict[str, Any]] = loop.create_future()
+    pending[rid] = (loop, fut)
+    post({**msg, "re": rid})
+    try:
+        reply = await asyncio.wait_for(fut, timeout_s)
+    except TimeoutError:
+        raise Refused(409, "the rig did not answer in time: the command was not run") from None
+    finally:
+        pending.pop(rid, None)
+    if not reply.get("ok"):
+        raise Refused(int(reply.get("status", 500)), str(reply.get("msg", "")), str(reply.get("field", "")))
+    return reply
+
+
+def resolve_reply(fut: asyncio.Future[dict[str, Any]], msg: dict[str, Any]) -> None:
     if not fut.done():
         fut.set_result(msg)

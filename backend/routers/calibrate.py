@@ -118,7 +118,7 @@ async def accept(request: Request, body: Annotated[AcceptIn, Body()],
     """Accept a calibration as the board's model, by the operator of its session (until the lab's roles give
     this to the instructor). New sessions on the board use it for predictions and the rig's pre-checks."""
     lab = request.app.state.lab
-    board = next((s for s in lab.live() if s.backend == "quanser"), None)
+    board = next((s for s in lab.live() if s.on_board), None)
     if board is None:
         raise SessionStateError("accept a calibration from the board's session (open one on the board first); "
                                 "the twin is its own model")

@@ -50,14 +50,14 @@ def _turns(lab: Lab, rig_id: str) -> Turns:
 def rigs(request: Request) -> list[dict[str, Any]]:
     """Every rig of this lab: the twin pool (anyone, no queue) and the board if the server drives one."""
     lab = lab_of(request)
-    twins = [x for x in lab.live() if x.backend == "sim"]
+    twins = [x for x in lab.live() if x.backend == "sim" and x.rig_id is None]
     out: list[dict[str, Any]] = [{
         "id": "twin", "name": "Digital twin", "kind": "twin", "state": "free", "queue_length": 0, "holder": None,
         "sessions": len(twins), "slot_s": None}]
     t = lab.turns
     if t is not None:
         s = lab.settings
-        board = next((x for x in lab.live() if x.backend == "quanser"), None)
+        board = next((x for x in lab.live() if x.on_board), None)
         h = t.holder
         holder = ({"kind": h.owner.kind, "id": h.owner.id, "name": h.owner.name} if h is not None
                   else {"kind": "instructor", "id": "instructor", "name": "instructor"} if board is not None else None)
@@ -65,6 +65,26 @@ def rigs(request: Request) -> list[dict[str, Any]]:
                     "state": t.state(),
                     "queue_length": len(t.waiting), "holder": holder, "sessions": int(board is not None),
                     "session_id": board.id if board else None, "slot_s": t.slot_s, "flag": t.flag or None})
+    return out + _remote(lab)
+
+
+def _remote(lab: Lab) -> list[dict[str, Any]]:
+    """The rig agents on the broker: offline when the agent's key lapsed, in use while a session holds it."""
+    if lab.broker is None:
+        return []
+    out = []
+    for r in lab.broker.rigs():
+        sid = r["holder_session"]
+        session = lab.find(sid) if sid else None
+        held = session is not None and session.state is not State.CLOSED
+        state = ("offline" if not r["alive"] else "tripped" if held and session.state is State.TRIPPED  # type: ignore[union-attr]
+                 else "in_use" if held else "free")
+        owner = session.owner if held else ""  # type: ignore[union-attr]
+        kind = owner.split(":", 1)[0] if owner.startswith(("student:", "instructor")) else "anyone"
+        out.append({"id": r["id"], "name": r["name"], "kind": r["kind"], "state": state, "queue_length": 0,
+                    "holder": {"kind": kind, "id": owner.split(":", 1)[-1]} if held else None,
+                    "sessions": int(held), "session_id": sid if held else None, "slot_s": None, "host": r["host"],
+                    "ready": bool(r.get("ready"))})
     return out
 
 
@@ -142,7 +162,7 @@ async def clear(rig_id: RigId, request: Request, authorization: Annotated[str | 
     lab = lab_of(request)
     await instructor(lab, authorization)
     t = _turns(lab, rig_id)
-    if any(x.backend == "quanser" and x.state is State.TRIPPED for x in lab.live()) and t.holder is not None:
+    if any(x.on_board and x.state is State.TRIPPED for x in lab.live()) and t.holder is not None:
         raise SessionStateError("the rig's session is tripped: reset it (or end it) first")
     t.clear()
     await t.poke()

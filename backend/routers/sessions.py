@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import hmac
 import json
 from typing import Annotated, Any
 
@@ -30,11 +29,6 @@ def lab_of(request: Request) -> Lab:
     return request.app.state.lab
 
 
-def token_matches(given: str, expected: str) -> bool:
-    """Constant-time, and safe for any text a client sends (non-ASCII never raises)."""
-    return hmac.compare_digest(given.encode("utf-8", "surrogateescape"), expected.encode())
-
-
 async def operator(session: Session, authorization: str | None, lab: Lab | None = None) -> None:
     """401 without a bearer token, 403 with the wrong one: one operator per rig. The session's token, or its
     student's own token, or the instructor's key (who may stop, reset or end any session)."""
@@ -42,7 +36,7 @@ async def operator(session: Session, authorization: str | None, lab: Lab | None 
         raise HTTPException(401, detail="this needs the operator's token: Authorization: Bearer <operator_token>",
                             headers={"WWW-Authenticate": "Bearer"})
     token = authorization[7:].strip()
-    if token_matches(token, session.token):
+    if session.token_ok(token):
         session.operated = True
         return
     who = await asyncio.to_thread(lab.people.principal, authorization) if lab is not None else None
@@ -91,6 +85,15 @@ async def create(request: Request, body: Annotated[SessionIn | None, Body()] = N
     lab = lab_of(request)
     backend = body.backend or lab.settings.backend  # on a board's server, {} is the board, not a twin
     who = await person(lab, authorization, request)
+    if body.rig is not None:
+        kind = next((r["kind"] for r in (lab.broker.rigs() if lab.broker else []) if r["id"] == body.rig), None)
+        if kind == "quanser" and who.kind == "anyone":
+            raise HTTPException(401, detail=f"the rig {body.rig!r} is a board: it is operated by a student of the class or "
+                                            "the instructor (POST /api/auth/join {code, name}, then Authorization: "
+                                            "Bearer <token>)", headers={"WWW-Authenticate": "Bearer"})
+        return created(await lab.create(backend, (sel.pendulum if sel else None) or "long",
+                                        True if sel is None or sel.cart_weight is None else sel.cart_weight,
+                                        who.owner or client_of(request), rig=body.rig))
     if backend == "quanser" and lab.turns is not None:
         if who.kind == "anyone":
             raise HTTPException(401, detail="the board is operated by a student of the class or the instructor: "
@@ -164,7 +167,7 @@ async def stream(ws: WebSocket, sid: str) -> None:
     ``{"type": "auth", "token": ...}`` as a message (never in the URL, which is logged), then
     ``{"type": "heartbeat"}`` at least every 0.5 s while the motor is driven."""
     lab: Lab = ws.app.state.lab
-    s = lab.sessions.get(sid)
+    s = lab.find(sid)
     if s is None:
         await ws.close(code=4404, reason="no such session")
         return
@@ -193,7 +196,7 @@ async def stream(ws: WebSocket, sid: str) -> None:
                 continue
             if msg.get("type") == "auth" and not role["operator"]:
                 token = msg.get("token")
-                if not isinstance(token, str) or not token_matches(token, s.token):
+                if not isinstance(token, str) or not s.token_ok(token):
                     await ws.close(code=4403, reason="wrong operator token")
                     return
                 role["operator"] = True

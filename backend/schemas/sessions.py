@@ -12,6 +12,8 @@ from .common import IntegralGains, ModelSelector, RegulatorGains, Strict
 
 class SessionIn(Strict):
     backend: Literal["sim", "quanser"] | None = Field(None, description="default: the server's own backend")
+    rig: str | None = Field(None, pattern=r"^[A-Za-z0-9_-]{1,40}$",
+                            description="a rig on another machine, by its id in GET /api/rigs (a server with --broker)")
     model: ModelSelector | None = None
 
 

@@ -1,0 +1,211 @@
+"""A web server's side of the broker: the rigs on other machines, and the sessions other replicas opened.
+
+``Broker`` holds one Redis connection pool, one pub/sub reader thread that
+hears every rig (``gantry:rig:*:out``), and one thread that every 0.1 s keeps
+this replica alive, beats for the rigs it has sessions on, keeps its rigs held,
+and reads which rigs are alive. ``RemoteLink`` is a ``RigLink`` for a rig the
+broker reaches: the same ``post``/``request`` and the same messages, so a
+``Session`` cannot tell them apart.
+
+Redis calls here are short (loopback or the lab's network: well under a
+millisecond each) and few, so the event loop makes them in place; the heavy
+traffic (samples) arrives on the reader thread.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import json
+import logging
+import threading
+import time
+import uuid
+from collections.abc import Callable
+from typing import Any
+
+import redis
+
+from .rig import wire
+from .rig.errors import Refused
+from .rig.link import REPLY_TIMEOUT_S, Pending, ask, resolve_reply
+
+log = logging.getLogger("gantry.remote")
+BEAT_S = 0.1  # the agent beats for its rig while it hears a web server within server_timeout_s (1 s)
+
+
+class RemoteLink:
+    """A rig on another machine, through the broker."""
+
+    def __init__(self, broker: Broker, rig_id: str) -> None:
+        self.broker, self.rig_id = broker, rig_id
+        self._in = wire.rig_key(rig_id, "in")
+        self._pending: Pending = {}
+        self.alive = True
+        self.ready = True
+        self.closed = False
+        self.max_beat_gap_s = 0.0
+
+    def post(self, msg: dict[str, Any]) -> None:
+        try:
+            self.broker.r.rpush(self._in, wire.encode(msg))
+        except redis.RedisError as exc:  # the rig's operator watch stops the motor: nothing is left driven
+            log.warning("rig %s: could not reach the broker: %s", self.rig_id, exc)
+
+    async def request(self, msg: dict[str, Any], timeout_s: float = REPLY_TIMEOUT_S) -> dict[str, Any]:
+        if not self.alive:
+            raise Refused(503, f"the rig {self.rig_id!r} is offline")
+        return await ask(self._pending, f"{self.broker.replica_id}:{next(self.broker.ids)}", self.post, msg, timeout_s)
+
+    def on_reply(self, msg: dict[str, Any]) -> None:
+        entry = self._pending.get(str(msg.get("re")))
+        if entry is not None:
+            loop, fut = entry
+            loop.call_soon_threadsafe(resolve_reply, fut, msg)
+
+    def lost(self) -> None:
+        self.alive = False
+        for loop, fut in list(self._pending.values()):
+            loop.call_soon_threadsafe(resolve_reply, fut, {"ok": False, "status": 503, "field": "",
+                                                      "msg": f"the rig {self.rig_id!r} went offline before it answered"})
+
+    def close(self, timeout_s: float = 0.0) -> None:
+        """A remote rig is not ours to stop: its agent keeps running for the next session."""
+
+
+class Broker:
+    def __init__(self, url: str, on_message: Callable[[dict[str, Any]], None], replica_id: str | None = None) -> None:
+        self.r = redis.Redis.from_url(url, socket_timeout=5.0, health_check_interval=10)
+        self.r.ping()
+        self.replica_id = replica_id or uuid.uuid4().hex[:8]
+        self.ids = itertools.count(1)
+        self._on_message = on_message
+        self.links: dict[str, RemoteLink] = {}
+        self.home: dict[str, tuple[str, Callable[[], bool]]] = {}  # our sessions on remote rigs: sid → (rig, live?)
+        self._stop = threading.Event()
+        self._alive()
+        self._ps = self.r.pubsub(ignore_subscribe_messages=True)
+        self._ps.psubscribe(f"{wire.PREFIX}rig:*:out")
+        for target, what in ((self._read, "reader"), (self._beat, "beat")):
+            threading.Thread(target=target, name=f"gantry-broker-{what}", daemon=True).start()
+
+    # ---- the registry -------------------------------------------------------------------------
+
+    def rigs(self) -> list[dict[str, Any]]:
+        """Every registered rig with whether it is alive and the session holding it (if any)."""
+        reg = {k.decode() if isinstance(k, bytes) else k: json.loads(v) for k, v in self.r.hgetall(wire.rigs_key()).items()}
+        ids = sorted(reg)
+        if not ids:
+            return []
+        pipe = self.r.pipeline()
+        for i in ids:
+            pipe.exists(wire.rig_key(i, "alive"))
+            pipe.get(wire.rig_key(i, "holder"))
+        got = pipe.execute()
+        out = []
+        for n, i in enumerate(ids):
+            holder = got[2 * n + 1]
+            out.append({**reg[i], "alive": bool(got[2 * n]), "holder_session": holder.decode() if holder else None})
+        return out
+
+    def link(self, rig_id: str) -> RemoteLink:
+        link = self.links.get(rig_id)
+        if link is None or not link.alive:
+            link = self.links[rig_id] = RemoteLink(self, rig_id)
+        return link
+
+    def hold(self, rig_id: str, sid: str) -> bool:
+        """One operator per rig, across every replica: the rig's holder key, set only if absent."""
+        return bool(self.r.set(wire.rig_key(rig_id, "holder"), sid, nx=True, px=int(wire.HOLD_TTL_S * 1000)))
+
+    def release(self, rig_id: str, sid: str) -> None:
+        with contextlib.suppress(redis.RedisError):
+            wire.release_holder(self.r, rig_id, sid)
+            self.r.delete(wire.session_key(sid))
+        self.home.pop(sid, None)
+
+    # ---- sessions any replica may serve -------------------------------------------------------
+
+    def publish_session(self, sid: str, record: dict[str, Any], live: Callable[[], bool]) -> None:
+        self.r.set(wire.session_key(sid), wire.encode(record), px=int(wire.HOLD_TTL_S * 1000))
+        self.home[sid] = (record["rig"], live)
+
+    def session(self, sid: str) -> dict[str, Any] | None:
+        raw = self.r.get(wire.session_key(sid))
+        return wire.decode(raw) if raw else None
+
+    # ---- threads ------------------------------------------------------------------------------
+
+    def _alive(self) -> None:
+        self.r.set(wire.replica_key(self.replica_id), "1", px=int(wire.REPLICA_TTL_S * 1000))
+
+    def _read(self) -> None:
+        while not self._stop.is_set():
+            try:
+                m = self._ps.get_message(timeout=0.5)
+            except redis.RedisError as exc:
+                log.warning("broker: %s", exc)
+                time.sleep(0.25)
+                continue
+            if m is None or m.get("type") != "pmessage":
+                continue
+            rig_id = m["channel"].decode()[len(f"{wire.PREFIX}rig:"):-len(":out")]
+            try:
+                msg = wire.decode(m["data"])
+            except ValueError:
+                continue
+            link = self.links.get(rig_id)
+            if "re" in msg:
+                if link is not None:
+                    link.on_reply(msg)
+                continue
+            if msg.get("type") == "rig_lost":
+                self._lost(rig_id)
+                continue
+            try:
+                self._on_message(msg)
+            except Exception:
+                log.exception("message from rig %s could not be handled", rig_id)
+
+    def _lost(self, rig_id: str) -> None:
+        link = self.links.get(rig_id)
+        if link is not None and link.alive:
+            log.error("rig %s is offline", rig_id)
+            link.lost()
+            self._on_message({"type": "rig_lost"})
+
+    def _beat(self) -> None:
+        n = 0
+        while not self._stop.wait(BEAT_S):
+            n += 1
+            try:
+                self._alive()
+                beat = wire.encode({"op": "hb"})
+                pipe = self.r.pipeline(transaction=False)
+                rigs = {rig for rig, _ in self.home.values()}
+                for rig in rigs:
+                    pipe.rpush(wire.rig_key(rig, "in"), beat)
+                for sid, (rig, live) in list(self.home.items()):
+                    if live():
+                        pipe.pexpire(wire.rig_key(rig, "holder"), int(wire.HOLD_TTL_S * 1000))
+                        pipe.pexpire(wire.session_key(sid), int(wire.HOLD_TTL_S * 1000))
+                pipe.execute()
+                for sid, (rig, live) in list(self.home.items()):
+                    if not live():
+                        self.release(rig, sid)
+                if n % 2 == 0:  # every 0.2 s: which rigs are gone (their key lapsed)
+                    ids = list(self.links)
+                    if ids:
+                        alive = self.r.mget([wire.rig_key(i, "alive") for i in ids])
+                        for i, a in zip(ids, alive, strict=True):
+                            if a is None:
+                                self._lost(i)
+            except redis.RedisError as exc:
+                log.warning("broker: %s", exc)
+
+    def close(self) -> None:
+        self._stop.set()
+        with contextlib.suppress(redis.RedisError):
+            self.r.delete(wire.replica_key(self.replica_id))
+            self._ps.close()
+

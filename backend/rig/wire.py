@@ -1,0 +1,95 @@
+"""What a rig and its web servers say to each other through Redis: the keys, and the messages as JSON.
+
+Over the local pipe the messages are pickled; through a broker they are JSON,
+never pickle: whoever can write to Redis could otherwise run code in the rig
+agent. The two kinds of value JSON lacks are tagged: bytes (a chunk of
+samples, float64 rows) as base64, and the model's parameters as their fields.
+
+Keys, all under ``gantry:`` (a Redis database may hold several labs with
+other prefixes):
+
+- ``rigs``: a hash, rig id → the agent's description (JSON), the registry;
+- ``rig:{id}:alive``: the agent is running (expires ``ALIVE_TTL_S`` after its
+  last refresh: then the rig shows ``offline`` and its session ends);
+- ``rig:{id}:in``: a list, everything for the rig (requests, commands,
+  heartbeats), from any web server; the agent pops it;
+- ``rig:{id}:out``: a pub/sub channel, everything the rig says; every web
+  server hears it (a reply names the server that asked);
+- ``rig:{id}:holder``: the session that holds the rig (set only if absent:
+  one operator per rig), kept alive by its web server;
+- ``replica:{id}``: a web server is running (expires like a rig's);
+- ``session:{sid}``: a session as any web server needs it to serve it.
+"""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+import json
+from typing import Any
+
+import numpy as np
+
+from gantry_core import GantryParams
+
+PREFIX = "gantry:"
+ALIVE_TTL_S = 1.5  # an agent refreshes every 0.25 s: a dead one shows offline within 1.75 s
+REFRESH_S = 0.25
+REPLICA_TTL_S = 3.0  # a web server's key; its sessions are closed by their rigs when it lapses
+HOLD_TTL_S = 5.0
+
+
+def rigs_key() -> str:
+    return f"{PREFIX}rigs"
+
+
+def rig_key(rig_id: str, what: str) -> str:
+    return f"{PREFIX}rig:{rig_id}:{what}"
+
+
+def replica_key(replica_id: str) -> str:
+    return f"{PREFIX}replica:{replica_id}"
+
+
+def session_key(sid: str) -> str:
+    return f"{PREFIX}session:{sid}"
+
+
+# the holder key is deleted only if it still names this session (atomic: a new holder is never undone)
+_RELEASE = "if redis.call('get', KEYS[1]) == ARGV[1] then return redis.call('del', KEYS[1]) end return 0"
+
+
+def release_holder(r: Any, rig_id: str, sid: str) -> None:
+    r.eval(_RELEASE, 1, rig_key(rig_id, "holder"), sid)
+
+
+def _default(o: Any) -> Any:
+    if isinstance(o, bytes | bytearray | memoryview):
+        return {"$b": base64.b64encode(bytes(o)).decode("ascii")}
+    if isinstance(o, GantryParams):
+        return {"$params": dataclasses.asdict(o)}
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"{type(o).__name__} cannot go through the broker")
+
+
+def _hook(d: dict[str, Any]) -> Any:
+    if len(d) == 1:
+        if "$b" in d:
+            return base64.b64decode(d["$b"])
+        if "$params" in d:
+            return GantryParams(**d["$params"])
+    return d
+
+
+def encode(msg: dict[str, Any]) -> bytes:
+    return json.dumps(msg, default=_default, separators=(",", ":")).encode()
+
+
+def decode(raw: bytes | str) -> dict[str, Any]:
+    out = json.loads(raw, object_hook=_hook)
+    if not isinstance(out, dict):
+        raise ValueError("a broker message is a JSON object")
+    return out

@@ -1,0 +1,264 @@
+"""Two web replicas and rig agents over one real redis-server, each a real ``gantry-lab`` process.
+
+What crosses Redis here is what crosses a lab's network: a student on replica A
+and an observer on replica B see the same samples, a command sent to B reaches
+the rig, one operator per rig whichever replica is asked; a killed replica
+leaves no motor driven (the rig's own watch stops it, the agent closes the
+session) and the other replica serves on; a killed rig agent shows offline
+within 2 s, its session ends and its rig process closes its sessions and exits.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import pytest
+import redis
+
+from tests.backend.streams import Stream
+from tests.conftest import cli_env, warm
+
+COMMAND = Path(sys.executable).parent / "gantry-lab"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture(scope="module")
+def broker(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    exe = shutil.which("redis-server")
+    assert exe, "redis-server is not installed (scripts/check installs Debian's redis-server)"
+    port, where = free_port(), tmp_path_factory.mktemp("redis")
+    proc = subprocess.Popen([exe, "--port", str(port), "--bind", "127.0.0.1", "--save", "", "--appendonly", "no",
+                             "--dir", str(where)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    url = f"redis://127.0.0.1:{port}/0"
+    r = redis.Redis.from_url(url)
+    deadline = time.monotonic() + 10
+    while True:
+        try:
+            r.ping()
+            break
+        except redis.ConnectionError:
+            assert time.monotonic() < deadline, "redis-server did not start"
+            time.sleep(0.05)
+    yield url
+    proc.terminate()
+    proc.wait(10)
+
+
+class Proc:
+    """A ``gantry-lab`` process with its output in a file (read after it ends, or when a test needs it)."""
+
+    def __init__(self, args: list[str], log: Path) -> None:
+        self.log = log
+        self._out = log.open("w")
+        self.p = subprocess.Popen([str(COMMAND), *args], stdout=self._out, stderr=subprocess.STDOUT, text=True,
+                                  env=cli_env())
+
+    def output(self) -> str:
+        self._out.flush()
+        return self.log.read_text()
+
+    def kill(self) -> None:
+        self.p.kill()
+        self.p.wait(10)
+
+    def stop(self) -> None:
+        if self.p.poll() is None:
+            self.p.send_signal(signal.SIGINT)
+            try:
+                self.p.wait(20)
+            except subprocess.TimeoutExpired:
+                self.kill()
+        self._out.close()
+
+
+def replica(url: str, where: Path, name: str) -> tuple[Proc, str]:
+    p = Proc(["serve", "--port", "0", "--data-dir", str(where / name), "--broker", url], where / f"{name}.log")
+    deadline = time.monotonic() + 60
+    while not (m := re.search(r"http://127\.0\.0\.1:(\d+)/", p.output())):
+        assert p.p.poll() is None and time.monotonic() < deadline, p.output()
+        time.sleep(0.1)
+    base = f"http://127.0.0.1:{m.group(1)}"
+    warm(base)
+    return p, base
+
+
+def agent(url: str, where: Path, rig_id: str) -> Proc:
+    p = Proc(["rig", "--id", rig_id, "--name", f"Twin rig {rig_id}", "--broker", url], where / f"rig-{rig_id}.log")
+    r = redis.Redis.from_url(url)
+    deadline = time.monotonic() + 60
+    while not ((raw := r.hget("gantry:rigs", rig_id)) and json.loads(raw)["ready"]):
+        assert p.p.poll() is None and time.monotonic() < deadline, p.output()
+        time.sleep(0.1)
+    return p
+
+
+@pytest.fixture(scope="module")
+def lab(broker: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, object]]:
+    """Replicas A and B and the rig agent r1, on the broker."""
+    where = tmp_path_factory.mktemp("lab")
+    r1 = agent(broker, where, "r1")
+    (a, base_a), (b, base_b) = replica(broker, where, "A"), replica(broker, where, "B")
+    yield {"A": base_a, "B": base_b, "where": where, "broker": broker}
+    for p in (a, b, r1):
+        p.stop()
+
+
+def rig(base: str, rig_id: str) -> dict[str, object]:
+    return next(r for r in httpx.get(base + "/api/rigs", timeout=5).json() if r["id"] == rig_id)
+
+
+def until(what, timeout_s: float, step_s: float = 0.02):  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout_s
+    while not (got := what()):
+        assert time.monotonic() < deadline, "not in time"
+        time.sleep(step_s)
+    return got
+
+
+def open_on(base: str, rig_id: str) -> tuple[str, str]:
+    r = httpx.post(base + "/api/sessions", json={"rig": rig_id}, timeout=15)
+    assert r.status_code == 201, r.text
+    return r.json()["id"], r.json()["operator_token"]
+
+
+def sine(base: str, sid: str, token: str) -> httpx.Response:
+    return httpx.post(base + f"/api/sessions/{sid}/commands", json={"type": "sine", "amplitude_v": 1.0, "omega_rad_s": 5.0},
+                      headers={"Authorization": f"Bearer {token}"}, timeout=10)
+
+
+def test_an_operator_on_one_replica_and_an_observer_on_the_other_share_the_rig(lab):
+    a, b = str(lab["A"]), str(lab["B"])
+    assert rig(a, "r1")["state"] == rig(b, "r1")["state"] == "free"
+    assert rig(a, "r1")["name"] == "Twin rig r1"
+    sid, token = open_on(a, "r1")
+    try:
+        # one operator per rig, whichever replica is asked
+        again = httpx.post(b + "/api/sessions", json={"rig": "r1"}, timeout=10)
+        assert again.status_code == 409 and "one operator per rig" in again.json()["detail"]
+        assert rig(b, "r1")["state"] == "in_use" and rig(b, "r1")["session_id"] == sid
+        op, seen_a, seen_b = Stream(a, sid, token), Stream(a, sid), Stream(b, sid)
+        try:
+            until(lambda: len(seen_b.t) > 100 and len(seen_a.t) > 100, 10)
+            # an observer cannot command, on either replica; a wrong token is not the operator's
+            assert httpx.post(b + f"/api/sessions/{sid}/commands", json={"type": "stop"}).status_code == 401
+            wrong = httpx.post(b + f"/api/sessions/{sid}/commands", json={"type": "stop"},
+                               headers={"Authorization": "Bearer not-the-token"})
+            assert wrong.status_code == 403
+            # the operator's command sent to B reaches the rig: A's observer sees the sine's voltage
+            r = sine(b, sid, token)
+            assert r.status_code == 200 and r.json()["accepted"] == "sine", r.text
+            until(lambda: any(abs(v) > 0.5 for v in seen_a.v[-200:]), 5)
+            assert httpx.get(a + f"/api/sessions/{sid}").json()["mode"] == "sine"
+            time.sleep(0.5)
+            # the same samples on both replicas: every sample both saw has the same time and angle
+            with seen_a._lock, seen_b._lock:
+                on_a = dict(zip(seen_a.t, seen_a.alpha, strict=True))
+                common = [(t, al) for t, al in zip(seen_b.t, seen_b.alpha, strict=True) if t in on_a]
+            assert len(common) > 200
+            assert all(on_a[t] == al for t, al in common)
+        finally:
+            for s in (op, seen_a, seen_b):
+                s.close()
+        # the operator closes from B; the rig is free on both
+        assert httpx.delete(b + f"/api/sessions/{sid}", headers={"Authorization": f"Bearer {token}"}).status_code == 200
+        until(lambda: rig(a, "r1")["state"] == "free" and rig(b, "r1")["state"] == "free", 5)
+        assert httpx.get(a + f"/api/sessions/{sid}").json()["state"] == "closed"
+    finally:
+        httpx.delete(a + f"/api/sessions/{sid}", headers={"Authorization": f"Bearer {token}"})
+
+
+def test_a_session_on_a_rig_nobody_registered_or_without_a_broker_is_a_clear_422(lab, server):
+    r = httpx.post(str(lab["A"]) + "/api/sessions", json={"rig": "r9"})
+    assert r.status_code == 422 and "no rig 'r9'" in r.text
+    r = httpx.post(server + "/api/sessions", json={"rig": "r1"})
+    assert r.status_code == 422 and "--broker" in r.text
+    assert httpx.get(str(lab["A"]) + "/api/sessions/nosuchsession").status_code == 404
+
+
+def test_a_killed_rig_agent_is_offline_within_2_s_and_its_session_ends(lab):
+    a, b, where = str(lab["A"]), str(lab["B"]), Path(str(lab["where"]))
+    r2 = agent(str(lab["broker"]), where, "r2")
+    try:
+        worker = int(json.loads(redis.Redis.from_url(str(lab["broker"])).hget("gantry:rigs", "r2"))["worker_pid"])
+        sid, token = open_on(a, "r2")
+        op, seen_b = Stream(a, sid, token), Stream(b, sid)
+        try:
+            until(lambda: len(seen_b.t) > 50, 10)
+            assert sine(a, sid, token).status_code == 200
+            time.sleep(0.3)
+            killed = time.monotonic()
+            r2.kill()
+            until(lambda: rig(a, "r2")["state"] == "offline" and rig(b, "r2")["state"] == "offline", 2.0, step_s=0.05)
+            offline_s = time.monotonic() - killed
+            assert offline_s < 2.0
+            until(lambda: httpx.get(a + f"/api/sessions/{sid}").json()["state"] == "closed", 1.0)
+            assert any(e["kind"] == "rig_lost" for e in httpx.get(a + f"/api/sessions/{sid}").json()["events"])
+            until(lambda: any(m.get("kind") == "rig_lost" for m in seen_b.of("event")), 1.0)
+            # the rig process, alone once its agent died, stopped its motor, closed its session and exited
+            until(lambda: not _running(worker), 3.0, step_s=0.05)
+            assert re.search(r"rig process exits \(the web server's channel closed\); 1 session\(s\) closed", r2.output())
+            refused = httpx.post(b + "/api/sessions", json={"rig": "r2"})
+            assert refused.status_code == 409 and "offline" in refused.json()["detail"]
+        finally:
+            op.close()
+            seen_b.close()
+    finally:
+        r2.stop()
+
+
+def test_a_killed_replica_leaves_no_motor_driven_and_the_other_serves_on(lab):
+    b, where = str(lab["B"]), Path(str(lab["where"]))
+    c, base_c = replica(str(lab["broker"]), where, "C")
+    try:
+        sid, token = open_on(base_c, "r1")
+        op, seen_b = Stream(base_c, sid, token), Stream(b, sid)
+        try:
+            until(lambda: len(seen_b.t) > 50, 10)
+            assert sine(base_c, sid, token).status_code == 200
+            until(lambda: any(abs(v) > 0.5 for v in seen_b.v[-100:]), 5)
+            killed = time.monotonic()
+            c.kill()
+            # the operator's signs came through C: the rig stops the motor by itself within its 0.5 s liveness
+            lost = until(lambda: [m for m in seen_b.of("event") if m["kind"] == "operator_lost"], 2.0)
+            assert time.monotonic() - killed < 1.5 and lost
+            t_lost = lost[0]["t_s"]
+            until(lambda: seen_b.t and seen_b.t[-1] > t_lost + 0.5, 3)
+            with seen_b._lock:
+                after = [v for t, v in zip(seen_b.t, seen_b.v, strict=True) if t > t_lost]
+            assert after and all(v == 0.0 for v in after)
+            # C's key lapses: the agent closes its session and the rig is free for the next student, on B
+            until(lambda: httpx.get(b + f"/api/sessions/{sid}").json()["state"] == "closed", 6)
+            until(lambda: rig(b, "r1")["state"] == "free", 8, step_s=0.1)
+            assert httpx.get(b + "/api/health").json()["status"] == "ok"
+            sid2, token2 = open_on(b, "r1")
+            assert httpx.delete(b + f"/api/sessions/{sid2}", headers={"Authorization": f"Bearer {token2}"}).status_code == 200
+        finally:
+            op.close()
+            seen_b.close()
+    finally:
+        c.stop()
+
+
+def _running(pid: int) -> bool:
+    """The process is there and not a zombie (a dead child whose parent has gone and not been reaped yet)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] not in "ZX"
+    except OSError:
+        return False
+
