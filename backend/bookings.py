@@ -7,12 +7,13 @@ may not overlap another, lie in the past, or be longer than ``MAX_S``.
 from __future__ import annotations
 
 import secrets
-import sqlite3
 import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
+from .db import Database, database
 from .people import Principal
 
 MAX_S = 4 * 3600.0
@@ -39,15 +40,16 @@ class OverlapError(Exception):
 
 
 class Bookings:
-    def __init__(self, db_path: Path) -> None:
-        self._path = db_path
+    def __init__(self, db_path: Path | Database) -> None:
+        self.db = database(db_path)
         self._lock = threading.Lock()
-        with self._connect() as db:
-            db.execute("CREATE TABLE IF NOT EXISTS bookings (id TEXT PRIMARY KEY, rig TEXT, kind TEXT, owner_id TEXT, "
-                       "name TEXT, start REAL, end REAL)")
+        with self._connect() as db:  # "end" quoted: a word of PostgreSQL's own
+            self.db.lock(db, "schema")
+            db.execute('CREATE TABLE IF NOT EXISTS bookings (id TEXT PRIMARY KEY, rig TEXT, kind TEXT, owner_id TEXT, '
+                       'name TEXT, start REAL, "end" REAL)')
 
-    def _connect(self) -> sqlite3.Connection:
-        return sqlite3.connect(self._path, timeout=10)
+    def _connect(self) -> Any:
+        return self.db.connect()
 
     @staticmethod
     def _row(r: tuple[str, str, str, str, str, float, float]) -> Booking:
@@ -56,7 +58,8 @@ class Bookings:
     def add(self, rig: str, who: Principal, start: float, end: float) -> Booking:
         """A new booking; OverlapError if another one of the rig's shares any of its time."""
         with self._lock, self._connect() as db:
-            other = db.execute("SELECT * FROM bookings WHERE rig = ? AND start < ? AND end > ? ORDER BY start LIMIT 1",
+            self.db.lock(db, f"bookings:{rig}")  # no two replicas book the same slot at once
+            other = db.execute('SELECT * FROM bookings WHERE rig = ? AND start < ? AND "end" > ? ORDER BY start LIMIT 1',
                                (rig, end, start)).fetchone()
             if other is not None:
                 raise OverlapError(self._row(other))
@@ -68,8 +71,8 @@ class Bookings:
     def list(self, rig: str | None = None, since: float | None = None) -> list[Booking]:
         since = time.time() if since is None else since
         with self._connect() as db:
-            rows = db.execute("SELECT * FROM bookings WHERE end > ? AND (? IS NULL OR rig = ?) ORDER BY start",
-                              (since, rig, rig)).fetchall()
+            rows = db.execute('SELECT * FROM bookings WHERE "end" > ?' + (" AND rig = ?" if rig else "") + " ORDER BY start",
+                              (since, rig) if rig else (since,)).fetchall()
         return [self._row(r) for r in rows]
 
     def get(self, bid: str) -> Booking | None:

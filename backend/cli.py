@@ -12,6 +12,7 @@ import argparse
 import contextlib
 import errno
 import os
+import re
 import socket
 import sqlite3
 import sys
@@ -23,7 +24,8 @@ from . import __version__
 if TYPE_CHECKING:
     from .settings import Settings
 
-FLAGS = {"host": "--host", "port": "--port", "backend": "--backend", "data_dir": "--data-dir", "broker": "--broker"}
+FLAGS = {"host": "--host", "port": "--port", "backend": "--backend", "data_dir": "--data-dir", "broker": "--broker",
+         "database": "--database"}
 
 
 def fail(message: str) -> NoReturn:
@@ -90,10 +92,19 @@ def check_broker(url: str) -> None:
         fail(f"--broker {url}: no Redis answers there ({exc}); start redis-server, or check the address")
 
 
+def check_database(url: str) -> None:
+    import psycopg
+
+    try:
+        psycopg.connect(url, connect_timeout=3).close()
+    except psycopg.Error as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        fail(f"--database: PostgreSQL at {re.sub(r'//[^@/]*@', '//…@', url)} cannot be reached ({first}); start it, "
+             "or leave --database out for SQLite in --data-dir")
+
+
 def run_rig(args: argparse.Namespace) -> NoReturn:
     """``gantry-lab rig``: the rig agent (backend/rig/agent.py), until SIGTERM or Ctrl+C (motors off first)."""
-    import re
-
     if not re.fullmatch(r"[A-Za-z0-9_-]{1,40}", args.id):
         fail(f"--id {args.id!r}: use 1 to 40 letters, digits, _ or -")
     overrides: dict[str, object] = {"broker": args.broker, "backend": args.backend}
@@ -138,6 +149,9 @@ def main(argv: list[str] | None = None) -> None:
     serve.add_argument("--broker", default=None, metavar="URL",
                        help="redis://HOST:PORT: reach rig agents on other machines, and share sessions with other "
                             "replicas of this server")
+    serve.add_argument("--database", default=None, metavar="URL",
+                       help="postgresql://USER@HOST/DB: runs, notebooks, recordings and the class kept there, shared "
+                            "by replicas (default: SQLite in --data-dir)")
     agent = sub.add_parser("rig", help="run a rig next to its board (or a twin rig), for servers on a broker")
     agent.add_argument("--id", required=True, help="the rig's id, as GET /api/rigs lists it (letters, digits, _ and -)")
     agent.add_argument("--name", default=None, help="its name for people (default: the id)")
@@ -148,7 +162,8 @@ def main(argv: list[str] | None = None) -> None:
     if args.command == "rig":
         run_rig(args)
     overrides = {k: v for k, v in {"host": args.host, "port": args.port, "backend": args.backend,
-                                   "data_dir": args.data_dir, "broker": args.broker}.items() if v is not None}
+                                   "data_dir": args.data_dir, "broker": args.broker,
+                                   "database": args.database}.items() if v is not None}
     if overrides.get("backend") == "quanser-emulated":
         overrides.update(backend="quanser", quanser_sdk="emulated")
     settings = settings_or_fail(overrides)
@@ -156,6 +171,8 @@ def main(argv: list[str] | None = None) -> None:
     check_backend(settings.backend, settings.quanser_sdk)
     if settings.broker:
         check_broker(settings.broker)
+    if settings.database:
+        check_database(settings.database)
     # numba's compile cache beside the data (a Docker volume keeps it), for this process and the ones it spawns
     os.environ.setdefault("NUMBA_CACHE_DIR", str((settings.data_dir / "numba-cache").resolve()))
 

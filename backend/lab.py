@@ -18,6 +18,7 @@ from gantry_core import GantryParams
 from gantry_core.twin import RigConfig
 
 from .bookings import Bookings
+from .db import Database
 from .errors import SessionStateError, unprocessable
 from .hub import Hub
 from .people import People
@@ -53,14 +54,16 @@ class Lab:
         # the heartbeat to the rig processes must get the GIL within a millisecond or two, not 5 ms turns
         sys.setswitchinterval(0.001)
         self.loop = asyncio.get_running_loop()
-        self.storage = Storage(self.settings.db_path, max_pending_chunks=self.settings.storage_buffer_chunks)
-        self.runs = RunManager(RunStore(self.settings.db_path), board=self.board)
-        self.people = await asyncio.to_thread(People, self.settings.db_path, self.settings.instructor_key)
+        # SQLite in the data directory, or a PostgreSQL that several replicas share (--database)
+        self.db = Database(self.settings.database or self.settings.db_path)
+        self.storage = Storage(self.db, max_pending_chunks=self.settings.storage_buffer_chunks)
+        self.runs = RunManager(RunStore(self.db), board=self.board)
+        self.people = await asyncio.to_thread(People, self.db, self.settings.instructor_key)
         if self.people.new_key:  # the one time it is shown: only its hash is kept
-            print(f"instructor key (shown once; kept hashed in {self.settings.db_path}; set GANTRY_INSTRUCTOR_KEY "
+            print(f"instructor key (shown once; kept hashed in {self.db}; set GANTRY_INSTRUCTOR_KEY "
                   f"to choose your own): {self.people.new_key}", file=sys.stderr, flush=True)
         s = self.settings
-        self.bookings = Bookings(s.db_path)
+        self.bookings = Bookings(self.db)
         self.turns = Turns(self, s.rig_id, s.slot_s, s.turn_timeout_s, self.bookings) if s.backend == "quanser" else None
         self.twin_link = self._link("sim")  # twin sessions share one rig process, started now (imports take ~2 s)
         if s.broker:
@@ -77,7 +80,7 @@ class Lab:
 
     async def commissioned(self, session: Session) -> dict[str, Any] | None:
         """Tell a new board session what the rig's last commissioning found (until it passed, no law)."""
-        last = await asyncio.to_thread(self.runs.store.latest_commission, self.board)
+        last = await asyncio.to_thread(self.runs.store.latest_commission, session.board_key or self.board)
         if last and last["result"].get("passed"):
             await session.command({"type": "commissioned", "passed": True})
         return last
@@ -194,6 +197,9 @@ class Lab:
                                           "params": session.params, "limits": reg["rig"]},
                                     live=lambda: session.state is not State.CLOSED)
         self._prune()
+        if session.board_key:  # an agent's board: its own commissioning record opens its gate (or keeps it shut)
+            with contextlib.suppress(HTTPException, SessionStateError):
+                await self.commissioned(session)
         return session
 
     def find(self, sid: str) -> Session | None:

@@ -14,13 +14,14 @@ from __future__ import annotations
 import hashlib
 import hmac
 import secrets
-import sqlite3
 import threading
 import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
+
+from .db import Database, database
 
 SCRYPT = {"n": 2**14, "r": 8, "p": 1, "dklen": 32}  # OpenSSL's scrypt, about 50 ms a check: once per key (cached)
 SCRYPT_PER_S = 10  # beyond this, an unknown token is refused unchecked (the instructor's key, once seen, is cached)
@@ -48,8 +49,8 @@ def _sha(token: str) -> str:
 
 
 class People:
-    def __init__(self, db_path: Path, instructor_key: str | None = None) -> None:
-        self._path = db_path
+    def __init__(self, db_path: Path | Database, instructor_key: str | None = None) -> None:
+        self.db = database(db_path)
         self._lock = threading.Lock()
         self._scrypt = threading.Lock()
         self._bucket_lock = threading.Lock()
@@ -57,16 +58,15 @@ class People:
         self._wrong: dict[str, None] = {}  # the latest wrong guesses (insertion-ordered): not checked again
         self._known_keys: set[str] = set()  # SHA-256 of keys that passed scrypt once: no 50 ms per request
         with self._connect() as db:
+            self.db.lock(db, "schema")
             db.execute("CREATE TABLE IF NOT EXISTS instructor (salt BLOB, hash BLOB, created_at REAL)")
             db.execute("CREATE TABLE IF NOT EXISTS classes (code TEXT PRIMARY KEY, created_at REAL)")
             db.execute("CREATE TABLE IF NOT EXISTS students (id TEXT PRIMARY KEY, name TEXT, class_code TEXT, "
                        "token_sha TEXT UNIQUE, created_at REAL)")
         self.new_key = self._ensure_instructor(instructor_key)
 
-    def _connect(self) -> sqlite3.Connection:
-        db = sqlite3.connect(self._path, timeout=10)
-        db.execute("PRAGMA busy_timeout = 10000")
-        return db
+    def _connect(self) -> Any:
+        return self.db.connect()
 
     def _ensure_instructor(self, key: str | None) -> str | None:
         """The owner's key replaces any stored one; with none, a key is made once and returned (to print)."""
@@ -132,6 +132,17 @@ class People:
         with self._connect() as db:
             row = db.execute("SELECT id, name FROM students WHERE token_sha = ?", (_sha(token),)).fetchone()
         return Principal("student", row[0], row[1]) if row else None
+
+    def name_of(self, owner: str) -> str:
+        """A session's or notebook's owner as people call them ("" for anyone)."""
+        kind, _, sid = owner.partition(":")
+        if kind == "instructor":
+            return "instructor"
+        if kind != "student":
+            return ""
+        with self._connect() as db:
+            row = db.execute("SELECT name FROM students WHERE id = ?", (sid,)).fetchone()
+        return str(row[0]) if row else sid
 
     def principal(self, authorization: str | None) -> Principal | None:
         """The bearer's identity; ANYONE without a header; None for a token nobody issued. Blocking (a first

@@ -52,6 +52,8 @@ class Session:
         # a remote rig's id (None: this server's own twin or board); a mirror is a session another replica
         # opened and this one serves too (watch, command): it knows only the token's hash and stores nothing
         self.rig_id, self.mirror = rig_id, mirror
+        # the record a board's commissioning is kept under: a rig agent's board by its rig (None: the server's own)
+        self.board_key = f"rig:{rig_id}" if rig_id and described.get("backend") == "quanser" else None
         self.token_sha256 = token_sha256 or hashlib.sha256(token.encode()).hexdigest()
         # what a run predicts with: the rig's own make-up and limits (never a client's overrides)
         self.params, self.rig = params or GantryParams(), rig or RigConfig()
@@ -100,7 +102,8 @@ class Session:
         if kind == "rows":
             if "loop" in msg:
                 self._desc["loop"] = msg["loop"]
-            self._on_rows(np.frombuffer(msg["rows"], dtype=np.float64).reshape(-1, 4), msg["lag_s"])
+            self._on_rows(np.frombuffer(msg["rows"], dtype=np.float64).reshape(-1, 4), msg["lag_s"],
+                          float(msg.get("wall_s", 0.0)))
             return
         if kind == "state":
             if self._newer(msg):
@@ -124,7 +127,7 @@ class Session:
         snapshot must not undo the newer one."""
         return int(snapshot.get("seq", 0)) > int(self._desc.get("seq", 0))
 
-    def _on_rows(self, rows: np.ndarray, lag_s: float) -> None:
+    def _on_rows(self, rows: np.ndarray, lag_s: float, rig_wall_s: float = 0.0) -> None:
         self.t_samples_s = float(rows[-1, 0])
         self._desc["t_s"] = float(rows[-1, 0])
         self._desc["lag_s"] = lag_s
@@ -135,7 +138,7 @@ class Session:
         d = rows[:: self._decimate]
         self.hub.publish_threadsafe({"type": "samples", "t_s": d[:, 0].tolist(), "x_m": d[:, 1].tolist(),
                                      "alpha_rad": d[:, 2].tolist(), "voltage_v": d[:, 3].tolist(),
-                                     "wall_time_s": time.time()})
+                                     "wall_time_s": time.time(), "rig_wall_time_s": rig_wall_s})
 
     def rows_between(self, t0: float, t1: float) -> np.ndarray:
         """Rows (t_s, x_m, alpha_rad, v) with t0 <= t_s <= t1 from the rolling window (the last 60 s)."""

@@ -70,6 +70,9 @@ class Settings(BaseSettings):
     header_timeout_s: float = Field(10.0, gt=0)
     # rigs on other machines and several web replicas share one Redis (gantry-lab rig / serve --broker)
     broker: str | None = Field(None, pattern=r"^rediss?://[^\s]+$", description="redis://HOST:PORT[/DB]")
+    database: str | None = Field(None, pattern=r"^postgres(ql)?://[^\s]+$",
+                                 description="postgresql://USER@HOST/DB: records several replicas share (default: "
+                                             "SQLite in the data directory)")
     replica_id: str = Field("", pattern=r"^[A-Za-z0-9_-]{0,40}$", description="this replica's name (default: random)")
     design_workers: int = Field(1, ge=1, le=64)
     design_queue: int = Field(4, ge=0, le=1000)

@@ -1,4 +1,4 @@
-"""SQLite (WAL) storage of recordings: their metadata, their samples, and the gaps in them.
+"""Storage of recordings (SQLite in WAL mode, or PostgreSQL): their metadata, their samples, and the gaps in them.
 
 Only what is being recorded is stored (the rolling window lives in memory).
 Writes come from the web server's side of the rig channel through one writer
@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import logging
-import sqlite3
 import threading
 import time
 from collections import deque
@@ -20,6 +19,9 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
+
+from .db import Database, database
+from .db import Error as DbError
 
 log = logging.getLogger("gantry.storage")
 
@@ -36,8 +38,11 @@ CREATE TABLE IF NOT EXISTS gaps (session_id TEXT NOT NULL, t0_s REAL NOT NULL, t
 MAX_PENDING_CHUNKS = 2_000  # ~80 s of one session's samples at 1 kHz in 40-sample chunks (~2.6 MB)
 
 
-def _migrate(db: sqlite3.Connection) -> None:
-    """Recordings of the first release had integer ids: keep them, as text."""
+def _migrate(store: Database, db: Any) -> None:
+    """Recordings of the first release had integer ids: keep them, as text (a SQLite data directory only:
+    PostgreSQL came later)."""
+    if store.postgres:
+        return
     cols = db.execute("PRAGMA table_info(recordings)").fetchall()
     if cols and cols[0][1] == "id" and cols[0][2].upper() == "INTEGER":
         db.executescript("ALTER TABLE recordings RENAME TO recordings_v1;")
@@ -69,8 +74,8 @@ def _coalesce(ops: list[tuple[str, tuple[Any, ...]]], join_s: float = 0.1) -> li
 
 
 class Storage:
-    def __init__(self, path: Path, flush_s: float = 0.5, max_pending_chunks: int = MAX_PENDING_CHUNKS) -> None:
-        self.path = path
+    def __init__(self, path: Path | Database, flush_s: float = 0.5, max_pending_chunks: int = MAX_PENDING_CHUNKS) -> None:
+        self.db = database(path)
         self._max = max_pending_chunks
         self._flush_s = flush_s
         self._samples: deque[tuple[str, np.ndarray]] = deque()
@@ -78,14 +83,15 @@ class Storage:
         self._cv = threading.Condition()
         self._closing = False
         self.dropped_chunks = 0
-        with self._connect() as db:
-            _migrate(db)
+        with self.db.connect() as db:
+            self.db.lock(db, "schema")
+            _migrate(self.db, db)
             db.executescript(SCHEMA)
         self._thread = threading.Thread(target=self._writer, name="gantry-writer", daemon=True)
         self._thread.start()
 
-    def _connect(self, timeout_s: float = 10.0) -> sqlite3.Connection:
-        db = sqlite3.connect(self.path, timeout=timeout_s, check_same_thread=False)
+    def _connect(self, timeout_s: float = 10.0, persistent: bool = False) -> Any:
+        db = self.db.raw(timeout_s, persistent)
         db.execute("PRAGMA journal_mode=WAL")
         db.execute("PRAGMA synchronous=NORMAL")
         return db
@@ -132,7 +138,7 @@ class Storage:
     }
 
     def _writer(self) -> None:
-        db = self._connect(timeout_s=1.0)
+        db = self._connect(timeout_s=1.0, persistent=True)
         while True:
             with self._cv:
                 if not (self._samples or self._ops or self._closing):
@@ -150,7 +156,7 @@ class Storage:
                 time.sleep(0.05)  # batch: a commit per ~50 ms at most
         db.close()
 
-    def _write(self, db: sqlite3.Connection, ops: list[tuple[str, tuple[Any, ...]]],
+    def _write(self, db: Any, ops: list[tuple[str, tuple[Any, ...]]],
                chunks: list[tuple[str, np.ndarray]]) -> None:
         try:
             with db:
@@ -159,7 +165,7 @@ class Storage:
                 for sid, rows in chunks:
                     db.executemany("INSERT INTO samples VALUES (?, ?, ?, ?, ?)",
                                    [(sid, *map(float, r)) for r in rows])
-        except sqlite3.Error as exc:
+        except DbError as exc:
             # everything goes back, oldest first, to be retried; only what overflows the bound is lost (a gap)
             log.warning("storage busy (%s): %d chunk(s) kept for a retry", exc, len(chunks))
             with self._cv:
@@ -184,20 +190,18 @@ class Storage:
     # ---- reads -------------------------------------------------------------------------------
 
     def recordings(self, session_id: str | None = None) -> list[dict[str, Any]]:
-        with self._connect() as db:
-            db.row_factory = sqlite3.Row
+        with self.db.connect() as db:
             sql = "SELECT * FROM recordings" + (" WHERE session_id = ?" if session_id else "") + " ORDER BY created_at"
             rows = db.execute(sql, (session_id,) if session_id else ()).fetchall()
             return [self._recording(db, dict(r)) for r in rows]
 
     def recording(self, recording_id: str) -> dict[str, Any] | None:
-        with self._connect() as db:
-            db.row_factory = sqlite3.Row
+        with self.db.connect() as db:
             row = db.execute("SELECT * FROM recordings WHERE id = ?", (recording_id,)).fetchone()
             return self._recording(db, dict(row)) if row else None
 
     @staticmethod
-    def _recording(db: sqlite3.Connection, r: dict[str, Any]) -> dict[str, Any]:
+    def _recording(db: Any, r: dict[str, Any]) -> dict[str, Any]:
         r["controller"] = json.loads(r["controller"])
         r["plan"] = json.loads(r["plan"]) if r.get("plan") else None  # the run that made it, with its parameters
         r["complete"] = r["t_end_s"] is not None
@@ -210,7 +214,7 @@ class Storage:
     def recording_samples(self, rec: dict[str, Any]) -> np.ndarray:
         """Rows (t_s, x_m, alpha_rad, v) of a recording, time measured from its start."""
         end = rec["t_end_s"] if rec["t_end_s"] is not None else float("inf")
-        with self._connect() as db:
+        with self.db.connect() as db:
             rows = db.execute(
                 "SELECT t_s, x_m, alpha_rad, v FROM samples WHERE session_id = ? AND t_s >= ? AND t_s < ? ORDER BY t_s",
                 (rec["session_id"], rec["t_start_s"], end),

@@ -95,6 +95,22 @@ async function start(backend) {
   } catch (err) { showError($("session-error"), err); }
 }
 
+// the lab's rigs on other machines (rig agents, GET /api/rigs gives them a host): a free one can be started
+async function labRigs() {
+  const rigs = (await get("/api/rigs")).filter((r) => r.host);
+  $("lab-rigs").hidden = !rigs.length;
+  $("lab-rig").innerHTML = rigs.map((r) => `<option value="${esc(r.id)}"${r.state === "free" ? "" : " disabled"}>` +
+    `${esc(r.name)} (${r.kind === "twin" ? "twin" : "board"}, ${esc(r.state.replace("_", " "))})</option>`).join("");
+}
+
+$("start-rig").addEventListener("click", async () => {
+  showError($("session-error"));
+  try {
+    const s = await live.start(undefined, turn.token, $("lab-rig").value);
+    setHash({ session: s.id });
+  } catch (err) { showError($("session-error"), err); }
+  labRigs().catch(() => {});
+});
 $("start-sim").addEventListener("click", () => start("sim"));
 $("start-hw").addEventListener("click", () => start("quanser"));
 $("watch").addEventListener("click", () => { if ($("watch-id").value.trim()) live.watch($("watch-id").value.trim()); });
@@ -171,6 +187,7 @@ sessionBar();
 const turn = new Turn(live);
 get("/api/health").then((h) => { $("start-hw").hidden = h.backend !== "quanser"; return turn.show(h.backend); })
   .catch((e) => showError($("session-error"), e));
+labRigs().catch((e) => showError($("session-error"), e));
 get("/api/limits").then((l) => { if (!live.session) applyLimits(l); window.gantry.limitsLoaded = true; });
 model.load();
 notebook.open().catch((e) => showError($("session-error"), e));

@@ -24,8 +24,9 @@ export class Live {
   get isOperator() { return this.role === "operator"; }
   get latestT() { return this.t.length ? this.t[this.t.length - 1] : 0; }
 
-  async start(backend, person) {
-    const s = await post("/api/sessions", { backend }, person);
+  // a session on this server's twin or board, or (rig) on a lab rig that a rig agent serves through the broker
+  async start(backend, person, rig) {
+    const s = await post("/api/sessions", rig ? { rig } : { backend }, person);
     sessionStorage.setItem(`gantry-token-${s.id}`, s.operator_token);
     this.connect(s.id, s.operator_token);
     return s;

@@ -112,3 +112,59 @@ def browser() -> Iterator[object]:
         b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
         yield b
         b.close()
+
+
+@pytest.fixture(scope="session")
+def postgres() -> Iterator[str]:
+    """A real PostgreSQL server of its own (Debian's, which scripts/check installs) on a free port: the URL of
+    its server; ``new_database`` makes an empty database on it per test. It refuses to run as root: as root it
+    runs as the ``postgres`` user the Debian package made."""
+    import glob
+    import socket
+
+    bins = sorted(glob.glob("/usr/lib/postgresql/*/bin/postgres"))
+    if not bins:
+        pytest.fail("PostgreSQL is not installed: run the README's test command (bash scripts/check) to install it")
+    bindir = Path(bins[-1]).parent
+    where = Path(tempfile.mkdtemp(prefix="gantry-tests-pg-"))  # not under pytest's root-only (0700) folders
+    data = where / "data"
+    as_user: list[str] = []
+    if os.geteuid() == 0:
+        shutil.chown(where, "postgres")
+        as_user = ["runuser", "-u", "postgres", "--"]
+    subprocess.run([*as_user, str(bindir / "initdb"), "-D", str(data), "-A", "trust", "-U", "gantry", "--no-sync"],
+                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = subprocess.Popen([*as_user, str(bindir / "postgres"), "-D", str(data), "-p", str(port), "-k", str(where),
+                             "-c", "listen_addresses=127.0.0.1", "-c", "fsync=off", "-c", "synchronous_commit=off",
+                             "-c", "full_page_writes=off", "-c", "max_connections=200"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    import psycopg
+
+    url = f"postgresql://gantry@127.0.0.1:{port}"
+    deadline = time.monotonic() + 30
+    while True:
+        try:
+            psycopg.connect(url + "/postgres").close()
+            break
+        except psycopg.OperationalError:
+            assert proc.poll() is None and time.monotonic() < deadline, "PostgreSQL did not start"
+            time.sleep(0.1)
+    yield url
+    proc.terminate()
+    proc.wait(20)
+    shutil.rmtree(where, ignore_errors=True)
+
+
+def new_database(server: str) -> str:
+    """An empty database on the tests' PostgreSQL: its URL."""
+    import uuid
+
+    import psycopg
+
+    name = f"t_{uuid.uuid4().hex[:12]}"
+    with psycopg.connect(server + "/postgres", autocommit=True) as con:
+        con.execute(f"CREATE DATABASE {name}")
+    return f"{server}/{name}"

@@ -563,7 +563,8 @@ class RigSession:
         if hasattr(self.plant, "lag_s"):
             self.lag_s = float(self.plant.lag_s)
         t0 = float(rows[0, 0])
-        msg = {"sid": self.id, "type": "rows", "rows": rows.tobytes(), "lag_s": self.lag_s}
+        # wall_s: when the newest row left the loop (a client's sample-to-screen latency starts here)
+        msg = {"sid": self.id, "type": "rows", "rows": rows.tobytes(), "lag_s": self.lag_s, "wall_s": time.time()}
         if self._n_late % 1000 < len(rows):  # once a second: how late the loop's samples were, over the last 10 s
             w = self._late[: min(self._n_late, len(self._late))]
             self.loop_stats = {"late_p50_ms": 1e3 * float(np.percentile(w, 50)),

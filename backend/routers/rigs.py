@@ -81,8 +81,9 @@ def _remote(lab: Lab) -> list[dict[str, Any]]:
                  else "in_use" if held else "free")
         owner = session.owner if held else ""  # type: ignore[union-attr]
         kind = owner.split(":", 1)[0] if owner.startswith(("student:", "instructor")) else "anyone"
+        holder = {"kind": kind, "id": owner.split(":", 1)[-1], "name": lab.people.name_of(owner) or owner}
         out.append({"id": r["id"], "name": r["name"], "kind": r["kind"], "state": state, "queue_length": 0,
-                    "holder": {"kind": kind, "id": owner.split(":", 1)[-1]} if held else None,
+                    "holder": holder if held else None,
                     "sessions": int(held), "session_id": sid if held else None, "slot_s": None, "host": r["host"],
                     "ready": bool(r.get("ready"))})
     return out
@@ -145,11 +146,17 @@ async def stop(rig_id: RigId, request: Request, authorization: Annotated[str | N
     """STOP every session on the rig (instructor): the motor off now, the session kept (reset to go on)."""
     lab = lab_of(request)
     await instructor(lab, authorization)
-    kind = "sim" if rig_id == "twin" else "quanser"
-    if kind == "quanser":
+    remote = next((r for r in (lab.broker.rigs() if lab.broker else []) if r["id"] == rig_id), None)
+    if remote is not None:  # an agent's rig: its session, whichever replica opened it
+        held = lab.find(remote["holder_session"]) if remote["holder_session"] else None
+        targets = [held] if held is not None and held.state is not State.CLOSED else []
+    elif rig_id == "twin":
+        targets = [x for x in lab.live() if x.backend == "sim" and x.rig_id is None]
+    else:
         _turns(lab, rig_id)
+        targets = [x for x in lab.live() if x.on_board]
     stopped = []
-    for s in [x for x in lab.live() if x.backend == kind]:
+    for s in targets:
         with contextlib.suppress(HTTPException, SessionStateError):
             await s.command({"type": "stop"})
             stopped.append(s.id)

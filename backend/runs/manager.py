@@ -129,7 +129,7 @@ class RunManager:
                 async with asyncio.timeout(budget_s):
                     await run_plan(ctx, plan, run)
                 if plan.plan == "commission" and session.backend == "quanser":
-                    run["result"]["board"] = self.board
+                    run["result"]["board"] = session.board_key or self.board  # an agent's board: by its rig
             except TimeoutError:
                 log.warning("run %s overran its %.0f s while %s", run["id"], budget_s, ctx.step, exc_info=True)
                 raise RunFailedError(f"the run did not end within {budget_s:.3g} s (it was {ctx.step}): "

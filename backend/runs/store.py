@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import contextlib
 import json
-import sqlite3
 import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from ..db import Database, database
 from ..errors import finite
 
 SCHEMA = """
@@ -29,25 +29,21 @@ COLUMNS = ("id", "session_id", "notebook_id", "plan", "params", "state", "progre
 
 
 class RunStore:
-    def __init__(self, path: Path) -> None:
-        self.path = path
+    def __init__(self, path: Path | Database) -> None:
+        self.db = database(path)
         self._lock = threading.Lock()
         with self._connect() as db:
+            self.db.lock(db, "schema")
             db.executescript(SCHEMA)
-            if "owner" not in {r[1] for r in db.execute("PRAGMA table_info(notebooks)")}:  # a data directory
+            if "owner" not in self.db.columns(db, "notebooks"):  # a data directory
                 db.execute("ALTER TABLE notebooks ADD COLUMN owner TEXT NOT NULL DEFAULT ''")  # from before owners
 
     @contextlib.contextmanager
-    def _connect(self) -> Iterator[sqlite3.Connection]:
+    def _connect(self) -> Iterator[Any]:
         """A connection for one transaction: committed (or rolled back) and closed at the block's end."""
-        db = sqlite3.connect(self.path, timeout=10.0, check_same_thread=False)
-        try:
+        with self.db.connect() as db:
             db.execute("PRAGMA journal_mode=WAL")
-            db.row_factory = sqlite3.Row
-            with db:
-                yield db
-        finally:
-            db.close()
+            yield db
 
     # ---- notebooks ---------------------------------------------------------------------------
 
@@ -78,7 +74,7 @@ class RunStore:
                        row)
 
     @staticmethod
-    def _run(row: sqlite3.Row) -> dict[str, Any]:
+    def _run(row: Any) -> dict[str, Any]:
         r = dict(row)
         for c in JSON_FIELDS:
             r[c] = json.loads(r[c]) if r[c] is not None else None

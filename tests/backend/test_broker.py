@@ -26,7 +26,7 @@ import pytest
 import redis
 
 from tests.backend.streams import Stream
-from tests.conftest import cli_env, warm
+from tests.conftest import INSTRUCTOR, cli_env, warm
 
 COMMAND = Path(sys.executable).parent / "gantry-lab"
 
@@ -171,6 +171,12 @@ def test_an_operator_on_one_replica_and_an_observer_on_the_other_share_the_rig(l
                 common = [(t, al) for t, al in zip(seen_b.t, seen_b.alpha, strict=True) if t in on_a]
             assert len(common) > 200
             assert all(on_a[t] == al for t, al in common)
+            # the instructor's STOP through the other replica: the motor off, the session kept
+            assert rig(b, "r1")["holder"]["kind"] == "anyone"
+            stop = httpx.post(b + "/api/rigs/r1/stop", headers=INSTRUCTOR, timeout=10)
+            assert stop.status_code == 200 and stop.json()["stopped"] == [sid]
+            until(lambda: httpx.get(a + f"/api/sessions/{sid}").json()["mode"] == "off", 2)
+            assert httpx.post(b + "/api/rigs/r1/stop", timeout=10).status_code == 403
         finally:
             for s in (op, seen_a, seen_b):
                 s.close()
@@ -262,3 +268,25 @@ def _running(pid: int) -> bool:
     except OSError:
         return False
 
+
+
+@pytest.mark.browser
+def test_the_page_lists_the_lab_rigs_and_starts_a_session_on_a_free_one(lab, browser):
+    a, b = str(lab["A"]), str(lab["B"])
+    context = browser.new_context(viewport={"width": 1280, "height": 900})
+    pg = context.new_page()
+    errors: list[str] = []
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    pg.goto(b + "/")
+    pg.wait_for_selector("#lab-rigs:not([hidden])")
+    assert "Twin rig r1 (twin, free)" in pg.inner_text("#lab-rig")
+    pg.select_option("#lab-rig", "r1")
+    pg.click("#start-rig")
+    pg.wait_for_function("window.gantry.live.role === 'operator' && window.gantry.live.t.length > 100")
+    sid = pg.evaluate("window.gantry.live.session.id")
+    assert rig(a, "r1")["state"] == "in_use" and rig(a, "r1")["session_id"] == sid  # seen from the other replica
+    token = pg.evaluate(f"sessionStorage.getItem('gantry-token-{sid}')")
+    assert httpx.delete(a + f"/api/sessions/{sid}", headers={"Authorization": f"Bearer {token}"}).status_code == 200
+    until(lambda: rig(b, "r1")["state"] == "free", 5)
+    assert errors == []
+    context.close()

@@ -26,6 +26,8 @@ def auth(token: str) -> dict[str, str]:
     return {"Authorization": f"Bearer {token}"}
 
 
+LOOP = "the loop keeps the board's clock"  # the loop-timing check, which a VM stall alone can fail
+
 class Rig:
     """A session on the board and its operator's stream; a new one if this VM stalled the loop past the board's
     watchdog (benchmarks/README: the hypervisor can stop a process for ~100 ms), which closes the board."""
@@ -52,9 +54,11 @@ class Rig:
         got = self.c.get(f"/api/sessions/{self.s['id']}").json()
         return any(e["kind"] == "watchdog" for e in got.get("events", []))
 
-    def commission(self, tries: int = 3, healthy: bool = False) -> dict[str, Any]:
+    def commission(self, tries: int = 3, healthy: bool = False, expect: set[str] | None = None) -> dict[str, Any]:
         """A commissioning run; a new session and another try when the VM stalled the loop past the watchdog,
-        and (``healthy``: a board with no fault) when its stalls made the loop-timing check the only failure."""
+        and, when the checks that should fail are known (``healthy``: none; ``expect``: these), another try when
+        the VM's stalls (benchmarks/README) failed the loop-timing check beside them."""
+        expect = set() if healthy else expect
         for _ in range(tries):
             r = self.c.post(f"/api/sessions/{self.s['id']}/runs", json={"plan": "commission"}, headers=self.h)
             if r.status_code == 409 and self.watchdog():  # the loop stalled before the run was asked for
@@ -68,12 +72,13 @@ class Rig:
             while (run := self.c.get(f"/api/runs/{r.json()['id']}").json())["state"] in ("queued", "running"):
                 assert time.monotonic() < deadline, run
                 time.sleep(0.2)
-            late = run["state"] == "done" and set(failed(run)) == {"the loop keeps the board's clock"}
-            if run["state"] == "done" and not (healthy and late):
+            late = (expect is not None and LOOP not in expect and run["state"] == "done"
+                    and set(failed(run)) == expect | {LOOP})
+            if run["state"] == "done" and not late:
                 return run
             if late:
                 self.stalls += 1
-                print("the VM's stalls failed the loop-timing check of a healthy board, retried:", failed(run))
+                print("the VM's stalls failed the loop-timing check beside the expected ones, retried:", failed(run))
                 continue
             assert "watchdog expired" in (run["reason"] or ""), run["reason"]
             self.stalls += 1
@@ -160,7 +165,7 @@ FAULTS = [
 def test_each_fault_is_caught_with_its_own_sentence_and_the_rig_takes_no_law(board, fault, check, words):
     _, rig, double = board
     double.faults(**fault)
-    run = rig.commission()
+    run = rig.commission(expect={check})
     assert run["result"]["passed"] is False
     assert list(failed(run)) == [check], "\n".join(f"{k}: {v}" for k, v in failed(run).items())
     assert words in failed(run)[check]

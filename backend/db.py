@@ -1,0 +1,174 @@
+"""Where the lab's records live: SQLite (a file in the data directory, the embedded default) or PostgreSQL
+(``--database postgresql://…``), which several web replicas share.
+
+The stores write one SQL, SQLite's, with ``?`` placeholders; on PostgreSQL each
+statement is translated once (and cached): placeholders, ``REAL`` (PostgreSQL's
+is 4 bytes: a sample time would lose its milliseconds) to ``DOUBLE PRECISION``,
+``BLOB`` to ``BYTEA``, SQLite's ``INSERT OR REPLACE``/``OR IGNORE`` to
+``ON CONFLICT``. Rows answer by index and by column name on both, as
+``sqlite3.Row`` does. ``PRAGMA`` statements are SQLite's alone and skipped.
+"""
+
+from __future__ import annotations
+
+import functools
+import re
+import sqlite3
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import psycopg
+
+Error = (sqlite3.Error, psycopg.Error)
+
+
+class Row(tuple[Any, ...]):
+    """A PostgreSQL row that answers like sqlite3.Row: r[0], r["name"], dict(r)."""
+
+    names: tuple[str, ...] = ()
+
+    def __getitem__(self, key: Any) -> Any:
+        if isinstance(key, str):
+            return tuple.__getitem__(self, self.names.index(key))
+        return tuple.__getitem__(self, key)
+
+    def keys(self) -> tuple[str, ...]:
+        return self.names
+
+
+@functools.lru_cache(maxsize=512)
+def translate(sql: str) -> str:
+    """SQLite's SQL as PostgreSQL's (the few forms the stores use)."""
+    out = sql.replace("%", "%%").replace("?", "%s")
+    out = re.sub(r"\bREAL\b", "DOUBLE PRECISION", out)
+    out = re.sub(r"\bBLOB\b", "BYTEA", out)
+    m = re.match(r"\s*INSERT OR REPLACE INTO (\w+) \(([^)]*)\)", out)
+    if m:  # every table the stores replace into has its key first
+        cols = [c.strip() for c in m.group(2).split(",")]
+        sets = ", ".join(f"{c} = EXCLUDED.{c}" for c in cols[1:])
+        out = out.replace("INSERT OR REPLACE INTO", "INSERT INTO", 1) + f" ON CONFLICT ({cols[0]}) DO UPDATE SET {sets}"
+    if re.match(r"\s*INSERT OR IGNORE INTO", out):
+        out = out.replace("INSERT OR IGNORE INTO", "INSERT INTO", 1) + " ON CONFLICT DO NOTHING"
+    return out
+
+
+class Cursor:
+    def __init__(self, cur: Any) -> None:
+        self._cur = cur
+        self.rowcount = cur.rowcount
+
+    def _row(self, values: Any) -> Any:
+        if values is None:
+            return None
+        row = Row(values)
+        row.names = tuple(d.name for d in self._cur.description)
+        return row
+
+    def fetchone(self) -> Any:
+        return self._row(self._cur.fetchone()) if self._cur.description else None
+
+    def fetchall(self) -> list[Any]:
+        return [self._row(v) for v in self._cur.fetchall()] if self._cur.description else []
+
+    def __iter__(self) -> Iterator[Any]:
+        return iter(self.fetchall())
+
+
+class PgConnection:
+    """A psycopg connection that takes the stores' SQLite SQL."""
+
+    def __init__(self, con: Any, persistent: bool = False) -> None:
+        self._con = con
+        self._persistent = persistent  # a writer thread's own connection: kept open across its transactions
+        self.row_factory: Any = None  # what sqlite3 code sets; rows always answer by name here
+
+    def __enter__(self) -> PgConnection:
+        return self
+
+    def __exit__(self, kind: Any, *_: Any) -> None:
+        """As ``with sqlite3_connection:`` does: commit, or roll back on an exception; then closed (unless
+        persistent: SQLite's connection is closed when it is collected, a server's must be closed now)."""
+        if kind is None:
+            self._con.commit()
+        else:
+            self._con.rollback()
+        if not self._persistent:
+            self._con.close()
+
+    def execute(self, sql: str, args: Sequence[Any] = ()) -> Cursor:
+        if sql.lstrip().upper().startswith("PRAGMA"):
+            return Cursor(self._con.cursor())
+        return Cursor(self._con.execute(translate(sql), tuple(args)))
+
+    def executemany(self, sql: str, rows: Any) -> None:
+        with self._con.cursor() as cur:
+            cur.executemany(translate(sql), [tuple(r) for r in rows])
+
+    def executescript(self, script: str) -> None:
+        for stmt in (s.strip() for s in script.split(";")):
+            if stmt:
+                self.execute(stmt)
+
+    def commit(self) -> None:
+        self._con.commit()
+
+    def rollback(self) -> None:
+        self._con.rollback()
+
+    def close(self) -> None:
+        self._con.close()
+
+
+class Database:
+    """A SQLite file, or a PostgreSQL URL."""
+
+    def __init__(self, target: Path | str) -> None:
+        self.url = target if isinstance(target, str) and target.startswith(("postgresql://", "postgres://")) else None
+        self.path = None if self.url else Path(target)
+
+    @property
+    def postgres(self) -> bool:
+        return self.url is not None
+
+    def __str__(self) -> str:
+        return re.sub(r"//[^@/]*@", "//…@", self.url) if self.url else str(self.path)
+
+    def raw(self, timeout_s: float = 10.0, persistent: bool = False) -> Any:
+        """A connection that takes the stores' SQL; ``with`` it is one transaction, as with sqlite3's."""
+        if self.url:
+            return PgConnection(psycopg.connect(self.url, connect_timeout=max(1, int(timeout_s))), persistent)
+        assert self.path is not None
+        db = sqlite3.connect(self.path, timeout=timeout_s, check_same_thread=False)
+        db.execute(f"PRAGMA busy_timeout = {int(timeout_s * 1000)}")
+        db.row_factory = sqlite3.Row
+        return db
+
+    @contextmanager
+    def connect(self, timeout_s: float = 10.0) -> Iterator[Any]:
+        """One transaction, and the connection closed after it (SQLite's ``with con:`` alone never closes)."""
+        db = self.raw(timeout_s)
+        try:
+            with db:
+                yield db
+        finally:
+            if not self.url:
+                db.close()
+
+    def columns(self, db: Any, table: str) -> set[str]:
+        """A table's columns (for the stores' migrations)."""
+        if self.url:
+            rows = db.execute("SELECT column_name FROM information_schema.columns WHERE table_name = ?", (table,))
+            return {r[0] for r in rows}
+        return {r[1] for r in db.execute(f"PRAGMA table_info({table})")}
+
+    def lock(self, db: Any, name: str) -> None:
+        """On PostgreSQL, serialise this transaction with every replica's that takes the same lock (a booking's
+        overlap check, the schema at start); SQLite's writers are serialised already."""
+        if self.url:
+            db.execute("SELECT pg_advisory_xact_lock(hashtext(?))", (name,))
+
+
+def database(target: Database | Path | str) -> Database:
+    return target if isinstance(target, Database) else Database(target)

@@ -1,0 +1,109 @@
+"""The lab's records on SQLite (the default) and on a real PostgreSQL, with the same assertions; and two web
+replicas sharing one PostgreSQL: a student who joined on one is known on the other, their notebook too."""
+
+from __future__ import annotations
+
+import httpx
+import numpy as np
+import pytest
+
+from backend.bookings import Bookings, OverlapError
+from backend.db import Database, translate
+from backend.people import People
+from backend.runs.store import RunStore
+from backend.storage import Storage
+from tests.conftest import INSTRUCTOR, new_database, running_server
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def db(request, tmp_path) -> Database:
+    if request.param == "sqlite":
+        return Database(tmp_path / "g.sqlite3")
+    return Database(new_database(request.getfixturevalue("postgres")))
+
+
+def test_sqlite_statements_become_postgresql_ones():
+    assert translate("SELECT * FROM t WHERE a = ? AND b LIKE '5%'") == "SELECT * FROM t WHERE a = %s AND b LIKE '5%%'"
+    assert translate("CREATE TABLE t (id TEXT PRIMARY KEY, t_s REAL, raw BLOB)") == \
+        "CREATE TABLE t (id TEXT PRIMARY KEY, t_s DOUBLE PRECISION, raw BYTEA)"
+    assert translate("INSERT OR REPLACE INTO runs (id, a, b) VALUES (?, ?, ?)") == \
+        "INSERT INTO runs (id, a, b) VALUES (%s, %s, %s) ON CONFLICT (id) DO UPDATE SET a = EXCLUDED.a, b = EXCLUDED.b"
+    assert translate("INSERT OR IGNORE INTO r (id) VALUES (?)") == "INSERT INTO r (id) VALUES (%s) ON CONFLICT DO NOTHING"
+
+
+def test_people_and_bookings(db):
+    people = People(db, "the-owners-own-key-123")
+    assert people.principal("Bearer the-owners-own-key-123").kind == "instructor"  # type: ignore[union-attr]
+    code = people.new_class()
+    token, sid = people.join(code, "Ada")  # type: ignore[misc]
+    who = people.principal(f"Bearer {token}")
+    assert who is not None and (who.kind, who.id, who.name) == ("student", sid, "Ada")
+    assert people.name_of(f"student:{sid}") == "Ada" and people.join("NOPE", "x") is None
+    assert People(db, "the-owners-own-key-123").classes() == [code]  # kept: a second People on the same records
+    book = Bookings(db)
+    b = book.add("board", who, 1000.0, 2000.0)
+    with pytest.raises(OverlapError):
+        book.add("board", who, 1999.0, 2500.0)
+    book.add("board", who, 2000.0, 2500.0)  # touching is not overlapping
+    assert [x.start for x in book.list("board", since=0.0)] == [1000.0, 2000.0] and book.list(since=0.0)[0].id == b.id
+    assert book.get(b.id).start == 1000.0  # type: ignore[union-attr]
+
+
+def test_runs_notebooks_and_calibrations(db):
+    store = RunStore(db)
+    nb = store.create_notebook("nb1", "Part (iii)", owner="student:s1")
+    assert store.notebook("nb1")["owner"] == "student:s1" and nb["title"] == "Part (iii)"
+    run = {"id": "r1", "session_id": "s", "notebook_id": "nb1", "plan": "tap", "params": {"K": [1.0, 2.5]},
+           "state": "running", "progress": 0.25, "t_start_s": 1.234567891, "t_stimulus_s": None, "t_end_s": None,
+           "prediction": None, "result": None, "recording_id": None, "reason": None, "created_at": 1.5,
+           "backend": "sim", "rig_params": None}
+    store.save(run)
+    store.save({**run, "state": "done", "progress": 1.0, "result": {"settling_s": 1.03}})  # the same run, again
+    got = store.run("r1")
+    assert got["state"] == "done" and got["result"] == {"settling_s": 1.03} and got["params"]["K"] == [1.0, 2.5]
+    assert got["t_start_s"] == 1.234567891  # 8-byte floats on both
+    store.save({**run, "id": "r2"})
+    assert store.interrupt_unfinished("server stopped") == 1
+    store.save_calibration("q2_usb:0", {"B_eq": 5.1})
+    assert store.calibration("q2_usb:0")["fitted"] == {"B_eq": 5.1}  # type: ignore[index]
+
+
+def test_recordings_samples_and_gaps(db):
+    st = Storage(db, flush_s=0.05)
+    try:
+        st.start_recording("s1", {"id": "rec1", "label": "tap", "backend": "sim", "sample_rate_hz": 1000.0,
+                                  "t_start_s": 1.0, "controller": {"type": "regulate"}})
+        rows = np.column_stack([1.0 + np.arange(100) / 1000.0, np.linspace(0, 0.1, 100), np.sin(np.arange(100)),
+                                np.full(100, 0.5)])
+        st.put_samples("s1", rows)
+        st.mark_gap("s1", 1.05, 1.06)
+        st.stop_recording("rec1", 1.1)
+        st.flush()
+        rec = st.recording("rec1")
+        assert rec is not None and rec["complete"] and rec["controller"] == {"type": "regulate"}
+        assert rec["gaps"] == [[pytest.approx(0.05, abs=1e-12), pytest.approx(0.06, abs=1e-12)]]
+        got = st.recording_samples(rec)
+        assert got.shape == (100, 4)
+        np.testing.assert_array_equal(got[:, 1:], rows[:, 1:])  # the very floats, not rounded
+        np.testing.assert_allclose(got[:, 0], rows[:, 0] - 1.0, atol=1e-12)
+        assert [r["id"] for r in st.recordings("s1")] == ["rec1"]
+    finally:
+        st.close()
+
+
+def test_two_replicas_on_one_postgresql_know_the_same_students_and_notebooks(postgres, tmp_path):
+    url = new_database(postgres)
+    with running_server(tmp_path / "a", database=url) as a, running_server(tmp_path / "b", database=url) as b:
+        code = httpx.post(a + "/api/classes", headers=INSTRUCTOR).json()["code"]
+        joined = httpx.post(b + "/api/auth/join", json={"code": code, "name": "Ada"})  # the class made on A
+        assert joined.status_code in (200, 201), joined.text
+        ada = {"Authorization": f"Bearer {joined.json()['token']}"}
+        me = httpx.get(a + "/api/auth/me", headers=ada).json()  # the token made on B
+        assert me["kind"] == "student" and me["name"] == "Ada"
+        nb = httpx.post(b + "/api/notebooks", json={"title": "Ada's lab"}, headers=ada)
+        assert nb.status_code == 201, nb.text
+        nid = nb.json()["id"]
+        assert httpx.get(a + f"/api/notebooks/{nid}", headers=ada).status_code == 200
+        assert nid in [n["id"] for n in httpx.get(a + "/api/notebooks", headers=INSTRUCTOR).json()]
+        bob = httpx.post(a + "/api/auth/join", json={"code": code, "name": "Bob"}).json()["token"]
+        assert httpx.get(a + f"/api/notebooks/{nid}", headers={"Authorization": f"Bearer {bob}"}).status_code == 403
