@@ -185,6 +185,7 @@ window.gantry.rigcheck = new RigCheck(live, notebook);
 applyLimits(limits);
 sessionBar();
 const turn = new Turn(live);
+window.gantry.turn = turn;
 get("/api/health").then((h) => { $("start-hw").hidden = h.backend !== "quanser"; return turn.show(h.backend); })
   .catch((e) => showError($("session-error"), e));
 labRigs().catch((e) => showError($("session-error"), e));

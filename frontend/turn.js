@@ -42,21 +42,35 @@ export class Turn {
     }
   }
 
+  // the ticket's changes pushed over a websocket (GET /api/tickets/{t} every second if it cannot connect)
   poll() {
     clearInterval(this.timer);
+    const ticket = this.ticket;
+    const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/api/tickets/${ticket.ticket}/stream`);
+    this.ws = ws;
+    let heard = false;
+    ws.onopen = () => ws.send(JSON.stringify({ type: "auth", token: this.token }));
+    ws.onmessage = (ev) => { heard = true; this.pushed = true; this.update(JSON.parse(ev.data)); };
+    ws.onclose = () => { if (this.ticket === ticket && this.ws === ws) this.fallback(heard); };
+  }
+
+  fallback(heard) {
+    if (heard) { this.poll(); return; } // the push ended early (a restart): connect again
     const tick = async () => {
-      try {
-        const t = await api("GET", `/api/tickets/${this.ticket.ticket}`, undefined, this.token);
-        this.render(t);
-        if (t.state === "granted" && (!this.live.session || this.live.session.id !== t.session_id)) {
-          sessionStorage.setItem(`gantry-token-${t.session_id}`, t.operator_token);
-          this.live.connect(t.session_id, t.operator_token);
-        }
-        if (t.state === "done" || t.state === "expired") { clearInterval(this.timer); this.ticket = null; }
-      } catch (err) { showError($("session-error"), err); }
+      try { this.update(await api("GET", `/api/tickets/${this.ticket.ticket}`, undefined, this.token)); }
+      catch (err) { showError($("session-error"), err); }
     };
     tick();
     this.timer = setInterval(tick, 1000);
+  }
+
+  update(t) {
+    this.render(t);
+    if (t.state === "granted" && t.operator_token && (!this.live.session || this.live.session.id !== t.session_id)) {
+      sessionStorage.setItem(`gantry-token-${t.session_id}`, t.operator_token);
+      this.live.connect(t.session_id, t.operator_token);
+    }
+    if (t.state === "done" || t.state === "expired") { clearInterval(this.timer); this.ticket = null; this.ws = null; }
   }
 
   render(t) {

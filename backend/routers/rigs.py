@@ -8,7 +8,7 @@ import time
 from datetime import UTC, datetime
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Header, HTTPException, Path, Query, Request
+from fastapi import APIRouter, Header, HTTPException, Path, Query, Request, WebSocket, WebSocketDisconnect
 
 from ..bookings import MAX_AHEAD, MAX_S, OverlapError
 from ..errors import SessionStateError, unprocessable
@@ -123,6 +123,39 @@ async def ticket(tid: TicketId, request: Request, authorization: Annotated[str |
     t, tk = await _ticket(request, tid, authorization, own=False)
     who = await person(lab_of(request), authorization, request)
     return t.view(tk, who)
+
+
+@router.websocket("/tickets/{tid}/stream")
+async def ticket_stream(ws: WebSocket, tid: str) -> None:
+    """The ticket's view (as ``GET /api/tickets/{ticket}`` gives it) pushed when it changes: the place, the
+    call, the end; and every 5 s for the waits. Send ``{"type": "auth", "token": <your token>}`` first to
+    get your session's operator token when the turn comes. Closes after the turn has ended."""
+    lab: Lab = ws.app.state.lab
+    t = lab.turns
+    tk = t.tickets.get(tid) if t is not None else None
+    if t is None or tk is None:
+        await ws.close(code=4404, reason="no such ticket")
+        return
+    await ws.accept()
+    who = ANYONE
+    with contextlib.suppress(TimeoutError, ValueError, KeyError, WebSocketDisconnect):
+        first = await asyncio.wait_for(ws.receive_json(), 5.0)
+        if isinstance(first, dict) and first.get("type") == "auth" and isinstance(first.get("token"), str):
+            found = await asyncio.to_thread(lab.people.principal, f"Bearer {first['token']}")
+            who = found or ANYONE
+    last: dict[str, Any] | None = None
+    sent = 0.0
+    with contextlib.suppress(WebSocketDisconnect, RuntimeError):
+        while True:
+            view = t.view(tk, who)
+            steady = {k: v for k, v in view.items() if k not in ("wait_s", "slot_left_s")}
+            if steady != last or time.monotonic() - sent > 5.0:
+                await ws.send_json(view)
+                last, sent = steady, time.monotonic()
+            if tk.state in ("done", "expired"):
+                await ws.close()
+                return
+            await asyncio.sleep(0.25)
 
 
 @router.post("/tickets/{tid}/extend")

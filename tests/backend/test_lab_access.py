@@ -211,6 +211,40 @@ def test_between_two_students_the_cart_goes_back_to_its_start_and_a_serious_trip
     assert until(c, ada2["ticket"], ada, "granted")["operator_token"]
 
 
+def test_a_tickets_changes_are_pushed_and_only_its_owner_gets_the_token(lab):
+    import json
+
+    from websockets.sync.client import connect
+
+    c, base, code, _ = lab
+    ada, bob = student(c, code, "Ada"), student(c, code, "Bob")
+    a = c.post("/api/rigs/board/queue", headers=ada).json()
+    b = c.post("/api/rigs/board/queue", headers=bob).json()
+    url = base.replace("http", "ws", 1) + f"/api/tickets/{b['ticket']}/stream"
+    with connect(url, open_timeout=10) as mine, connect(url, open_timeout=10) as other:
+        mine.send(json.dumps({"type": "auth", "token": bob["Authorization"][7:]}))
+        other.send(json.dumps({"type": "auth", "token": ada["Authorization"][7:]}))  # not Ada's ticket
+        first = json.loads(mine.recv(timeout=10))
+        assert (first["state"], first["position"], first["operator_token"]) == ("waiting", 1, None)
+        assert c.delete(f"/api/tickets/{a['ticket']}", headers=ada).status_code == 200  # Ada is done: Bob's turn
+        seen = [json.loads(mine.recv(timeout=40))]
+        while seen[-1]["state"] == "waiting":
+            seen.append(json.loads(mine.recv(timeout=40)))
+        assert seen[-1]["state"] == "granted" and seen[-1]["operator_token"] and seen[-1]["session_id"]
+        theirs = [json.loads(other.recv(timeout=40))]
+        while theirs[-1]["state"] == "waiting":
+            theirs.append(json.loads(other.recv(timeout=40)))
+        assert theirs[-1]["state"] == "granted" and theirs[-1]["operator_token"] is None
+        assert c.delete(f"/api/tickets/{b['ticket']}", headers=bob).status_code == 200
+        while (last := json.loads(mine.recv(timeout=40)))["state"] == "granted":
+            pass
+        assert last["state"] in ("done", "expired")  # the test's slot is 4 s, its call 3 s
+    from websockets.exceptions import InvalidStatus
+
+    with pytest.raises(InvalidStatus, match="403"):  # refused at the handshake: no such ticket
+        connect(base.replace("http", "ws", 1) + "/api/tickets/nosuchticket/stream", open_timeout=10)
+
+
 def iso(wall: float) -> str:
     from datetime import UTC, datetime
     return datetime.fromtimestamp(wall, tz=UTC).isoformat()

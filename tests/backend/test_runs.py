@@ -149,10 +149,15 @@ def test_a_bode_sweep_measures_the_linear_model_at_half_a_volt(op):
     np.testing.assert_allclose([p["gain_rad_per_v"] for p in pts], model.magnitude, rtol=0.05)
     np.testing.assert_allclose([p["phase_deg"] for p in pts], [p["model_phase_deg"] for p in pts], atol=5.0)
     assert all(p["note"] is None for p in pts)
+    # the last word on the stream is "done" at 1.0, unless the stream told this client it dropped frames
+    # (a slow client loses its oldest frames, run messages too: the page also polls GET /api/runs/{id}); the
+    # REST answer may say "done" a moment before the stream's message has reached this client
+    deadline = time.monotonic() + 5.0
+    while not (any(m["id"] == rid and m["state"] == "done" for m in op.stream.of("run")) or op.stream.of("dropped")):
+        assert time.monotonic() < deadline, "the stream never said the run was done"
+        time.sleep(0.05)
     progress = [m["progress"] for m in op.stream.of("run") if m["id"] == rid]
     assert progress == sorted(progress) and len(progress) >= 6
-    # the last word on the stream is "done" at 1.0, unless the stream told this client it dropped frames
-    # (a slow client loses its oldest frames, run messages too: the page also polls GET /api/runs/{id})
     dropped = op.stream.of("dropped")
     assert (progress[-1] == 1.0 and op.stream.of("run")[-1]["state"] == "done") or dropped, progress[-3:]
     curve = run["prediction"]

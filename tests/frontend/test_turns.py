@@ -37,6 +37,7 @@ def test_a_student_joins_queues_behind_another_and_gets_the_board_when_it_is_han
         assert c.delete(f"/api/sessions/{held.json()['id']}", headers=ada).status_code == 200  # Ada is done
         pg.wait_for_function("document.getElementById('turn-info').textContent.includes('your turn')", timeout=40_000)
         pg.wait_for_function("window.gantry.live.role === 'operator' && window.gantry.live.session.backend === 'quanser'")
+        assert pg.evaluate("window.gantry.turn.pushed") is True  # the turn came over the ticket's stream
         board = next(r for r in c.get("/api/rigs").json() if r["kind"] == "quanser")
         assert board["holder"]["name"] == "Bob" and board["state"] == "in_use"
         pg.click("#leave-turn")  # End my turn
