@@ -25,6 +25,7 @@ from collections.abc import Callable
 from typing import Any
 
 import redis
+from fastapi import HTTPException
 
 from .rig import wire
 from .rig.errors import Refused
@@ -32,6 +33,13 @@ from .rig.link import REPLY_TIMEOUT_S, Pending, ask, resolve_reply
 
 log = logging.getLogger("gantry.remote")
 BEAT_S = 0.1  # the agent beats for its rig while it hears a web server within server_timeout_s (1 s)
+
+
+def down(exc: Exception) -> HTTPException:
+    """What a request that needs the broker says when Redis does not answer (a 503, never a 500)."""
+    log.warning("broker: %s", exc)
+    return HTTPException(503, detail="the lab's broker (Redis) does not answer: the rigs on other machines and the "
+                                     "other replicas' sessions are out of reach until it is back")
 
 
 class RemoteLink:
@@ -83,6 +91,7 @@ class Broker:
         self.links: dict[str, RemoteLink] = {}
         self.home: dict[str, tuple[str, Callable[[], bool]]] = {}  # our sessions on remote rigs: sid → (rig, live?)
         self._stop = threading.Event()
+        self.trouble = ""  # why Redis does not answer, while it does not
         self._alive()
         self._ps = self.r.pubsub(ignore_subscribe_messages=True)
         self._ps.psubscribe(f"{wire.PREFIX}rig:*:out")
@@ -92,7 +101,13 @@ class Broker:
     # ---- the registry -------------------------------------------------------------------------
 
     def rigs(self) -> list[dict[str, Any]]:
-        """Every registered rig with whether it is alive and the session holding it (if any)."""
+        """Every registered rig with whether it is alive and the session holding it (if any); 503 without Redis."""
+        try:
+            return self._rigs()
+        except redis.RedisError as exc:
+            raise down(exc) from None
+
+    def _rigs(self) -> list[dict[str, Any]]:
         reg = {k.decode() if isinstance(k, bytes) else k: json.loads(v) for k, v in self.r.hgetall(wire.rigs_key()).items()}
         ids = sorted(reg)
         if not ids:
@@ -116,7 +131,10 @@ class Broker:
 
     def hold(self, rig_id: str, sid: str) -> bool:
         """One operator per rig, across every replica: the rig's holder key, set only if absent."""
-        return bool(self.r.set(wire.rig_key(rig_id, "holder"), sid, nx=True, px=int(wire.HOLD_TTL_S * 1000)))
+        try:
+            return bool(self.r.set(wire.rig_key(rig_id, "holder"), sid, nx=True, px=int(wire.HOLD_TTL_S * 1000)))
+        except redis.RedisError as exc:
+            raise down(exc) from None
 
     def release(self, rig_id: str, sid: str) -> None:
         with contextlib.suppress(redis.RedisError):
@@ -127,11 +145,15 @@ class Broker:
     # ---- sessions any replica may serve -------------------------------------------------------
 
     def publish_session(self, sid: str, record: dict[str, Any], live: Callable[[], bool]) -> None:
-        self.r.set(wire.session_key(sid), wire.encode(record), px=int(wire.HOLD_TTL_S * 1000))
-        self.home[sid] = (record["rig"], live)
+        self.home[sid] = (record["rig"], live)  # first: the beat keeps the rig held even if this set fails
+        with contextlib.suppress(redis.RedisError):
+            self.r.set(wire.session_key(sid), wire.encode(record), px=int(wire.HOLD_TTL_S * 1000))
 
     def session(self, sid: str) -> dict[str, Any] | None:
-        raw = self.r.get(wire.session_key(sid))
+        try:
+            raw = self.r.get(wire.session_key(sid))
+        except redis.RedisError as exc:
+            raise down(exc) from None
         return wire.decode(raw) if raw else None
 
     # ---- threads ------------------------------------------------------------------------------
@@ -144,7 +166,7 @@ class Broker:
             try:
                 m = self._ps.get_message(timeout=0.5)
             except redis.RedisError as exc:
-                log.warning("broker: %s", exc)
+                self._trouble(exc)
                 time.sleep(0.25)
                 continue
             if m is None or m.get("type") != "pmessage":
@@ -190,6 +212,9 @@ class Broker:
                         pipe.pexpire(wire.rig_key(rig, "holder"), int(wire.HOLD_TTL_S * 1000))
                         pipe.pexpire(wire.session_key(sid), int(wire.HOLD_TTL_S * 1000))
                 pipe.execute()
+                if self.trouble:
+                    log.warning("broker: Redis answers again")
+                    self.trouble = ""
                 for sid, (rig, live) in list(self.home.items()):
                     if not live():
                         self.release(rig, sid)
@@ -201,7 +226,13 @@ class Broker:
                             if a is None:
                                 self._lost(i)
             except redis.RedisError as exc:
-                log.warning("broker: %s", exc)
+                self._trouble(exc)
+
+    def _trouble(self, exc: Exception) -> None:
+        """Said once when Redis stops answering (and once when it is back), not ten times a second."""
+        if not self.trouble:
+            log.error("broker: Redis does not answer (%s): the rigs' own watches keep every motor safe", exc)
+        self.trouble = str(exc) or type(exc).__name__
 
     def close(self) -> None:
         self._stop.set()

@@ -84,6 +84,9 @@ class Storage:
         self._closing = False
         self.dropped_chunks = 0
         with self.db.connect() as db:
+            # WAL once, here, with the long timeout: switching needs the file to itself, and a writer thread
+            # that tried it beside the other stores' first transactions found the database locked (CI)
+            db.execute("PRAGMA journal_mode=WAL")
             self.db.lock(db, "schema")
             _migrate(self.db, db)
             db.executescript(SCHEMA)
@@ -92,7 +95,6 @@ class Storage:
 
     def _connect(self, timeout_s: float = 10.0, persistent: bool = False) -> Any:
         db = self.db.raw(timeout_s, persistent)
-        db.execute("PRAGMA journal_mode=WAL")
         db.execute("PRAGMA synchronous=NORMAL")
         return db
 
@@ -138,7 +140,13 @@ class Storage:
     }
 
     def _writer(self) -> None:
-        db = self._connect(timeout_s=1.0, persistent=True)
+        while True:  # a database that cannot be opened now is tried again: the buffer's bound holds meanwhile
+            try:
+                db = self._connect(timeout_s=1.0, persistent=True)
+                break
+            except DbError as exc:
+                log.warning("storage cannot open its database (%s): trying again", exc)
+                time.sleep(0.5)
         while True:
             with self._cv:
                 if not (self._samples or self._ops or self._closing):

@@ -20,7 +20,9 @@ def health(settings: SettingsDep, request: Request) -> dict[str, object]:
     return {"status": "ok", "version": __version__, "backend": settings.backend,
             "quanser_sdk": settings.quanser_sdk if settings.backend == "quanser" else None,
             "warm": bool(pool is not None and pool.ready and links and all(link.ready for link in links)),
-            "rig_heartbeat_max_gap_ms": round(1e3 * gap, 1)}
+            "rig_heartbeat_max_gap_ms": round(1e3 * gap, 1),
+            # with --broker: "ok", or why Redis does not answer (the rigs on other machines are out of reach)
+            "broker": None if lab is None or lab.broker is None else (lab.broker.trouble or "ok")}
 
 
 @router.get("/limits")

@@ -72,8 +72,12 @@ def _remote(lab: Lab) -> list[dict[str, Any]]:
     """The rig agents on the broker: offline when the agent's key lapsed, in use while a session holds it."""
     if lab.broker is None:
         return []
+    try:
+        registered = lab.broker.rigs()
+    except HTTPException:  # Redis does not answer: this server's own rigs still list (and the log says why)
+        return []
     out = []
-    for r in lab.broker.rigs():
+    for r in registered:
         sid = r["holder_session"]
         session = lab.find(sid) if sid else None
         held = session is not None and session.state is not State.CLOSED

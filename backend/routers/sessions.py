@@ -167,7 +167,11 @@ async def stream(ws: WebSocket, sid: str) -> None:
     ``{"type": "auth", "token": ...}`` as a message (never in the URL, which is logged), then
     ``{"type": "heartbeat"}`` at least every 0.5 s while the motor is driven."""
     lab: Lab = ws.app.state.lab
-    s = lab.find(sid)
+    try:
+        s = lab.find(sid)
+    except HTTPException as exc:  # another replica's session, and the broker does not answer
+        await ws.close(code=1013, reason=str(exc.detail)[:120])
+        return
     if s is None:
         await ws.close(code=4404, reason="no such session")
         return

@@ -32,7 +32,8 @@ class RunStore:
     def __init__(self, path: Path | Database) -> None:
         self.db = database(path)
         self._lock = threading.Lock()
-        with self._connect() as db:
+        with self.db.connect() as db:
+            db.execute("PRAGMA journal_mode=WAL")  # once: it is the file's, and switching needs the file to itself
             self.db.lock(db, "schema")
             db.executescript(SCHEMA)
             if "owner" not in self.db.columns(db, "notebooks"):  # a data directory
@@ -42,7 +43,6 @@ class RunStore:
     def _connect(self) -> Iterator[Any]:
         """A connection for one transaction: committed (or rolled back) and closed at the block's end."""
         with self.db.connect() as db:
-            db.execute("PRAGMA journal_mode=WAL")
             yield db
 
     # ---- notebooks ---------------------------------------------------------------------------

@@ -290,3 +290,39 @@ def test_the_page_lists_the_lab_rigs_and_starts_a_session_on_a_free_one(lab, bro
     until(lambda: rig(b, "r1")["state"] == "free", 5)
     assert errors == []
     context.close()
+
+
+def test_without_redis_a_replica_says_503_for_what_needs_it_and_serves_the_rest(tmp_path):
+    """The broker gone: the replica's own twin still serves, what needs the broker is a clear 503, never a 500."""
+    from tests.conftest import running_server
+
+    port = free_port()
+    proc = subprocess.Popen([str(shutil.which("redis-server")), "--port", str(port), "--bind", "127.0.0.1", "--save",
+                             "", "--appendonly", "no", "--dir", str(tmp_path)], stdout=subprocess.DEVNULL)
+    url = f"redis://127.0.0.1:{port}/0"
+    until(lambda: _pings(url), 10, step_s=0.05)
+    try:
+        with running_server(tmp_path / "data", broker=url) as base:
+            assert httpx.get(base + "/api/health").json()["broker"] == "ok"
+            proc.terminate()
+            proc.wait(10)
+            until(lambda: httpx.get(base + "/api/health").json()["broker"] != "ok", 5)
+            rigs = httpx.get(base + "/api/rigs", timeout=10)
+            assert rigs.status_code == 200 and [r["id"] for r in rigs.json()] == ["twin"]
+            r = httpx.post(base + "/api/sessions", json={"rig": "r1"}, timeout=10)
+            assert r.status_code == 503 and "broker (Redis) does not answer" in r.json()["detail"]
+            assert httpx.get(base + "/api/sessions/somebodyelses", timeout=10).status_code == 503
+            twin = httpx.post(base + "/api/sessions", json={"backend": "sim"}, timeout=30)
+            assert twin.status_code == 201, twin.text
+            assert httpx.delete(base + f"/api/sessions/{twin.json()['id']}",
+                                headers={"Authorization": f"Bearer {twin.json()['operator_token']}"}).status_code == 200
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def _pings(url: str) -> bool:
+    try:
+        return bool(redis.Redis.from_url(url).ping())
+    except redis.ConnectionError:
+        return False
