@@ -14,6 +14,7 @@ from __future__ import annotations
 import functools
 import re
 import sqlite3
+import threading
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -127,6 +128,8 @@ class Database:
     def __init__(self, target: Path | str) -> None:
         self.url = target if isinstance(target, str) and target.startswith(("postgresql://", "postgres://")) else None
         self.path = None if self.url else Path(target)
+        self._wal = threading.Lock()
+        self._wal_set = bool(self.url)
 
     @property
     def postgres(self) -> bool:
@@ -145,9 +148,23 @@ class Database:
         db.row_factory = sqlite3.Row
         return db
 
+    def _set_wal(self) -> None:
+        """SQLite's file in WAL mode, once, with the long timeout of a store's first transaction: switching needs
+        the file to itself, and a writer thread that tried it with its 1 s timeout, beside the other stores'
+        first transactions, found the database locked (CI)."""
+        with self._wal:
+            if not self._wal_set:
+                db = self.raw(10.0)
+                try:
+                    db.execute("PRAGMA journal_mode=WAL")
+                finally:
+                    db.close()
+                self._wal_set = True
+
     @contextmanager
     def connect(self, timeout_s: float = 10.0) -> Iterator[Any]:
         """One transaction, and the connection closed after it (SQLite's ``with con:`` alone never closes)."""
+        self._set_wal()
         db = self.raw(timeout_s)
         try:
             with db:

@@ -108,8 +108,15 @@ class Lab:
         return [x for x in self.sessions.values() if x.state is not State.CLOSED]
 
     async def create(self, backend: str, pendulum: str, cart_weight: bool, owner: str,
-                     rig: str | None = None) -> Session:
+                     rig: str | None = None, signed_in: bool = True) -> Session:
+        """A session on this server's twin or board, or (``rig``) on a rig agent's rig through the broker: a
+        board there is for someone ``signed_in`` (a student or the instructor)."""
         s = self.settings
+        reg = self.broker.rig(rig) if rig is not None and self.broker is not None else None
+        if reg is not None and reg["kind"] == "quanser" and not signed_in:
+            raise HTTPException(401, detail=f"the rig {rig!r} is a board: it is operated by a student of the class or "
+                                            "the instructor (POST /api/auth/join {code, name}, then Authorization: "
+                                            "Bearer <token>)", headers={"WWW-Authenticate": "Bearer"})
         live = [x for x in self.live() if not x.mirror]  # another replica's sessions count there
         if len(live) >= s.max_sessions:
             raise SessionStateError(f"this server runs at most {s.max_sessions} sessions; close one first")
@@ -118,7 +125,7 @@ class Lab:
             raise SessionStateError(f"you already have {len(mine)} open session(s) (at most "
                                     f"{s.max_sessions_per_client} per client): close one first")
         if rig is not None:
-            return await self._create_remote(rig, pendulum, cart_weight, owner)
+            return await self._create_remote(rig, reg, pendulum, cart_weight, owner)
         if backend == "quanser":
             if s.backend != "quanser":
                 raise unprocessable("backend", "this server has no Quanser board (start it with --backend quanser)")
@@ -166,12 +173,13 @@ class Lab:
         for x in closed[: max(0, len(closed) - keep)]:
             self.sessions.pop(x.id, None)
 
-    async def _create_remote(self, rig_id: str, pendulum: str, cart_weight: bool, owner: str) -> Session:
-        """A session on a rig agent's rig, through the broker: one at a time on each rig, whichever replica."""
+    async def _create_remote(self, rig_id: str, reg: dict[str, Any] | None, pendulum: str, cart_weight: bool,
+                             owner: str) -> Session:
+        """A session on a rig agent's rig (``reg``, its registration), through the broker: one at a time on each
+        rig, whichever replica."""
         if self.broker is None:
             raise unprocessable("rig", "this server has no broker: start it with --broker redis://HOST:PORT to reach "
                                        "rigs on other machines (or leave rig out for its own)")
-        reg = next((r for r in self.broker.rigs() if r["id"] == rig_id), None)
         if reg is None:
             raise unprocessable("rig", f"no rig {rig_id!r} on the broker (GET /api/rigs lists them)")
         if not reg["alive"]:

@@ -29,10 +29,11 @@ from fastapi import HTTPException
 
 from .rig import wire
 from .rig.errors import Refused
-from .rig.link import REPLY_TIMEOUT_S, Pending, ask, resolve_reply
+from .rig.link import REPLY_TIMEOUT_S, Pending, ask, fail_pending, resolve_reply
 
 log = logging.getLogger("gantry.remote")
 BEAT_S = 0.1  # the agent beats for its rig while it hears a web server within server_timeout_s (1 s)
+_BEAT = wire.encode({"op": "hb"})
 
 
 def down(exc: Exception) -> HTTPException:
@@ -51,7 +52,6 @@ class RemoteLink:
         self._pending: Pending = {}
         self.alive = True
         self.ready = True
-        self.closed = False
         self.max_beat_gap_s = 0.0
 
     def post(self, msg: dict[str, Any]) -> None:
@@ -73,12 +73,7 @@ class RemoteLink:
 
     def lost(self) -> None:
         self.alive = False
-        for loop, fut in list(self._pending.values()):
-            loop.call_soon_threadsafe(resolve_reply, fut, {"ok": False, "status": 503, "field": "",
-                                                      "msg": f"the rig {self.rig_id!r} went offline before it answered"})
-
-    def close(self, timeout_s: float = 0.0) -> None:
-        """A remote rig is not ours to stop: its agent keeps running for the next session."""
+        fail_pending(self._pending, f"the rig {self.rig_id!r} went offline before it answered")
 
 
 class Broker:
@@ -91,7 +86,7 @@ class Broker:
         self.links: dict[str, RemoteLink] = {}
         self.home: dict[str, tuple[str, Callable[[], bool]]] = {}  # our sessions on remote rigs: sid → (rig, live?)
         self._stop = threading.Event()
-        self.trouble = ""  # why Redis does not answer, while it does not
+        self._trouble = wire.Trouble(log, "the rigs' own watches keep every motor safe")
         self._alive()
         self._ps = self.r.pubsub(ignore_subscribe_messages=True)
         self._ps.psubscribe(f"{wire.PREFIX}rig:*:out")
@@ -103,24 +98,32 @@ class Broker:
     def rigs(self) -> list[dict[str, Any]]:
         """Every registered rig with whether it is alive and the session holding it (if any); 503 without Redis."""
         try:
-            return self._rigs()
+            reg = {k.decode() if isinstance(k, bytes) else k: v for k, v in self.r.hgetall(wire.rigs_key()).items()}
+            return self._described(reg)
         except redis.RedisError as exc:
             raise down(exc) from None
 
-    def _rigs(self) -> list[dict[str, Any]]:
-        reg = {k.decode() if isinstance(k, bytes) else k: json.loads(v) for k, v in self.r.hgetall(wire.rigs_key()).items()}
+    def rig(self, rig_id: str) -> dict[str, Any] | None:
+        """One registered rig as ``rigs`` gives it (None if no agent registered it); 503 without Redis."""
+        try:
+            raw = self.r.hget(wire.rigs_key(), rig_id)
+            return self._described({rig_id: raw})[0] if raw else None
+        except redis.RedisError as exc:
+            raise down(exc) from None
+
+    def _described(self, reg: dict[str, Any]) -> list[dict[str, Any]]:
+        """The agents' registrations, with each rig's liveness and holder read in one round trip."""
         ids = sorted(reg)
-        if not ids:
-            return []
         pipe = self.r.pipeline()
         for i in ids:
             pipe.exists(wire.rig_key(i, "alive"))
             pipe.get(wire.rig_key(i, "holder"))
-        got = pipe.execute()
+        got = pipe.execute() if ids else []
         out = []
         for n, i in enumerate(ids):
             holder = got[2 * n + 1]
-            out.append({**reg[i], "alive": bool(got[2 * n]), "holder_session": holder.decode() if holder else None})
+            out.append({**json.loads(reg[i]), "alive": bool(got[2 * n]),
+                        "holder_session": holder.decode() if holder else None})
         return out
 
     def link(self, rig_id: str) -> RemoteLink:
@@ -166,20 +169,21 @@ class Broker:
             try:
                 m = self._ps.get_message(timeout=0.5)
             except redis.RedisError as exc:
-                self._trouble(exc)
+                self._trouble.failed(exc)
                 time.sleep(0.25)
                 continue
             if m is None or m.get("type") != "pmessage":
                 continue
             rig_id = m["channel"].decode()[len(f"{wire.PREFIX}rig:"):-len(":out")]
+            link = self.links.get(rig_id)
+            if link is None:  # a rig this replica has no session on (nor mirror): its samples are not decoded here
+                continue
             try:
                 msg = wire.decode(m["data"])
             except ValueError:
                 continue
-            link = self.links.get(rig_id)
             if "re" in msg:
-                if link is not None:
-                    link.on_reply(msg)
+                link.on_reply(msg)
                 continue
             if msg.get("type") == "rig_lost":
                 self._lost(rig_id)
@@ -202,19 +206,15 @@ class Broker:
             n += 1
             try:
                 self._alive()
-                beat = wire.encode({"op": "hb"})
                 pipe = self.r.pipeline(transaction=False)
-                rigs = {rig for rig, _ in self.home.values()}
-                for rig in rigs:
-                    pipe.rpush(wire.rig_key(rig, "in"), beat)
+                for rig in {rig for rig, _ in self.home.values()}:
+                    pipe.rpush(wire.rig_key(rig, "in"), _BEAT)
                 for sid, (rig, live) in list(self.home.items()):
                     if live():
                         pipe.pexpire(wire.rig_key(rig, "holder"), int(wire.HOLD_TTL_S * 1000))
                         pipe.pexpire(wire.session_key(sid), int(wire.HOLD_TTL_S * 1000))
                 pipe.execute()
-                if self.trouble:
-                    log.warning("broker: Redis answers again")
-                    self.trouble = ""
+                self._trouble.ok()
                 for sid, (rig, live) in list(self.home.items()):
                     if not live():
                         self.release(rig, sid)
@@ -226,13 +226,12 @@ class Broker:
                             if a is None:
                                 self._lost(i)
             except redis.RedisError as exc:
-                self._trouble(exc)
+                self._trouble.failed(exc)
 
-    def _trouble(self, exc: Exception) -> None:
-        """Said once when Redis stops answering (and once when it is back), not ten times a second."""
-        if not self.trouble:
-            log.error("broker: Redis does not answer (%s): the rigs' own watches keep every motor safe", exc)
-        self.trouble = str(exc) or type(exc).__name__
+    @property
+    def trouble(self) -> str:
+        """Why Redis does not answer, while it does not ("" while it does)."""
+        return self._trouble.why
 
     def close(self) -> None:
         self._stop.set()

@@ -117,8 +117,7 @@ class Session:
             if not self.mirror:
                 self.storage.mark_gap(self.id, msg["t0_s"], msg["t1_s"])
         elif kind == "event":
-            self.events.append({k: v for k, v in msg.items() if k != "sid"})
-            self.events_seen += 1
+            self._event({k: v for k, v in msg.items() if k != "sid"})
         self.hub.publish_threadsafe({k: v for k, v in msg.items() if k != "sid"})
 
     def _newer(self, snapshot: dict[str, Any]) -> bool:
@@ -145,6 +144,10 @@ class Session:
         chunks = [r for r in list(self._window) if r[-1, 0] >= t0 and r[0, 0] <= t1]
         rows = np.concatenate(chunks) if chunks else np.zeros((0, 4))
         return rows[(rows[:, 0] >= t0 - 1e-9) & (rows[:, 0] <= t1 + 1e-9)]
+
+    def _event(self, ev: dict[str, Any]) -> None:
+        self.events.append(ev)
+        self.events_seen += 1
 
     def events_since(self, seen: int) -> list[dict[str, Any]]:
         """The events after the first ``seen`` (as many of them as the deque still holds)."""
@@ -194,8 +197,7 @@ class Session:
         self._desc = {**self._desc, "state": State.CLOSED.value, "mode": "off"}
         ev = {"type": "event", "kind": "rig_lost", "t_s": self._desc["t_s"],
               "detail": "the rig process ended; its own safety stopped the motor"}
-        self.events.append(ev)
-        self.events_seen += 1
+        self._event(ev)
         self.hub.publish_threadsafe(ev)
         self.hub.publish_threadsafe({"type": "state", **self.describe()})
 

@@ -83,10 +83,7 @@ class Storage:
         self._cv = threading.Condition()
         self._closing = False
         self.dropped_chunks = 0
-        with self.db.connect() as db:
-            # WAL once, here, with the long timeout: switching needs the file to itself, and a writer thread
-            # that tried it beside the other stores' first transactions found the database locked (CI)
-            db.execute("PRAGMA journal_mode=WAL")
+        with self.db.connect() as db:  # (the file's WAL mode is set by its first connect)
             self.db.lock(db, "schema")
             _migrate(self.db, db)
             db.executescript(SCHEMA)

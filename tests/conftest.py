@@ -114,13 +114,21 @@ def browser() -> Iterator[object]:
         b.close()
 
 
+def free_port() -> int:
+    """A loopback port nobody listens on now (for the servers the tests start: Redis, PostgreSQL)."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
 @pytest.fixture(scope="session")
 def postgres() -> Iterator[str]:
     """A real PostgreSQL server of its own (Debian's, which scripts/check installs) on a free port: the URL of
     its server; ``new_database`` makes an empty database on it per test. It refuses to run as root: as root it
     runs as the ``postgres`` user the Debian package made."""
     import glob
-    import socket
 
     bins = sorted(glob.glob("/usr/lib/postgresql/*/bin/postgres"))
     if not bins:
@@ -134,9 +142,7 @@ def postgres() -> Iterator[str]:
         as_user = ["runuser", "-u", "postgres", "--"]
     subprocess.run([*as_user, str(bindir / "initdb"), "-D", str(data), "-A", "trust", "-U", "gantry", "--no-sync"],
                    check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     proc = subprocess.Popen([*as_user, str(bindir / "postgres"), "-D", str(data), "-p", str(port), "-k", str(where),
                              "-c", "listen_addresses=127.0.0.1", "-c", "fsync=off", "-c", "synchronous_commit=off",
                              "-c", "full_page_writes=off", "-c", "max_connections=200"],

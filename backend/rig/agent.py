@@ -53,6 +53,7 @@ class Agent:
         self._homes: dict[str, str] = {}  # session → the web server it was opened from
         self._ids = itertools.count(1)
         self.stopping = threading.Event()
+        self._trouble = wire.Trouble(log, "the rig's own watches stop its motor while no web server is heard")
         self.r.delete(self._in)  # what a dead agent left unread is not for this rig process
         self.link = RigLink(cfg, self._from_rig, name=f"rig-{rig_id}", relay=True, beat_while=self._served)
 
@@ -72,7 +73,7 @@ class Agent:
         try:
             self.r.publish(self._out, wire.encode(msg))
         except redis.RedisError as exc:  # the web servers will see the rig offline; the rig keeps itself safe
-            log.warning("could not publish to the broker: %s", exc)
+            self._trouble.failed(exc)
 
     def describe(self) -> dict[str, Any]:
         return {"id": self.id, "name": self.name, "kind": "twin" if self.cfg.kind == "sim" else "quanser",
@@ -94,8 +95,9 @@ class Agent:
                         log.warning("session %s: its web server %s is gone; closing it", sid, home)
                         self._homes.pop(sid, None)
                         self.link.post({"op": "close", "sid": sid, "re": f"agent-{self.id}:{next(self._ids)}"})
+                self._trouble.ok()
             except redis.RedisError as exc:
-                log.warning("broker: %s", exc)
+                self._trouble.failed(exc)
             if not self.link.alive:
                 self.stopping.set()
             self.stopping.wait(wire.REFRESH_S)
@@ -108,7 +110,7 @@ class Agent:
                 try:
                     popped = self.r.blpop([self._in], timeout=0.25)
                 except redis.RedisError as exc:
-                    log.warning("broker: %s", exc)
+                    self._trouble.failed(exc)
                     time.sleep(0.25)
                     continue
                 if popped is None:

@@ -146,9 +146,7 @@ class RigLink:
             except Exception:
                 log.exception("message from the rig could not be handled")
         self.alive = False
-        for loop, fut in list(self._pending.values()):  # nobody waits for an answer that cannot come
-            loop.call_soon_threadsafe(resolve_reply, fut, {"ok": False, "status": 503, "field": "",
-                                                      "msg": "the rig process ended before it answered"})
+        fail_pending(self._pending, "the rig process ended before it answered")
         if not self.closed:
             log.error("the rig process %s ended (exit code %s)", self.process.name, self.process.exitcode)
             with contextlib.suppress(Exception):
@@ -188,6 +186,12 @@ async def ask(pending: Pending, rid: Any, post: Callable[[dict[str, Any]], None]
     if not reply.get("ok"):
         raise Refused(int(reply.get("status", 500)), str(reply.get("msg", "")), str(reply.get("field", "")))
     return reply
+
+
+def fail_pending(pending: Pending, why: str) -> None:
+    """Nobody waits for an answer that cannot come: every request still waiting gets a 503 saying why."""
+    for loop, fut in list(pending.values()):
+        loop.call_soon_threadsafe(resolve_reply, fut, {"ok": False, "status": 503, "field": "", "msg": why})
 
 
 def resolve_reply(fut: asyncio.Future[dict[str, Any]], msg: dict[str, Any]) -> None:

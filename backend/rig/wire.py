@@ -26,6 +26,7 @@ from __future__ import annotations
 import base64
 import dataclasses
 import json
+import logging
 from typing import Any
 
 import numpy as np
@@ -61,6 +62,23 @@ _RELEASE = "if redis.call('get', KEYS[1]) == ARGV[1] then return redis.call('del
 
 def release_holder(r: Any, rig_id: str, sid: str) -> None:
     r.eval(_RELEASE, 1, rig_key(rig_id, "holder"), sid)
+
+
+class Trouble:
+    """Redis not answering, said once when it starts and once when it ends, not at every retry."""
+
+    def __init__(self, log: logging.Logger, consequence: str) -> None:
+        self._log, self._consequence, self.why = log, consequence, ""
+
+    def failed(self, exc: Exception) -> None:
+        if not self.why:
+            self._log.error("broker: Redis does not answer (%s): %s", exc, self._consequence)
+        self.why = str(exc) or type(exc).__name__
+
+    def ok(self) -> None:
+        if self.why:
+            self._log.warning("broker: Redis answers again")
+            self.why = ""
 
 
 def _default(o: Any) -> Any:

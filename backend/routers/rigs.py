@@ -83,11 +83,13 @@ def _remote(lab: Lab) -> list[dict[str, Any]]:
         held = session is not None and session.state is not State.CLOSED
         state = ("offline" if not r["alive"] else "tripped" if held and session.state is State.TRIPPED  # type: ignore[union-attr]
                  else "in_use" if held else "free")
-        owner = session.owner if held else ""  # type: ignore[union-attr]
-        kind = owner.split(":", 1)[0] if owner.startswith(("student:", "instructor")) else "anyone"
-        holder = {"kind": kind, "id": owner.split(":", 1)[-1], "name": lab.people.name_of(owner) or owner}
+        holder = None
+        if held:
+            owner = session.owner  # type: ignore[union-attr]
+            kind = owner.split(":", 1)[0] if owner.startswith(("student:", "instructor")) else "anyone"
+            holder = {"kind": kind, "id": owner.split(":", 1)[-1], "name": lab.people.name_of(owner) or owner}
         out.append({"id": r["id"], "name": r["name"], "kind": r["kind"], "state": state, "queue_length": 0,
-                    "holder": holder if held else None,
+                    "holder": holder,
                     "sessions": int(held), "session_id": sid if held else None, "slot_s": None, "host": r["host"],
                     "ready": bool(r.get("ready"))})
     return out
@@ -183,7 +185,7 @@ async def stop(rig_id: RigId, request: Request, authorization: Annotated[str | N
     """STOP every session on the rig (instructor): the motor off now, the session kept (reset to go on)."""
     lab = lab_of(request)
     await instructor(lab, authorization)
-    remote = next((r for r in (lab.broker.rigs() if lab.broker else []) if r["id"] == rig_id), None)
+    remote = lab.broker.rig(rig_id) if lab.broker else None
     if remote is not None:  # an agent's rig: its session, whichever replica opened it
         held = lab.find(remote["holder_session"]) if remote["holder_session"] else None
         targets = [held] if held is not None and held.state is not State.CLOSED else []

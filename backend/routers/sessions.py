@@ -85,15 +85,11 @@ async def create(request: Request, body: Annotated[SessionIn | None, Body()] = N
     lab = lab_of(request)
     backend = body.backend or lab.settings.backend  # on a board's server, {} is the board, not a twin
     who = await person(lab, authorization, request)
-    if body.rig is not None:
-        kind = next((r["kind"] for r in (lab.broker.rigs() if lab.broker else []) if r["id"] == body.rig), None)
-        if kind == "quanser" and who.kind == "anyone":
-            raise HTTPException(401, detail=f"the rig {body.rig!r} is a board: it is operated by a student of the class or "
-                                            "the instructor (POST /api/auth/join {code, name}, then Authorization: "
-                                            "Bearer <token>)", headers={"WWW-Authenticate": "Bearer"})
-        return created(await lab.create(backend, (sel.pendulum if sel else None) or "long",
-                                        True if sel is None or sel.cart_weight is None else sel.cart_weight,
-                                        who.owner or client_of(request), rig=body.rig))
+    pendulum = (sel.pendulum if sel else None) or "long"
+    cart_weight = True if sel is None or sel.cart_weight is None else sel.cart_weight
+    if body.rig is not None:  # an agent's rig (the broker's): anyone on a twin, a student or the instructor on a board
+        return created(await lab.create(backend, pendulum, cart_weight, who.owner or client_of(request), rig=body.rig,
+                                        signed_in=who.kind != "anyone"))
     if backend == "quanser" and lab.turns is not None:
         if who.kind == "anyone":
             raise HTTPException(401, detail="the board is operated by a student of the class or the instructor: "
@@ -102,9 +98,7 @@ async def create(request: Request, body: Annotated[SessionIn | None, Body()] = N
                                 headers={"WWW-Authenticate": "Bearer"})
         if who.kind == "student":  # a student's turn: the queue's bookkeeping (slot, hand-over)
             return created(await lab.turns.take_now(who))
-    return created(await lab.create(backend, (sel.pendulum if sel else None) or "long",
-                                    True if sel is None or sel.cart_weight is None else sel.cart_weight,
-                                    who.owner or client_of(request)))
+    return created(await lab.create(backend, pendulum, cart_weight, who.owner or client_of(request)))
 
 
 def created(s: Session) -> dict[str, Any]:

@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -33,17 +31,14 @@ class RunStore:
         self.db = database(path)
         self._lock = threading.Lock()
         with self.db.connect() as db:
-            db.execute("PRAGMA journal_mode=WAL")  # once: it is the file's, and switching needs the file to itself
             self.db.lock(db, "schema")
             db.executescript(SCHEMA)
             if "owner" not in self.db.columns(db, "notebooks"):  # a data directory
                 db.execute("ALTER TABLE notebooks ADD COLUMN owner TEXT NOT NULL DEFAULT ''")  # from before owners
 
-    @contextlib.contextmanager
-    def _connect(self) -> Iterator[Any]:
+    def _connect(self) -> Any:
         """A connection for one transaction: committed (or rolled back) and closed at the block's end."""
-        with self.db.connect() as db:
-            yield db
+        return self.db.connect()
 
     # ---- notebooks ---------------------------------------------------------------------------
 

@@ -14,7 +14,6 @@ import json
 import re
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -26,34 +25,26 @@ import pytest
 import redis
 
 from tests.backend.streams import Stream
-from tests.conftest import INSTRUCTOR, cli_env, warm
+from tests.conftest import INSTRUCTOR, cli_env, free_port, warm
 
 COMMAND = Path(sys.executable).parent / "gantry-lab"
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+def start_redis(where: Path) -> tuple[subprocess.Popen[bytes], str]:
+    """A real redis-server of the test's own on a free loopback port, answering: the process and its URL."""
+    exe = shutil.which("redis-server")
+    assert exe, "redis-server is not installed (scripts/check installs Debian's redis-server)"
+    port = free_port()
+    proc = subprocess.Popen([exe, "--port", str(port), "--bind", "127.0.0.1", "--save", "", "--appendonly", "no",
+                             "--dir", str(where)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    url = f"redis://127.0.0.1:{port}/0"
+    until(lambda: _pings(url), 10, step_s=0.05)
+    return proc, url
 
 
 @pytest.fixture(scope="module")
 def broker(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    exe = shutil.which("redis-server")
-    assert exe, "redis-server is not installed (scripts/check installs Debian's redis-server)"
-    port, where = free_port(), tmp_path_factory.mktemp("redis")
-    proc = subprocess.Popen([exe, "--port", str(port), "--bind", "127.0.0.1", "--save", "", "--appendonly", "no",
-                             "--dir", str(where)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    url = f"redis://127.0.0.1:{port}/0"
-    r = redis.Redis.from_url(url)
-    deadline = time.monotonic() + 10
-    while True:
-        try:
-            r.ping()
-            break
-        except redis.ConnectionError:
-            assert time.monotonic() < deadline, "redis-server did not start"
-            time.sleep(0.05)
+    proc, url = start_redis(tmp_path_factory.mktemp("redis"))
     yield url
     proc.terminate()
     proc.wait(10)
@@ -296,11 +287,7 @@ def test_without_redis_a_replica_says_503_for_what_needs_it_and_serves_the_rest(
     """The broker gone: the replica's own twin still serves, what needs the broker is a clear 503, never a 500."""
     from tests.conftest import running_server
 
-    port = free_port()
-    proc = subprocess.Popen([str(shutil.which("redis-server")), "--port", str(port), "--bind", "127.0.0.1", "--save",
-                             "", "--appendonly", "no", "--dir", str(tmp_path)], stdout=subprocess.DEVNULL)
-    url = f"redis://127.0.0.1:{port}/0"
-    until(lambda: _pings(url), 10, step_s=0.05)
+    proc, url = start_redis(tmp_path)
     try:
         with running_server(tmp_path / "data", broker=url) as base:
             assert httpx.get(base + "/api/health").json()["broker"] == "ok"
