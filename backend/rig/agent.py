@@ -82,7 +82,7 @@ class Agent:
                 "rig": dataclasses.asdict(self.cfg.rig)}
 
     def _refresh(self) -> None:
-        """Every 0.25 s: alive, registered, and the sessions of web servers that are gone closed."""
+        """Every 0.25 s: alive, registered, and the sessions that no web server holds any more closed."""
         described = described_ready = False
         while not self.stopping.is_set():
             try:
@@ -90,9 +90,14 @@ class Agent:
                 if not described or (self.link.ready and not described_ready):
                     self.r.hset(wire.rigs_key(), self.id, json.dumps(self.describe()))
                     described, described_ready = True, self.link.ready
+                holder = self.r.get(wire.rig_key(self.id, "holder")) if self._homes else None
                 for sid, home in list(self._homes.items()):
-                    if not self.r.exists(wire.replica_key(home)):
-                        log.warning("session %s: its web server %s is gone; closing it", sid, home)
+                    # its web server gone, or no longer holding the rig (it saw the rig offline, after this agent
+                    # was frozen or cut off, and let the session go): the rig process must not keep it open
+                    why = ("its web server %s is gone" if not self.r.exists(wire.replica_key(home))
+                           else "its web server %s no longer holds the rig" if holder != sid.encode() else "")
+                    if why:
+                        log.warning("session %s: " + why + "; closing it", sid, home)
                         self._homes.pop(sid, None)
                         self.link.post({"op": "close", "sid": sid, "re": f"agent-{self.id}:{next(self._ids)}"})
                 self._trouble.ok()

@@ -218,6 +218,34 @@ def test_a_killed_rig_agent_is_offline_within_2_s_and_its_session_ends(lab):
         r2.stop()
 
 
+def test_a_frozen_rig_agent_is_offline_and_when_it_wakes_its_rig_keeps_no_session_nobody_holds(lab):
+    a, where = str(lab["A"]), Path(str(lab["where"]))
+    r3 = agent(str(lab["broker"]), where, "r3")
+    try:
+        sid, token = open_on(a, "r3")
+        op = Stream(a, sid, token)
+        try:
+            until(lambda: len(op.t) > 50, 10)
+            assert sine(a, sid, token).status_code == 200
+            r3.p.send_signal(signal.SIGSTOP)  # frozen: its rig process sees it stopped and stops the motor
+            frozen = time.monotonic()
+            until(lambda: rig(a, "r3")["state"] == "offline", 2.0, step_s=0.05)
+            assert time.monotonic() - frozen < 2.0
+            until(lambda: httpx.get(a + f"/api/sessions/{sid}").json()["state"] == "closed", 1.0)
+            time.sleep(1.0)
+            r3.p.send_signal(signal.SIGCONT)
+            until(lambda: rig(a, "r3")["state"] == "free", 5, step_s=0.1)
+            until(lambda: f"session {sid}: its web server" in r3.output() and "no longer holds the rig" in r3.output(), 5)
+            sid2, token2 = open_on(a, "r3")  # the next session is the rig process's only one
+            assert httpx.delete(a + f"/api/sessions/{sid2}", headers={"Authorization": f"Bearer {token2}"}).status_code == 200
+        finally:
+            op.close()
+    finally:
+        r3.p.send_signal(signal.SIGCONT)
+        r3.stop()
+    assert "rig process exits (shutdown); 0 session(s) closed" in r3.log.read_text()
+
+
 def test_a_killed_replica_leaves_no_motor_driven_and_the_other_serves_on(lab):
     b, where = str(lab["B"]), Path(str(lab["where"]))
     c, base_c = replica(str(lab["broker"]), where, "C")
