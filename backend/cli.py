@@ -119,7 +119,7 @@ def run_rig(args: argparse.Namespace) -> NoReturn:
     from .rig.agent import serve_rig
     cfg = s.worker_config(s.backend, server_pid=os.getpid())
     print(f"gantry-lab: rig {args.id} ({args.backend}) on {s.broker}; Ctrl+C stops it (motor off first)", flush=True)
-    serve_rig(args.id, args.name or args.id, cfg, s.broker)
+    serve_rig(args.id, args.name or args.id, cfg, s.broker, s.slot_s)  # its queue's slot: this rig's own
     raise SystemExit(0)
 
 

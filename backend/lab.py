@@ -25,6 +25,7 @@ from .people import People
 from .remote import Broker
 from .rig.errors import Refused
 from .rig.link import RigLink
+from .rig_queue import RigQueue
 from .runs.manager import RunManager
 from .runs.store import RunStore
 from .session import Session, State, raise_refused
@@ -49,6 +50,8 @@ class Lab:
         self.turns: Turns | None = None  # the board's queue (a server with a board)
         self.loop: asyncio.AbstractEventLoop | None = None
         self.broker: Broker | None = None  # rigs on other machines and the other replicas (--broker)
+        self.queues: dict[str, RigQueue] = {}  # the rig agents' queues (shared by the replicas through Redis)
+        self._queues_task: asyncio.Task[None] | None = None
 
     async def start(self) -> None:
         # the heartbeat to the rig processes must get the GIL within a millisecond or two, not 5 ms turns
@@ -71,6 +74,8 @@ class Lab:
         self._reaper = asyncio.create_task(self._expire_idle())
         if self.turns is not None:
             self._turns_task = asyncio.create_task(self._tick_turns())
+        if self.broker is not None:
+            self._queues_task = asyncio.create_task(self._tick_queues())
 
     @property
     def board(self) -> str:
@@ -221,6 +226,8 @@ class Lab:
         session = Session(sid, "", self.broker.link(rec["rig"]), Hub(self.loop), self.storage, rec["owner"],
                           rec["described"], params=rec["params"], rig=RigConfig(**rec["limits"]), rig_id=rec["rig"],
                           mirror=True, token_sha256=rec["token_sha256"])
+        broker = self.broker
+        session.on_operated = lambda: broker.operated(sid)
         self.sessions[sid] = session
         self._prune()
         return session
@@ -239,6 +246,13 @@ class Lab:
         if ticketed and t is not None and t.session is session:
             await self.turns.leave(t)  # type: ignore[union-attr]
             return
+        if ticketed and session.rig_id is not None and self.broker is not None:  # a turn of an agent's rig's queue
+            q = self.queue(session.rig_id)
+            with contextlib.suppress(HTTPException):
+                h = q.holder
+                if h is not None and h.session_id == session.id:
+                    await q.leave(h)
+                    return
         await session.close()
         link = self.board_links.pop(session.id, None)
         if link is not None:
@@ -265,9 +279,37 @@ class Lab:
             except Exception:  # the queue's clock must keep going
                 log.exception("the board's queue could not advance")
 
+    def queue(self, rig_id: str) -> RigQueue:
+        q = self.queues.get(rig_id)
+        if q is None:
+            q = self.queues[rig_id] = RigQueue(self, rig_id)
+        return q
+
+    async def _tick_queues(self) -> None:
+        """The agents' queues' clock: each rig with a queue or a turn, in a task of its own (a hand-over takes
+        tens of seconds)."""
+        assert self.broker is not None
+        running: dict[str, asyncio.Task[None]] = {}
+        while True:
+            await asyncio.sleep(0.5)
+            try:
+                regs = self.broker.rigs()
+            except HTTPException:
+                continue  # Redis does not answer: the log says so once
+            for reg in regs:
+                busy = running.get(reg["id"])
+                if (reg["queue_length"] or reg["turn"]) and (busy is None or busy.done()):
+                    running[reg["id"]] = asyncio.create_task(self._advance_queue(reg))
+
+    async def _advance_queue(self, reg: dict[str, Any]) -> None:
+        try:
+            await self.queue(reg["id"]).advance(reg)
+        except Exception:  # the queue's clock must keep going
+            log.exception("the queue of rig %s could not advance", reg["id"])
+
     async def shutdown(self) -> None:
         await self.runs.shutdown()  # each run turns its motor off as it ends
-        for task in (self._reaper, self._turns_task):
+        for task in (self._reaper, self._turns_task, self._queues_task):
             if task:
                 task.cancel()
                 with contextlib.suppress(asyncio.CancelledError):

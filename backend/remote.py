@@ -85,6 +85,7 @@ class Broker:
         self._on_message = on_message
         self.links: dict[str, RemoteLink] = {}
         self.home: dict[str, tuple[str, Callable[[], bool]]] = {}  # our sessions on remote rigs: sid → (rig, live?)
+        self.turns: dict[str, str] = {}  # our sessions that are a queue's turn: sid → the turn's key (kept alive)
         self._stop = threading.Event()
         self._trouble = wire.Trouble(log, "the rigs' own watches keep every motor safe")
         self._alive()
@@ -118,12 +119,16 @@ class Broker:
         for i in ids:
             pipe.exists(wire.rig_key(i, "alive"))
             pipe.get(wire.rig_key(i, "holder"))
+            pipe.llen(wire.queue_key(i))
+            pipe.get(wire.queue_key(i, "turn"))
+            pipe.get(wire.queue_key(i, "flag"))
         got = pipe.execute() if ids else []
         out = []
         for n, i in enumerate(ids):
-            holder = got[2 * n + 1]
-            out.append({**json.loads(reg[i]), "alive": bool(got[2 * n]),
-                        "holder_session": holder.decode() if holder else None})
+            alive, holder, waiting, turn, flag = got[5 * n: 5 * n + 5]
+            out.append({**json.loads(reg[i]), "alive": bool(alive), "holder_session": holder.decode() if holder else None,
+                        "queue_length": int(waiting), "turn": turn.decode() if turn else None,
+                        "flag": flag.decode() if flag else ""})
         return out
 
     def link(self, rig_id: str) -> RemoteLink:
@@ -151,6 +156,19 @@ class Broker:
         self.home[sid] = (record["rig"], live)  # first: the beat keeps the rig held even if this set fails
         with contextlib.suppress(redis.RedisError):
             self.r.set(wire.session_key(sid), wire.encode(record), px=int(wire.HOLD_TTL_S * 1000))
+
+    def operated(self, sid: str) -> None:
+        """An operator of another replica's session showed up here (its queue's turn is not abandoned)."""
+        with contextlib.suppress(redis.RedisError):
+            self.r.set(wire.session_key(sid) + ":operated", "1", px=int(wire.TICKET_KEEP_S * 1000))
+
+    def ticket_rig(self, tid: str) -> str | None:
+        """The rig whose queue issued a ticket (None: no such ticket); 503 without Redis."""
+        try:
+            raw = self.r.get(wire.ticket_key(tid))
+        except redis.RedisError as exc:
+            raise down(exc) from None
+        return str(json.loads(raw)["rig"]) if raw else None
 
     def session(self, sid: str) -> dict[str, Any] | None:
         try:
@@ -213,6 +231,8 @@ class Broker:
                     if live():
                         pipe.pexpire(wire.rig_key(rig, "holder"), int(wire.HOLD_TTL_S * 1000))
                         pipe.pexpire(wire.session_key(sid), int(wire.HOLD_TTL_S * 1000))
+                        if sid in self.turns:
+                            pipe.pexpire(self.turns[sid], int(wire.HOLD_TTL_S * 1000))
                 pipe.execute()
                 self._trouble.ok()
                 for sid, (rig, live) in list(self.home.items()):

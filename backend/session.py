@@ -12,7 +12,7 @@ import hmac
 import logging
 import time
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Any
 
 import numpy as np
@@ -65,7 +65,8 @@ class Session:
         self.events: deque[dict[str, Any]] = deque(maxlen=100)
         self.events_seen = 0  # every event so far (the deque keeps the last 100): "what came after this point"
         self.operator_sockets = 0
-        self.operated = False  # an operator has shown up (a queue's turn passes on when nobody does)
+        self._operated = False
+        self.on_operated: Callable[[], None] | None = None  # a mirror tells the session's own replica
         self.last_activity = time.monotonic()
         self.recording: dict[str, Any] | None = None
         # windows to store by recording id, the recent stopped ones too: the rig sends "stopped" ahead of
@@ -76,6 +77,17 @@ class Session:
         # 250 samples a second of the wall's clock: a twin run faster than real time is decimated more
         self._decimate = max(1, round(self._rate * speed / STREAM_SAMPLES_HZ))
         self.speed = speed  # session seconds per wall second (a run's time budget is in the wall's)
+
+    @property
+    def operated(self) -> bool:
+        """An operator has shown up (a queue's turn passes on when nobody does)."""
+        return self._operated
+
+    @operated.setter
+    def operated(self, value: bool) -> None:
+        if value and not self._operated and self.on_operated is not None:
+            self.on_operated()
+        self._operated = value
 
     @property
     def on_board(self) -> bool:

@@ -55,6 +55,11 @@ class Ticket:
     called_at: float | None = None
     slot_end: float | None = None
     reason: str = ""
+    # a rig agent's queue (backend/rig_queue.py) keeps these instead of the session, which may be another
+    # replica's; its times are the wall's (the replicas share no monotonic clock)
+    session_id: str | None = None
+    token: str = ""
+    rig: str = ""
 
 
 class Turns:
@@ -216,13 +221,7 @@ class Turns:
         return self.bookings.now(self.rig_id) if self.bookings is not None else None
 
     def _slot_end(self, t: Ticket, booked: Booking | None) -> float:
-        """A slot from now, to the end of the owner's booking, or to the start of someone else's."""
-        now, wall = time.monotonic(), time.time()
-        if booked is not None:
-            return now + (booked.end - wall)
-        end = now + self.slot_s
-        nxt = self.bookings.next_start(self.rig_id, t.owner, wall) if self.bookings is not None else None
-        return min(end, now + (nxt - wall)) if nxt is not None else end
+        return time.monotonic() + slot_length(self.bookings, self.rig_id, t.owner, self.slot_s, booked)
 
     async def _end(self, t: Ticket, state: str, reason: str, locked: bool = False) -> None:
         if not locked:
@@ -238,43 +237,63 @@ class Turns:
         t.state, t.reason = state, reason
         if self.holder is t:
             self.holder = None
-        s = t.session
-        last = next((e for e in reversed(s.events) if e.get("kind") in SERIOUS), None) if s is not None else None
-        if last is not None and not self.flag:
-            self.flag = f"{last['kind']}: {last.get('detail', '')}".strip()
+        why = serious(t.session)
+        if why and not self.flag:
+            self.flag = why
 
     async def _ready(self, s: Session) -> None:
-        """The hand-over: the cart back to where the session started, the pendulum at rest (see the module)."""
         self.readying = True
         try:
-            await s.command({"type": "stop"})
-            if any(e.get("kind") in SERIOUS for e in s.events):
-                return  # not moved: flagged for the instructor as the turn closes
-            if s.state is State.TRIPPED:  # a benign trip: the operator lost, the travel window's guard
-                await s.command({"type": "reset"})
-            if not s.describe().get("commissioned", True):
-                return  # a board that has not passed commissioning takes no centring move
-            # by count, not by time or index: the student's own centring may have sent its "centred" event
-            # ahead of the samples before it (rows go in 40 ms chunks), and the deque keeps only the last 100
-            seen = s.events_seen
-            await s.command({"type": "centre", "to_m": 0.0})
-            deadline = time.monotonic() + CENTRE_WAIT_S
-            while time.monotonic() < deadline and s.state is State.RUNNING:
-                s.heartbeat()  # the server stands in for the operator during the hand-over move
-                if any(e.get("kind") == "centred" for e in s.events_since(seen)):
-                    break
-                await asyncio.sleep(0.1)
-            deadline = time.monotonic() + REST_WAIT_S
-            while time.monotonic() < deadline:
-                t1 = s.t_samples_s
-                rows = s.rows_between(t1 - 1.0, t1)
-                if len(rows) > 10 and float(np.ptp(rows[:, 2])) < REST_RANGE_RAD:
-                    break
-                await asyncio.sleep(0.2)
-        except (HTTPException, SessionStateError) as exc:
-            log.warning("hand-over of session %s: %s", s.id, getattr(exc, "detail", exc))
+            await hand_over(s)
         finally:
             self.readying = False
+
+
+def slot_length(bookings: Bookings | None, rig_id: str, owner: Principal, slot_s: float,
+                booked: Booking | None) -> float:
+    """A slot from now (s): a whole one, to the end of the owner's booking, or to the start of someone else's."""
+    wall = time.time()
+    if booked is not None:
+        return booked.end - wall
+    nxt = bookings.next_start(rig_id, owner, wall) if bookings is not None else None
+    return min(slot_s, nxt - wall) if nxt is not None else slot_s
+
+
+def serious(s: Session | None) -> str:
+    """The last serious trip of a session (see SERIOUS), as the flag says it ("" if none)."""
+    last = next((e for e in reversed(s.events) if e.get("kind") in SERIOUS), None) if s is not None else None
+    return f"{last['kind']}: {last.get('detail', '')}".strip() if last is not None else ""
+
+
+async def hand_over(s: Session) -> None:
+    """The hand-over: the cart back to where the session started, the pendulum at rest (see the module)."""
+    try:
+        await s.command({"type": "stop"})
+        if any(e.get("kind") in SERIOUS for e in s.events):
+            return  # not moved: flagged for the instructor as the turn closes
+        if s.state is State.TRIPPED:  # a benign trip: the operator lost, the travel window's guard
+            await s.command({"type": "reset"})
+        if not s.describe().get("commissioned", True):
+            return  # a board that has not passed commissioning takes no centring move
+        # by count, not by time or index: the student's own centring may have sent its "centred" event
+        # ahead of the samples before it (rows go in 40 ms chunks), and the deque keeps only the last 100
+        seen = s.events_seen
+        await s.command({"type": "centre", "to_m": 0.0})
+        deadline = time.monotonic() + CENTRE_WAIT_S
+        while time.monotonic() < deadline and s.state is State.RUNNING:
+            s.heartbeat()  # the server stands in for the operator during the hand-over move
+            if any(e.get("kind") == "centred" for e in s.events_since(seen)):
+                break
+            await asyncio.sleep(0.1)
+        deadline = time.monotonic() + REST_WAIT_S
+        while time.monotonic() < deadline:
+            t1 = s.t_samples_s
+            rows = s.rows_between(t1 - 1.0, t1)
+            if len(rows) > 10 and float(np.ptp(rows[:, 2])) < REST_RANGE_RAD:
+                break
+            await asyncio.sleep(0.2)
+    except (HTTPException, SessionStateError) as exc:
+        log.warning("hand-over of session %s: %s", s.id, getattr(exc, "detail", exc))
 
 
 def _clock(wall: float) -> str:

@@ -96,18 +96,22 @@ async function start(backend) {
 }
 
 // the lab's rigs on other machines (rig agents, GET /api/rigs gives them a host): a free one can be started
+// (a rig in use has a queue: a student who has joined the class takes a place in it)
 async function labRigs() {
   const rigs = (await get("/api/rigs")).filter((r) => r.host);
   $("lab-rigs").hidden = !rigs.length;
-  $("lab-rig").innerHTML = rigs.map((r) => `<option value="${esc(r.id)}"${r.state === "free" ? "" : " disabled"}>` +
-    `${esc(r.name)} (${r.kind === "twin" ? "twin" : "board"}, ${esc(r.state.replace("_", " "))})</option>`).join("");
+  if (rigs.length && !turn.token) $("join").hidden = false;
+  const chosen = $("lab-rig").value;
+  $("lab-rig").innerHTML = rigs.map((r) => `<option value="${esc(r.id)}"${r.state === "offline" ? " disabled" : ""}` +
+    `${r.id === chosen ? " selected" : ""}>${esc(r.name)} (${r.kind === "twin" ? "twin" : "board"}, ` +
+    `${esc(r.state.replace("_", " "))}${r.queue_length ? `, ${r.queue_length} waiting` : ""})</option>`).join("");
 }
 
 $("start-rig").addEventListener("click", async () => {
   showError($("session-error"));
   try {
-    const s = await live.start(undefined, turn.token, $("lab-rig").value);
-    setHash({ session: s.id });
+    const s = await turn.start($("lab-rig").value);
+    if (s) setHash({ session: s.id });
   } catch (err) { showError($("session-error"), err); }
   labRigs().catch(() => {});
 });
@@ -189,6 +193,7 @@ window.gantry.turn = turn;
 get("/api/health").then((h) => { $("start-hw").hidden = h.backend !== "quanser"; return turn.show(h.backend); })
   .catch((e) => showError($("session-error"), e));
 labRigs().catch((e) => showError($("session-error"), e));
+setInterval(() => { if (!$("lab-rigs").hidden) labRigs().catch(() => {}); }, 5000); // states and queues change
 get("/api/limits").then((l) => { if (!live.session) applyLimits(l); window.gantry.limitsLoaded = true; });
 model.load();
 notebook.open().catch((e) => showError($("session-error"), e));

@@ -48,7 +48,6 @@ async function act(fn) {
 
 async function refresh() {
   const [rigs, sessions, classes] = await Promise.all([api("GET", "/api/rigs"), api("GET", "/api/sessions"), call("GET", "/api/classes")]);
-  const board = rigs.find((r) => r.kind === "quanser");
   fill($("rigs").tBodies[0], rigs.map((r) => `<tr data-rig="${esc(r.id)}">
     <th scope="row">${esc(r.name)} <span class="muted">(${esc(r.id)})</span></th>
     <td class="rig-state">${esc(r.state)}${r.flag ? `: ${esc(r.flag)}` : ""}</td>
@@ -57,10 +56,12 @@ async function refresh() {
     <td>${r.session_id ? `<canvas width="200" height="40" role="img" data-sid="${esc(r.session_id)}" aria-label="no samples yet"></canvas>` : ""}</td>
     <td><button type="button" class="stop" data-stop="${esc(r.id)}">STOP</button>
         ${r.flag ? `<button type="button" data-clear="${esc(r.id)}">Clear (I have looked at it)</button>` : ""}</td></tr>`).join(""));
-  if (board) {
-    const q = await call("GET", `/api/rigs/${board.id}/queue`);
-    $("queue").textContent = q.waiting.length ? `waiting for ${board.id}: ` + q.waiting.map((w) => `${w.position}. ${w.name}`).join(", ") : "";
-  }
+  const queued = rigs.filter((r) => r.queue_length); // the board's queue, and each lab rig's (shared by the replicas)
+  const lines = await Promise.all(queued.map(async (r) => {
+    const q = await call("GET", `/api/rigs/${r.id}/queue`);
+    return `waiting for ${r.id}: ` + q.waiting.map((w) => `${w.position}. ${w.name}`).join(", ");
+  }));
+  $("queue").textContent = lines.join("; ");
   const open = sessions.filter((s) => s.state !== "closed");
   fill($("sessions").tBodies[0], open.map((s) => `<tr data-session="${esc(s.id)}"><th scope="row">${esc(s.id)}</th>
     <td>${s.backend === "sim" ? "twin" : "board"}</td><td>${esc(s.state)}</td><td>${esc(s.mode)}</td><td>${s.observers}</td>

@@ -30,13 +30,15 @@ export class Turn {
     } catch (err) { showError($("join-error"), err); }
   }
 
-  // a session at once if the board is free; else a place in its queue, and the session when the turn comes
-  async start() {
+  // a session at once if the rig (the board, or a lab rig's `rigId`) is free; else a place in its queue, and
+  // the session when the turn comes
+  async start(rigId) {
     try {
-      return await this.live.start("quanser", this.token);
+      return await this.live.start(rigId ? undefined : "quanser", this.token, rigId);
     } catch (err) {
-      if (err.status !== 409 || !this.rig || !/queue/.test(err.message)) throw err;
-      this.ticket = await api("POST", `/api/rigs/${this.rig.id}/queue`, undefined, this.token);
+      const id = rigId || (this.rig && this.rig.id);
+      if (err.status !== 409 || !id || !this.token || !/queue/.test(err.message)) throw err;
+      this.ticket = await api("POST", `/api/rigs/${id}/queue`, undefined, this.token);
       this.poll();
       return null;
     }

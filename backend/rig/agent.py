@@ -43,8 +43,8 @@ log = logging.getLogger("gantry.rig.agent")
 
 
 class Agent:
-    def __init__(self, rig_id: str, name: str, cfg: WorkerConfig, url: str) -> None:
-        self.id, self.name, self.cfg = rig_id, name, cfg
+    def __init__(self, rig_id: str, name: str, cfg: WorkerConfig, url: str, slot_s: float = 1200.0) -> None:
+        self.id, self.name, self.cfg, self.slot_s = rig_id, name, cfg, slot_s
         self.r = redis.Redis.from_url(url, socket_timeout=5.0, health_check_interval=10)
         self.r.ping()
         self._out = wire.rig_key(rig_id, "out")
@@ -79,7 +79,7 @@ class Agent:
         return {"id": self.id, "name": self.name, "kind": "twin" if self.cfg.kind == "sim" else "quanser",
                 "backend": self.cfg.kind, "host": socket.gethostname(), "pid": os.getpid(),
                 "worker_pid": self.link.process.pid, "ready": self.link.ready, "started": time.time(),
-                "rig": dataclasses.asdict(self.cfg.rig)}
+                "slot_s": self.slot_s, "rig": dataclasses.asdict(self.cfg.rig)}
 
     def _refresh(self) -> None:
         """Every 0.25 s: alive, registered, and the sessions that no web server holds any more closed."""
@@ -145,9 +145,9 @@ class Agent:
             pass
 
 
-def serve_rig(rig_id: str, name: str, cfg: WorkerConfig, url: str) -> None:
+def serve_rig(rig_id: str, name: str, cfg: WorkerConfig, url: str, slot_s: float) -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s agent %(levelname)s %(message)s")
-    agent = Agent(rig_id, name, cfg, url)
+    agent = Agent(rig_id, name, cfg, url, slot_s)
 
     def stop(*_: Any) -> None:
         agent.stopping.set()

@@ -18,7 +18,15 @@ other prefixes):
 - ``rig:{id}:holder``: the session that holds the rig (set only if absent:
   one operator per rig), kept alive by its web server;
 - ``replica:{id}``: a web server is running (expires like a rig's);
-- ``session:{sid}``: a session as any web server needs it to serve it.
+- ``session:{sid}``: a session as any web server needs it to serve it
+  (``session:{sid}:operated``: its operator showed up through another replica);
+- ``queue:{id}``: a list, the tickets waiting for the rig, first at the head;
+  ``queue:{id}:turn`` the ticket that holds the rig (kept alive by its
+  session's web server), ``queue:{id}:clerk`` the web server that calls the
+  next student (a lease), ``queue:{id}:flag`` why the rig waits for the
+  instructor, ``queue:{id}:readying`` a hand-over under way,
+  ``queue:{id}:mine:{owner}`` a person's ticket;
+- ``ticket:{tid}``: a ticket (JSON), kept ``TICKET_KEEP_S``.
 """
 
 from __future__ import annotations
@@ -38,6 +46,8 @@ ALIVE_TTL_S = 1.5  # an agent refreshes every 0.25 s: a dead one shows offline w
 REFRESH_S = 0.25
 REPLICA_TTL_S = 3.0  # a web server's key; its sessions are closed by their rigs when it lapses
 HOLD_TTL_S = 5.0
+CLERK_TTL_S = 3.0  # the replica that calls the next student; another takes over this long after it dies
+TICKET_KEEP_S = 7200.0
 
 
 def rigs_key() -> str:
@@ -56,12 +66,25 @@ def session_key(sid: str) -> str:
     return f"{PREFIX}session:{sid}"
 
 
+def queue_key(rig_id: str, what: str = "") -> str:
+    return f"{PREFIX}queue:{rig_id}" + (f":{what}" if what else "")
+
+
+def ticket_key(tid: str) -> str:
+    return f"{PREFIX}ticket:{tid}"
+
+
 # the holder key is deleted only if it still names this session (atomic: a new holder is never undone)
 _RELEASE = "if redis.call('get', KEYS[1]) == ARGV[1] then return redis.call('del', KEYS[1]) end return 0"
 
 
 def release_holder(r: Any, rig_id: str, sid: str) -> None:
-    r.eval(_RELEASE, 1, rig_key(rig_id, "holder"), sid)
+    release(r, rig_key(rig_id, "holder"), sid)
+
+
+def release(r: Any, key: str, value: str) -> bool:
+    """Delete ``key`` if it still holds ``value`` (a lease or a claim is let go only by whoever holds it)."""
+    return bool(r.eval(_RELEASE, 1, key, value))
 
 
 class Trouble:

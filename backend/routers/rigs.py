@@ -14,9 +14,10 @@ from ..bookings import MAX_AHEAD, MAX_S, OverlapError
 from ..errors import SessionStateError, unprocessable
 from ..lab import Lab
 from ..people import ANYONE
+from ..rig_queue import RigQueue
 from ..schemas.common import ErrorOut
 from ..schemas.people import BookingIn
-from ..session import State
+from ..session import Session, State
 from ..turns import Ticket, Turns
 from .people import instructor
 from .sessions import person
@@ -35,9 +36,12 @@ def lab_of(request: Request) -> Lab:
     return request.app.state.lab
 
 
-def _turns(lab: Lab, rig_id: str) -> Turns:
+def _turns(lab: Lab, rig_id: str) -> Turns | RigQueue:
+    """The rig's queue: the board's, or a rig agent's (shared through the broker)."""
     t = lab.turns
     if t is None or t.rig_id != rig_id:
+        if lab.broker is not None and lab.broker.rig(rig_id) is not None:
+            return lab.queue(rig_id)
         if rig_id == "twin":
             raise HTTPException(422, detail=[{"loc": ["path", "rig_id"], "type": "value_error",
                                               "msg": "the twin needs no queue: anyone may open a session on it "
@@ -78,21 +82,30 @@ def _remote(lab: Lab) -> list[dict[str, Any]]:
         return []
     out = []
     for r in registered:
-        sid = r["holder_session"]
-        session = lab.find(sid) if sid else None
-        held = session is not None and session.state is not State.CLOSED
-        state = ("offline" if not r["alive"] else "tripped" if held and session.state is State.TRIPPED  # type: ignore[union-attr]
-                 else "in_use" if held else "free")
+        state, session = _agent_state(lab, r)
+        held = session is not None
         holder = None
-        if held:
-            owner = session.owner  # type: ignore[union-attr]
+        if session is not None:
+            owner = session.owner
             kind = owner.split(":", 1)[0] if owner.startswith(("student:", "instructor")) else "anyone"
             holder = {"kind": kind, "id": owner.split(":", 1)[-1], "name": lab.people.name_of(owner) or owner}
-        out.append({"id": r["id"], "name": r["name"], "kind": r["kind"], "state": state, "queue_length": 0,
-                    "holder": holder,
-                    "sessions": int(held), "session_id": sid if held else None, "slot_s": None, "host": r["host"],
+        out.append({"id": r["id"], "name": r["name"], "kind": r["kind"], "state": state,
+                    "queue_length": r["queue_length"], "holder": holder, "sessions": int(held),
+                    "session_id": session.id if session is not None else None,
+                    "slot_s": r.get("slot_s") or lab.settings.slot_s, "flag": r["flag"] or None, "host": r["host"],
                     "ready": bool(r.get("ready"))})
     return out
+
+
+def _agent_state(lab: Lab, r: dict[str, Any]) -> tuple[str, Session | None]:
+    """A rig agent's rig's state (``r``, as ``Broker.rigs`` gives it) and the live session holding it."""
+    sid = r["holder_session"]
+    session = lab.find(sid) if sid else None
+    if session is not None and session.state is State.CLOSED:
+        session = None
+    state = ("offline" if not r["alive"] else "tripped" if r["flag"] or (session and session.state is State.TRIPPED)
+             else "in_use" if session is not None else "free")
+    return state, session
 
 
 @router.post("/rigs/{rig_id}/queue", status_code=201)
@@ -110,12 +123,26 @@ async def queue(rig_id: RigId, request: Request, authorization: Annotated[str | 
     return t.view(ticket, who)
 
 
-async def _ticket(request: Request, tid: str, authorization: str | None, own: bool = True) -> tuple[Turns, Ticket]:
-    lab = lab_of(request)
+def _find_ticket(lab: Lab, tid: str) -> tuple[Turns | RigQueue, Ticket] | None:
+    """A ticket of the board's queue, or (with a broker) of any rig agent's queue, whichever replica issued it."""
     t = lab.turns
-    ticket = t.tickets.get(tid) if t is not None else None
-    if t is None or ticket is None:
+    if t is not None and tid in t.tickets:
+        return t, t.tickets[tid]
+    rig_id = lab.broker.ticket_rig(tid) if lab.broker is not None else None
+    if rig_id is None:
+        return None
+    q = lab.queue(rig_id)
+    found = q.ticket(tid)
+    return (q, found) if found is not None else None
+
+
+async def _ticket(request: Request, tid: str, authorization: str | None,
+                  own: bool = True) -> tuple[Turns | RigQueue, Ticket]:
+    lab = lab_of(request)
+    got = _find_ticket(lab, tid)
+    if got is None:
         raise HTTPException(404, detail=f"no ticket {tid!r}")
+    t, ticket = got
     who = await person(lab, authorization, request)
     if own and who != ticket.owner and who.kind != "instructor":
         raise HTTPException(403, detail="this ticket is another student's")
@@ -137,11 +164,14 @@ async def ticket_stream(ws: WebSocket, tid: str) -> None:
     call, the end; and every 5 s for the waits. Send ``{"type": "auth", "token": <your token>}`` first to
     get your session's operator token when the turn comes. Closes after the turn has ended."""
     lab: Lab = ws.app.state.lab
-    t = lab.turns
-    tk = t.tickets.get(tid) if t is not None else None
-    if t is None or tk is None:
+    try:
+        got = _find_ticket(lab, tid)
+    except HTTPException:  # the broker does not answer
+        got = None
+    if got is None:
         await ws.close(code=4404, reason="no such ticket")
         return
+    t, tk = got
     await ws.accept()
     who = ANYONE
     with contextlib.suppress(TimeoutError, ValueError, KeyError, WebSocketDisconnect):
@@ -158,7 +188,7 @@ async def ticket_stream(ws: WebSocket, tid: str) -> None:
             if steady != last or time.monotonic() - sent > 5.0:
                 await ws.send_json(view)
                 last, sent = steady, time.monotonic()
-            if tk.state in ("done", "expired"):
+            if view["state"] in ("done", "expired"):
                 await ws.close()
                 return
             await asyncio.sleep(0.25)
@@ -208,11 +238,22 @@ async def clear(rig_id: RigId, request: Request, authorization: Annotated[str | 
     lab = lab_of(request)
     await instructor(lab, authorization)
     t = _turns(lab, rig_id)
-    if any(x.on_board and x.state is State.TRIPPED for x in lab.live()) and t.holder is not None:
+    if isinstance(t, RigQueue):
+        h = t.holder
+        held = lab.find(h.session_id) if h is not None and h.session_id else None
+        tripped = held is not None and held.state is State.TRIPPED
+    else:
+        tripped = any(x.on_board and x.state is State.TRIPPED for x in lab.live()) and t.holder is not None
+    if tripped:
         raise SessionStateError("the rig's session is tripped: reset it (or end it) first")
     t.clear()
     await t.poke()
-    return {"id": t.rig_id, "state": t.state(), "queue_length": len(t.waiting)}
+    if isinstance(t, RigQueue):
+        reg = lab.broker.rig(rig_id) if lab.broker is not None else None
+        state = _agent_state(lab, reg)[0] if reg is not None else "offline"
+    else:
+        state = t.state()
+    return {"id": t.rig_id, "state": state, "queue_length": len(t.waiting)}
 
 
 @router.post("/bookings", status_code=201)

@@ -13,6 +13,7 @@ from typing import Any
 import pytest
 
 from ..conftest import INSTRUCTOR
+from .lab_procs import start_redis
 from .streams import Stream
 
 FAKE_SDK = Path(__file__).parent / "fake_sdk"
@@ -117,3 +118,11 @@ def driven_board(c: Any, base: str, fake_quanser: BoardDouble, amplitude_v: floa
         st.close()
         c.delete(f"/api/sessions/{s['id']}", headers=h)
     raise AssertionError(f"the loop stalled past the board's watchdog in all {tries} tries")
+
+
+@pytest.fixture(scope="module")
+def broker(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    proc, url = start_redis(tmp_path_factory.mktemp("redis"))
+    yield url
+    proc.terminate()
+    proc.wait(10)

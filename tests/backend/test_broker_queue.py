@@ -1,0 +1,238 @@
+"""The queue of a rig agent's rig, shared by two web replicas through one real Redis, with the students in one
+real PostgreSQL (a token issued by one replica is known to the other). Each is a real ``gantry-lab`` process.
+
+The queue's rules are the board's (tests/backend/test_lab_access.py has them on one server's board); here they must hold
+whichever replica a student asks: a FIFO queue, a slot per turn (the rig's own, set on the agent), a call
+nobody answers passing on, a leave asked on the other replica than the session's, the hand-over (the cart
+back where the turn began) between students, and a replica that dies with a turn leaving the rig to the
+next student.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Iterator
+from datetime import UTC, datetime
+from pathlib import Path
+
+import httpx
+import pytest
+import redis
+
+from tests.backend.lab_procs import Proc, agent, replica, until
+from tests.backend.streams import Stream
+from tests.conftest import INSTRUCTOR, new_database
+
+SLOT_S = 8.0
+CALL_S = 3.0  # the turn's timeout: a called student who does not operate the rig within it loses the turn
+
+
+@pytest.fixture(scope="module")
+def qlab(broker: str, postgres: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, object]]:
+    """Replicas A and B on one PostgreSQL and the broker, and the twin rig agent q1 with an 8 s slot."""
+    where = tmp_path_factory.mktemp("qlab")
+    db = new_database(postgres)
+    q1 = agent(broker, where, "q1", GANTRY_SLOT_S=str(SLOT_S))
+    procs: list[Proc] = [q1]
+    bases = {}
+    for name in ("A", "B"):
+        p, base = replica(broker, where, name, "--database", db, GANTRY_REPLICA_ID=name,
+                          GANTRY_TURN_TIMEOUT_S=str(CALL_S))
+        procs.append(p)
+        bases[name] = base
+    code = httpx.post(bases["A"] + "/api/classes", headers=INSTRUCTOR).json()["code"]
+    yield {**bases, "code": code, "broker": broker, "where": where, "db": db, "procs": procs}
+    for p in procs:
+        p.stop()
+
+
+def join(base: str, code: str, name: str) -> dict[str, str]:
+    r = httpx.post(base + "/api/auth/join", json={"code": code, "name": name})
+    assert r.status_code in (200, 201), r.text
+    return {"Authorization": f"Bearer {r.json()['token']}"}
+
+
+def rig(base: str) -> dict[str, object]:
+    return next(r for r in httpx.get(base + "/api/rigs", timeout=5).json() if r["id"] == "q1")
+
+
+def ticket(base: str, tid: str, who: dict[str, str]) -> dict[str, object]:
+    r = httpx.get(base + f"/api/tickets/{tid}", headers=who, timeout=5)
+    assert r.status_code == 200, r.text
+    return r.json()
+
+
+def home_of(url: str, sid: str) -> str:
+    raw = redis.Redis.from_url(url).get(f"gantry:session:{sid}")
+    assert raw is not None
+    return str(json.loads(raw)["home"])
+
+
+def test_the_queue_of_an_agents_rig_serves_in_order_whichever_replica_is_asked(qlab):
+    a, b, code = str(qlab["A"]), str(qlab["B"]), str(qlab["code"])
+    base = {"A": a, "B": b}
+    ada, bob, cy = join(a, code, "Ada"), join(b, code, "Bob"), join(a, code, "Cy")
+    # Ada takes the free rig at once on B: a turn of the queue (with its slot), not a bare session
+    r = httpx.post(b + "/api/sessions", json={"rig": "q1"}, headers=ada, timeout=20)
+    assert r.status_code == 201, r.text
+    sid, token = r.json()["id"], r.json()["operator_token"]
+    assert home_of(str(qlab["broker"]), sid) == "B"
+    listed = rig(a)
+    assert listed["state"] == "in_use" and listed["holder"]["name"] == "Ada" and listed["slot_s"] == SLOT_S  # type: ignore[index]
+    # nobody jumps the queue: not anyone on the twin, not another student
+    assert httpx.post(a + "/api/sessions", json={"rig": "q1"}, timeout=10).status_code == 409
+    # Bob asks on A, Cy on B: first come, first served; asking again is the same ticket
+    tb = httpx.post(a + "/api/rigs/q1/queue", headers=bob, timeout=10)
+    assert tb.status_code == 201 and tb.json()["position"] == 1 and tb.json()["state"] == "waiting", tb.text
+    tc = httpx.post(b + "/api/rigs/q1/queue", headers=cy, timeout=10).json()
+    assert tc["position"] == 2
+    bob_t, cy_t = str(tb.json()["ticket"]), str(tc["ticket"])
+    assert httpx.post(b + "/api/rigs/q1/queue", headers=bob, timeout=10).json()["ticket"] == bob_t
+    seen = ticket(b, bob_t, bob)
+    assert seen["position"] == 1 and 0 < seen["wait_s"] <= SLOT_S  # type: ignore[operator]
+    assert ticket(a, cy_t, cy)["wait_s"] == pytest.approx(seen["wait_s"] + SLOT_S, abs=1.0)  # type: ignore[operator]
+    assert rig(b)["queue_length"] == 2 and rig(a)["queue_length"] == 2
+    queue = httpx.get(b + "/api/rigs/q1/queue", headers=INSTRUCTOR, timeout=5).json()
+    assert queue["holder"]["name"] == "Ada" and [w["name"] for w in queue["waiting"]] == ["Bob", "Cy"]
+    assert queue["holder"]["operator_token"] is None  # never in the instructor's list
+    ada_t = str(queue["holder"]["ticket"])
+    # Ada moves the cart off centre (a command through A reaches the rig), then ends her turn on A: B, her
+    # session's replica, makes the rig ready, the cart driven back to where the turn began
+    watch = Stream(a, sid, token)
+    try:
+        until(lambda: len(watch.t) > 50, 10)
+        step = httpx.post(a + f"/api/sessions/{sid}/commands", json={"type": "centre", "to_m": 0.1},
+                          headers={"Authorization": f"Bearer {token}"}, timeout=10)
+        assert step.status_code == 200, step.text
+        until(lambda: watch.x and abs(watch.x[-1] - 0.1) < 0.01, 15)
+        extend = httpx.post(a + f"/api/tickets/{ada_t}/extend", headers=ada, timeout=5)
+        assert extend.status_code == 409 and "2 student(s) wait" in extend.json()["detail"]
+        left = httpx.delete(a + f"/api/sessions/{sid}", headers={"Authorization": f"Bearer {token}"}, timeout=70)
+        assert left.status_code == 200, left.text
+        assert abs(watch.x[-1]) < 0.01, watch.x[-1]  # centred by the hand-over before it closed
+    finally:
+        watch.close()
+    assert ticket(b, ada_t, ada)["state"] == "done"
+    # Bob is called (by whichever replica calls), his token to him only; he never shows up: the turn passes on
+    granted = until(lambda: (v := ticket(b, bob_t, bob))["state"] == "granted" and v, 5, step_s=0.1)
+    assert granted["operator_token"] and granted["slot_left_s"] > SLOT_S - 2  # type: ignore[operator]
+    assert ticket(a, bob_t, cy)["operator_token"] is None
+    assert ticket(a, cy_t, cy)["position"] == 1
+    t0 = time.monotonic()
+    gone = until(lambda: (v := ticket(a, bob_t, bob))["state"] != "granted" and v, CALL_S + 20, step_s=0.1)
+    assert gone["state"] == "expired" and "nobody operated" in gone["reason"]
+    assert time.monotonic() - t0 > CALL_S - 1.5
+    # Cy is called; she operates through the replica that is not her session's: the call counts as answered
+    mine = until(lambda: (v := ticket(b, cy_t, cy))["state"] == "granted" and v, 20, step_s=0.1)
+    called = time.monotonic()
+    csid, ctoken = str(mine["session_id"]), str(mine["operator_token"])
+    other = base["A" if home_of(str(qlab["broker"]), csid) == "B" else "B"]
+    beat = httpx.post(other + f"/api/sessions/{csid}/heartbeat", headers={"Authorization": f"Bearer {ctoken}"})
+    assert beat.status_code == 200, beat.text
+    assert httpx.post(other + f"/api/tickets/{cy_t}/extend", headers=cy, timeout=5).status_code == 200  # nobody waits
+    done = until(lambda: (v := ticket(other, cy_t, cy))["state"] != "granted" and v, SLOT_S + 20, step_s=0.1)
+    assert done["state"] == "done" and "slot is over" in done["reason"], done
+    assert time.monotonic() - called == pytest.approx(SLOT_S, abs=2.5)  # a whole slot from the extension
+    until(lambda: rig(a)["state"] == "free" and rig(b)["state"] == "free", 10, step_s=0.1)
+    assert rig(a)["queue_length"] == 0
+
+
+def iso(wall: float) -> str:
+    return datetime.fromtimestamp(wall, tz=UTC).isoformat()
+
+
+def test_a_booking_of_an_agents_rig_comes_before_its_queue_on_every_replica(qlab):
+    a, b, code = str(qlab["A"]), str(qlab["B"]), str(qlab["code"])
+    ivy, jo, hal = join(a, code, "Ivy"), join(b, code, "Jo"), join(a, code, "Hal")
+    r = httpx.post(a + "/api/sessions", json={"rig": "q1"}, headers=ivy, timeout=20)
+    assert r.status_code == 201, r.text
+    tj = httpx.post(b + "/api/rigs/q1/queue", headers=jo, timeout=10).json()
+    start = time.time() + 3.0
+    booked = httpx.post(b + "/api/bookings", json={"rig_id": "q1", "start": iso(start), "end": iso(start + 60)},
+                        headers=hal, timeout=10)
+    assert booked.status_code == 201, booked.text
+    overlap = httpx.post(a + "/api/bookings", json={"rig_id": "q1", "start": iso(start + 30), "end": iso(start + 90)},
+                         headers=jo, timeout=10)
+    assert overlap.status_code == 409 and "Hal" in overlap.json()["detail"]
+    # Ivy's turn (granted before the booking) ends where the booking begins
+    ivy_t = str(httpx.get(a + "/api/rigs/q1/queue", headers=INSTRUCTOR).json()["holder"]["ticket"])
+    over = until(lambda: (v := ticket(b, ivy_t, ivy))["state"] != "granted" and v, 20, step_s=0.1)
+    assert over["state"] == "done" and time.time() > start - 0.5, over
+    # in the booked slot only its owner is called, though Jo waited first
+    th = httpx.post(a + "/api/rigs/q1/queue", headers=hal, timeout=10).json()
+    assert until(lambda: ticket(b, str(th["ticket"]), hal)["state"] == "granted", 20, step_s=0.1)
+    assert ticket(a, str(tj["ticket"]), jo)["state"] == "waiting"
+    assert httpx.delete(b + f"/api/tickets/{th['ticket']}", headers=hal, timeout=70).status_code == 200
+    time.sleep(1.5)
+    assert ticket(a, str(tj["ticket"]), jo)["state"] == "waiting"  # the booking still runs
+    assert httpx.delete(a + f"/api/bookings/{booked.json()['id']}", headers=hal, timeout=10).status_code == 200
+    assert until(lambda: ticket(b, str(tj["ticket"]), jo)["state"] == "granted", 20, step_s=0.1)
+    assert httpx.delete(a + f"/api/tickets/{tj['ticket']}", headers=jo, timeout=70).status_code == 200
+    until(lambda: rig(a)["state"] == "free", 10, step_s=0.1)
+
+
+def test_a_replica_that_dies_with_a_turn_leaves_the_rig_to_the_next_student(qlab):
+    a, code, where = str(qlab["A"]), str(qlab["code"]), Path(str(qlab["where"]))
+    c, base_c = replica(str(qlab["broker"]), where, "C", "--database", str(qlab["db"]), GANTRY_REPLICA_ID="C",
+                        GANTRY_TURN_TIMEOUT_S=str(CALL_S))
+    try:
+        dee, eve = join(a, code, "Dee"), join(a, code, "Eve")
+        r = httpx.post(base_c + "/api/sessions", json={"rig": "q1"}, headers=dee, timeout=20)
+        assert r.status_code == 201, r.text
+        sid = r.json()["id"]
+        te = httpx.post(a + "/api/rigs/q1/queue", headers=eve, timeout=10).json()
+        assert te["state"] == "waiting" and te["position"] == 1
+        dee_t = str(httpx.get(a + "/api/rigs/q1/queue", headers=INSTRUCTOR).json()["holder"]["ticket"])
+        c.kill()
+        t0 = time.monotonic()
+        # the rig's agent closes the session of a replica that is gone; the turn's key lapses with it; a
+        # replica still running calls Eve
+        granted = until(lambda: (v := ticket(a, str(te["ticket"]), eve))["state"] == "granted" and v, 20,
+                        step_s=0.1)
+        assert time.monotonic() - t0 < 12
+        assert granted["session_id"] != sid
+        over = ticket(a, dee_t, dee)
+        assert over["state"] == "done" and "web server that held your session stopped" in over["reason"]
+        assert httpx.get(a + f"/api/sessions/{sid}").status_code == 404  # its record went with its replica
+        httpx.delete(a + f"/api/tickets/{te['ticket']}", headers=eve, timeout=70)
+        until(lambda: rig(a)["state"] == "free", 10, step_s=0.1)
+    finally:
+        c.stop()
+
+
+@pytest.mark.browser
+def test_the_page_queues_a_student_for_a_lab_rig_in_use_and_hands_it_over(qlab, browser):
+    a, b, code = str(qlab["A"]), str(qlab["B"]), str(qlab["code"])
+    fay = join(a, code, "Fay")
+    r = httpx.post(a + "/api/sessions", json={"rig": "q1"}, headers=fay, timeout=20)
+    assert r.status_code == 201, r.text
+    context = browser.new_context(viewport={"width": 1280, "height": 900})
+    pg = context.new_page()
+    errors: list[str] = []
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    try:
+        pg.goto(b + "/")
+        pg.wait_for_selector("#lab-rigs:not([hidden])")
+        assert "Twin rig q1 (twin, in use)" in pg.inner_text("#lab-rig")
+        pg.fill("#class-code", code)
+        pg.fill("#your-name", "Gil")
+        pg.click("#join button[type=submit]")
+        pg.wait_for_selector("#join", state="hidden")
+        pg.select_option("#lab-rig", "q1")
+        pg.click("#start-rig")
+        pg.wait_for_function("document.getElementById('turn-info').textContent.includes('place 1')")
+        assert rig(a)["queue_length"] == 1
+        # Fay ends her turn (on A): the page hears its call and becomes the operator of the next session
+        fay_t = str(httpx.get(a + "/api/rigs/q1/queue", headers=INSTRUCTOR).json()["holder"]["ticket"])
+        assert httpx.delete(a + f"/api/tickets/{fay_t}", headers=fay, timeout=70).status_code == 200
+        pg.wait_for_function("window.gantry.live.role === 'operator' && window.gantry.live.t.length > 100",
+                             timeout=20_000)
+        assert pg.evaluate("window.gantry.turn.pushed") is True
+        assert "your turn" in pg.inner_text("#turn-info")
+        assert rig(a)["holder"]["name"] == "Gil"  # type: ignore[index]
+        pg.click("#leave-turn")
+        until(lambda: rig(a)["state"] == "free", 70, step_s=0.2)
+        assert errors == []
+    finally:
+        context.close()
