@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import psycopg
+import psycopg_pool
 
 Error = (sqlite3.Error, psycopg.Error)
 
@@ -130,6 +131,7 @@ class Database:
         self.path = None if self.url else Path(target)
         self._wal = threading.Lock()
         self._wal_set = bool(self.url)
+        self._pool: psycopg_pool.ConnectionPool | None = None  # PostgreSQL's connections, opened at first use
 
     @property
     def postgres(self) -> bool:
@@ -163,7 +165,14 @@ class Database:
 
     @contextmanager
     def connect(self, timeout_s: float = 10.0) -> Iterator[Any]:
-        """One transaction, and the connection closed after it (SQLite's ``with con:`` alone never closes)."""
+        """One transaction, and the connection closed after it (SQLite's ``with con:`` alone never closes; a
+        PostgreSQL connection goes back to the pool)."""
+        if self.url:
+            with self._pg().connection(timeout=timeout_s) as con:
+                pg = PgConnection(con, persistent=True)
+                with pg:
+                    yield pg
+            return
         self._set_wal()
         db = self.raw(timeout_s)
         try:
@@ -172,6 +181,20 @@ class Database:
         finally:
             if not self.url:
                 db.close()
+
+    def _pg(self) -> psycopg_pool.ConnectionPool:
+        with self._wal:
+            if self._pool is None:
+                assert self.url is not None
+                self._pool = psycopg_pool.ConnectionPool(self.url, min_size=1, max_size=8, open=True,
+                                                         kwargs={"connect_timeout": 10}, name=str(self))
+            return self._pool
+
+    def close(self) -> None:
+        """PostgreSQL's pool closed (nothing to do for SQLite, whose connections close after each use)."""
+        if self._pool is not None:
+            self._pool.close()
+            self._pool = None
 
     def columns(self, db: Any, table: str) -> set[str]:
         """A table's columns (for the stores' migrations)."""

@@ -322,3 +322,5 @@ class Lab:
         await asyncio.gather(*(asyncio.to_thread(link.close) for link in links))
         if self.storage:
             await asyncio.to_thread(self.storage.close)
+        if getattr(self, "db", None) is not None:
+            await asyncio.to_thread(self.db.close)

@@ -80,15 +80,14 @@ class RigQueue:
     def ticket(self, tid: str) -> Ticket | None:
         with self._redis():
             raw = self.r.get(wire.ticket_key(tid))
-        if raw is None:
-            return None
-        d = json.loads(raw)
-        t = Ticket(d["id"], Principal(*d["owner"]), d["created"], d["state"], None, d["called"], d["slot_end"],
-                   d["reason"], session_id=d["sid"], token=d["token"], rig=d["rig"])
+        return self._fresh(_parse(raw)) if raw is not None else None
+
+    def _fresh(self, t: Ticket, turn: Any = False) -> Ticket:
+        """The ticket, done if its turn lapsed (``turn``: the turn's key as read with it, if it was)."""
         if t.state == "granted" and t.id not in self._ending:
             with self._redis():  # read again after the turn: a turn that ended saved its ticket before letting go
-                lapsed = self.r.get(self._turn) != t.id.encode() and json.loads(
-                    self.r.get(wire.ticket_key(tid)) or "{}").get("state") == "granted"
+                lapsed = (self.r.get(self._turn) if turn is False else turn) != t.id.encode() and json.loads(
+                    self.r.get(wire.ticket_key(t.id)) or "{}").get("state") == "granted"
             if lapsed:  # the turn lapsed with its web server: the agent closed the session, the rig's watch
                 self._save(t, "done", "the web server that held your session stopped: the motor was stopped and "
                                       "the session closed")  # stopped the motor
@@ -142,16 +141,27 @@ class RigQueue:
         return left + (self.position(t) - 1) * self.slot_s
 
     def view(self, t: Ticket, me: Principal) -> dict[str, Any]:
-        t = self.ticket(t.id) or t
-        mine = me == t.owner or me.kind == "instructor"
-        pos = self.position(t) if t.state == "waiting" else 0
+        """The ticket as its owner sees it, read in one round trip (two while it waits): a pushed ticket is
+        read four times a second."""
         with self._redis():
-            readying = pos == 1 and bool(self.r.exists(self._readying))
+            pipe = self.r.pipeline(transaction=False)
+            pipe.get(wire.ticket_key(t.id))
+            pipe.lpos(self._q, t.id)
+            pipe.exists(self._readying)
+            pipe.get(self._turn)
+            raw, at, readying, turn = pipe.execute()
+            t = self._fresh(_parse(raw), turn) if raw is not None else t
+            ahead = _parse(h) if t.state == "waiting" and turn and (h := self.r.get(wire.ticket_key(_text(turn)))) \
+                else None
+        mine = me == t.owner or me.kind == "instructor"
+        pos = int(at) + 1 if t.state == "waiting" and isinstance(at, int) else 0
         out: dict[str, Any] = {"ticket": t.id, "rig": self.rig_id, "state": t.state, "position": pos,
                                "reason": t.reason, "session_id": t.session_id, "operator_token": None,
-                               "slot_left_s": None, "wait_s": None, "readying": readying}
-        if t.state == "waiting":
-            out["wait_s"] = round(self.wait_s(t), 1)
+                               "slot_left_s": None, "wait_s": None, "readying": pos == 1 and bool(readying)}
+        if t.state == "waiting":  # the holder's slot left, then a whole slot per ticket ahead
+            left = max(0.0, (ahead.slot_end or 0.0) - time.time()) if ahead is not None and ahead.state == "granted" \
+                else 0.0
+            out["wait_s"] = round(left + (pos - 1) * self.slot_s, 1)
         if t.state == "granted" and t.slot_end is not None:
             out["slot_left_s"] = round(max(0.0, t.slot_end - time.time()), 1)
             if mine:
@@ -184,7 +194,10 @@ class RigQueue:
                                     f"{time.strftime('%H:%M', time.gmtime(booked.end))} UTC: join the queue with "
                                     f"POST /api/rigs/{self.rig_id}/queue")
         with self._redis():
-            n = self.r.llen(self._q)
+            n, held = self.r.llen(self._q), self.r.get(self._mine(who))
+        have = self.ticket(_text(held)) if held else None
+        if have is not None and have.state in ("waiting", "granted"):
+            raise SessionStateError(f"you have a ticket for this rig already ({have.state}): GET /api/tickets/{have.id}")
         if n and booked is None:
             raise SessionStateError(f"the rig is in use ({n} waiting): join the queue with "
                                     f"POST /api/rigs/{self.rig_id}/queue")
@@ -363,6 +376,12 @@ class RigQueue:
 
     def _booked(self) -> Booking | None:
         return self.lab.bookings.now(self.rig_id)
+
+
+def _parse(raw: Any) -> Ticket:
+    d = json.loads(raw)
+    return Ticket(d["id"], Principal(*d["owner"]), d["created"], d["state"], None, d["called"], d["slot_end"],
+                  d["reason"], session_id=d["sid"], token=d["token"], rig=d["rig"])
 
 
 def _text(raw: Any) -> str:

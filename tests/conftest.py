@@ -125,14 +125,22 @@ def free_port() -> int:
 
 @pytest.fixture(scope="session")
 def postgres() -> Iterator[str]:
+    """A real PostgreSQL server of the tests' own: the URL of its server; ``new_database`` makes an empty
+    database on it per test."""
+    with postgres_server() as url:
+        yield url
+
+
+@contextmanager
+def postgres_server() -> Iterator[str]:
     """A real PostgreSQL server of its own (Debian's, which scripts/check installs) on a free port: the URL of
-    its server; ``new_database`` makes an empty database on it per test. It refuses to run as root: as root it
-    runs as the ``postgres`` user the Debian package made."""
+    its server. It refuses to run as root: as root it runs as the ``postgres`` user the Debian package made."""
     import glob
 
     bins = sorted(glob.glob("/usr/lib/postgresql/*/bin/postgres"))
     if not bins:
-        pytest.fail("PostgreSQL is not installed: run the README's test command (bash scripts/check) to install it")
+        raise RuntimeError("PostgreSQL is not installed: run the README's test command (bash scripts/check) to "
+                           "install it")
     bindir = Path(bins[-1]).parent
     where = Path(tempfile.mkdtemp(prefix="gantry-tests-pg-"))  # not under pytest's root-only (0700) folders
     data = where / "data"
@@ -158,10 +166,12 @@ def postgres() -> Iterator[str]:
         except psycopg.OperationalError:
             assert proc.poll() is None and time.monotonic() < deadline, "PostgreSQL did not start"
             time.sleep(0.1)
-    yield url
-    proc.terminate()
-    proc.wait(20)
-    shutil.rmtree(where, ignore_errors=True)
+    try:
+        yield url
+    finally:
+        proc.terminate()
+        proc.wait(20)
+        shutil.rmtree(where, ignore_errors=True)
 
 
 def new_database(server: str) -> str:
