@@ -292,6 +292,10 @@ class Lab:
         running: dict[str, asyncio.Task[None]] = {}
         while True:
             await asyncio.sleep(0.5)
+            commissioning = [x.rig_id for x in self.live() if x.rig_id and not x.mirror
+                             and (self.runs.active.get(x.id) or ({},))[0].get("plan") == "commission"]
+            if commissioning:  # the registry's state for every replica
+                self.broker.commissioning([str(r) for r in commissioning])
             try:
                 regs = self.broker.rigs()
             except HTTPException:

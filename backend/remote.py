@@ -122,13 +122,14 @@ class Broker:
             pipe.llen(wire.queue_key(i))
             pipe.get(wire.queue_key(i, "turn"))
             pipe.get(wire.queue_key(i, "flag"))
+            pipe.exists(wire.rig_key(i, "commissioning"))
         got = pipe.execute() if ids else []
         out = []
         for n, i in enumerate(ids):
-            alive, holder, waiting, turn, flag = got[5 * n: 5 * n + 5]
+            alive, holder, waiting, turn, flag, commissioning = got[6 * n: 6 * n + 6]
             out.append({**json.loads(reg[i]), "alive": bool(alive), "holder_session": holder.decode() if holder else None,
                         "queue_length": int(waiting), "turn": turn.decode() if turn else None,
-                        "flag": flag.decode() if flag else ""})
+                        "flag": flag.decode() if flag else "", "commissioning": bool(commissioning)})
         return out
 
     def link(self, rig_id: str) -> RemoteLink:
@@ -156,6 +157,14 @@ class Broker:
         self.home[sid] = (record["rig"], live)  # first: the beat keeps the rig held even if this set fails
         with contextlib.suppress(redis.RedisError):
             self.r.set(wire.session_key(sid), wire.encode(record), px=int(wire.HOLD_TTL_S * 1000))
+
+    def commissioning(self, rig_ids: list[str]) -> None:
+        """These rigs run a commissioning run from this replica (said for 2 s: say it again while it runs)."""
+        with contextlib.suppress(redis.RedisError):
+            pipe = self.r.pipeline(transaction=False)
+            for rig in rig_ids:
+                pipe.set(wire.rig_key(rig, "commissioning"), "1", px=2000)
+            pipe.execute()
 
     def operated(self, sid: str) -> None:
         """An operator of another replica's session showed up here (its queue's turn is not abandoned)."""

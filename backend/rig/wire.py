@@ -17,6 +17,8 @@ other prefixes):
   server hears it (a reply names the server that asked);
 - ``rig:{id}:holder``: the session that holds the rig (set only if absent:
   one operator per rig), kept alive by its web server;
+- ``rig:{id}:commissioning``: a commissioning run holds the rig (said by its
+  session's web server every half second, for 2 s);
 - ``replica:{id}``: a web server is running (expires like a rig's);
 - ``session:{sid}``: a session as any web server needs it to serve it
   (``session:{sid}:operated``: its operator showed up through another replica);

@@ -16,7 +16,7 @@ from ..lab import Lab
 from ..people import ANYONE
 from ..rig_queue import RigQueue
 from ..schemas.common import ErrorOut
-from ..schemas.people import BookingIn
+from ..schemas.people import AnyRigIn, BookingIn
 from ..session import Session, State
 from ..turns import Ticket, Turns
 from .people import instructor
@@ -104,6 +104,7 @@ def _agent_state(lab: Lab, r: dict[str, Any]) -> tuple[str, Session | None]:
     if session is not None and session.state is State.CLOSED:
         session = None
     state = ("offline" if not r["alive"] else "tripped" if r["flag"] or (session and session.state is State.TRIPPED)
+             else "commissioning" if session is not None and r["commissioning"]
              else "in_use" if session is not None else "free")
     return state, session
 
@@ -134,6 +135,31 @@ def _find_ticket(lab: Lab, tid: str) -> tuple[Turns | RigQueue, Ticket] | None:
     q = lab.queue(rig_id)
     found = q.ticket(tid)
     return (q, found) if found is not None else None
+
+
+@router.post("/queue", status_code=201)
+async def queue_any(body: AnyRigIn, request: Request,
+                    authorization: Annotated[str | None, Header()] = None) -> dict[str, Any]:
+    """Ask for any rig of a kind (a student, or the instructor): a free one at once, else a place in the
+    shortest queue (the rig is chosen now; the ticket names it). 409 if every rig of the kind is offline or
+    waits for the instructor."""
+    lab = lab_of(request)
+    who = await person(lab, authorization, request)
+    if who.kind == "anyone":
+        raise HTTPException(401, detail="join the class first: POST /api/auth/join {code, name}, then send "
+                                        "Authorization: Bearer <token>", headers={"WWW-Authenticate": "Bearer"})
+    listed = [r for r in rigs(request) if r["kind"] == body.kind and r["id"] != "twin"]
+    if not listed:
+        raise unprocessable("kind", f"this lab has no {body.kind} rig to queue for"
+                            + (": anyone may open a session on the twin (POST /api/sessions)"
+                               if body.kind == "twin" else ""))
+    open_ = [r for r in listed if r["state"] in ("free", "in_use", "commissioning")]
+    if not open_:
+        raise SessionStateError(f"every {body.kind} rig is offline or waits for the instructor: "
+                                + ", ".join(f"{r['id']} ({r['state']})" for r in listed))
+    best = min(open_, key=lambda r: (r["queue_length"] + (r["state"] != "free"), r["id"]))
+    t = _turns(lab, best["id"])
+    return t.view(await t.join(who), who)
 
 
 async def _ticket(request: Request, tid: str, authorization: str | None,

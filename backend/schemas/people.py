@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import AwareDatetime, Field
 
 from .common import Strict
@@ -16,3 +18,7 @@ class BookingIn(Strict):
     rig_id: str = Field(min_length=1, max_length=40, description="a rig of GET /api/rigs (the board)")
     start: AwareDatetime = Field(description="ISO 8601 with its time zone, e.g. 2026-12-18T09:00:00Z")
     end: AwareDatetime
+
+
+class AnyRigIn(Strict):
+    kind: Literal["twin", "quanser"] = Field(description="any rig of this kind: the free one, or the shortest queue")

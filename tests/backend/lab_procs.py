@@ -70,9 +70,11 @@ def replica(url: str, where: Path, name: str, *args: str, **env: str) -> tuple[P
     return p, base
 
 
-def agent(url: str, where: Path, rig_id: str, **env: str) -> Proc:
-    p = Proc(["rig", "--id", rig_id, "--name", f"Twin rig {rig_id}", "--broker", url], where / f"rig-{rig_id}.log",
-             **env)
+def agent(url: str, where: Path, rig_id: str, backend: str = "sim", **env: str) -> Proc:
+    """A rig agent, once its rig process is ready: a twin rig, or (``quanser-emulated``) the HIL double's board."""
+    name = f"Twin rig {rig_id}" if backend == "sim" else f"Board {rig_id}"
+    p = Proc(["rig", "--id", rig_id, "--name", name, "--backend", backend, "--broker", url],
+             where / f"rig-{rig_id}.log", **env)
     r = redis.Redis.from_url(url)
     deadline = time.monotonic() + 60
     while not ((raw := r.hget("gantry:rigs", rig_id)) and json.loads(raw)["ready"]):
@@ -93,4 +95,13 @@ def _pings(url: str) -> bool:
     try:
         return bool(redis.Redis.from_url(url).ping())
     except redis.ConnectionError:
+        return False
+
+
+def running(pid: int) -> bool:
+    """The process is there and not a zombie (a dead child whose parent has gone and not been reaped yet)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] not in "ZX"
+    except OSError:
         return False

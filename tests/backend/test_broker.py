@@ -21,7 +21,7 @@ import httpx
 import pytest
 import redis
 
-from tests.backend.lab_procs import agent, replica, start_redis, until
+from tests.backend.lab_procs import agent, replica, running, start_redis, until
 from tests.backend.streams import Stream
 from tests.conftest import INSTRUCTOR
 
@@ -127,7 +127,7 @@ def test_a_killed_rig_agent_is_offline_within_2_s_and_its_session_ends(lab):
             assert any(e["kind"] == "rig_lost" for e in httpx.get(a + f"/api/sessions/{sid}").json()["events"])
             until(lambda: any(m.get("kind") == "rig_lost" for m in seen_b.of("event")), 1.0)
             # the rig process, alone once its agent died, stopped its motor, closed its session and exited
-            until(lambda: not _running(worker), 3.0, step_s=0.05)
+            until(lambda: not running(worker), 3.0, step_s=0.05)
             assert re.search(r"rig process exits \(the web server's channel closed\); 1 session\(s\) closed", r2.output())
             refused = httpx.post(b + "/api/sessions", json={"rig": "r2"})
             assert refused.status_code == 409 and "offline" in refused.json()["detail"]
@@ -197,16 +197,6 @@ def test_a_killed_replica_leaves_no_motor_driven_and_the_other_serves_on(lab):
             seen_b.close()
     finally:
         c.stop()
-
-
-def _running(pid: int) -> bool:
-    """The process is there and not a zombie (a dead child whose parent has gone and not been reaped yet)."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] not in "ZX"
-    except OSError:
-        return False
-
 
 
 @pytest.mark.browser

@@ -20,7 +20,7 @@ import httpx
 import pytest
 import redis
 
-from tests.backend.lab_procs import Proc, agent, replica, until
+from tests.backend.lab_procs import Proc, agent, replica, running, until
 from tests.backend.streams import Stream
 from tests.conftest import INSTRUCTOR, new_database
 
@@ -170,6 +170,80 @@ def test_a_booking_of_an_agents_rig_comes_before_its_queue_on_every_replica(qlab
     assert until(lambda: ticket(b, str(tj["ticket"]), jo)["state"] == "granted", 20, step_s=0.1)
     assert httpx.delete(a + f"/api/tickets/{tj['ticket']}", headers=jo, timeout=70).status_code == 200
     until(lambda: rig(a)["state"] == "free", 10, step_s=0.1)
+
+
+def test_a_student_asks_for_any_twin_rig_and_gets_the_free_one(qlab):
+    a, b, code, where = str(qlab["A"]), str(qlab["B"]), str(qlab["code"]), Path(str(qlab["where"]))
+    kim, lee = join(a, code, "Kim"), join(b, code, "Lee")
+    assert httpx.post(a + "/api/queue", json={"kind": "twin"}).status_code == 401
+    bad = httpx.post(a + "/api/queue", json={"kind": "lathe"}, headers=kim)
+    assert bad.status_code == 422 and "kind" in bad.text
+    none = httpx.post(a + "/api/queue", json={"kind": "quanser"}, headers=kim)
+    assert none.status_code == 422 and "no quanser rig" in none.json()["detail"][0]["msg"]
+    q2 = agent(str(qlab["broker"]), where, "q2", GANTRY_SLOT_S=str(SLOT_S))
+    try:
+        r = httpx.post(a + "/api/sessions", json={"rig": "q1"}, headers=kim, timeout=20)
+        assert r.status_code == 201, r.text
+        got = httpx.post(b + "/api/queue", json={"kind": "twin"}, headers=lee, timeout=20)
+        assert got.status_code == 201, got.text
+        assert got.json()["rig"] == "q2"  # q1 is Kim's: the free one
+        tl = str(got.json()["ticket"])
+        view = until(lambda: (v := ticket(a, tl, lee))["state"] == "granted" and v, 10, step_s=0.1)
+        assert view["rig"] == "q2" and view["operator_token"]
+        both = {x["id"]: x["state"] for x in httpx.get(b + "/api/rigs").json()}
+        assert both["q1"] == "in_use" and both["q2"] == "in_use"
+        kim_t = str(httpx.get(a + "/api/rigs/q1/queue", headers=INSTRUCTOR).json()["holder"]["ticket"])
+        for base, tid, who in ((a, tl, lee), (b, kim_t, kim)):
+            assert httpx.delete(base + f"/api/tickets/{tid}", headers=who, timeout=70).status_code == 200
+        until(lambda: rig(a)["state"] == "free", 10, step_s=0.1)
+    finally:
+        q2.stop()
+
+
+def test_a_killed_board_agent_is_offline_within_2_s_its_session_ends_and_its_motor_is_off(qlab):
+    """On the package's double of Quanser's HIL API: a commissioning run (every replica lists the rig as
+    commissioning) drives the motor when the agent is killed."""
+    a, b, where = str(qlab["A"]), str(qlab["B"]), Path(str(qlab["where"]))
+    writes, control = where / "b1-writes.log", where / "b1-faults.json"
+    control.write_text("{}")
+    b1 = agent(str(qlab["broker"]), where, "b1", backend="quanser-emulated", GANTRY_HIL_DOUBLE_LOG=str(writes),
+               GANTRY_HIL_DOUBLE_CONTROL=str(control))
+    try:
+        worker = int(json.loads(redis.Redis.from_url(str(qlab["broker"])).hget("gantry:rigs", "b1"))["worker_pid"])
+        anyone = httpx.post(a + "/api/sessions", json={"rig": "b1"}, timeout=10)
+        assert anyone.status_code == 401  # a board is for the class and the instructor
+        r = httpx.post(b + "/api/sessions", json={"rig": "b1"}, headers=INSTRUCTOR, timeout=30)
+        assert r.status_code == 201, r.text
+        sid, token = r.json()["id"], r.json()["operator_token"]
+        op = Stream(b, sid, token)
+        try:
+            run = httpx.post(b + f"/api/sessions/{sid}/runs", json={"plan": "commission"},
+                             headers={"Authorization": f"Bearer {token}"}, timeout=10)
+            assert run.status_code == 202, run.text
+            until(lambda: next(x for x in httpx.get(a + "/api/rigs").json() if x["id"] == "b1")["state"]
+                  == "commissioning", 3, step_s=0.1)
+            until(lambda: any(abs(float(v)) > 0.5 for v in _volts(writes)[-50:]), 15, step_s=0.02)
+            b1.kill()
+            t0 = time.monotonic()
+            until(lambda: next(x for x in httpx.get(a + "/api/rigs").json() if x["id"] == "b1")["state"]
+                  == "offline", 2.0, step_s=0.05)
+            assert time.monotonic() - t0 < 2.0
+            until(lambda: httpx.get(b + f"/api/sessions/{sid}").json()["state"] == "closed", 5, step_s=0.05)
+            until(lambda: not running(worker), 10, step_s=0.05)  # its rig process stopped the motor and exited
+            last = writes.read_text().split()[-1]
+            assert last == "closed" or float(last) == 0.0, writes.read_text().splitlines()[-5:]
+            assert any(e["kind"] == "rig_lost" for e in op.of("event"))
+        finally:
+            op.close()
+    finally:
+        b1.stop()
+
+
+def _volts(log: Path) -> list[float]:
+    if not log.exists():
+        return []
+    return [float(v) for _, v in (line.split() for line in log.read_text().splitlines()) if v != "closed"]
+
 
 
 def test_a_replica_that_dies_with_a_turn_leaves_the_rig_to_the_next_student(qlab):
