@@ -310,9 +310,19 @@ class RigQueue:
                       and (booked is None or w.owner == booked.owner)), None)
         if first is None:
             return
+        cap = self.lab.settings.max_sessions_per_client
+        held = [x for x in self.lab.live() if not x.mirror and x.owner == first.owner.owner]
+        if len(held) >= cap:  # theirs to close, not the instructor's to clear: the turn passes on
+            with self._redis():
+                self.r.lrem(self._q, 1, first.id)
+            self._save(first, "expired", f"you already had {len(held)} open session(s) (at most {cap}) when "
+                                         "your turn came: it passed to the next student")
+            return
         try:
             await self._grant(first, booked, queued=True)
-        except (HTTPException, SessionStateError) as exc:
+        except SessionStateError:
+            return  # not now (the rig taken meanwhile, the server full): called again at the next tick
+        except HTTPException as exc:
             with self._redis():
                 taken = self.r.get(wire.rig_key(self.rig_id, "holder")) or self.r.get(self._turn)
             if taken:

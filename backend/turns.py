@@ -205,6 +205,13 @@ class Turns:
             first = next((w for w in self.waiting if booked is None or w.owner == booked.owner), None)
             if self.holder is None and first is not None and not self.flag and not others:
                 t = first
+                cap = self.lab.settings.max_sessions_per_client
+                held = [x for x in self.lab.live() if x.owner == t.owner.owner]
+                if len(held) >= cap:  # theirs to close, not the instructor's to clear: the turn passes on
+                    self.waiting.remove(t)
+                    t.state, t.reason = "expired", (f"you already had {len(held)} open session(s) (at most {cap}) "
+                                                    "when your turn came: it passed to the next student")
+                    return
                 try:
                     session = await self.lab.create("quanser", "long", True, t.owner.owner)
                 except (HTTPException, SessionStateError) as exc:  # not opened again every half second:

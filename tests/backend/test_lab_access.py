@@ -174,6 +174,21 @@ def test_the_queue_serves_in_order_expires_slots_skips_the_absent_and_extends_on
     assert until(c, d["ticket"], dee, "granted")["operator_token"]
 
 
+def test_a_student_called_while_holding_too_many_sessions_loses_the_turn_and_the_board_is_not_flagged(lab):
+    c, _, code, _ = lab
+    ada, bob, cy = (student(c, code, n) for n in ("Ada", "Bob", "Cy"))
+    a = c.post("/api/rigs/board/queue", headers=ada).json()
+    b, cc = (c.post("/api/rigs/board/queue", headers=w).json() for w in (bob, cy))
+    for _ in range(4):  # the cap per client (max_sessions_per_client): Bob's twins, all open when he is called
+        assert c.post("/api/sessions", json={"backend": "sim"}, headers=bob).status_code == 201
+    assert c.delete(f"/api/tickets/{a['ticket']}", headers=ada).status_code == 200
+    gone = until(c, b["ticket"], bob, "expired")
+    assert "already had 4 open session(s) (at most 4)" in gone["reason"]
+    assert until(c, cc["ticket"], cy, "granted")["operator_token"]
+    board = next(r for r in c.get("/api/rigs").json() if r["kind"] == "quanser")
+    assert board["flag"] is None and board["holder"]["name"] == "Cy"
+
+
 def test_between_two_students_the_cart_goes_back_to_its_start_and_a_serious_trip_waits_for_the_instructor(lab):
     c, base, code, double = lab
     ada, bob = student(c, code, "Ada"), student(c, code, "Bob")
