@@ -13,7 +13,7 @@ import re
 import socket
 from collections.abc import Awaitable, Callable, Iterable
 from typing import Any
-from urllib.parse import urlsplit
+from urllib.parse import parse_qsl, urlsplit
 
 log = logging.getLogger("gantry.guard")
 Scope = dict[str, Any]
@@ -55,6 +55,18 @@ async def _send_json(send: Callable[[dict[str, Any]], Awaitable[None]], status: 
     await send({"type": "http.response.body", "body": body})
 
 
+def _nul(scope: Scope) -> list[str] | None:
+    """Where a request's path or query has a NUL character (FastAPI's ``loc``), if it has one."""
+    if "\x00" in scope["path"]:
+        return ["path"]
+    query = scope.get("query_string", b"")
+    if b"%00" in query or b"\x00" in query:
+        for name, value in parse_qsl(query.decode("latin-1"), keep_blank_values=True):
+            if "\x00" in name or "\x00" in value:
+                return ["query", name.replace("\x00", "")]
+    return None
+
+
 class Guard:
     def __init__(self, app: ASGI, allowed_hosts: set[str], allowed_origins: set[str], max_body_bytes: int,
                  max_inflight: int) -> None:
@@ -91,6 +103,10 @@ class Guard:
             return await _send_json(send, 403, why)
         if scope["type"] == "websocket":
             return await self.app(scope, receive, send)
+        nul = _nul(scope)
+        if nul is not None:  # no store keeps one (PostgreSQL refuses it in text): a clear 422, never its 500
+            return await _send_json(send, 422, [{"loc": nul, "type": "value_error",
+                                                 "msg": "must not contain a NUL character (%00)"}])
         length = headers.get("content-length")
         if length is not None and (not length.isdigit() or int(length) > self.max_body):
             return await _send_json(send, 413, f"the request body is over the limit of {self.max_body} bytes")

@@ -105,5 +105,14 @@ def test_two_replicas_on_one_postgresql_know_the_same_students_and_notebooks(pos
         nid = nb.json()["id"]
         assert httpx.get(a + f"/api/notebooks/{nid}", headers=ada).status_code == 200
         assert nid in [n["id"] for n in httpx.get(a + "/api/notebooks", headers=INSTRUCTOR).json()]
+        # PostgreSQL refuses a NUL character in text (SQLite keeps it): a clear 422 before any store sees one
+        # (schemathesis found GET /api/bookings?rig_id=%00 a 500 on PostgreSQL)
+        for url, where in ((f"{a}/api/bookings?rig_id=%C2%90%00", ["query", "rig_id"]),
+                           (f"{a}/api/notebooks/x%00y", ["path"]), (f"{b}/api/runs/%00", ["path"])):
+            r = httpx.get(url, headers=ada)
+            assert r.status_code == 422 and r.json()["detail"][0]["loc"] == where, (url, r.text)
+        r = httpx.post(a + "/api/auth/join", json={"code": code, "name": "Bo\u0000b"})
+        assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "name"], r.text
+        assert "NUL" in r.json()["detail"][0]["msg"]
         bob = httpx.post(a + "/api/auth/join", json={"code": code, "name": "Bob"}).json()["token"]
         assert httpx.get(a + f"/api/notebooks/{nid}", headers={"Authorization": f"Bearer {bob}"}).status_code == 403
