@@ -60,13 +60,14 @@ def test_start_session_and_free_swing_run_fills_table1(page, shots):
     assert f"notebook={page.evaluate('window.gantry.notebook.id')}" in page.url
     page.fill("#alpha0", "15")
     page.fill("#swing-length", "10")
-    page.click("#swing-run")
-    page.wait_for_function("document.querySelector('#table1 tbody').rows.length >= 2", timeout=30_000)
+    page.click("#swing-run")  # "running…" at once; its result when the run is done (the table may hold an
+    # earlier test's swing already: in a random order the page's notebook has seen one)
+    page.wait_for_function("document.getElementById('swing-status').textContent.includes('ω_p =')"
+                           " && document.querySelector('#table1 tbody').rows.length >= 2", timeout=30_000)
     row = cells(page, "table1", 1)
     assert row[0] == "omega_p (experimental)"
     assert float(row[1]) == pytest.approx(4.7544, rel=0.01)  # 15 deg swings a little slower than eq. (11)
     assert float(cells(page, "table1", 0)[1]) == pytest.approx(4.7543, abs=2e-4)
-    assert "ω_p =" in page.inner_text("#swing-status")
     page.screenshot(path=str(shots / "part1-model.png"), full_page=True)
 
 
