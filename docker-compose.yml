@@ -16,18 +16,37 @@ services:
       retries: 5
     restart: unless-stopped
 
-  # a lab of rigs (docker compose --profile lab up): Redis between two web replicas and two twin rig agents.
+  # a lab of rigs (docker compose --profile lab up): Redis between two web replicas and two twin rig agents,
+  # PostgreSQL for the records both replicas share (the class, bookings, runs, notebooks, recordings).
   # On a real lab each agent runs on the PC its board is wired to: gantry-lab rig --id ID --backend quanser
   # --broker redis://HOST:6379. Put any load balancer in front of the replicas (websockets pass through).
   redis:
     profiles: [lab]
     image: redis:7-alpine
-    command: ["redis-server", "--save", "", "--appendonly", "no"]
+    command: ["redis-server", "--appendonly", "no"]  # its default snapshots keep the queues over a restart
+    volumes:
+      - redis-data:/data
     healthcheck:
       test: ["CMD", "redis-cli", "ping"]
       interval: 5s
       timeout: 3s
       retries: 5
+    restart: unless-stopped
+
+  postgres:
+    profiles: [lab]
+    image: postgres:16-alpine
+    environment:
+      POSTGRES_USER: gantry
+      POSTGRES_PASSWORD: ${GANTRY_PG_PASSWORD:-gantry}
+      POSTGRES_DB: gantry
+    volumes:
+      - postgres-data:/var/lib/postgresql/data
+    healthcheck:
+      test: ["CMD", "pg_isready", "-U", "gantry", "-d", "gantry"]
+      interval: 5s
+      timeout: 3s
+      retries: 10
     restart: unless-stopped
 
   web-a: &web
@@ -36,8 +55,10 @@ services:
     build: .
     depends_on:
       redis: {condition: service_healthy}
+      postgres: {condition: service_healthy}
     command: ["gantry-lab", "serve", "--host", "0.0.0.0", "--port", "8000", "--data-dir", "/data",
-              "--broker", "redis://redis:6379/0"]
+              "--broker", "redis://redis:6379/0",
+              "--database", "postgresql://gantry:${GANTRY_PG_PASSWORD:-gantry}@postgres:5432/gantry"]
     environment:  # the instructor's key from your shell (one key for both replicas: export it first)
       - GANTRY_REPLICA_ID=web-a
       - GANTRY_INSTRUCTOR_KEY
@@ -79,3 +100,5 @@ volumes:
   web-a-data:
   web-b-data:
   rig-data:
+  redis-data:
+  postgres-data:

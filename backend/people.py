@@ -71,6 +71,7 @@ class People:
     def _ensure_instructor(self, key: str | None) -> str | None:
         """The owner's key replaces any stored one; with none, a key is made once and returned (to print)."""
         with self._lock, self._connect() as db:
+            self.db.lock(db, "instructor")  # two replicas starting at once on one PostgreSQL make one key, not two
             stored = db.execute("SELECT salt FROM instructor").fetchone()
             if key is None and stored is not None:
                 return None

@@ -116,3 +116,23 @@ def test_two_replicas_on_one_postgresql_know_the_same_students_and_notebooks(pos
         assert "NUL" in r.json()["detail"][0]["msg"]
         bob = httpx.post(a + "/api/auth/join", json={"code": code, "name": "Bob"}).json()["token"]
         assert httpx.get(a + f"/api/notebooks/{nid}", headers={"Authorization": f"Bearer {bob}"}).status_code == 403
+
+
+def test_two_replicas_starting_at_once_on_one_postgresql_make_one_instructor_key(postgres):
+    import threading
+
+    url = new_database(postgres)
+    start, made = threading.Barrier(3), []
+
+    def replica_starts() -> None:
+        start.wait()
+        made.append(People(Database(url)).new_key)
+
+    threads = [threading.Thread(target=replica_starts) for _ in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(30)
+    keys = [k for k in made if k is not None]
+    assert len(made) == 3 and len(keys) == 1, made  # one key made, printed once, by one replica
+    assert People(Database(url)).is_instructor(keys[0])
