@@ -101,9 +101,10 @@ class RigQueue:
         d = {"id": t.id, "owner": [t.owner.kind, t.owner.id, t.owner.name], "created": t.created_at,
              "state": t.state, "called": t.called_at, "slot_end": t.slot_end, "reason": t.reason,
              "sid": t.session_id, "token": t.token, "rig": self.rig_id}
-        with self._redis():
-            self.r.set(wire.ticket_key(t.id), json.dumps(d), px=int(wire.TICKET_KEEP_S * 1000))
-            if t.state in ("done", "expired"):
+        over = t.state in ("done", "expired")
+        with self._redis():  # kept while it waits or holds the rig (a long queue waits for hours), then an hour or two
+            self.r.set(wire.ticket_key(t.id), json.dumps(d), px=int(wire.TICKET_KEEP_S * 1000) if over else None)
+            if over:
                 wire.release(self.r, self._mine(t.owner), t.id)
 
     def _mine(self, who: Principal) -> str:
@@ -179,7 +180,7 @@ class RigQueue:
             t = Ticket(secrets.token_urlsafe(16), who, time.time(), rig=self.rig_id)
             self._save(t)
             with self._redis():
-                self.r.set(self._mine(who), t.id, px=int(wire.TICKET_KEEP_S * 1000))
+                self.r.set(self._mine(who), t.id)  # until the ticket is over
                 self.r.rpush(self._q, t.id)
         await self.poke()
         return t
@@ -207,7 +208,7 @@ class RigQueue:
             raise SessionStateError(f"the rig {self.rig_id!r} is in use: join the queue with "
                                     f"POST /api/rigs/{self.rig_id}/queue")
         with self._redis():
-            self.r.set(self._mine(who), t.id, px=int(wire.TICKET_KEEP_S * 1000))
+            self.r.set(self._mine(who), t.id)  # until the ticket is over
         session.operated = True  # asked for this very moment: present (the slot and idle expiry still bound it)
         return session
 

@@ -28,7 +28,7 @@ other prefixes):
   next student (a lease), ``queue:{id}:flag`` why the rig waits for the
   instructor, ``queue:{id}:readying`` a hand-over under way,
   ``queue:{id}:mine:{owner}`` a person's ticket;
-- ``ticket:{tid}``: a ticket (JSON), kept ``TICKET_KEEP_S``.
+- ``ticket:{tid}``: a ticket (JSON), kept while it waits or holds the rig, then ``TICKET_KEEP_S``.
 """
 
 from __future__ import annotations

@@ -89,6 +89,8 @@ def test_the_queue_of_an_agents_rig_serves_in_order_whichever_replica_is_asked(q
     assert tc["position"] == 2
     bob_t, cy_t = str(tb.json()["ticket"]), str(tc["ticket"])
     assert httpx.post(b + "/api/rigs/q1/queue", headers=bob, timeout=10).json()["ticket"] == bob_t
+    kept = redis.Redis.from_url(str(qlab["broker"]))
+    assert kept.pttl(f"gantry:ticket:{bob_t}") == -1  # no expiry while it waits (a long queue waits for hours)
     seen = ticket(b, bob_t, bob)
     assert seen["position"] == 1 and 0 < seen["wait_s"] <= SLOT_S  # type: ignore[operator]
     assert ticket(a, cy_t, cy)["wait_s"] == pytest.approx(seen["wait_s"] + SLOT_S, abs=1.0)  # type: ignore[operator]
@@ -114,6 +116,7 @@ def test_the_queue_of_an_agents_rig_serves_in_order_whichever_replica_is_asked(q
     finally:
         watch.close()
     assert ticket(b, ada_t, ada)["state"] == "done"
+    assert 0 < kept.pttl(f"gantry:ticket:{ada_t}") <= 7200_000  # an ended one is kept two hours
     # Bob is called (by whichever replica calls), his token to him only; he never shows up: the turn passes on
     granted = until(lambda: (v := ticket(b, bob_t, bob))["state"] == "granted" and v, 5, step_s=0.1)
     assert granted["operator_token"] and granted["slot_left_s"] > SLOT_S - 2  # type: ignore[operator]
