@@ -33,11 +33,11 @@ from fastapi import HTTPException
 
 from .bookings import Booking
 from .errors import SessionStateError
-from .people import Principal
+from .people import ANYONE, Principal
 from .remote import down
 from .rig import wire
 from .session import Session, State
-from .turns import Ticket, hand_over, serious, slot_length
+from .turns import Ticket, hand_over, refuse_now, serious, slot_length
 
 if TYPE_CHECKING:
     from .lab import Lab
@@ -132,14 +132,10 @@ class RigQueue:
         return _text(raw) if raw else ""
 
     def position(self, t: Ticket) -> int:
-        with self._redis():
-            at = self.r.lpos(self._q, t.id)
-        return int(at) + 1 if isinstance(at, int) else 0
+        return int(self.view(t, ANYONE)["position"])
 
     def wait_s(self, t: Ticket) -> float:
-        h = self.holder
-        left = max(0.0, (h.slot_end or 0.0) - time.time()) if h is not None else 0.0
-        return left + (self.position(t) - 1) * self.slot_s
+        return float(self.view(t, ANYONE)["wait_s"] or 0.0)
 
     def view(self, t: Ticket, me: Principal) -> dict[str, Any]:
         """The ticket as its owner sees it, read in one round trip (two while it waits): a pushed ticket is
@@ -187,13 +183,8 @@ class RigQueue:
 
     async def take_now(self, who: Principal) -> Session:
         """A turn at once, if the rig is free and nobody waits; else 409 and the way to the queue."""
-        if self.flag:
-            raise SessionStateError(f"the rig waits for the instructor: {self.flag}")
         booked = self._booked()
-        if booked is not None and booked.owner != who:
-            raise SessionStateError(f"the rig is booked by {booked.owner.name} until "
-                                    f"{time.strftime('%H:%M', time.gmtime(booked.end))} UTC: join the queue with "
-                                    f"POST /api/rigs/{self.rig_id}/queue")
+        refuse_now(self.rig_id, self.flag, booked, who)
         with self._redis():
             n, held = self.r.llen(self._q), self.r.get(self._mine(who))
         have = self.ticket(_text(held)) if held else None

@@ -140,12 +140,8 @@ class Turns:
 
     async def take_now(self, who: Principal) -> Session:
         """A session at once, if the rig is free and nobody waits; else 409 and the way to the queue."""
-        if self.flag:
-            raise SessionStateError(f"the rig waits for the instructor: {self.flag}")
         booked = self._booked()
-        if booked is not None and booked.owner != who:
-            raise SessionStateError(f"the rig is booked by {booked.owner.name} until {_clock(booked.end)} UTC: "
-                                    f"join the queue with POST /api/rigs/{self.rig_id}/queue")
+        refuse_now(self.rig_id, self.flag, booked, who)
         if self.holder is not None or (self.waiting and booked is None):
             raise SessionStateError(f"the rig is in use ({len(self.waiting)} waiting): join the queue with "
                                     f"POST /api/rigs/{self.rig_id}/queue")
@@ -254,6 +250,15 @@ class Turns:
             await hand_over(s)
         finally:
             self.readying = False
+
+
+def refuse_now(rig_id: str, flag: str, booked: Booking | None, who: Principal) -> None:
+    """A turn at once is refused (409) while the rig waits for the instructor or is someone else's booking."""
+    if flag:
+        raise SessionStateError(f"the rig waits for the instructor: {flag}")
+    if booked is not None and booked.owner != who:
+        raise SessionStateError(f"the rig is booked by {booked.owner.name} until {_clock(booked.end)} UTC: "
+                                f"join the queue with POST /api/rigs/{rig_id}/queue")
 
 
 def slot_length(bookings: Bookings | None, rig_id: str, owner: Principal, slot_s: float,

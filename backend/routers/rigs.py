@@ -13,7 +13,7 @@ from fastapi import APIRouter, Header, HTTPException, Path, Query, Request, WebS
 from ..bookings import MAX_AHEAD, MAX_S, OverlapError
 from ..errors import SessionStateError, unprocessable
 from ..lab import Lab
-from ..people import ANYONE
+from ..people import ANYONE, Principal
 from ..rig_queue import RigQueue
 from ..schemas.common import ErrorOut
 from ..schemas.people import AnyRigIn, BookingIn
@@ -34,6 +34,13 @@ TicketId = Annotated[str, Path(min_length=1, max_length=40)]
 
 def lab_of(request: Request) -> Lab:
     return request.app.state.lab
+
+
+def signed_in(who: Principal) -> None:
+    """A queue's place or a booking is a person's: 401 for anyone who has not joined the class."""
+    if who.kind == "anyone":
+        raise HTTPException(401, detail="join the class first: POST /api/auth/join {code, name}, then send "
+                                        "Authorization: Bearer <token>", headers={"WWW-Authenticate": "Bearer"})
 
 
 def _turns(lab: Lab, rig_id: str) -> Turns | RigQueue:
@@ -117,9 +124,7 @@ async def queue(rig_id: RigId, request: Request, authorization: Annotated[str | 
     lab = lab_of(request)
     t = _turns(lab, rig_id)
     who = await person(lab, authorization, request)
-    if who.kind == "anyone":
-        raise HTTPException(401, detail="join the class first: POST /api/auth/join {code, name}, then send "
-                                        "Authorization: Bearer <token>", headers={"WWW-Authenticate": "Bearer"})
+    signed_in(who)
     ticket = await t.join(who)
     return t.view(ticket, who)
 
@@ -145,9 +150,7 @@ async def queue_any(body: AnyRigIn, request: Request,
     waits for the instructor."""
     lab = lab_of(request)
     who = await person(lab, authorization, request)
-    if who.kind == "anyone":
-        raise HTTPException(401, detail="join the class first: POST /api/auth/join {code, name}, then send "
-                                        "Authorization: Bearer <token>", headers={"WWW-Authenticate": "Bearer"})
+    signed_in(who)
     listed = [r for r in rigs(request) if r["kind"] == body.kind and r["id"] != "twin"]
     if not listed:
         raise unprocessable("kind", f"this lab has no {body.kind} rig to queue for"
@@ -289,9 +292,7 @@ async def book(body: BookingIn, request: Request, authorization: Annotated[str |
     lab = lab_of(request)
     _turns(lab, body.rig_id)
     who = await person(lab, authorization, request)
-    if who.kind == "anyone":
-        raise HTTPException(401, detail="join the class first: POST /api/auth/join {code, name}",
-                            headers={"WWW-Authenticate": "Bearer"})
+    signed_in(who)
     start, end = body.start.timestamp(), body.end.timestamp()
     if end <= start:
         raise unprocessable("end", f"the slot must end after it starts ({body.start.isoformat()})")
