@@ -174,11 +174,14 @@ def pulse_checks(t: ArrayLike, x: ArrayLike, alpha: ArrayLike, predicted: NDArra
     return out
 
 
-def late_check(late: int, samples: int, seconds: float, twin: bool = False) -> Check:
-    """On a board, late samples are late volts; the twin's physics waits for its loop, so there the figure
-    (the host's own timing) is shown but not judged."""
+def late_check(late: int, samples: int, seconds: float, twin: bool = False, lockstep: bool = False) -> Check:
+    """On a board, late samples are late volts; the twin's physics waits for its loop, and so does a board
+    double's clock in lockstep, so there the figure (the host's own timing) is shown but not judged."""
     share = late / max(samples, 1)
     name = "the loop keeps the board's clock"
+    if lockstep and not twin:
+        return Check(name, None, f"not judged in lockstep (the board double's clock waits for the loop): {late} of "
+                     f"{samples} samples were more than {LATE_MS:g} ms behind the wall clock", float(late), 0.0)
     if twin:
         return Check(name, None, f"not judged on the digital twin (its physics waits for the loop): {late} of "
                      f"{samples} samples were more than {LATE_MS:g} ms late on this computer", float(late), 0.0)

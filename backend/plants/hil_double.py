@@ -18,6 +18,12 @@ through two files named in the environment:
   -1073}}``, ``{"cart_encoder_sign": -1}`` (an encoder wired the other way), ``{"motor_sign": -1}``, ...
   ``true_params`` (read when the board opens) makes the rig differ from the model: ``{"true_params":
   {"M_p": 0.276}}``, a pendulum 20 % heavier.
+- ``GANTRY_HIL_DOUBLE_LOCKSTEP=1``: the board's clock is virtual and moves only as the host reads it (PX4's and
+  AirSim's lockstep): ``task_read_encoder`` returns at once with the next sample, so the twin steps as fast as
+  the CPU goes, and the watchdog, the host's stalls and its missed samples are counted in the board's time. A
+  stalled VM cannot expire the watchdog then, and a 12 s commissioning takes a second or two; what lockstep
+  cannot show is the loop's real-time timing (``lockstep`` is True on the object, so the adapter can tell).
+  ``GANTRY_HIL_DOUBLE_SPEED=8`` caps it at 8 times real time (a server in the same process as its tests keeps up).
 """
 
 from __future__ import annotations
@@ -151,6 +157,10 @@ class HIL:
             raise HILError(QERR_BOARD_ALREADY_OPEN)
         HIL._open_boards.add(key)
         self._key = key
+        self.lockstep = os.environ.get("GANTRY_HIL_DOUBLE_LOCKSTEP", "") not in ("", "0")
+        self._board_t = 0.0  # the board's clock in lockstep, s (else the wall's monotonic clock)
+        self._speed = float(os.environ.get("GANTRY_HIL_DOUBLE_SPEED") or "inf")  # lockstep's cap, x real time
+        self._wall0 = 0.0
         self._control_path = os.environ.get("GANTRY_HIL_DOUBLE_CONTROL")
         self._control_mtime = 0.0
         self.faults: dict[str, Any] = {}
@@ -174,6 +184,17 @@ class HIL:
         self._rng = random.Random(0)
         path = os.environ.get("GANTRY_HIL_DOUBLE_LOG")
         self._log = _Log(path) if path else None
+
+    def _now(self) -> float:
+        """The board's clock: the wall's, or in lockstep the virtual one the reads move."""
+        return self._board_t if self.lockstep else time.monotonic()
+
+    def _away(self, seconds: float) -> None:
+        """The host does nothing for ``seconds`` (a stall): the board's clock goes on without it."""
+        if self.lockstep:
+            self._board_t += seconds
+        else:
+            time.sleep(seconds)
 
     def close(self) -> None:
         if self._key is None:
@@ -267,21 +288,23 @@ class HIL:
 
     def watchdog_start(self, timeout: float) -> None:
         self._check("watchdog_start")
-        self._wd_timeout, self._wd_last, self._wd_expired = float(timeout), time.monotonic(), False
+        self._wd_timeout, self._wd_last, self._wd_expired = float(timeout), self._now(), False
 
     def _watchdog_tick(self) -> None:
-        if self._wd_timeout is not None and not self._wd_expired and time.monotonic() - self._wd_last > self._wd_timeout:
+        if self._wd_timeout is not None and not self._wd_expired and self._now() - self._wd_last > self._wd_timeout:
             self._wd_expired = True
             self.analog[:] = self._wd_state
             if self._log:  # the board's timer cut the outputs at its deadline, however late the host noticed
-                self._log.write(f"{self._wd_last + self._wd_timeout} {self.analog[0]}\n")
+                # (in lockstep the board's clock is not the wall's: the cut is logged when it is made)
+                at = time.monotonic() if self.lockstep else self._wd_last + self._wd_timeout
+                self._log.write(f"{at} {self.analog[0]}\n")
 
     def watchdog_reload(self) -> bool:
         self._check("watchdog_reload")
         self._watchdog_tick()
         if self._wd_expired:
             return False
-        self._wd_last = time.monotonic()
+        self._wd_last = self._now()
         return True
 
     def watchdog_stop(self) -> None:
@@ -293,7 +316,7 @@ class HIL:
 
     def watchdog_clear(self) -> None:
         self._wd_expired = False
-        self._wd_last = time.monotonic()
+        self._wd_last = self._now()
 
     # ---- hardware-timed tasks -----------------------------------------------------------------
 
@@ -307,7 +330,8 @@ class HIL:
         self._check("task_start")
         if task.deleted:
             raise HILError(QERR_INVALID_TASK)
-        task.t0, task.frequency, task.read = time.monotonic(), float(frequency), 0
+        task.t0, task.frequency, task.read = self._now(), float(frequency), 0
+        self._wall0 = time.monotonic()
 
     def task_read_encoder(self, task: _Task, num_samples: int, buffer: Any) -> int:
         """Blocks until num_samples more ticks of the hardware clock have happened; a late reader gets its backlog."""
@@ -318,12 +342,16 @@ class HIL:
         if task.read % 50 == 0:
             self._poll_control()
             if self.faults.get("stall"):  # the host stalls: nothing reads, nothing reloads the watchdog
-                time.sleep(3 * (self._wd_timeout or 0.1))
+                self._away(3 * (self._wd_timeout or 0.1))
         if self._rng.random() < float(self.faults.get("missed_samples", 0.0)):
-            time.sleep(0.010)  # the host away for 10 ms: the loop reads the clock's backlog late
+            self._away(0.010)  # the host away for 10 ms: the loop reads the clock's backlog late
         due = task.t0 + (task.read + num_samples - 1) / task.frequency
-        wait = due - time.monotonic()
-        if wait > 0:
+        if self.lockstep:  # the clock moves to the sample asked for (or stays, ahead, after a stall)
+            self._board_t = max(self._board_t, due)
+            ahead = (self._board_t - task.t0) / self._speed - (time.monotonic() - self._wall0)
+            if ahead > 0.002:  # at most _speed times real time (sub-ms sleeps are not dependable)
+                time.sleep(ahead)
+        elif (wait := due - time.monotonic()) > 0:
             time.sleep(wait)
         n_ch = len(task.channels)
         for j in range(num_samples):

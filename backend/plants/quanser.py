@@ -12,7 +12,6 @@ from __future__ import annotations
 import contextlib
 import importlib
 import math
-import time
 from typing import Any
 
 import numpy as np
@@ -66,6 +65,8 @@ class QuanserPlant:
         except hw.HILError as exc:
             self._fail(exc, "opening the board")
         self._watchdog_s = watchdog_s
+        # a board double in lockstep (its clock moves only as the loop reads it): the loop's timing is not judged
+        self.lockstep = bool(getattr(getattr(self, "card", None), "lockstep", False))
 
     def _start(self) -> None:
         """The hardware clock and the watchdog start with the loop's first read, not when the board opens."""
@@ -111,10 +112,16 @@ class QuanserPlant:
     def watchdog_test(self, volts: float = 0.5) -> dict[str, float | bool]:
         """Commissioning: stop reloading the watchdog for three timeouts with a small voltage out; the board
         must expire it (the motor held at the expiration state, 0 V) and refuse a reload; then it starts again.
-        Runs in the loop's thread (the only one that touches the board); the hardware clock keeps its samples."""
+        Runs in the loop's thread (the only one that touches the board). The three timeouts are the board's own
+        samples, read and not reloaded (not a sleep of the host's: the loop goes on from the next sample, and a
+        board double in lockstep, whose clock moves only as it is read, expires as a board does)."""
         self.write(volts)
-        time.sleep(3 * self._watchdog_s)
         try:
+            if self._k == 0:
+                self._start()
+            for _ in range(math.ceil(3 * self._watchdog_s * self.sample_rate_hz)):
+                self.card.task_read_encoder(self._task, 1, self._counts)
+                self._k += 1
             expired = bool(self.card.watchdog_is_expired())
             refused = not self.card.watchdog_reload()
             self.card.watchdog_clear()

@@ -217,7 +217,8 @@ class RigSession:
                 "controller": controller_dict(self.controller.controller),
                 "recording": dict(self.recording) if self.recording else None, "lag_s": self.lag_s,
                 "loop": self.loop_stats, "commissioned": self.commissioned,
-                "samples": self._n_late, "samples_late": self.n_late}
+                "samples": self._n_late, "samples_late": self.n_late,
+                "lockstep": bool(getattr(self.plant, "lockstep", False))}
 
     # ---- liveness (rig process's reader thread) ----------------------------------------------
 

@@ -45,7 +45,8 @@ async def commission(ctx: RunContext, plan: CommissionPlan, run: dict[str, Any])
     await ctx.response(reply, BACK_S, run, 0.6, 0.9)
     after = (await ctx.command(type="stop"))["session"]
     n = int(after["samples"] - before["samples"])
-    checks.append(late_check(int(after["samples_late"] - before["samples_late"]), n, n / ctx.rate, ctx.twin))
+    checks.append(late_check(int(after["samples_late"] - before["samples_late"]), n, n / ctx.rate, ctx.twin,
+                             bool(after.get("lockstep"))))
     found = None
     if not ctx.twin:
         ctx.step = "testing the board's watchdog (the loop stops reloading it for 0.3 s)"

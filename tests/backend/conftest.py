@@ -64,7 +64,15 @@ def commissioned(data_dir: Path, board: str = "q2_usb:0") -> None:
 
 
 @pytest.fixture
-def fake_quanser(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Iterator[BoardDouble]:
+def fake_quanser(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Iterator[BoardDouble]:
+    """The double, in lockstep (its clock moves only as the loop reads it: no VM stall expires its watchdog, and
+    the loop runs as fast as the CPU goes) unless the test is of the realtime tier, which is about the wall clock."""
+    if request.node.get_closest_marker("realtime") is None:
+        monkeypatch.setenv("GANTRY_HIL_DOUBLE_LOCKSTEP", "1")
+        # at most 8x real time: the servers run in the tests' own process, and a faster rig's stream only loads it
+        monkeypatch.setenv("GANTRY_HIL_DOUBLE_SPEED", "8")
+    else:
+        monkeypatch.delenv("GANTRY_HIL_DOUBLE_LOCKSTEP", raising=False)
     monkeypatch.syspath_prepend(str(FAKE_SDK))
     monkeypatch.setenv("PYTHONPATH", str(FAKE_SDK))  # for the rig processes, spawned with a fresh interpreter
     for name in [m for m in sys.modules if m == "quanser" or m.startswith("quanser.")]:

@@ -26,14 +26,15 @@ def auth(token: str) -> dict[str, str]:
     return {"Authorization": f"Bearer {token}"}
 
 
-LOOP = "the loop keeps the board's clock"  # the loop-timing check, which a VM stall alone can fail
+LOOP = "the loop keeps the board's clock"  # the loop-timing check: judged in real time, shown in lockstep
+
 
 class Rig:
-    """A session on the board and its operator's stream; a new one if this VM stalled the loop past the board's
-    watchdog (benchmarks/README: the hypervisor can stop a process for ~100 ms), which closes the board."""
+    """A session on the board and its operator's stream. In the default tier the board double runs in lockstep
+    (tests/backend/conftest.py): no stall of this VM can expire its watchdog, so nothing here tries again."""
 
     def __init__(self, c: httpx.Client, base: str) -> None:
-        self.c, self.base, self.stalls = c, base, 0
+        self.c, self.base = c, base
         self.open()
 
     def open(self) -> None:
@@ -50,42 +51,16 @@ class Rig:
     def command(self, cmd: dict[str, Any]) -> httpx.Response:
         return self.c.post(f"/api/sessions/{self.s['id']}/commands", json=cmd, headers=self.h)
 
-    def watchdog(self) -> bool:
-        got = self.c.get(f"/api/sessions/{self.s['id']}").json()
-        return any(e["kind"] == "watchdog" for e in got.get("events", []))
-
-    def commission(self, tries: int = 3, healthy: bool = False, expect: set[str] | None = None) -> dict[str, Any]:
-        """A commissioning run; a new session and another try when the VM stalled the loop past the watchdog,
-        and, when the checks that should fail are known (``healthy``: none; ``expect``: these), another try when
-        the VM's stalls (benchmarks/README) failed the loop-timing check beside them."""
-        expect = set() if healthy else expect
-        for _ in range(tries):
-            r = self.c.post(f"/api/sessions/{self.s['id']}/runs", json={"plan": "commission"}, headers=self.h)
-            if r.status_code == 409 and self.watchdog():  # the loop stalled before the run was asked for
-                self.stalls += 1
-                print("board watchdog before commissioning, retried")
-                self.close()
-                self.open()
-                continue
-            assert r.status_code == 202, r.text
-            deadline = time.monotonic() + 60
-            while (run := self.c.get(f"/api/runs/{r.json()['id']}").json())["state"] in ("queued", "running"):
-                assert time.monotonic() < deadline, run
-                time.sleep(0.2)
-            late = (expect is not None and LOOP not in expect and run["state"] == "done"
-                    and set(failed(run)) == expect | {LOOP})
-            if run["state"] == "done" and not late:
-                return run
-            if late:
-                self.stalls += 1
-                print("the VM's stalls failed the loop-timing check beside the expected ones, retried:", failed(run))
-                continue
-            assert "watchdog expired" in (run["reason"] or ""), run["reason"]
-            self.stalls += 1
-            print("board watchdog during commissioning, retried:", run["reason"], run.get("t_end_s"))
-            self.close()
-            self.open()
-        raise AssertionError(f"the loop stalled past the board's watchdog in all {tries} tries")
+    def commission(self) -> dict[str, Any]:
+        """A commissioning run, once, to its end (done: its checks say how it went)."""
+        r = self.c.post(f"/api/sessions/{self.s['id']}/runs", json={"plan": "commission"}, headers=self.h)
+        assert r.status_code == 202, r.text
+        deadline = time.monotonic() + 90
+        while (run := self.c.get(f"/api/runs/{r.json()['id']}").json())["state"] in ("queued", "running"):
+            assert time.monotonic() < deadline, run
+            time.sleep(0.1)
+        assert run["state"] == "done", (run["state"], run["reason"])
+        return run
 
 
 def failed(run: dict[str, Any]) -> dict[str, str]:
@@ -111,7 +86,9 @@ def board(fake_quanser: BoardDouble, server_q: str):  # type: ignore[no-untyped-
             rig.close()
 
 
-def test_a_healthy_board_takes_no_law_until_commissioning_passes_in_under_60_s(board):
+def test_a_healthy_board_takes_no_law_until_commissioning_passes(board):
+    """In lockstep: every check but the loop's timing is judged (that one is shown: the double's clock waits for
+    the loop); the realtime tier's test below judges it on the wall clock."""
     c, rig, _ = board
     s, h = rig.s, rig.h
     before = c.get("/api/rig/commissioning").json()
@@ -122,21 +99,20 @@ def test_a_healthy_board_takes_no_law_until_commissioning_passes_in_under_60_s(b
     r = c.post(f"/api/sessions/{s['id']}/runs", json={"plan": "sine_test", "omega_rad_s": 3}, headers=h)
     if r.status_code == 202:  # the run asks the rig to centre the cart first: refused, so the run fails
         rid = r.json()["id"]
-        for _ in range(100):
-            run = c.get(f"/api/runs/{rid}").json()
-            if run["state"] != "running" and run["state"] != "queued":
-                break
-            time.sleep(0.1)
+        deadline = time.monotonic() + 10
+        while (run := c.get(f"/api/runs/{rid}").json())["state"] in ("running", "queued"):
+            assert time.monotonic() < deadline, run
+            time.sleep(0.05)
         assert run["state"] == "failed" and "commissioning" in run["reason"]
-    run = rig.commission(healthy=True)
-    s, h = rig.s, rig.h  # (a new session if the VM stalled the first past its watchdog)
+    run = rig.commission()
     assert failed(run) == {}
     assert run["result"]["passed"] is True and run["result"]["board"] == "q2_usb:0"
-    assert run["result"]["rig_time_s"] < 60
-    names = [ch["name"] for ch in run["result"]["checks"]]
-    assert len(names) == 7 and all(ch["passed"] for ch in run["result"]["checks"]), names
+    checks = {ch["name"]: ch for ch in run["result"]["checks"]}
+    assert len(checks) == 7 and all(ch["passed"] is not False for ch in checks.values()), checks
+    assert checks[LOOP]["passed"] is None and "not judged in lockstep" in checks[LOOP]["message"]
+    assert [n for n, ch in checks.items() if ch["passed"] is None] == [LOOP]  # the watchdog's is judged
     state = c.get(f"/api/sessions/{s['id']}").json()
-    assert state["commissioned"] is True
+    assert state["commissioned"] is True and state["lockstep"] is True
     r = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "centre"}, headers=h)  # closed loop: taken now
     assert r.status_code == 200, r.text
     c.post(f"/api/sessions/{s['id']}/commands", json={"type": "stop"}, headers=h)
@@ -146,6 +122,19 @@ def test_a_healthy_board_takes_no_law_until_commissioning_passes_in_under_60_s(b
     rig.close()
     rig.open()
     assert c.get(f"/api/sessions/{rig.s['id']}").json()["commissioned"] is True
+
+
+@pytest.mark.realtime
+def test_a_healthy_board_commissions_in_under_60_s_with_its_loop_on_the_boards_wall_clock(board):
+    """The realtime tier: the double's clock is the wall's, and the loop's timing is judged (on a quiet machine:
+    a VM that stalls the loop for 100 ms expires the board's watchdog, as it must)."""
+    c, rig, _ = board
+    run = rig.commission()
+    checks = {ch["name"]: ch for ch in run["result"]["checks"]}
+    assert failed(run) == {} and run["result"]["passed"] is True
+    assert checks[LOOP]["passed"] is True, checks[LOOP]
+    assert run["result"]["rig_time_s"] < 60
+    assert c.get(f"/api/sessions/{rig.s['id']}").json()["lockstep"] is False
 
 
 FAULTS = [
@@ -159,13 +148,16 @@ FAULTS = [
     ({"motor_disconnected": True}, "both encoders respond to the pulse", "neither encoder saw the pulse"),
     ({"missed_samples": 0.03}, "the loop keeps the board's clock", "fell more than 5 ms behind the board's clock"),
 ]
+# the loop's timing is judged on the wall clock only (in lockstep it is shown): that fault is of the realtime tier
+FAULT_CASES = [pytest.param(*f, id=next(iter(f[0])), marks=[pytest.mark.realtime] if f[1] == LOOP else [])
+               for f in FAULTS]
 
 
-@pytest.mark.parametrize(("fault", "check", "words"), FAULTS, ids=[next(iter(f)) for f, _, _ in FAULTS])
+@pytest.mark.parametrize(("fault", "check", "words"), FAULT_CASES)
 def test_each_fault_is_caught_with_its_own_sentence_and_the_rig_takes_no_law(board, fault, check, words):
     _, rig, double = board
     double.faults(**fault)
-    run = rig.commission(expect={check})
+    run = rig.commission()
     assert run["result"]["passed"] is False
     assert list(failed(run)) == [check], "\n".join(f"{k}: {v}" for k, v in failed(run).items())
     assert words in failed(run)[check]
