@@ -25,6 +25,22 @@ from backend.settings import Settings
 CLI_NUMBA_CACHE = Path(tempfile.gettempdir()) / "gantry-tests-numba-cache"
 
 
+_STARTED = time.monotonic()  # as the tests' collection begins (pytest imports this file first)
+
+
+def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter, config: pytest.Config) -> None:
+    """The tier this run was (scripts/check: the default tier; --realtime: the realtime tier) and its time."""
+    expr = config.getoption("markexpr") or ""
+    tier = {"not realtime": "default", "realtime": "realtime", "": "both"}.get(expr.strip(), f"-m {expr!r}")
+    counts = ", ".join(f"{len(terminalreporter.stats[k])} {k}" for k in ("passed", "failed", "error", "skipped")
+                       if terminalreporter.stats.get(k))
+    order = "in file order"
+    if config.pluginmanager.hasplugin("randomly") and config.getoption("randomly_reorganize", True):
+        order = f"in a random order (again: --randomly-seed={config.getoption('randomly_seed')})"
+    terminalreporter.write_line(f"tier {tier}: {counts or 'nothing run'} in {time.monotonic() - _STARTED:.1f} s, "
+                                f"{order}")
+
+
 # the instructor's key of every server the tests start (a board is operated by a student or the instructor)
 INSTRUCTOR_KEY = "tests-instructor-key-0123456789"
 INSTRUCTOR = {"Authorization": f"Bearer {INSTRUCTOR_KEY}"}

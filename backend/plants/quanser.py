@@ -119,7 +119,7 @@ class QuanserPlant:
         try:
             if self._k == 0:
                 self._start()
-            for _ in range(math.ceil(3 * self._watchdog_s * self.sample_rate_hz)):
+            for _ in range(max(1, round(3 * self._watchdog_s * self.sample_rate_hz))):
                 self.card.task_read_encoder(self._task, 1, self._counts)
                 self._k += 1
             expired = bool(self.card.watchdog_is_expired())

@@ -39,6 +39,7 @@ from gantry_core.twin import (
 )
 from gantry_core.twin.shadow import ShadowTwin
 
+from ..clock import REAL, Clock
 from ..plants import Plant, PlantError
 from . import envelope as env
 from .errors import Refused, state_error, unprocessable
@@ -86,9 +87,10 @@ class ServerWatch:
     operator's heartbeats, which stop the motor after 0.5 s.
     """
 
-    def __init__(self, timeout_s: float, pid: int | None = None) -> None:
+    def __init__(self, timeout_s: float, pid: int | None = None, clock: Clock = REAL) -> None:
         self.timeout_s = timeout_s
-        self.last = time.monotonic()
+        self._clock = clock
+        self.last = clock.now()
         self.gone = ""
         self.frozen = ""
         self.max_gap_s = 0.0  # the longest silence so far (reported with the loop's lateness)
@@ -108,7 +110,7 @@ class ServerWatch:
             time.sleep(0.005)
 
     def beat(self) -> None:
-        now = time.monotonic()
+        now = self._clock.now()
         self.max_gap_s = max(self.max_gap_s, now - self.last)
         self.last = now
 
@@ -144,7 +146,8 @@ class RigSession:
     """Owns a plant and runs its loop thread; ``command`` is called from the rig process's worker threads."""
 
     def __init__(self, sid: str, plant: Plant, rig: RigConfig, params: GantryParams, out: Outbox,
-                 server: ServerWatch, stream_rate_hz: float, liveness_timeout_s: float) -> None:
+                 server: ServerWatch, stream_rate_hz: float, liveness_timeout_s: float, clock: Clock = REAL) -> None:
+        self.clock = clock  # the liveness's (the operator's heartbeats, the server's); the loop is paced by its plant
         self.id, self.plant, self.rig, self.params, self.out, self.server = sid, plant, rig, params, out, server
         self.backend = plant.kind
         self.controller = DigitalController(rig, ZeroVoltage(), params)
@@ -155,7 +158,7 @@ class RigSession:
         self.tap_limit_rad_s = 0.0
         self.recording: dict[str, Any] | None = None
         self.events: deque[dict[str, Any]] = deque(maxlen=100)
-        self.live = Liveness(liveness_timeout_s, time.monotonic())
+        self.live = Liveness(liveness_timeout_s, clock.now())
         self.stall = env.StallWatch()
         self._lock = threading.RLock()
         self._commands: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()
@@ -226,7 +229,7 @@ class RigSession:
         """A sign of the operator; lease_s (the twin only, at most LEASE_MAX_S) excuses their absence for that
         long: an unattended run on the twin, whose server may be too loaded to beat every 0.5 s. The rig decides
         whether to honour a lease, never the server: a real motor always needs its operator."""
-        now = time.monotonic()
+        now = self.clock.now()
         self.live.last_s = now
         self.live.socket_closed = False
         if lease_s > 0 and self.backend == "sim":
@@ -449,7 +452,7 @@ class RigSession:
         ctrl = self.controller
         if ctrl.tripped:
             return ctrl.trip_kind
-        now = time.monotonic()
+        now = self.clock.now()
         if self._operator_lost(now):
             return "operator_lost"
         if self.server.lost(now):
@@ -545,8 +548,8 @@ class RigSession:
         if why == "bad_command":
             return f"the law asked for {v_cmd} V (non-finite or absurd): motor cut to 0 V"
         if why == "operator_lost":
-            return self._operator_lost(time.monotonic()) or "the operator was lost"
-        return (self.server.lost(time.monotonic()) or "the web server was lost") + "; motor cut to 0 V"
+            return self._operator_lost(self.clock.now()) or "the operator was lost"
+        return (self.server.lost(self.clock.now()) or "the web server was lost") + "; motor cut to 0 V"
 
     def _centred(self, x_m: float) -> bool:
         """At the target and at rest for 0.25 s: one encoder count of alpha read through the velocity

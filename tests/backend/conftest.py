@@ -91,41 +91,24 @@ def fake_quanser(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch
     hardware.HIL.close_all()
 
 
-def driven_board(c: Any, base: str, fake_quanser: BoardDouble, amplitude_v: float = 2.0,
-                 tries: int = 3) -> tuple[dict[str, Any], Any]:
-    """A board session through the server whose motor is driven by a sine, and its operator's stream.
-
-    On this VM a saturated machine can stop a whole process for ~100 ms (benchmarks/README, machine.py): the
-    board's watchdog then cuts the motor and the board closes, as it must, before the test has begun. Such a
-    session is closed and a new one opened (three tries); the test's own scenario starts from a driven motor."""
-
-    for _ in range(tries):
-        r = c.post("/api/sessions", json={"backend": "quanser"}, headers=INSTRUCTOR)
-        assert r.status_code == 201, r.text
-        s = r.json()
-        st = Stream(base, s["id"], s["operator_token"])
-        h = {"Authorization": f"Bearer {s['operator_token']}"}
-
-        def stalled(sid: str = s["id"]) -> bool:  # the session's own events: a trip may precede the stream
-            return any(e["kind"] == "watchdog" for e in c.get(f"/api/sessions/{sid}").json().get("events", []))
-
-        r = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "sine", "amplitude_v": amplitude_v,
-                                                               "omega_rad_s": 3}, headers=h)
-        if r.status_code != 200:  # refused: only because the loop had stalled (its event follows)
-            time.sleep(0.3)
-            assert stalled(), r.text
-        deadline = time.monotonic() + 5
-        while not any(abs(v or 0) > 0.5 * amplitude_v for _, v in fake_quanser.writes()[-20:]) \
-                and not any(e["kind"] == "watchdog" for e in st.of("event")):
-            assert time.monotonic() < deadline, ("the motor was never driven", fake_quanser.writes()[-5:],
-                                                 st.of("state")[-1:], st.of("event"))
-            time.sleep(0.01)
-        time.sleep(0.05)  # a stall just now shows as its watchdog event
-        if not stalled():
-            return s, st
-        st.close()
-        c.delete(f"/api/sessions/{s['id']}", headers=h)
-    raise AssertionError(f"the loop stalled past the board's watchdog in all {tries} tries")
+def driven_board(c: Any, base: str, fake_quanser: BoardDouble, amplitude_v: float = 2.0) -> tuple[dict[str, Any], Any]:
+    """A board session through the server whose motor is driven by a sine, and its operator's stream. Once: in
+    the default tier the double runs in lockstep (no stall of this VM expires its watchdog); a realtime test
+    runs on a quiet machine, where a watchdog event is a finding, not noise."""
+    r = c.post("/api/sessions", json={"backend": "quanser"}, headers=INSTRUCTOR)
+    assert r.status_code == 201, r.text
+    s = r.json()
+    st = Stream(base, s["id"], s["operator_token"])
+    h = {"Authorization": f"Bearer {s['operator_token']}"}
+    r = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "sine", "amplitude_v": amplitude_v,
+                                                           "omega_rad_s": 3}, headers=h)
+    assert r.status_code == 200, (r.text, c.get(f"/api/sessions/{s['id']}").json().get("events"))
+    deadline = time.monotonic() + 5
+    while not any(abs(v or 0) > 0.5 * amplitude_v for _, v in fake_quanser.writes()[-20:]):
+        assert time.monotonic() < deadline, ("the motor was never driven", fake_quanser.writes()[-5:],
+                                             st.of("state")[-1:], st.of("event"))
+        time.sleep(0.01)
+    return s, st
 
 
 @pytest.fixture(scope="module")

@@ -150,6 +150,7 @@ def test_version_and_help_are_quick_and_light():
     assert loaded.strip().endswith("[]"), loaded
 
 
+@pytest.mark.realtime
 def test_ctrl_c_in_a_terminal_exits_0_without_a_traceback(tmp_path, numba_cache):
     pid, fd = pty.fork()
     if pid == 0:  # the child: the command on a real pseudo-terminal
@@ -206,6 +207,8 @@ def test_quanser_emulated_serves_the_hardware_path_on_the_packaged_double(tmp_pa
     """No SDK on this machine (the tests' fake one is not on the path here): the emulated board opens in its rig
     process, and a board session is the hardware path (uncommissioned: it takes pulses, not laws)."""
     env = {k: v for k, v in numba_cache.items() if k != "PYTHONPATH"}
+    # the double in lockstep (no stall of this VM can expire its watchdog: the session opens once)
+    env.update(GANTRY_HIL_DOUBLE_LOCKSTEP="1", GANTRY_HIL_DOUBLE_SPEED="8")
     proc = subprocess.Popen([str(COMMAND), "serve", "--port", "0", "--data-dir", str(tmp_path / "data"),
                              "--backend", "quanser-emulated"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, env=env)
@@ -213,14 +216,8 @@ def test_quanser_emulated_serves_the_hardware_path_on_the_packaged_double(tmp_pa
         base, _ = answering(proc, "emulated Quanser")
         health = warm(base)  # a board's loop must not start beside the rigs' imports (conftest.warm)
         assert health["backend"] == "quanser" and health["quanser_sdk"] == "emulated"
-        for _ in range(3):  # a board whose loop the VM stalled past its watchdog at the very start (rarer once
-            s = httpx.post(base + "/api/sessions", json={"backend": "quanser"}, headers=INSTRUCTOR, timeout=60).json()  # warm):
-            h = {"Authorization": f"Bearer {s['operator_token']}"}  # closed, and a new session opened
-            time.sleep(0.3)
-            got = httpx.get(f"{base}/api/sessions/{s['id']}").json()
-            if not any(e["kind"] == "watchdog" for e in got.get("events", [])):
-                break
-            httpx.delete(f"{base}/api/sessions/{s['id']}", headers=h, timeout=10)
+        s = httpx.post(base + "/api/sessions", json={"backend": "quanser"}, headers=INSTRUCTOR, timeout=60).json()
+        h = {"Authorization": f"Bearer {s['operator_token']}"}
         assert s["backend"] == "quanser" and s["session"]["commissioned"] is False
         r = httpx.post(f"{base}/api/sessions/{s['id']}/commands", json={"type": "centre"}, headers=h, timeout=10)
         assert r.status_code == 409 and "commissioning" in r.json()["detail"], \

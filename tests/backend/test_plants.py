@@ -65,6 +65,7 @@ def test_quanser_counts_to_si_watchdog_armed_and_nan_is_zero_volts(fake_quanser)
     assert board._key is None and board._tasks[0].deleted
 
 
+@pytest.mark.realtime
 def test_double_refuses_what_the_published_api_refuses(fake_quanser):
     hw = fake_quanser.hardware
     card = hw.HIL("q2_usb", "0")
@@ -103,6 +104,7 @@ def test_quanser_error_sets_zero_volts_and_raises(fake_quanser):
     assert board.analog[0] == 0.0 and board._key is None
 
 
+@pytest.mark.realtime
 def test_quanser_stall_trips_the_watchdog(fake_quanser):
     from backend.plants.quanser import QuanserPlant
 
@@ -116,6 +118,33 @@ def test_quanser_stall_trips_the_watchdog(fake_quanser):
     assert board.analog[0] == 0.0
 
 
+def test_the_double_in_lockstep_counts_its_watchdog_and_a_stalled_host_in_its_own_time(fake_quanser):
+    """The default tier's double: its clock moves only as the loop reads, so a host that sleeps between two reads
+    does not expire the watchdog (the board's clock waited), and a stall the double plays (its clock going on
+    without the host) expires it on the very next read, however fast or slow this machine is."""
+    from backend.plants.quanser import QuanserPlant
+
+    plant = QuanserPlant()
+    board = fake_quanser.board()
+    assert board.lockstep and plant.lockstep
+    for _ in range(100):
+        plant.read()
+        plant.write(4.0)
+    assert board._board_t == pytest.approx(0.099)  # 100 samples at 1 kHz, from 0
+    time.sleep(0.15)  # longer than the 0.1 s watchdog, on the wall clock only
+    plant.read()
+    plant.write(4.0)
+    assert board.analog[0] == 4.0 and not board.watchdog_is_expired()
+    t = board._board_t  # commissioning's check: three timeouts of the board's own samples, not reloaded
+    assert plant.watchdog_test() == {"expired": True, "reload_refused": True, "timeout_s": 0.1}
+    assert board._board_t == pytest.approx(t + 0.3) and board.analog[0] == 0.0  # and it runs again
+    board.faults = {"stall": True}  # the host away for 3 x the watchdog's timeout (checked every 50th sample)
+    with pytest.raises(PlantError, match="watchdog expired"):
+        for _ in range(50):
+            plant.read()
+    assert board.analog[0] == 0.0 and board._key is None
+
+
 def test_missing_sdk_is_a_clear_error(monkeypatch):
     monkeypatch.setitem(sys.modules, "quanser", None)
     monkeypatch.setitem(sys.modules, "quanser.hardware", None)
@@ -125,6 +154,7 @@ def test_missing_sdk_is_a_clear_error(monkeypatch):
         QuanserPlant()
 
 
+@pytest.mark.realtime
 def test_sim_plant_keeps_wall_clock_time():
     plant = make_sim()
     t0 = time.monotonic()

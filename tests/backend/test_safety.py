@@ -27,6 +27,7 @@ import pytest
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect as ws_connect
 
+from backend.clock import REAL
 from backend.plants.sim import SimPlant
 from backend.rig.errors import Refused
 from backend.rig.outbox import Outbox
@@ -76,10 +77,30 @@ class FastTwin(SimPlant):
         return s
 
 
-def rig_session(plant, liveness_s: float = 1e9) -> tuple[RigSession, Sent]:  # type: ignore[no-untyped-def]
+class LoopClock:
+    """The session's own clock (its samples' time) as the liveness's: an operator's silence, a lease, counted
+    in the loop's time, so an unpaced twin or a board double in lockstep lapses them exactly, in milliseconds."""
+
+    def __init__(self) -> None:
+        self.session: RigSession | None = None
+
+    def now(self) -> float:
+        return self.session.t_s if self.session is not None else 0.0
+
+    def wall(self) -> float:
+        return self.now()
+
+    async def sleep(self, seconds: float) -> None:
+        raise NotImplementedError("the loop's clock is only read")
+
+
+def rig_session(plant, liveness_s: float = 1e9, clock: LoopClock | None = None):  # type: ignore[no-untyped-def]
     sent = Sent()
     out = Outbox(sent)
-    s = RigSession("t", plant, RIG, GantryParams(), out, ServerWatch(1e9), 25.0, liveness_s)
+    s = RigSession("t", plant, RIG, GantryParams(), out, ServerWatch(1e9, clock=clock or REAL), 25.0, liveness_s,
+                   clock=clock or REAL)
+    if clock is not None:
+        clock.session = s
     s.commissioned = True  # a board that passed commissioning (test_commissioning.py tests the gate)
     close = s.close
 
@@ -164,25 +185,18 @@ def test_tap_sweep_on_the_twin_never_reaches_a_stop(law, start):
         assert all(o == "refused" for _, o, _ in outcomes), outcomes
 
 
-def on_the_board(fake_quanser, scenario, tries: int = 3, liveness_s: float = 1e9):  # type: ignore[no-untyped-def]
-    """scenario(session, sent, board) on a fresh board session, again when the loop stalled past the board's
-    watchdog: on this VM a saturated machine can stop every thread of a process for 100 ms (benchmarks/README,
-    machine.py), and then the watchdog cuts the motor, as it must, and the run says nothing of the scenario."""
+def on_the_board(fake_quanser, scenario, liveness_s: float = 1e9, clock=None):  # type: ignore[no-untyped-def]
+    """scenario(session, sent, board) on a fresh board session. The double runs in lockstep (conftest): no stall
+    of this VM expires its watchdog, so a watchdog event here is a bug, and the scenario runs once."""
     from backend.plants.quanser import QuanserPlant
 
-    for _ in range(tries):
-        s, sent = rig_session(QuanserPlant(), liveness_s)
-        try:
-            out = scenario(s, sent, fake_quanser.board())
-        except (AssertionError, Refused):  # a command refused because the watchdog had tripped, say
-            if "watchdog" not in events(sent):
-                raise
-            continue
-        finally:
-            s.close()
-        if "watchdog" not in events(sent):
-            return out, sent
-    raise AssertionError(f"the loop stalled past the board's watchdog in all {tries} tries")
+    s, sent = rig_session(QuanserPlant(), liveness_s, clock)
+    try:
+        out = scenario(s, sent, fake_quanser.board())
+    finally:
+        s.close()
+    assert "watchdog" not in events(sent), events(sent)
+    return out, sent
 
 
 @pytest.mark.parametrize(("law", "tap"), [("table 5", -5.0), ("table 5", -math.pi / 2), ("table 5", 5.0),
@@ -296,26 +310,42 @@ def test_a_lease_excuses_an_absent_operator_on_the_twin_only(request, backend):
 
     def scenario(s, sent, board=None):  # type: ignore[no-untyped-def]
         run_until(s, 0.2, 10)
-        s.command({"type": "sine", "amplitude_v": 0.5, "omega_rad_s": 3.0}, time.monotonic() + 5)
-        s.operator_beat(lease_s=1.5)
-        t_lease = s.t_s
+        done = threading.Event()
+
+        def operator() -> None:  # the operator's heartbeats while the sine is asked for (it is checked first)
+            while not done.is_set():
+                s.operator_beat()
+                time.sleep(0.01)
+
+        beats = threading.Thread(target=operator)
+        beats.start()
+        try:
+            s.command({"type": "sine", "amplitude_v": 0.5, "omega_rad_s": 3.0}, time.monotonic() + 5)
+        finally:
+            done.set()
+            beats.join()
+        s.operator_beat(lease_s=1.5)  # the operator's last sign, with a lease
+        t_lease = s.live.last_s  # in the loop's clock
         return t_lease, wait_event(sent, "operator_lost", timeout_s=5)
 
     if backend == "quanser":
         request.getfixturevalue("rig_priority")
         fake = request.getfixturevalue("fake_quanser")
-        (t_lease, lost), _ = on_the_board(fake, scenario, liveness_s=0.5)
+        # the double in lockstep at 2x real time (the loop's clock, 0.5 s of it, stands 250 ms of a beat's delay)
+        request.getfixturevalue("monkeypatch").setenv("GANTRY_HIL_DOUBLE_SPEED", "2")
+        (t_lease, lost), _ = on_the_board(fake, scenario, liveness_s=0.5, clock=LoopClock())
     else:
-        s, sent = rig_session(SimPlant(RIG, GantryParams()), liveness_s=0.5)
+        s, sent = rig_session(SimPlant(RIG, GantryParams(), speed=2.0), liveness_s=0.5, clock=LoopClock())
         try:
             t_lease, lost = scenario(s, sent)
         finally:
             s.close()
     after = lost["t_s"] - t_lease
+    # in the loop's clock: the first sample past the lease (or the liveness), to the sample
     if backend == "sim":
-        assert 1.5 - 0.05 < after < 1.5 + 0.1, after  # the lease, not the 0.5 s liveness, then at once
+        assert 1.5 - 1e-6 < after <= 1.5 + 0.002, after  # the lease, not the 0.5 s liveness, then at once
     else:
-        assert 0.5 - 0.05 < after < 0.5 + 0.1, after  # no lease on a board: the operator's 0.5 s
+        assert 0.5 - 1e-6 < after <= 0.5 + 0.002, after  # no lease on a board: the operator's 0.5 s
     assert "no sign of the operator" in lost["detail"]
 
 
@@ -368,6 +398,7 @@ def test_nan_gains_cannot_even_be_sent(session, client):
     assert session["stream"].v[-1] == 0.0
 
 
+@pytest.mark.realtime
 def test_a_frozen_operator_stops_the_motor_within_0_6_s(client, server):
     s = client.post("/api/sessions", json={}).json()
     url = server.replace("http", "ws", 1) + f"/api/sessions/{s['id']}/stream"
@@ -411,6 +442,7 @@ def _serve(tmp_path: Path, *args: str, env: dict[str, str] | None = None) -> tup
     return proc, base
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("how", ["killed", "frozen"])
 def test_a_dead_or_frozen_web_server_leaves_the_board_at_0v_within_100_ms(fake_quanser, tmp_path, how):
     env = {**os.environ, "PYTHONPATH": str(FAKE_SDK)}
@@ -447,6 +479,7 @@ def test_a_dead_or_frozen_web_server_leaves_the_board_at_0v_within_100_ms(fake_q
         proc.wait()
 
 
+@pytest.mark.realtime
 def test_a_locked_database_never_stalls_the_loop_and_shows_as_a_gap(tmp_path):
     # a 1 s buffer (25 chunks of 40 ms) and a 6 s lock: the same story as a 4 s buffer and a 15 s lock, in half the time
     with running_server(tmp_path, storage_buffer_chunks=25) as base, httpx.Client(base_url=base, timeout=30) as c:
@@ -574,6 +607,7 @@ def test_session_slots_are_limited_per_client(tmp_path):
         del b
 
 
+@pytest.mark.realtime
 def test_rest_load_neither_slows_the_loop_nor_delays_a_stop(session, server, client):
     """60 clients hammer the design API: answers are quick or refused at once (503), the loop keeps real time,
     an operator's STOP is answered promptly."""
