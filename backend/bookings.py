@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import secrets
 import threading
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .clock import REAL, Clock
 from .db import Database, database
 from .people import Principal
 
@@ -40,7 +40,8 @@ class OverlapError(Exception):
 
 
 class Bookings:
-    def __init__(self, db_path: Path | Database) -> None:
+    def __init__(self, db_path: Path | Database, clock: Clock = REAL) -> None:
+        self.clock = clock  # "now" (the wall's: the replicas share it) when a caller names no time
         self.db = database(db_path)
         self._lock = threading.Lock()
         with self._connect() as db:  # "end" quoted: a word of PostgreSQL's own
@@ -69,7 +70,7 @@ class Bookings:
         return b
 
     def list(self, rig: str | None = None, since: float | None = None) -> list[Booking]:
-        since = time.time() if since is None else since
+        since = self.clock.wall() if since is None else since
         with self._connect() as db:
             rows = db.execute('SELECT * FROM bookings WHERE "end" > ?' + (" AND rig = ?" if rig else "") + " ORDER BY start",
                               (since, rig) if rig else (since,)).fetchall()
@@ -86,10 +87,10 @@ class Bookings:
 
     def now(self, rig: str, at: float | None = None) -> Booking | None:
         """The booking that holds the rig at this moment, if any."""
-        at = time.time() if at is None else at
+        at = self.clock.wall() if at is None else at
         return next((b for b in self.list(rig, at) if b.start <= at), None)
 
     def next_start(self, rig: str, who: Principal, at: float | None = None) -> float | None:
         """When the next booking of someone else begins (a turn granted now ends there)."""
-        at = time.time() if at is None else at
+        at = self.clock.wall() if at is None else at
         return next((b.start for b in self.list(rig, at) if b.start > at and b.owner != who), None)

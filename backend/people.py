@@ -15,12 +15,12 @@ import hashlib
 import hmac
 import secrets
 import threading
-import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
+from .clock import REAL, Clock
 from .db import Database, database
 
 SCRYPT = {"n": 2**14, "r": 8, "p": 1, "dklen": 32}  # OpenSSL's scrypt, about 50 ms a check: once per key (cached)
@@ -49,12 +49,13 @@ def _sha(token: str) -> str:
 
 
 class People:
-    def __init__(self, db_path: Path | Database, instructor_key: str | None = None) -> None:
+    def __init__(self, db_path: Path | Database, instructor_key: str | None = None, clock: Clock = REAL) -> None:
+        self.clock = clock
         self.db = database(db_path)
         self._lock = threading.Lock()
         self._scrypt = threading.Lock()
         self._bucket_lock = threading.Lock()
-        self._tokens, self._refill = float(SCRYPT_PER_S), time.monotonic()
+        self._tokens, self._refill = float(SCRYPT_PER_S), clock.now()
         self._wrong: dict[str, None] = {}  # the latest wrong guesses (insertion-ordered): not checked again
         self._known_keys: set[str] = set()  # SHA-256 of keys that passed scrypt once: no 50 ms per request
         with self._connect() as db:
@@ -80,7 +81,7 @@ class People:
             salt = secrets.token_bytes(16)
             db.execute("DELETE FROM instructor")
             db.execute("INSERT INTO instructor VALUES (?, ?, ?)", (salt, hashlib.scrypt(key.encode(), salt=salt, **SCRYPT),
-                                                                    time.time()))
+                                                                    self.clock.wall()))
             return key if made else None
 
     def is_instructor(self, token: str) -> bool:
@@ -91,7 +92,7 @@ class People:
             row = db.execute("SELECT salt, hash FROM instructor").fetchone()
         if row is None or len(token) > 512 or sha in self._wrong:
             return False
-        now = time.monotonic()
+        now = self.clock.now()
         with self._bucket_lock:  # at most SCRYPT_PER_S checks a second: a flood of guesses cannot fill the workers
             self._tokens = min(SCRYPT_PER_S, self._tokens + (now - self._refill) * SCRYPT_PER_S)
             self._refill = now
@@ -112,7 +113,7 @@ class People:
     def new_class(self) -> str:
         code = "".join(secrets.choice(CODE_ALPHABET) for _ in range(8))  # 40 bits: a code for a room, not a key
         with self._lock, self._connect() as db:
-            db.execute("INSERT INTO classes VALUES (?, ?)", (code, time.time()))
+            db.execute("INSERT INTO classes VALUES (?, ?)", (code, self.clock.wall()))
         return code
 
     def classes(self) -> list[str]:
@@ -126,7 +127,7 @@ class People:
                 return None
             token, sid = secrets.token_urlsafe(24), uuid.uuid4().hex[:12]
             db.execute("INSERT INTO students VALUES (?, ?, ?, ?, ?)",
-                       (sid, name.strip(), code.strip().upper(), _sha(token), time.time()))
+                       (sid, name.strip(), code.strip().upper(), _sha(token), self.clock.wall()))
         return token, sid
 
     def student(self, token: str) -> Principal | None:

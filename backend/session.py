@@ -20,6 +20,7 @@ import numpy as np
 from gantry_core import GantryParams
 from gantry_core.twin import RigConfig
 
+from .clock import REAL, Clock
 from .errors import SessionStateError, unprocessable
 from .hub import Hub
 from .rig.errors import Refused
@@ -47,7 +48,9 @@ def raise_refused(exc: Refused) -> None:
 class Session:
     def __init__(self, sid: str, token: str, link: Link, hub: Hub, storage: Storage, owner: str,
                  described: dict[str, Any], params: GantryParams | None = None, rig: RigConfig | None = None,
-                 speed: float = 1.0, rig_id: str | None = None, mirror: bool = False, token_sha256: str = "") -> None:
+                 speed: float = 1.0, rig_id: str | None = None, mirror: bool = False, token_sha256: str = "",
+                 clock: Clock = REAL) -> None:
+        self.clock = clock  # its activity's and its runs' (the rig's samples keep the session's own time)
         self.id, self.token, self.link, self.hub, self.storage, self.owner = sid, token, link, hub, storage, owner
         # a remote rig's id (None: this server's own twin or board); a mirror is a session another replica
         # opened and this one serves too (watch, command): it knows only the token's hash and stores nothing
@@ -61,13 +64,13 @@ class Session:
         self._desc = described
         self.t_samples_s = float(described["t_s"])  # the last sample that reached this server (a run's clock)
         self.backend = described["backend"]
-        self.created_at = time.time()
+        self.created_at = clock.wall()
         self.events: deque[dict[str, Any]] = deque(maxlen=100)
         self.events_seen = 0  # every event so far (the deque keeps the last 100): "what came after this point"
         self.operator_sockets = 0
         self._operated = False
         self.on_operated: Callable[[], None] | None = None  # a mirror tells the session's own replica
-        self.last_activity = time.monotonic()
+        self.last_activity = self.clock.now()
         self.recording: dict[str, Any] | None = None
         # windows to store by recording id, the recent stopped ones too: the rig sends "stopped" ahead of
         # the last rows
@@ -149,7 +152,7 @@ class Session:
         d = rows[:: self._decimate]
         self.hub.publish_threadsafe({"type": "samples", "t_s": d[:, 0].tolist(), "x_m": d[:, 1].tolist(),
                                      "alpha_rad": d[:, 2].tolist(), "voltage_v": d[:, 3].tolist(),
-                                     "wall_time_s": time.time(), "rig_wall_time_s": rig_wall_s})
+                                     "wall_time_s": self.clock.wall(), "rig_wall_time_s": rig_wall_s})
 
     def rows_between(self, t0: float, t1: float) -> np.ndarray:
         """Rows (t_s, x_m, alpha_rad, v) with t0 <= t_s <= t1 from the rolling window (the last 60 s)."""
@@ -217,7 +220,7 @@ class Session:
 
     def heartbeat(self, lease_s: float = 0.0) -> None:
         """A sign of the operator; lease_s asks the rig to excuse their absence that long (the twin only)."""
-        self.last_activity = time.monotonic()
+        self.last_activity = self.clock.now()
         self.link.post({"op": "operator", "sid": self.id, **({"lease_s": lease_s} if lease_s else {})})
 
     def operator_connected(self) -> None:
@@ -236,9 +239,10 @@ class Session:
         """Forward to the rig; its refusal becomes 409 / 422, its silence a 409 that says nothing ran."""
         if self.state is State.CLOSED:
             raise SessionStateError(f"session {self.id} is closed")
-        self.last_activity = time.monotonic()
+        self.last_activity = self.clock.now()
         try:
             reply = await self.link.request({"op": "command", "sid": self.id, "cmd": cmd,
+                                             # the rig process reads the machine's monotonic clock: not ours
                                              "deadline": time.monotonic() + COMMAND_DEADLINE_S})
         except Refused as exc:
             raise_refused(exc)

@@ -10,7 +10,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -20,6 +19,7 @@ from fastapi import HTTPException
 from gantry_core import GantryError
 from gantry_core.twin.runs import check_window, cut_window
 
+from ..clock import Clock
 from ..errors import SessionStateError
 from ..session import Session, State
 
@@ -46,8 +46,9 @@ def _reason(exc: HTTPException) -> str:
 
 class RunContext:
     def __init__(self, session: Session, on_progress: Callable[[float], None], on_save: Callable[[], None],
-                 on_step: Callable[[str], None] = lambda _: None) -> None:
+                 on_step: Callable[[str], None] = lambda _: None, clock: Clock | None = None) -> None:
         self.s = session
+        self.clock = clock or session.clock  # the polls' and the stalled-stream check's (the waits are in samples)
         self.rate = float(session.describe()["sample_rate_hz"])
         self._progress = on_progress
         self.save = on_save  # persist what is measured so far (each point of a sweep)
@@ -56,7 +57,7 @@ class RunContext:
         self._on_step = on_step
         self._step = ""
         self.step = "starting"  # what the run is doing: told to the run's readers, named if it fails or overruns
-        self._clock = (self.t_s, time.monotonic())  # the session's clock when it last moved, and when that was
+        self._clock = (self.t_s, self.clock.now())  # the session's clock when it last moved, and when that was
 
     @property
     def step(self) -> str:
@@ -78,7 +79,7 @@ class RunContext:
 
     def _clock_moving(self) -> None:
         """RunFailedError when the rig's samples have stopped arriving (not its trip: that is check's)."""
-        t, now = self.t_s, time.monotonic()
+        t, now = self.t_s, self.clock.now()
         if t != self._clock[0]:
             self._clock = (t, now)
         elif now - self._clock[1] > CLOCK_STALL_S:
@@ -117,7 +118,7 @@ class RunContext:
         while self.t_s < t_s:
             self.check()
             self._clock_moving()
-            await asyncio.sleep(POLL_S)
+            await self.clock.sleep(POLL_S)
 
     async def wait_for(self, done: Callable[[], bool], within_s: float, what: str) -> None:
         """Until done(), checked every 20 ms; RunFailedError after within_s of the session's clock."""
@@ -127,7 +128,7 @@ class RunContext:
             self._clock_moving()
             if self.t_s > end:
                 raise RunFailedError(f"{what} did not happen within {within_s:g} s")
-            await asyncio.sleep(POLL_S)
+            await self.clock.sleep(POLL_S)
 
     def window(self, t0: float, duration_s: float) -> np.ndarray:
         """Every sample from t0 (the stimulus) for duration_s, time from t0; RunFailedError if any is missing."""

@@ -107,6 +107,7 @@ def test_a_session_on_a_rig_nobody_registered_or_without_a_broker_is_a_clear_422
     assert httpx.get(str(lab["A"]) + "/api/sessions/nosuchsession").status_code == 404
 
 
+@pytest.mark.realtime  # a Redis TTL's lapse, on the wall clock
 def test_a_killed_rig_agent_is_offline_within_2_s_and_its_session_ends(lab):
     a, b, where = str(lab["A"]), str(lab["B"]), Path(str(lab["where"]))
     r2 = agent(str(lab["broker"]), where, "r2")
@@ -138,6 +139,7 @@ def test_a_killed_rig_agent_is_offline_within_2_s_and_its_session_ends(lab):
         r2.stop()
 
 
+@pytest.mark.realtime  # a Redis TTL's lapse, on the wall clock
 def test_a_frozen_rig_agent_is_offline_and_when_it_wakes_its_rig_keeps_no_session_nobody_holds(lab):
     a, where = str(lab["A"]), Path(str(lab["where"]))
     r3 = agent(str(lab["broker"]), where, "r3")
@@ -166,6 +168,7 @@ def test_a_frozen_rig_agent_is_offline_and_when_it_wakes_its_rig_keeps_no_sessio
     assert "rig process exits (shutdown); 0 session(s) closed" in r3.log.read_text()
 
 
+@pytest.mark.realtime  # a Redis TTL's lapse, on the wall clock
 def test_a_killed_replica_leaves_no_motor_driven_and_the_other_serves_on(lab):
     b, where = str(lab["B"]), Path(str(lab["where"]))
     c, base_c = replica(str(lab["broker"]), where, "C")

@@ -203,6 +203,7 @@ def test_a_student_asks_for_any_twin_rig_and_gets_the_free_one(qlab):
         q2.stop()
 
 
+@pytest.mark.realtime  # a Redis TTL's lapse, on the wall clock
 def test_a_killed_board_agent_is_offline_within_2_s_its_session_ends_and_its_motor_is_off(qlab):
     """On the package's double of Quanser's HIL API: a commissioning run (every replica lists the rig as
     commissioning) drives the motor when the agent is killed."""
@@ -249,6 +250,7 @@ def _volts(log: Path) -> list[float]:
 
 
 
+@pytest.mark.realtime  # a Redis TTL's lapse, on the wall clock
 def test_a_replica_that_dies_with_a_turn_leaves_the_rig_to_the_next_student(qlab):
     a, code, where = str(qlab["A"]), str(qlab["code"]), Path(str(qlab["where"]))
     c, base_c = replica(str(qlab["broker"]), where, "C", "--database", str(qlab["db"]), GANTRY_REPLICA_ID="C",
