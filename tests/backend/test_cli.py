@@ -177,6 +177,7 @@ def test_ctrl_c_in_a_terminal_exits_0_without_a_traceback(tmp_path, numba_cache)
     assert "Traceback" not in text and "KeyboardInterrupt" not in text
 
 
+@pytest.mark.realtime  # a wall-clock promise (and a fresh numba compile of every kernel)
 def test_the_first_design_request_after_warm_is_fast_on_a_fresh_compile_cache(tmp_path):
     cache = tmp_path / "numba-cache"
     proc = subprocess.Popen([str(COMMAND), "serve", "--port", "0", "--data-dir", str(tmp_path / "data")],

@@ -41,6 +41,7 @@ def session(client: httpx.Client, server: str):
     client.delete(f"/api/sessions/{s['id']}", headers=auth(s["operator_token"]))
 
 
+@pytest.mark.realtime  # the twin's pacing: 25 messages a second of the wall's
 def test_stream_rate(session):
     st = session["stream"]
     n0, t0 = len(st.of("samples")), time.monotonic()
@@ -224,6 +225,7 @@ def test_unknown_session_and_recording(client):
     assert client.post("/api/sessions", json={"backend": "quanser"}).status_code == 422
 
 
+@pytest.mark.realtime  # a stalled client's backpressure, and the loop's real time beside it
 def test_slow_client_loses_old_frames_is_told_and_slows_nobody(session, client, server, caplog):
     """A watcher that stops reading: the server drops its oldest frames, says so, and the loop and others go on."""
     caplog.set_level(logging.WARNING, logger="gantry.hub")
