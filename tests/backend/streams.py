@@ -8,6 +8,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+import httpx
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
@@ -77,3 +78,16 @@ class Stream:
         self._closed.set()
         self._cm.__exit__(None, None, None)
         self._thread.join(timeout=5)
+
+
+def stored_whole(c: httpx.Client, rid: str, timeout_s: float = 20.0) -> dict[str, Any]:
+    """A recording once it is stored whole: complete, and as long as it was one writer's commit earlier (the
+    writer commits at least every 0.5 s, and the rig says 'stopped' ahead of the last rows)."""
+    deadline, last = time.monotonic() + timeout_s, None
+    while True:
+        data = c.get(f"/api/recordings/{rid}").json()
+        if data["complete"] and last is not None and len(data["t_s"]) == len(last["t_s"]):
+            return data
+        assert time.monotonic() < deadline, ("the recording was never stored whole", len(data["t_s"]))
+        last = data if data["complete"] else None
+        time.sleep(0.6)

@@ -37,7 +37,7 @@ from gantry_core.twin import DigitalController, Regulator, RigConfig
 
 from ..conftest import cli_env, running_server, warm
 from .conftest import driven_board
-from .streams import Stream
+from .streams import Stream, stored_whole
 
 K5 = [40.13189, -63.95054, 19.30092, 2.16577]
 K8 = [112.42403, -28.21741, 31.30202, 8.97255, -134.13227]
@@ -532,10 +532,9 @@ def test_idle_sessions_store_nothing(tmp_path):
         r = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "record", "label": "last 2 s", "duration_s": 0.5,
                                                               "pre_s": 2.0}, headers=h)
         assert r.status_code == 200
-        time.sleep(2.0)
         rec = c.get("/api/recordings", params={"session_id": s["id"]}).json()[-1]
-        data = c.get(f"/api/recordings/{rec['id']}").json()
         assert rec["label"] == "last 2 s"
+        data = stored_whole(c, rec["id"])
         assert abs(len(data["t_s"]) - 2500) <= 45  # the 2 s before the command came from the rolling window
         assert np.all(np.diff(data["t_s"]) > 0)  # reaching back over recording "a" stores no sample twice
 

@@ -17,7 +17,7 @@ from scipy.io import loadmat
 from websockets.sync.client import connect as ws_connect
 
 from ..conftest import running_server
-from .streams import Stream
+from .streams import Stream, stored_whole
 
 K5 = [40.13189, -63.95054, 19.30092, 2.16577]
 K8 = [112.42403, -28.21741, 31.30202, 8.97255, -134.13227]
@@ -203,7 +203,7 @@ def test_record_download_and_survive_restart(tmp_path):
         op.wait(lambda st: any(m["state"] == "stopped" for m in st.of("recording")), 8, "the 3 s recording to end")
         op.close()
         rec = c.get("/api/recordings", params={"session_id": s["id"]}).json()[0]
-        time.sleep(1.5)  # the writer commits at least every 0.5 s
+        stored_whole(c, rec["id"])  # the writer commits at least every 0.5 s
         csv = c.get(f"/api/recordings/{rec['id']}", params={"format": "csv"})
         rows = np.loadtxt(io.StringIO(csv.text), delimiter=",", comments="#", skiprows=2)
         assert abs(len(rows) - 3000) <= 2 and np.allclose(np.diff(rows[:, 0]), 1e-3)
