@@ -146,6 +146,20 @@ class People:
             row = db.execute("SELECT name FROM students WHERE id = ?", (sid,)).fetchone()
         return str(row[0]) if row else sid
 
+    def classmates(self, owner: str, name: str) -> list[tuple[str, str]]:
+        """(id, name) of each student of the owner's class who joined with this name (case aside), the owner
+        left out: a lab partner is added by name from the class roster."""
+        kind, _, sid = owner.partition(":")
+        if kind != "student":
+            return []
+        with self._connect() as db:
+            row = db.execute("SELECT class_code FROM students WHERE id = ?", (sid,)).fetchone()
+            if row is None:
+                return []
+            rows = db.execute("SELECT id, name FROM students WHERE class_code = ? AND id <> ? AND lower(name) = ? "
+                              "ORDER BY created_at", (row[0], sid, name.strip().lower())).fetchall()
+        return [(str(r[0]), str(r[1])) for r in rows]
+
     def principal(self, authorization: str | None) -> Principal | None:
         """The bearer's identity; ANYONE without a header; None for a token nobody issued. Blocking (a first
         instructor check is a 50 ms scrypt): call it in a thread."""

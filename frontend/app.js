@@ -6,6 +6,7 @@ import { num, setBounds } from "./form.js";
 import { Live, LiveView } from "./live.js";
 import { Notebook, hashParams, setHash } from "./notebook.js";
 import { BodePart, ModelPart } from "./parts.js";
+import { Report } from "./report.js";
 import { RigCheck } from "./rigcheck.js";
 import { Turn } from "./turn.js";
 
@@ -175,7 +176,6 @@ notebook.onRun((run) => {
 $("run-abort").addEventListener("click", () => notebook.abort().catch((e) => showError($("session-error"), e)));
 notebook.on((nb) => {
   $("notebook-info").textContent = `notebook ${nb.id} · ${nb.runs.length} run(s)`;
-  for (const f of ["html", "ipynb", "zip"]) $(`report-${f}`).href = notebook.report(f);
   loadRecordings();
 });
 
@@ -184,6 +184,7 @@ window.gantry.view = view;
 const model = new ModelPart(live, state, notebook);
 new BodePart(live, state, notebook);
 controls = [new ControlPart("part3", live, state, notebook), new ControlPart("part4", live, state, notebook)];
+window.gantry.report = new Report(notebook); // after the parts: each part's discussion goes at its end
 window.gantry.explorer = new Explorer();
 window.gantry.rigcheck = new RigCheck(live, notebook);
 applyLimits(limits);

@@ -1,28 +1,47 @@
-"""A notebook's report: self-contained HTML (tables, and each run's plot as inline SVG), and a zip with
-the HTML, the Jupyter notebook, the runs and every run's data as CSV and MAT.
+"""A notebook's report: what it holds (:func:`contents`), as self-contained HTML, and a zip with the HTML, the
+PDF, the Jupyter notebook, the runs and every run's data as CSV and MAT. The PDF is ``typeset.py``'s.
 
-The plots are drawn with matplotlib's object API (no pyplot state, safe in a
-worker thread) to SVG with its text kept as text: nothing is fetched from
-anywhere when the report is opened.
+The report holds the title, its authors (the notebook's owner and the partners they added), section and date;
+the model; Tables 1-8 in the course's layout (``gantry_core.report``); each part's runs with α, x_c and V
+plotted, measured beside the twin; each part's discussion; failed and interrupted runs in an appendix, or
+left out, as the student picks.
 """
 
 from __future__ import annotations
 
+import datetime
 import html
 import io
 import json
-import math
+import re
 import zipfile
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from gantry_core.twin.runs import cut_window
+from gantry_core.notebook import params_of
+from gantry_core.report import (
+    PART_OF_PLAN,
+    PART_TITLES,
+    PARTS,
+    FailedRuns,
+    Table,
+    fmt,
+    model_summary,
+    pole_text,
+    report_tables,
+    select_runs,
+)
 
 from ..errors import finite
 from ..export import to_csv, to_mat
 from ..storage import Storage
+from .figures import run_figure, svg
 from .jupyter import notebook_json
+
+PLAN_NAMES = {"free_swing": "free swing", "sine_test": "sine test", "bode_sweep": "Bode sweep",
+              "tap_response": "tap response", "step_response": "step response"}
 
 
 def window_of(run: dict[str, Any]) -> tuple[float, float] | None:
@@ -47,109 +66,192 @@ def recording_data(storage: Storage, run: dict[str, Any]) -> tuple[dict[str, Any
     return rec, data
 
 
-def _svg(fig: Any) -> str:
-    import matplotlib
-
-    buf = io.StringIO()
-    with matplotlib.rc_context({"svg.fonttype": "none"}):
-        fig.savefig(buf, format="svg", bbox_inches="tight")
-    text = buf.getvalue()
-    return text[text.index("<svg"):]
+@dataclass
+class Figure:
+    run_id: str
+    caption: str
+    svg: str
 
 
-def _figure(rows: int = 1) -> tuple[Any, Any]:
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(7.5, 2.6 * rows))
-    return fig, fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
-
-
-def run_plot(run: dict[str, Any], got: tuple[dict[str, Any], np.ndarray] | None) -> str | None:
-    """Predicted against measured (time responses), or the Bode plot with the measured points."""
-    if run["plan"] == "bode_sweep" and run["state"] == "done":
-        pred, pts = run["prediction"], run["result"]["points"]
-        fig, (ax_m, ax_p) = _figure(2)
-        ax_m.semilogx(pred["omega_rad_s"], pred["gain_db"], label="model (linear)")
-        ax_m.semilogx([p["omega_rad_s"] for p in pts], [p["gain_db"] for p in pts], "o", label="measured")
-        ax_m.set_ylabel("|G| (dB rad/V)")
-        ax_m.legend()
-        ax_p.semilogx(pred["omega_rad_s"], pred["phase_deg"])
-        ax_p.semilogx([p["omega_rad_s"] for p in pts], [p["phase_deg"] for p in pts], "o")
-        ax_p.set_ylabel("phase (deg)")
-        ax_p.set_xlabel("omega (rad/s)")
-        return _svg(fig)
-    win = window_of(run)
-    if win is None or got is None:
-        return None
-    rec, data = got
-    w = cut_window(data, win[0], win[1], float(rec["sample_rate_hz"]))
-    series = (run.get("prediction") or {}).get("series")
-    fig, (ax_a, ax_x) = _figure(2)
-    ax_a.plot(w[:, 0], np.degrees(w[:, 2]), label="measured")
-    ax_x.plot(w[:, 0], w[:, 1], label="measured")
-    if series:
-        ax_a.plot(series["t_s"], np.degrees(series["alpha_rad"]), "--", label="twin, from the measured start")
-        ax_x.plot(series["t_s"], series["x_m"], "--", label="twin")
-    ax_a.set_ylabel("alpha (deg)")
-    ax_x.set_ylabel("x_c (m)")
-    ax_x.set_xlabel("t from the stimulus (s)")
-    ax_a.legend()
-    return _svg(fig)
+@dataclass
+class Part:
+    key: str
+    title: str
+    tables: list[Table]
+    runs: list[dict[str, Any]]
+    figures: list[Figure]
+    discussion: str
 
 
-def _cell(v: Any) -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "&ndash;"
-    if isinstance(v, float):
-        return f"{v:.4g}"
-    return html.escape(str(v))
+@dataclass
+class Contents:
+    title: str
+    authors: list[str]
+    section: str
+    date: str
+    notebook_id: str
+    model: dict[str, Any]
+    parts: list[Part]
+    appendix: list[dict[str, Any]]
+    failed_runs: FailedRuns
+    left_out: int
+    unfinished: int
+    backends: list[str] = field(default_factory=list)
 
 
-def table_html(t: dict[str, Any]) -> str:
-    head = "".join(f"<th scope='col'>{html.escape(c)}</th>" for c in t["columns"])
-    body = "".join("<tr>" + "".join(f"<td>{_cell(v)}</td>" for v in row) + "</tr>" for row in t["rows"])
-    if not t["rows"]:
-        body = f"<tr><td colspan='{len(t['columns'])}'>no runs of this part yet</td></tr>"
-    return (f"<table id='{t['id']}'><caption>{html.escape(t['title'])}</caption><thead><tr>{head}</tr></thead>"
-            f"<tbody>{body}</tbody></table>")
+def run_line(run: dict[str, Any]) -> str:
+    """A run as one line: its plan and the parameters that matter, with real symbols."""
+    p = run["params"]
+    bits = []
+    names = {"alpha0_deg": ("α(0)", "deg"), "duration_s": ("length", "s"), "amplitude_v": ("amplitude", "V"),
+             "omega_rad_s": ("ω", "rad/s"), "alpha_dot_rad_s": ("α̇(0)", "rad/s"), "target_m": ("target", "m"),
+             "start_m": ("start", "m")}
+    for k, (label, unit) in names.items():
+        if p.get(k) is not None:
+            bits.append(f"{label} {p[k]:g} {unit}")
+    if p.get("omegas_rad_s"):
+        bits.append("ω " + ", ".join(f"{w:g}" for w in p["omegas_rad_s"]) + " rad/s")
+    if p.get("K"):
+        bits.append("K [" + ", ".join(fmt(float(k), "K") for k in p["K"]) + "]")
+    return f"{PLAN_NAMES.get(run['plan'], run['plan'])} (run {run['id']}): " + ", ".join(bits)
+
+
+def _date(nb: dict[str, Any], runs: list[dict[str, Any]]) -> str:
+    """The day of the lab: its first run's (UTC), else the notebook's."""
+    at = min((r["created_at"] for r in runs), default=nb["created_at"])
+    return datetime.datetime.fromtimestamp(at, datetime.UTC).strftime("%-d %B %Y")
+
+
+def contents(nb: dict[str, Any], runs: list[dict[str, Any]], storage: Storage, authors: list[str],
+             failed_runs: FailedRuns | None = None) -> Contents:
+    """What the report holds, with each kept run's figure drawn (SVG with its text as text: the HTML shows it,
+    and Typst typesets it as searchable text)."""
+    chosen: FailedRuns = failed_runs or nb.get("failed_runs") or "appendix"
+    sel = select_runs(runs, nb.get("left_out") or [], chosen)
+    params = params_of(sel.kept or runs)
+    tables = report_tables(sel.kept, params)
+    discussion = nb.get("discussion") or {}
+    parts = []
+    for key in PARTS:
+        kept = [r for r in sel.kept if PART_OF_PLAN[r["plan"]] == key]
+        figures = []
+        for r in kept:
+            fig = run_figure(r, recording_data(storage, r) if r["plan"] == "sine_test" else None, window_of(r))
+            if fig is not None:
+                what = "measured and the Bode plot" if r["plan"] == "bode_sweep" else (
+                    "measured" if r["plan"] == "sine_test" else "measured and predicted by the twin (dashed)")
+                figures.append(Figure(r["id"], f"{run_line(r)}: {what}", svg(fig)))
+        parts.append(Part(key, PART_TITLES[key], [t for t in tables if t.part == key], kept, figures,
+                          str(discussion.get(key) or "")))
+    return Contents(nb["title"], authors, nb.get("section") or "", _date(nb, runs), nb["id"], model_summary(params),
+                    parts, sel.appendix, chosen, sel.left_out, sel.unfinished,
+                    sorted({str(r.get("backend") or "sim") for r in sel.kept}))
+
+
+def polynomial(coeffs: list[float], var: str = "s") -> list[tuple[str, str]]:
+    """(coefficient, power) terms of a polynomial, highest power first, zero terms left out, 4 significant figures."""
+    n = len(coeffs) - 1
+    out = []
+    for i, c in enumerate(coeffs):
+        if abs(c) < 1e-12:
+            continue
+        power = n - i
+        text = "" if abs(abs(c) - 1) < 1e-12 and power else fmt(abs(c), "K")
+        out.append(("-" if c < 0 else "+", text + (var if power >= 1 else "") + (f"^{power}" if power > 1 else "")))
+    return out
+
+
+def poly_text(coeffs: list[float]) -> str:
+    terms = polynomial(coeffs)
+    return "".join(("-" if s == "-" else "") + t if i == 0 else f" {s} {t}" for i, (s, t) in enumerate(terms))
+
+
+# ---- HTML --------------------------------------------------------------------------------------
+
+def label_html(text: str) -> str:
+    """A label with ``_x`` subscripts (ω_p, τ_s, x_c) as <sub>."""
+    return re.sub(r"_([0-9A-Za-zα-ω]+)", r"<sub>\1</sub>", html.escape(text))
+
+
+def table_html(t: Table) -> str:
+    head = "".join(f"<th scope='col'>{html.escape(c)}</th>" for c in t.columns)
+    body = "".join("<tr>" + "".join(f"<td>{label_html(c)}</td>" for c in row.cells()) + "</tr>" for row in t.rows)
+    if not t.rows:
+        body = f"<tr><td colspan='{len(t.columns)}'>no runs of this part kept</td></tr>"
+    tid = "table-" + t.number.replace(".", "-").replace("–", "-")
+    note = f"<p class='note'>{label_html(t.note)}</p>" if t.note else ""
+    return (f"<table id='{tid}'><caption>Table {html.escape(t.number)}: {label_html(t.title)}</caption><thead><tr>"
+            f"{head}</tr></thead><tbody>{body}</tbody></table>{note}")
+
+
+def _matrix_html(rows: list[list[float]]) -> str:
+    return "<table class='matrix'>" + "".join("<tr>" + "".join(f"<td>{v:.4f}</td>" for v in r) + "</tr>"
+                                              for r in rows) + "</table>"
+
+
+def model_html(m: dict[str, Any]) -> str:
+    eig = ", ".join(pole_text(z) for z in m["eigenvalues"])
+    return ("<section id='model'><h2>The model</h2><p>State x = [x<sub>c</sub>, α, ẋ<sub>c</sub>, α̇], "
+            "ẋ = A x + B v (eq. 6):</p><div class='cols'><div>A =" + _matrix_html(m["A"]) + "</div><div>B =" +
+            _matrix_html([[b] for b in m["B"]]) + "</div></div>"
+            f"<p id='transfer'>G<sub>α</sub>(s) = α(s)/V(s) = ({html.escape(poly_text(m['G_num']))}) / "
+            f"({html.escape(poly_text(m['G_den']))}) (eq. 9)</p><p id='eigenvalues'>Eigenvalues of A: "
+            f"{html.escape(eig)} (eq. 13)</p></section>")
 
 
 STYLE = """body{font-family:system-ui,sans-serif;max-width:60rem;margin:2rem auto;padding:0 1rem;color:#111}
 table{border-collapse:collapse;margin:1rem 0;font-size:.9rem}caption{text-align:left;font-weight:600;padding:.3rem 0}
 td,th{border:1px solid #999;padding:.2rem .5rem;text-align:left}figure{margin:1rem 0}svg{max-width:100%;height:auto}
-.reason{color:#8a4b00}"""
+.matrix td{border:none;text-align:right;font-family:monospace}.cols{display:flex;gap:2rem}.note{font-size:.85rem;color:#444}
+.reason{color:#8a4b00}.discussion{white-space:pre-wrap}header p{margin:.2rem 0}"""
 
 
-def html_report(nb: dict[str, Any], runs: list[dict[str, Any]], tables: list[dict[str, Any]],
-                storage: Storage) -> str:
-    parts = [f"<!doctype html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(nb['title'])}</title>"
-             f"<style>{STYLE}</style></head><body><h1>{html.escape(nb['title'])}</h1>"
-             f"<p>gantry-lab notebook {html.escape(nb['id'])}: {len(runs)} run(s).</p><h2>Tables</h2>"]
-    parts += [table_html(t) for t in tables]
-    parts.append("<h2>Runs</h2>")
-    for run in runs:
-        got = recording_data(storage, run)
-        svg = run_plot(run, got)
-        params = ", ".join(f"{k} {v}" for k, v in run["params"].items() if v is not None)
-        parts.append(f"<section id='run-{run['id']}'><h3>{html.escape(run['plan'])} (run {run['id']}): "
-                     f"{html.escape(run['state'])}</h3><p>{html.escape(params)}</p>")
-        if run.get("reason"):
-            parts.append(f"<p class='reason'>{html.escape(run['reason'])}</p>")
-        if run.get("result", {}) and run["plan"] == "sine_test" and run["result"].get("note"):
-            parts.append(f"<p class='reason'>{html.escape(run['result']['note'])}</p>")
-        if svg:
-            parts.append(f"<figure>{svg}<figcaption>{html.escape(run['plan'])}: measured"
-                         f"{' and predicted' if run['plan'] != 'sine_test' else ''}</figcaption></figure>")
-        parts.append("</section>")
-    parts.append("</body></html>")
-    return "".join(parts)
+def _paragraphs(text: str) -> str:
+    return "".join(f"<p>{html.escape(p.strip())}</p>" for p in re.split(r"\n\s*\n", text) if p.strip())
+
+
+def html_report(c: Contents) -> str:
+    out = [f"<!doctype html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(c.title)}</title>"
+           f"<style>{STYLE}</style></head><body><header><h1>{html.escape(c.title)}</h1>"
+           f"<p id='authors'>{html.escape(', '.join(c.authors)) or 'no authors named'}</p>"
+           f"<p id='section'>{html.escape(c.section)}{' · ' if c.section else ''}{html.escape(c.date)}</p></header>",
+           model_html(c.model)]
+    for part in c.parts:
+        out.append(f"<section id='part-{part.key}'><h2>{html.escape(part.title)}</h2>")
+        out += [table_html(t) for t in part.tables]
+        for f in part.figures:
+            out.append(f"<figure id='figure-{f.run_id}'>{f.svg}<figcaption>{label_html(f.caption)}</figcaption></figure>")
+        out.append(f"<h3>Discussion</h3><div class='discussion' id='discussion-{part.key}'>"
+                   f"{_paragraphs(part.discussion) or '<p>(none written)</p>'}</div></section>")
+    if c.appendix:
+        out.append("<section id='appendix'><h2>Appendix: failed and interrupted runs</h2><ul>")
+        out += [f"<li id='appendix-{r['id']}'>{label_html(run_line(r))}: <b>{html.escape(r['state'])}</b>"
+                f"{': ' + html.escape(r['reason']) if r.get('reason') else ''}</li>" for r in c.appendix]
+        out.append("</ul></section>")
+    out.append(f"<footer><p class='note'>{html.escape(footer(c))}</p></footer></body></html>")
+    return "".join(out)
+
+
+def footer(c: Contents) -> str:
+    kept = sum(len(p.runs) for p in c.parts)
+    where = {"appendix": "in the appendix", "drop": "left out"}[c.failed_runs]
+    bits = [f"gantry-lab notebook {c.notebook_id}", f"{kept} run(s) kept",
+            f"failed and interrupted runs {where}" + (f" ({len(c.appendix)})" if c.appendix else "")]
+    if c.left_out:
+        bits.append(f"{c.left_out} run(s) left out by the student")
+    if c.unfinished:
+        bits.append(f"{c.unfinished} run(s) still going when the report was made")
+    if c.backends:
+        bits.append("measured on " + ", ".join("the twin" if b == "sim" else b for b in c.backends))
+    return "; ".join(bits) + "."
 
 
 def zip_report(nb: dict[str, Any], runs: list[dict[str, Any]], tables: list[dict[str, Any]], storage: Storage,
-               base_url: str) -> bytes:
+               base_url: str, report_html: str, report_pdf: bytes) -> bytes:
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr("report.html", html_report(nb, runs, tables, storage))
+        z.writestr("report.html", report_html)
+        z.writestr("report.pdf", report_pdf)
         z.writestr("report.ipynb", notebook_json(nb, runs, base_url, tables))
         z.writestr("runs.json", json.dumps(finite({"notebook": nb, "runs": runs, "tables": tables}), indent=1))
         for run in runs:
@@ -161,7 +263,8 @@ def zip_report(nb: dict[str, Any], runs: list[dict[str, Any]], tables: list[dict
             z.writestr(f"data/{rec['id']}.csv", to_csv(rec, data))
             z.writestr(f"data/{rec['id']}.mat", to_mat(rec, data))
         z.writestr("README.txt", f"gantry-lab notebook {nb['id']} '{nb['title']}'\n\n"
-                                 "report.html   the tables and each run's plot (opens offline)\n"
+                                 "report.pdf    the report to hand in (typeset)\n"
+                                 "report.html   the same report, with its plots (opens offline)\n"
                                  "report.ipynb  loads data/ and recomputes every table with gantry_core\n"
                                  "runs.json     every run: plan, parameters, times, prediction, result\n"
                                  "data/         each run's recording at the full sample rate, CSV and MAT\n")

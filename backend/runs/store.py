@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import threading
 import time
@@ -21,6 +22,9 @@ CREATE INDEX IF NOT EXISTS runs_by_notebook ON runs (notebook_id, created_at);
 CREATE INDEX IF NOT EXISTS runs_by_session ON runs (session_id, created_at);
 CREATE TABLE IF NOT EXISTS calibrations (board TEXT NOT NULL, fitted TEXT NOT NULL, at REAL NOT NULL);
 """
+# a notebook's details, as a notebook without them has them (one JSON column: the report's settings grow)
+NOTEBOOK_DEFAULTS: dict[str, Any] = {"section": "", "partners": [], "discussion": {}, "failed_runs": "appendix",
+                                     "left_out": []}
 JSON_FIELDS = ("params", "prediction", "result", "rig_params")
 COLUMNS = ("id", "session_id", "notebook_id", "plan", "params", "state", "progress", "t_start_s", "t_stimulus_s",
            "t_end_s", "prediction", "result", "recording_id", "reason", "created_at", "backend", "rig_params")
@@ -35,6 +39,8 @@ class RunStore:
             db.executescript(SCHEMA)
             if "owner" not in self.db.columns(db, "notebooks"):  # a data directory
                 db.execute("ALTER TABLE notebooks ADD COLUMN owner TEXT NOT NULL DEFAULT ''")  # from before owners
+            if "details" not in self.db.columns(db, "notebooks"):  # from before the report's details
+                db.execute("ALTER TABLE notebooks ADD COLUMN details TEXT NOT NULL DEFAULT '{}'")
 
     def _connect(self) -> Any:
         """A connection for one transaction: committed (or rolled back) and closed at the block's end."""
@@ -46,18 +52,43 @@ class RunStore:
         """A notebook; ``owner`` a student ("student:<id>": theirs and the instructor's) or "" (anyone's)."""
         nb = {"id": nid, "title": title, "created_at": time.time(), "owner": owner}
         with self._lock, self._connect() as db:
-            db.execute("INSERT INTO notebooks (id, title, created_at, owner) VALUES (?, ?, ?, ?)",
+            db.execute("INSERT INTO notebooks (id, title, created_at, owner, details) VALUES (?, ?, ?, ?, '{}')",
                        (nid, title, nb["created_at"], owner))
-        return nb
+        return self._notebook(nb | {"details": "{}"})
+
+    @staticmethod
+    def _notebook(row: Any) -> dict[str, Any]:
+        """A notebook with its report's details (section, partners, discussion, the runs it leaves out) as fields."""
+        nb = dict(row)
+        details = json.loads(nb.pop("details", None) or "{}")
+        return nb | copy.deepcopy(NOTEBOOK_DEFAULTS) | details
 
     def notebooks(self) -> list[dict[str, Any]]:
         with self._connect() as db:
-            return [dict(r) for r in db.execute("SELECT * FROM notebooks ORDER BY created_at")]
+            return [self._notebook(r) for r in db.execute("SELECT * FROM notebooks ORDER BY created_at")]
 
     def notebook(self, nid: str) -> dict[str, Any] | None:
         with self._connect() as db:
             row = db.execute("SELECT * FROM notebooks WHERE id = ?", (nid,)).fetchone()
-        return dict(row) if row else None
+        return self._notebook(row) if row else None
+
+    def update_notebook(self, nid: str, changes: dict[str, Any]) -> dict[str, Any] | None:
+        """Change the title or the report's details (a whole field at a time; ``discussion`` part by part)."""
+        with self._lock, self._connect() as db:
+            self.db.lock(db, f"notebook:{nid}")
+            row = db.execute("SELECT * FROM notebooks WHERE id = ?", (nid,)).fetchone()
+            if row is None:
+                return None
+            nb = self._notebook(row)
+            details = {k: nb[k] for k in NOTEBOOK_DEFAULTS}
+            for k, v in changes.items():
+                if k == "discussion":
+                    details["discussion"] = {**details["discussion"], **v}
+                elif k in NOTEBOOK_DEFAULTS:
+                    details[k] = v
+            title = changes.get("title") or nb["title"]
+            db.execute("UPDATE notebooks SET title = ?, details = ? WHERE id = ?", (title, json.dumps(details), nid))
+        return nb | details | {"title": title}
 
     # ---- runs --------------------------------------------------------------------------------
 

@@ -153,3 +153,23 @@ class RunOut(Strict):
 
 class NotebookIn(Strict):
     title: str = Field("gantry lab", min_length=1, max_length=200)
+
+
+Part = Literal["i", "ii", "iii", "iv"]
+
+
+class NotebookPatch(Strict):
+    """The notebook's title and its report's details; a field left out is left as it is."""
+    title: str | None = Field(None, min_length=1, max_length=200)
+    section: str | None = Field(None, max_length=100, description="the lab section, e.g. 'Tuesday 2 pm, bench 3'")
+    discussion: dict[Part, Annotated[str, Field(max_length=20000)]] | None = Field(
+        None, description="each part's discussion ('i' to 'iv'), as the report prints it; a part left out is kept")
+    failed_runs: Literal["appendix", "drop"] | None = Field(
+        None, description="where the report puts failed and interrupted runs: an appendix, or nowhere")
+    left_out: list[Annotated[str, Field(min_length=1, max_length=40)]] | None = Field(
+        None, max_length=1000, description="the ids of the notebook's runs the report leaves out")
+
+
+class PartnerIn(Strict):
+    name: str = Field(min_length=1, max_length=80, description="a student of the owner's class, by the name they "
+                                                               "joined with")
