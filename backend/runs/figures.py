@@ -21,7 +21,7 @@ def svg(fig: Any) -> str:
 
     buf = io.StringIO()
     with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "gantry"}):
-        fig.savefig(buf, format="svg", bbox_inches="tight")
+        fig.savefig(buf, format="svg")  # fixed margins: a tight or constrained layout draws it twice more
     text = buf.getvalue()
     return text[text.index("<svg"):]
 
@@ -29,7 +29,9 @@ def svg(fig: Any) -> str:
 def _figure(rows: int, height_in: float = 1.45) -> tuple[Any, Any]:
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(7.0, height_in * rows), layout="constrained")
+    fig = Figure(figsize=(7.0, height_in * rows + 0.5))
+    fig.subplots_adjust(left=0.1, right=0.985, top=1 - 0.12 / (height_in * rows + 0.5),
+                        bottom=0.45 / (height_in * rows + 0.5), hspace=0.12)
     return fig, fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
 
 

@@ -130,6 +130,9 @@ def notebook_json(nb: dict[str, Any], runs: list[dict[str, Any]], base_url: str,
     tables = tables if tables is not None else notebook_tables(runs)
     cells = [
         v4.new_markdown_cell(INTRO.format(title=nb["title"], nid=nb["id"], n=len(runs), base=base_url)),
+        *[v4.new_markdown_cell(f"**Discussion of part ({part})**\n\n{text}")
+          for part, text in sorted((nb.get("discussion") or {}).items(), key=lambda kv: ("i", "ii", "iii", "iv").index(kv[0]))
+          if text.strip()],
         v4.new_code_cell(SETUP.replace("__BASE__", repr(base_url)).replace("__RUNS__", repr(json.dumps(slim)))),
         v4.new_markdown_cell("Every run measured again from its recording, and predicted again by the twin from "
                              "the state the rig measured at its stimulus:"),
