@@ -16,6 +16,9 @@ export class Report {
     notebook.on((nb) => this.show(nb));
     $("partner-form").addEventListener("submit", (e) => { e.preventDefault(); this.addPartner(); });
     $("report-section").addEventListener("change", () => this.save({ section: $("report-section").value }, $("report-error")));
+    $("report-title").addEventListener("change", () => {
+      if ($("report-title").value.trim()) this.save({ title: $("report-title").value.trim() }, $("report-error"));
+    });
     $("report-failed").addEventListener("change", () => this.save({ failed_runs: $("report-failed").value }, $("report-error")));
     $("report-runs").addEventListener("change", () => {
       const out = [...$("report-runs").querySelectorAll("input[type=checkbox]")].filter((c) => !c.checked).map((c) => c.value);
@@ -89,6 +92,7 @@ export class Report {
       `<li>${esc(p.name)} <button type="button" data-partner="${esc(p.id)}" aria-label="Remove ${esc(p.name)}">remove</button></li>`).join("");
     $("partner-form").hidden = !(nb.owner || "").startsWith("student:");
     if (document.activeElement !== $("report-section")) $("report-section").value = nb.section || "";
+    if (document.activeElement !== $("report-title")) $("report-title").value = nb.title || "";
     $("report-failed").value = nb.failed_runs || "appendix";
     for (const [key] of PARTS) {
       const area = $(`discussion-${key}`);

@@ -256,6 +256,11 @@ def test_the_exported_report_opens_in_chromium_and_shows_the_names(lab, browser,
     page.wait_for_function(f"window.gantry.notebook.id === {nb['id']!r} && window.gantry.notebook.data !== null")
     assert "Ada Lovelace" in page.locator("#report-authors").inner_text()
     assert "Grace Hopper" in page.locator("#report-authors").inner_text()
+    page.locator("#report-details summary").click()
+    with page.expect_response(lambda q: q.request.method == "PATCH") as patched:
+        page.locator("#report-section").fill("Thursday lab, bench 2")
+        page.locator("#report-section").blur()
+    assert patched.value.status == 200 and patched.value.json()["section"] == "Thursday lab, bench 2"
     page.locator("#tab-part2").click()
     page.locator("#discussion-ii").fill("Near ω_n the swing leaves the linear range.")
     page.locator("#discussion-ii").blur()
@@ -266,6 +271,7 @@ def test_the_exported_report_opens_in_chromium_and_shows_the_names(lab, browser,
     assert pdf.status == 200 and pdf.headers["content-type"] == "application/pdf"
     _, text = pdf_text(pdf.body(), tmp_path)
     assert "Ada Lovelace, Grace Hopper" in text and "Near ω_n the swing leaves the linear range." in text
+    assert "Thursday lab, bench 2" in text
     report = ctx.new_page()
     report.goto(base + page.get_attribute("#report-html", "href"))
     assert report.locator("#authors").inner_text() == "Ada Lovelace, Grace Hopper"
