@@ -53,6 +53,12 @@ def test_runs_notebooks_and_calibrations(db):
     store = RunStore(db)
     nb = store.create_notebook("nb1", "Part (iii)", owner="student:s1")
     assert store.notebook("nb1")["owner"] == "student:s1" and nb["title"] == "Part (iii)"
+    assert nb["discussion"] == {} and nb["failed_runs"] == "appendix"  # the report's details, defaults first
+    store.update_notebook("nb1", {"section": "Tue 2 pm", "discussion": {"i": "ω_p fits"}})
+    store.update_notebook("nb1", {"discussion": {"iii": "settles"}, "partners": [{"id": "s2", "name": "Bo"}]})
+    got_nb = store.notebook("nb1")
+    assert got_nb["section"] == "Tue 2 pm" and got_nb["discussion"] == {"i": "ω_p fits", "iii": "settles"}
+    assert got_nb["partners"] == [{"id": "s2", "name": "Bo"}] and store.update_notebook("nope", {"section": ""}) is None
     run = {"id": "r1", "session_id": "s", "notebook_id": "nb1", "plan": "tap", "params": {"K": [1.0, 2.5]},
            "state": "running", "progress": 0.25, "t_start_s": 1.234567891, "t_stimulus_s": None, "t_end_s": None,
            "prediction": None, "result": None, "recording_id": None, "reason": None, "created_at": 1.5,
