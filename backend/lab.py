@@ -71,6 +71,7 @@ class Lab:
         self.twin_link = self._link("sim")  # twin sessions share one rig process, started now (imports take ~2 s)
         if s.broker:
             self.broker = await asyncio.to_thread(Broker, s.broker, self._dispatch, s.replica_id or None)
+            self.broker.watched = lambda: [x.id for x in self.live() if x.rig_id is not None]
         self._reaper = asyncio.create_task(self._expire_idle())
         if self.turns is not None:
             self._turns_task = asyncio.create_task(self._tick_turns())
@@ -106,7 +107,10 @@ class Lab:
                     x.on_rig_lost()
             return
         s = self.sessions.get(msg.get("sid", ""))
-        if s is not None:
+        if s is not None and msg.get("type") == "gone":  # the broker: its rig closed it while we did not hear
+            if s.state is not State.CLOSED:
+                s.on_rig_lost(str(msg["why"]), kind="session_lost")
+        elif s is not None:
             s.on_message(msg)
 
     def live(self) -> list[Session]:
@@ -117,7 +121,7 @@ class Lab:
         """A session on this server's twin or board, or (``rig``) on a rig agent's rig through the broker: a
         board there is for someone ``signed_in`` (a student or the instructor)."""
         s = self.settings
-        reg = self.broker.rig(rig) if rig is not None and self.broker is not None else None
+        reg = await asyncio.to_thread(self.broker.rig, rig) if rig is not None and self.broker is not None else None
         if reg is not None and reg["kind"] == "quanser" and not signed_in:
             raise HTTPException(401, detail=f"the rig {rig!r} is a board: it is operated by a student of the class or "
                                             "the instructor (POST /api/auth/join {code, name}, then Authorization: "
@@ -190,7 +194,7 @@ class Lab:
         if not reg["alive"]:
             raise SessionStateError(f"the rig {rig_id!r} is offline: its agent is not running")
         sid = uuid.uuid4().hex[:12]
-        if not self.broker.hold(rig_id, sid):
+        if not await asyncio.to_thread(self.broker.hold, rig_id, sid):
             raise SessionStateError(f"the rig {rig_id!r} already has a session and an operator: one operator per rig")
         link = self.broker.link(rig_id)
         rig = RigConfig(**reg["rig"])
@@ -237,7 +241,8 @@ class Lab:
 
         session = self.find(sid)
         if session is None:
-            raise HTTPException(404, detail=f"no session {sid!r}")
+            why = self.broker.closed_why(sid) if self.broker is not None else ""
+            raise HTTPException(404, detail=f"no session {sid!r}" + (f": it was closed ({why})" if why else ""))
         return session
 
     async def close(self, session: Session, ticketed: bool = True) -> None:
@@ -295,9 +300,9 @@ class Lab:
             commissioning = [x.rig_id for x in self.live() if x.rig_id and not x.mirror
                              and (self.runs.active.get(x.id) or ({},))[0].get("plan") == "commission"]
             if commissioning:  # the registry's state for every replica
-                self.broker.commissioning([str(r) for r in commissioning])
-            try:
-                regs = self.broker.rigs()
+                await asyncio.to_thread(self.broker.commissioning, [str(r) for r in commissioning])
+            try:  # in a thread: the loop never waits on Redis
+                regs = await asyncio.to_thread(self.broker.rigs)
             except HTTPException:
                 continue  # Redis does not answer: the log says so once
             for reg in regs:

@@ -72,6 +72,7 @@ class Session:
         self.on_operated: Callable[[], None] | None = None  # a mirror tells the session's own replica
         self.last_activity = self.clock.now()
         self.recording: dict[str, Any] | None = None
+        self.closed_why = ""  # why it closed when its rig or the broker closed it (not its operator)
         # windows to store by recording id, the recent stopped ones too: the rig sends "stopped" ahead of
         # the last rows
         self._storing: dict[str, tuple[float, float]] = {}
@@ -208,10 +209,11 @@ class Session:
                 self._storing[rec["id"]] = (self._storing[rec["id"]][0], rec["t_end_s"])
             self.storage.stop_recording(rec["id"], rec["t_end_s"])
 
-    def on_rig_lost(self) -> None:
+    def on_rig_lost(self, detail: str = "the rig process ended; its own safety stopped the motor",
+                    kind: str = "rig_lost") -> None:
         self._desc = {**self._desc, "state": State.CLOSED.value, "mode": "off"}
-        ev = {"type": "event", "kind": "rig_lost", "t_s": self._desc["t_s"],
-              "detail": "the rig process ended; its own safety stopped the motor"}
+        self.closed_why = detail
+        ev = {"type": "event", "kind": kind, "t_s": self._desc["t_s"], "detail": detail}
         self._event(ev)
         self.hub.publish_threadsafe(ev)
         self.hub.publish_threadsafe({"type": "state", **self.describe()})
@@ -238,7 +240,7 @@ class Session:
     async def command(self, cmd: dict[str, Any]) -> dict[str, Any]:
         """Forward to the rig; its refusal becomes 409 / 422, its silence a 409 that says nothing ran."""
         if self.state is State.CLOSED:
-            raise SessionStateError(f"session {self.id} is closed")
+            raise SessionStateError(f"session {self.id} is closed" + (f": {self.closed_why}" if self.closed_why else ""))
         self.last_activity = self.clock.now()
         try:
             reply = await self.link.request({"op": "command", "sid": self.id, "cmd": cmd,

@@ -16,7 +16,14 @@ Safety does not depend on the agent or the network:
 - when the agent dies, the pipe closes: the rig stops its motors, closes its
   plants and exits (on a board, the board's own watchdog stops the amplifier);
 - a session whose web server has gone (its ``replica`` key lapsed) is closed
-  by the agent, which frees the rig for the next student.
+  by the agent, which frees the rig for the next student, and says why under
+  ``session:{sid}:closed`` for the replicas that could not hear it then.
+
+A Redis restarted empty loses nothing for long: the agent registers its rig
+again at every refresh (0.25 s), and a session whose keys vanished is closed
+only when they stay gone for ``GONE_GRACE_S`` (its web server sets them again
+at its next beat). Heartbeats and STOP come on the rig's ``urgent`` list, read
+before the requests, and go down the pipe ahead of them.
 """
 
 from __future__ import annotations
@@ -34,27 +41,36 @@ import time
 from typing import Any
 
 import redis
+from redis.backoff import NoBackoff
+from redis.retry import Retry
 
 from . import wire
 from .link import RigLink
 from .worker import WorkerConfig
 
 log = logging.getLogger("gantry.rig.agent")
+GONE_GRACE_S = 1.0  # a session's web server or holder key missing this long (not one refresh after a restart)
 
 
 class Agent:
     def __init__(self, rig_id: str, name: str, cfg: WorkerConfig, url: str, slot_s: float = 1200.0) -> None:
         self.id, self.name, self.cfg, self.slot_s = rig_id, name, cfg, slot_s
-        self.r = redis.Redis.from_url(url, socket_timeout=5.0, health_check_interval=10)
+        # not retried inside a call: the next refresh is the retry, and a restarted Redis is seen at once
+        self.r = redis.Redis.from_url(url, socket_timeout=2.0, socket_connect_timeout=1.0, health_check_interval=10,
+                                      retry=Retry(NoBackoff(), 0))
         self.r.ping()
         self._out = wire.rig_key(rig_id, "out")
         self._in = wire.rig_key(rig_id, "in")
+        self._urgent = wire.rig_key(rig_id, "urgent")
+        self._missing: dict[str, float] = {}  # session → since when its web server or its hold is missing
+        self._started = time.time()
+        self._why: dict[str, str] = {}  # session → why this agent closed it (for the replicas that missed it)
         self._heard = 0.0  # the last time any web server said anything to this rig
         self._homes: dict[str, str] = {}  # session → the web server it was opened from
         self._ids = itertools.count(1)
         self.stopping = threading.Event()
         self._trouble = wire.Trouble(log, "the rig's own watches stop its motor while no web server is heard")
-        self.r.delete(self._in)  # what a dead agent left unread is not for this rig process
+        self.r.delete(self._in, self._urgent)  # what a dead agent left unread is not for this rig process
         self.link = RigLink(cfg, self._from_rig, name=f"rig-{rig_id}", relay=True, beat_while=self._served)
 
     def _served(self) -> bool:
@@ -68,8 +84,11 @@ class Agent:
         if state is not None and state.get("state") == "closed":  # the rig is free for the next session
             sid = str(state.get("id", msg.get("sid", "")))
             self._homes.pop(sid, None)
+            why = self._why.get(sid, "the session was closed on its rig")
             with contextlib.suppress(redis.RedisError):
                 wire.release_holder(self.r, self.id, sid)
+                # the first word stands (the close's reply comes before the rig's own "closed" state)
+                self.r.set(wire.session_key(sid) + ":closed", why, px=int(wire.TICKET_KEEP_S * 1000), nx=True)
         try:
             self.r.publish(self._out, wire.encode(msg))
         except redis.RedisError as exc:  # the web servers will see the rig offline; the rig keeps itself safe
@@ -78,28 +97,40 @@ class Agent:
     def describe(self) -> dict[str, Any]:
         return {"id": self.id, "name": self.name, "kind": "twin" if self.cfg.kind == "sim" else "quanser",
                 "backend": self.cfg.kind, "host": socket.gethostname(), "pid": os.getpid(),
-                "worker_pid": self.link.process.pid, "ready": self.link.ready, "started": time.time(),
+                "worker_pid": self.link.process.pid, "ready": self.link.ready, "started": self._started,
                 "slot_s": self.slot_s, "rig": dataclasses.asdict(self.cfg.rig)}
 
     def _refresh(self) -> None:
-        """Every 0.25 s: alive, registered, and the sessions that no web server holds any more closed."""
-        described = described_ready = False
+        """Every 0.25 s: alive, registered (again: a Redis restarted empty lists the rig at once), and the
+        sessions that no web server holds any more closed."""
         while not self.stopping.is_set():
             try:
-                self.r.set(wire.rig_key(self.id, "alive"), "1", px=int(wire.ALIVE_TTL_S * 1000))
-                if not described or (self.link.ready and not described_ready):
-                    self.r.hset(wire.rigs_key(), self.id, json.dumps(self.describe()))
-                    described, described_ready = True, self.link.ready
-                holder = self.r.get(wire.rig_key(self.id, "holder")) if self._homes else None
-                for sid, home in list(self._homes.items()):
+                pipe = self.r.pipeline(transaction=False)
+                pipe.set(wire.rig_key(self.id, "alive"), "1", px=int(wire.ALIVE_TTL_S * 1000))
+                pipe.hset(wire.rigs_key(), self.id, json.dumps(self.describe()))
+                pipe.get(wire.rig_key(self.id, "holder"))
+                homes = list(self._homes.items())
+                for _, home in homes:
+                    pipe.exists(wire.replica_key(home))
+                _, _, holder, *served = pipe.execute()
+                now = time.monotonic()
+                for (sid, home), there in zip(homes, served, strict=True):
                     # its web server gone, or no longer holding the rig (it saw the rig offline, after this agent
                     # was frozen or cut off, and let the session go): the rig process must not keep it open
-                    why = ("its web server %s is gone" if not self.r.exists(wire.replica_key(home))
+                    why = ("its web server %s is gone" if not there
                            else "its web server %s no longer holds the rig" if holder != sid.encode() else "")
-                    if why:
-                        log.warning("session %s: " + why + "; closing it", sid, home)
-                        self._homes.pop(sid, None)
-                        self.link.post({"op": "close", "sid": sid, "re": f"agent-{self.id}:{next(self._ids)}"})
+                    if not why:
+                        self._missing.pop(sid, None)
+                        continue
+                    if now - self._missing.setdefault(sid, now) < GONE_GRACE_S:
+                        continue
+                    log.warning("session %s: " + why + "; closing it", sid, home)
+                    self._homes.pop(sid, None)
+                    self._missing.pop(sid, None)
+                    while len(self._why) > 100:
+                        self._why.pop(next(iter(self._why)))
+                    self._why[sid] = (why % home) + "; the rig stopped the motor and closed the session"
+                    self.link.post({"op": "close", "sid": sid, "re": f"agent-{self.id}:{next(self._ids)}"})
                 self._trouble.ok()
             except redis.RedisError as exc:
                 self._trouble.failed(exc)
@@ -113,7 +144,7 @@ class Agent:
         try:
             while not self.stopping.is_set():
                 try:
-                    popped = self.r.blpop([self._in], timeout=0.25)
+                    popped = self.r.blpop([self._urgent, self._in], timeout=0.25)  # the urgent list first
                 except redis.RedisError as exc:
                     self._trouble.failed(exc)
                     time.sleep(0.25)
@@ -131,7 +162,7 @@ class Agent:
                     continue
                 if op == "open" and "home" in msg:
                     self._homes[str(msg["sid"])] = str(msg["home"])
-                self.link.post(msg)
+                self.link.post(msg, urgent=popped[0] == self._urgent.encode())
         finally:
             self.close()
 

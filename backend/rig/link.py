@@ -4,7 +4,8 @@ This is the one small interface between the web tier and a rig
 (``request``/``post`` out, ``on_message`` in). It runs over a
 ``multiprocessing`` pipe today; a message broker can carry the same dicts
 later. The event loop never blocks on the pipe: one sender thread writes, one
-reader thread reads and hands replies to the waiting coroutines.
+reader thread reads and hands replies to the waiting coroutines. Heartbeats
+and STOP (``wire.urgent``) go out ahead of everything queued.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from typing import Any, Protocol
 
 from ..children import without_ctrl_c
 from .errors import Refused
+from .wire import urgent as is_urgent
 from .worker import WorkerConfig, main
 
 log = logging.getLogger("gantry.rig.link")
@@ -61,6 +63,7 @@ class RigLink:
         self._ids = itertools.count(1)
         self._pending: Pending = {}
         self._queue: deque[dict[str, Any]] = deque()
+        self._urgent: deque[dict[str, Any]] = deque()  # heartbeats and STOP: sent before anything queued
         self._cv = threading.Condition()
         self._write = threading.Lock()  # the sender and the heartbeat share the pipe
         self.closed = False
@@ -74,10 +77,11 @@ class RigLink:
 
     # ---- out ---------------------------------------------------------------------------------
 
-    def post(self, msg: dict[str, Any]) -> None:
-        """Fire and forget (operator heartbeats); returns at once."""
+    def post(self, msg: dict[str, Any], urgent: bool | None = None) -> None:
+        """Fire and forget (operator heartbeats); returns at once. ``urgent`` (a heartbeat, STOP: by default as
+        ``wire.urgent`` says) goes ahead of everything queued."""
         with self._cv:
-            self._queue.append(msg)
+            (self._urgent if (is_urgent(msg) if urgent is None else urgent) else self._queue).append(msg)
             self._cv.notify()
 
     async def request(self, msg: dict[str, Any], timeout_s: float = REPLY_TIMEOUT_S) -> dict[str, Any]:
@@ -89,11 +93,11 @@ class RigLink:
     def _send(self) -> None:
         while True:
             with self._cv:
-                while not self._queue and not (self.closed and not self.process.is_alive()):
+                while not (self._urgent or self._queue) and not (self.closed and not self.process.is_alive()):
                     self._cv.wait(0.5)
-                if not self._queue:
+                if not (self._urgent or self._queue):
                     return
-                msg = self._queue.popleft()
+                msg = (self._urgent or self._queue).popleft()
             try:
                 with self._write:
                     self._conn.send(msg)

@@ -11,8 +11,10 @@ other prefixes):
 - ``rigs``: a hash, rig id → the agent's description (JSON), the registry;
 - ``rig:{id}:alive``: the agent is running (expires ``ALIVE_TTL_S`` after its
   last refresh: then the rig shows ``offline`` and its session ends);
-- ``rig:{id}:in``: a list, everything for the rig (requests, commands,
-  heartbeats), from any web server; the agent pops it;
+- ``rig:{id}:in``: a list, everything for the rig (requests, commands),
+  from any web server; the agent pops it;
+- ``rig:{id}:urgent``: a list, what must never wait behind a request (the
+  servers' and operators' heartbeats, STOP); the agent pops it first;
 - ``rig:{id}:out``: a pub/sub channel, everything the rig says; every web
   server hears it (a reply names the server that asked);
 - ``rig:{id}:holder``: the session that holds the rig (set only if absent:
@@ -21,7 +23,9 @@ other prefixes):
   session's web server every half second, for 2 s);
 - ``replica:{id}``: a web server is running (expires like a rig's);
 - ``session:{sid}``: a session as any web server needs it to serve it
-  (``session:{sid}:operated``: its operator showed up through another replica);
+  (``session:{sid}:operated``: its operator showed up through another replica;
+  ``session:{sid}:closed``: why its rig's agent closed it, for the replicas
+  that did not hear it then, cut off from Redis);
 - ``queue:{id}``: a list, the tickets waiting for the rig, first at the head;
   ``queue:{id}:turn`` the ticket that holds the rig (kept alive by its
   session's web server), ``queue:{id}:clerk`` the web server that calls the
@@ -68,12 +72,35 @@ def session_key(sid: str) -> str:
     return f"{PREFIX}session:{sid}"
 
 
+def urgent(msg: dict[str, Any]) -> bool:
+    """A message that goes ahead of every request on its way to the rig: a heartbeat (the server's or an
+    operator's), an operator gone, a STOP."""
+    op = msg.get("op")
+    if op in ("hb", "operator", "operator_gone"):
+        return True
+    cmd = msg.get("cmd")
+    return op == "command" and isinstance(cmd, dict) and cmd.get("type") == "stop"
+
+
 def queue_key(rig_id: str, what: str = "") -> str:
     return f"{PREFIX}queue:{rig_id}" + (f":{what}" if what else "")
 
 
 def ticket_key(tid: str) -> str:
     return f"{PREFIX}ticket:{tid}"
+
+
+# the holder key kept alive while it names this session, or set again if it lapsed (a Redis restarted empty),
+# unless the session's agent closed it (its tombstone, KEYS[2]): {"held"} / {"closed", why} / {"taken", holder}
+_KEEP = ("local why = redis.call('get', KEYS[2]) if why then return {'closed', why} end "
+         "local h = redis.call('get', KEYS[1]) "
+         "if not h then redis.call('set', KEYS[1], ARGV[1], 'px', ARGV[2]) return {'held'} end "
+         "if h == ARGV[1] then redis.call('pexpire', KEYS[1], ARGV[2]) return {'held'} end return {'taken', h}")
+
+
+def keep(r: Any, rig_id: str, sid: str, ttl_ms: int) -> Any:
+    """The rig's hold kept for session ``sid`` (see ``_KEEP``; a pipeline's answer later, when ``r`` is one)."""
+    return r.eval(_KEEP, 2, rig_key(rig_id, "holder"), session_key(sid) + ":closed", sid, ttl_ms)
 
 
 # the holder key is deleted only if it still names this session (atomic: a new holder is never undone)

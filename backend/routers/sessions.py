@@ -88,14 +88,18 @@ async def create(request: Request, body: Annotated[SessionIn | None, Body()] = N
     pendulum = (sel.pendulum if sel else None) or "long"
     cart_weight = True if sel is None or sel.cart_weight is None else sel.cart_weight
     if body.rig is not None:  # an agent's rig (the broker's): anyone on a twin, a student or the instructor on a board
-        reg = lab.broker.rig(body.rig) if lab.broker is not None else None
+        reg = await asyncio.to_thread(lab.broker.rig, body.rig) if lab.broker is not None else None
         if reg is not None and who.kind == "student":  # a student's turn: the queue's bookkeeping (slot, hand-over)
             return created(await lab.queue(body.rig).take_now(who))
         if reg is not None and who.kind == "anyone" and (reg["queue_length"] or reg["turn"]):
             raise SessionStateError(f"students wait for the rig {body.rig!r}: join the class and its queue "
                                     f"(POST /api/auth/join, then POST /api/rigs/{body.rig}/queue)")
-        return created(await lab.create(backend, pendulum, cart_weight, who.owner or client_of(request), rig=body.rig,
-                                        signed_in=who.kind != "anyone"))
+        s = await lab.create(backend, pendulum, cart_weight, who.owner or client_of(request), rig=body.rig,
+                             signed_in=who.kind != "anyone")
+        if await request.is_disconnected():  # its client stopped waiting: the rig is not held for nobody
+            await lab.close(s)
+            raise SessionStateError("the client went away before the rig answered: the session was closed")
+        return created(s)
     if backend == "quanser" and lab.turns is not None:
         if who.kind == "anyone":
             raise HTTPException(401, detail="the board is operated by a student of the class or the instructor: "

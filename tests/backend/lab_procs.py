@@ -3,12 +3,15 @@ web replicas and rig agents, each a real process with its output in a file."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import re
 import shutil
 import signal
+import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -19,11 +22,12 @@ from tests.conftest import cli_env, free_port, warm
 COMMAND = Path(sys.executable).parent / "gantry-lab"
 
 
-def start_redis(where: Path) -> tuple[subprocess.Popen[bytes], str]:
-    """A real redis-server of the test's own on a free loopback port, answering: the process and its URL."""
+def start_redis(where: Path, port: int | None = None) -> tuple[subprocess.Popen[bytes], str]:
+    """A real redis-server of the test's own on a free loopback port (or ``port``: a restart), answering, with
+    no snapshot (restarted, it is empty): the process and its URL."""
     exe = shutil.which("redis-server")
     assert exe, "redis-server is not installed (scripts/check installs Debian's redis-server)"
-    port = free_port()
+    port = port or free_port()
     proc = subprocess.Popen([exe, "--port", str(port), "--bind", "127.0.0.1", "--save", "", "--appendonly", "no",
                              "--dir", str(where)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     url = f"redis://127.0.0.1:{port}/0"
@@ -105,3 +109,91 @@ def running(pid: int) -> bool:
             return f.read().rsplit(")", 1)[1].split()[0] not in "ZX"
     except OSError:
         return False
+
+
+class Relay:
+    """A TCP relay to Redis that can be cut like a network (run in a process of its own: ``Cut``): after
+    ``cut()`` nothing crosses it (what is sent is lost, new connections connect and then hear nothing);
+    ``heal()`` drops the connections that lost bytes (as TCP would, in time) and relays new ones again."""
+
+    def __init__(self, url: str) -> None:
+        m = re.match(r"redis://([^:/]+):(\d+)(/.*)?", url)
+        assert m, url
+        self._to = (m.group(1), int(m.group(2)))
+        self._server = socket.create_server(("127.0.0.1", 0))
+        self.url = f"redis://127.0.0.1:{self._server.getsockname()[1]}{m.group(3) or ''}"
+        self._lock = threading.Lock()
+        self._open: list[socket.socket] = []
+        self.is_cut = False
+        threading.Thread(target=self._accept, daemon=True).start()
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                client, _ = self._server.accept()
+            except OSError:
+                return
+            with self._lock:
+                self._open.append(client)
+                if self.is_cut:
+                    continue  # connected, and then nothing
+            try:
+                upstream = socket.create_connection(self._to, timeout=2)
+            except OSError:
+                client.close()
+                continue
+            upstream.settimeout(None)
+            with self._lock:
+                self._open.append(upstream)
+            for a, b in ((client, upstream), (upstream, client)):
+                threading.Thread(target=self._pipe, args=(a, b), daemon=True).start()
+
+    def _pipe(self, a: socket.socket, b: socket.socket) -> None:
+        with contextlib.suppress(OSError):
+            while data := a.recv(65536):
+                if not self.is_cut:  # cut: lost on the way
+                    b.sendall(data)
+        for s in (a, b):
+            with contextlib.suppress(OSError):
+                s.shutdown(socket.SHUT_RDWR)
+
+    def cut(self) -> None:
+        self.is_cut = True
+
+    def heal(self) -> None:
+        with self._lock:
+            for s in self._open:
+                with contextlib.suppress(OSError):
+                    s.shutdown(socket.SHUT_RDWR)
+            self._open = []
+            self.is_cut = False
+
+    def close(self) -> None:
+        self.heal()
+        self._server.close()
+
+
+class Cut:
+    """A ``Relay`` in a process of its own (a relay sharing the test's interpreter would wait for its GIL):
+    ``url`` to connect to, ``cut()`` and ``heal()`` (SIGUSR1, SIGUSR2)."""
+
+    def __init__(self, url: str) -> None:
+        code = ("import signal, sys; from tests.backend.lab_procs import Relay; r = Relay(sys.argv[1]); "
+                "signal.signal(signal.SIGUSR1, lambda *_: r.cut()); signal.signal(signal.SIGUSR2, lambda *_: r.heal()); "
+                "print(r.url, flush=True)\nwhile True: signal.pause()")
+        self.p = subprocess.Popen([sys.executable, "-c", code, url], stdout=subprocess.PIPE, text=True, env=cli_env())
+        assert self.p.stdout is not None
+        self.url = self.p.stdout.readline().strip()
+        assert self.url.startswith("redis://"), self.url
+
+    def cut(self) -> None:
+        self.p.send_signal(signal.SIGUSR1)
+
+    def heal(self) -> None:
+        self.p.send_signal(signal.SIGUSR2)
+
+    def close(self) -> None:
+        self.p.kill()
+        self.p.wait(10)
+        if self.p.stdout is not None:
+            self.p.stdout.close()
