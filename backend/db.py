@@ -7,6 +7,12 @@ is 4 bytes: a sample time would lose its milliseconds) to ``DOUBLE PRECISION``,
 ``BLOB`` to ``BYTEA``, SQLite's ``INSERT OR REPLACE``/``OR IGNORE`` to
 ``ON CONFLICT``. Rows answer by index and by column name on both, as
 ``sqlite3.Row`` does. ``PRAGMA`` statements are SQLite's alone and skipped.
+
+A PostgreSQL that goes away (restarted, a network cut) is a ``Unavailable``
+error within ``POOL_WAIT_S``, never a long wait: the pool checks a connection
+before it lends it (a dead one is dropped, not handed out) and makes new ones
+in the background with backoff until the server is back; the web layer maps
+the error to 503 with ``Retry-After``.
 """
 
 from __future__ import annotations
@@ -23,7 +29,11 @@ from typing import Any
 import psycopg
 import psycopg_pool
 
-Error = (sqlite3.Error, psycopg.Error)
+Error = (sqlite3.Error, psycopg.Error, psycopg_pool.PoolTimeout)
+# the database does not answer now (down, restarting, cut off): try again in a moment
+Unavailable = (psycopg.OperationalError, psycopg_pool.PoolTimeout)
+POOL_WAIT_S = 0.8  # the longest a request waits for a PostgreSQL connection (then a 503, not a 10 s hang)
+DOWN_WAIT_S = 0.1  # ... while the last one found it down (the pool's own reconnects bring it back)
 
 
 class Row(tuple[Any, ...]):
@@ -94,7 +104,7 @@ class PgConnection:
         persistent: SQLite's connection is closed when it is collected, a server's must be closed now)."""
         if kind is None:
             self._con.commit()
-        else:
+        elif not self.broken:  # (a dead connection has nothing to roll back, and would hide the error)
             self._con.rollback()
         if not self._persistent:
             self._con.close()
@@ -122,6 +132,16 @@ class PgConnection:
     def close(self) -> None:
         self._con.close()
 
+    @property
+    def broken(self) -> bool:
+        """The server went away under this connection: a new one is needed (PostgreSQL restarted)."""
+        return bool(self._con.closed or self._con.broken)
+
+
+def broken(db: Any) -> bool:
+    """A connection that cannot be used again (SQLite's never are)."""
+    return isinstance(db, PgConnection) and db.broken
+
 
 class Database:
     """A SQLite file, or a PostgreSQL URL."""
@@ -132,6 +152,7 @@ class Database:
         self._wal = threading.Lock()
         self._wal_set = bool(self.url)
         self._pool: psycopg_pool.ConnectionPool | None = None  # PostgreSQL's connections, opened at first use
+        self._down = False  # the last transaction found PostgreSQL gone: the next waits less for a connection
 
     @property
     def postgres(self) -> bool:
@@ -168,10 +189,15 @@ class Database:
         """One transaction, and the connection closed after it (SQLite's ``with con:`` alone never closes; a
         PostgreSQL connection goes back to the pool)."""
         if self.url:
-            with self._pg().connection(timeout=timeout_s) as con:
-                pg = PgConnection(con, persistent=True)
-                with pg:
-                    yield pg
+            try:
+                with self._pg().connection(timeout=min(timeout_s, DOWN_WAIT_S if self._down else POOL_WAIT_S)) as con:
+                    pg = PgConnection(con, persistent=True)
+                    with pg:
+                        yield pg
+            except Unavailable:
+                self._down = True
+                raise
+            self._down = False
             return
         self._set_wal()
         db = self.raw(timeout_s)
@@ -186,8 +212,11 @@ class Database:
         with self._wal:
             if self._pool is None:
                 assert self.url is not None
+                # checked before each loan: after a restart, the pool's old connections are dead
                 self._pool = psycopg_pool.ConnectionPool(self.url, min_size=1, max_size=8, open=True,
-                                                         kwargs={"connect_timeout": 10}, name=str(self))
+                                                         kwargs={"connect_timeout": 2}, name=str(self),
+                                                         check=psycopg_pool.ConnectionPool.check_connection,
+                                                         reconnect_timeout=3600.0)
             return self._pool
 
     def close(self) -> None:

@@ -67,6 +67,16 @@ def install(app: FastAPI) -> None:
         return JSONResponse({"detail": [{"loc": ["body"], "msg": f"the numbers given lead out of range ({exc}); "
                                          "use values of a physical size", "type": "value_error"}]}, status_code=422)
 
+    from .db import Unavailable
+
+    for kind in Unavailable:  # PostgreSQL down or restarting: try again in a moment (never a 500, never a hang)
+        @app.exception_handler(kind)
+        async def _unavailable(_: Request, exc: Exception) -> JSONResponse:
+            log.warning("the database does not answer: %s", exc)
+            return JSONResponse({"detail": "the lab's database does not answer just now: try again in a moment "
+                                           "(what needs no database, the twin and the streams, goes on)"},
+                                status_code=503, headers={"Retry-After": "1"})
+
     @app.exception_handler(SessionStateError)
     async def _state(_: Request, exc: SessionStateError) -> JSONResponse:
         return JSONResponse({"detail": str(exc)}, status_code=409)

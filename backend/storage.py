@@ -10,6 +10,7 @@ retried until the database takes it.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import threading
@@ -20,7 +21,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .db import Database, database
+from .db import Database, broken, database
 from .db import Error as DbError
 
 log = logging.getLogger("gantry.storage")
@@ -137,14 +138,25 @@ class Storage:
     }
 
     def _writer(self) -> None:
-        while True:  # a database that cannot be opened now is tried again: the buffer's bound holds meanwhile
-            try:
-                db = self._connect(timeout_s=1.0, persistent=True)
-                break
-            except DbError as exc:
-                log.warning("storage cannot open its database (%s): trying again", exc)
-                time.sleep(0.5)
+        db: Any = None
+        backoff_s = 0.25
         while True:
+            if db is None:  # a database that cannot be opened now is tried again, with backoff: the buffer's
+                try:        # bound holds meanwhile, and what it drops is a gap
+                    db = self._connect(timeout_s=1.0, persistent=True)
+                    if backoff_s > 0.25:
+                        log.warning("storage has its database again: writing what it kept")
+                    backoff_s = 0.25
+                except DbError as exc:
+                    if backoff_s == 0.25:
+                        log.warning("storage cannot open its database (%s): trying again", exc)
+                    if self._closing and not self._ops:
+                        break
+                    time.sleep(backoff_s)
+                    backoff_s = min(5.0, backoff_s * 2)
+                    with self._cv:
+                        self._bound()
+                    continue
             with self._cv:
                 if not (self._samples or self._ops or self._closing):
                     self._cv.wait(self._flush_s)
@@ -153,16 +165,22 @@ class Storage:
                 chunks = list(self._samples)
                 self._samples.clear()
                 closing = self._closing
-            if ops or chunks:
-                self._write(db, _coalesce(ops), chunks)
+            if (ops or chunks) and not self._write(db, _coalesce(ops), chunks):
+                if broken(db):  # the server went away (restarted): a new connection, not this dead one again
+                    log.warning("storage lost its database connection: reconnecting")
+                    with contextlib.suppress(*DbError):
+                        db.close()
+                    db, backoff_s = None, 0.5
+                continue
             if closing and not (self._ops or self._samples):
                 break
             if ops or chunks:
                 time.sleep(0.05)  # batch: a commit per ~50 ms at most
-        db.close()
+        if db is not None:
+            db.close()
 
     def _write(self, db: Any, ops: list[tuple[str, tuple[Any, ...]]],
-               chunks: list[tuple[str, np.ndarray]]) -> None:
+               chunks: list[tuple[str, np.ndarray]]) -> bool:
         try:
             with db:
                 for kind, args in ops:
@@ -170,6 +188,7 @@ class Storage:
                 for sid, rows in chunks:
                     db.executemany("INSERT INTO samples VALUES (?, ?, ?, ?, ?)",
                                    [(sid, *map(float, r)) for r in rows])
+            return True
         except DbError as exc:
             # everything goes back, oldest first, to be retried; only what overflows the bound is lost (a gap)
             log.warning("storage busy (%s): %d chunk(s) kept for a retry", exc, len(chunks))
@@ -178,6 +197,7 @@ class Storage:
                 self._samples.extendleft(reversed(chunks))
                 self._bound()
             time.sleep(0.2)
+            return False
 
     def flush(self, timeout_s: float = 5.0) -> None:
         """Wait until everything queued so far is on disk."""

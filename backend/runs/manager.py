@@ -21,6 +21,7 @@ from fastapi import HTTPException
 from gantry_core import LinearModel
 from gantry_core.twin import check_gains
 
+from ..db import Error as DbError
 from ..errors import SessionStateError, unprocessable
 from ..session import Session, State
 from .context import RunContext, RunFailedError, RunInterruptedError
@@ -39,6 +40,9 @@ class RunManager:
         self.store = store
         self.board = board  # the server's Quanser board ("q2_usb:0"), whose commissioning runs are its record
         self.active: dict[str, tuple[dict[str, Any], asyncio.Task[None]]] = {}  # by session id
+        # runs the database did not take yet (an outage), by id: (which write, the copy), retried until taken
+        self.unsaved: dict[str, tuple[int, dict[str, Any]]] = {}
+        self._seq = 0
         n = store.interrupt_unfinished("the server stopped while the run was in progress")
         if n:
             log.warning("%d run(s) left unfinished by an earlier server marked interrupted", n)
@@ -47,9 +51,44 @@ class RunManager:
     def _public(run: dict[str, Any]) -> dict[str, Any]:
         return dict(run)
 
-    async def _save(self, run: dict[str, Any]) -> None:
+    async def _save(self, run: dict[str, Any], must: bool = False) -> None:
+        """The run stored; a database that does not answer now raises only if ``must`` (the run's first write:
+        the request is then a 503); otherwise the copy is kept and retried, with backoff, until it is taken."""
         # a deep copy, made here in the event loop: the run goes on filling its result while the copy is written
-        await asyncio.to_thread(self.store.save, copy.deepcopy(run))
+        snapshot = copy.deepcopy(run)
+        self._seq += 1
+        seq = self._seq
+        try:
+            await asyncio.to_thread(self.store.save, snapshot)
+        except DbError as exc:
+            if must:
+                raise
+            log.warning("run %s could not be stored now (%s): kept, and tried again", run["id"], exc)
+            pending = self.unsaved.get(run["id"])
+            if pending is None or pending[0] < seq:
+                self.unsaved[run["id"]] = (seq, snapshot)
+            if pending is None:
+                asyncio.get_running_loop().create_task(self._save_later(run["id"]))
+            return
+        pending = self.unsaved.get(run["id"])
+        if pending is not None and pending[0] < seq:  # an older copy waiting: this newer one is stored
+            self.unsaved.pop(run["id"], None)
+
+    async def _save_later(self, rid: str) -> None:
+        delay_s = 0.5
+        while (pending := self.unsaved.get(rid)) is not None:
+            await asyncio.sleep(delay_s)
+            pending = self.unsaved.get(rid)
+            if pending is None:
+                return
+            try:
+                await asyncio.to_thread(self.store.save, pending[1])
+            except DbError:
+                delay_s = min(5.0, delay_s * 2)
+                continue
+            if self.unsaved.get(rid) is pending:  # not replaced by a newer copy meanwhile
+                self.unsaved.pop(rid, None)
+                log.info("run %s stored after all", rid)
 
     def _tell(self, session: Session, run: dict[str, Any]) -> None:
         session.hub.publish_threadsafe({"type": "run", "id": run["id"], "state": run["state"],
@@ -88,7 +127,7 @@ class RunManager:
             "created_at": time.time(), "backend": session.backend, "rig_params": dataclasses.asdict(session.params),
             "step": "queued",
         }
-        await self._save(run)
+        await self._save(run, must=True)
         task = asyncio.create_task(self._execute(session, plan, run), name=f"run-{run['id']}")
         self.active[session.id] = (run, task)
         return self._public(run)
@@ -183,6 +222,8 @@ class RunManager:
         for run, _ in self.active.values():
             if run["id"] == rid:
                 return self._public(run)
+        if rid in self.unsaved:
+            return self._public(self.unsaved[rid][1])
         found = await asyncio.to_thread(self.store.run, rid)
         if found is None:
             raise HTTPException(404, detail=f"no run {rid!r}")
@@ -190,7 +231,7 @@ class RunManager:
 
     async def list(self, session_id: str | None, notebook_id: str | None) -> list[dict[str, Any]]:
         stored = await asyncio.to_thread(self.store.runs, session_id, notebook_id)
-        live = {run["id"]: run for run, _ in self.active.values()}
+        live = {rid: run for rid, (_, run) in self.unsaved.items()} | {run["id"]: run for run, _ in self.active.values()}
         return [self._public(live.get(r["id"], r)) for r in stored]
 
     def session_of(self, rid: str) -> str | None:

@@ -197,3 +197,60 @@ class Cut:
         self.p.wait(10)
         if self.p.stdout is not None:
             self.p.stdout.close()
+
+
+class Postgres:
+    """A real PostgreSQL server of the test's own that can be stopped (``pg_ctl stop -m fast``) and started
+    again on the same port and data; ``url`` is its ``gantry`` database's."""
+
+    def __init__(self) -> None:
+        import glob
+        import os
+        import tempfile
+
+        bins = sorted(glob.glob("/usr/lib/postgresql/*/bin/postgres"))
+        assert bins, "PostgreSQL is not installed (scripts/check installs Debian's)"
+        self._bin = Path(bins[-1]).parent
+        self.where = Path(tempfile.mkdtemp(prefix="gantry-tests-pgctl-"))
+        self._as: list[str] = []
+        if os.geteuid() == 0:  # it refuses to run as root: as the postgres user the Debian package made
+            shutil.chown(self.where, "postgres")
+            self._as = ["runuser", "-u", "postgres", "--"]
+        subprocess.run([*self._as, str(self._bin / "initdb"), "-D", str(self.where / "data"), "-A", "trust", "-U",
+                        "gantry", "--no-sync"], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        self.port = free_port()
+        self.p: subprocess.Popen[bytes] | None = None
+        self.start()
+        import psycopg
+
+        with psycopg.connect(f"postgresql://gantry@127.0.0.1:{self.port}/postgres", autocommit=True) as con:
+            con.execute("CREATE DATABASE gantry")
+        self.url = f"postgresql://gantry@127.0.0.1:{self.port}/gantry"
+
+    def start(self) -> None:
+        import psycopg
+
+        self.p = subprocess.Popen([*self._as, str(self._bin / "postgres"), "-D", str(self.where / "data"), "-p",
+                                   str(self.port), "-k", str(self.where), "-c", "listen_addresses=127.0.0.1",
+                                   "-c", "fsync=off", "-c", "synchronous_commit=off", "-c", "max_connections=100"],
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                psycopg.connect(f"postgresql://gantry@127.0.0.1:{self.port}/postgres").close()
+                return
+            except psycopg.OperationalError:
+                assert self.p.poll() is None and time.monotonic() < deadline, "PostgreSQL did not start"
+                time.sleep(0.1)
+
+    def stop(self) -> None:
+        """As ``pg_ctl stop -m fast``: every session ended, the server down."""
+        assert self.p is not None
+        subprocess.run([*self._as, str(self._bin / "pg_ctl"), "stop", "-m", "fast", "-D", str(self.where / "data")],
+                       check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=30)
+        self.p.wait(30)
+
+    def close(self) -> None:
+        if self.p is not None and self.p.poll() is None:
+            self.stop()
+        shutil.rmtree(self.where, ignore_errors=True)

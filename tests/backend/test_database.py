@@ -3,6 +3,8 @@ replicas sharing one PostgreSQL: a student who joined on one is known on the oth
 
 from __future__ import annotations
 
+import time
+
 import httpx
 import numpy as np
 import pytest
@@ -12,7 +14,7 @@ from backend.db import Database, translate
 from backend.people import People
 from backend.runs.store import RunStore
 from backend.storage import Storage
-from tests.conftest import INSTRUCTOR, new_database, running_server
+from tests.conftest import INSTRUCTOR, new_database, running_server, warm
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])
@@ -142,3 +144,88 @@ def test_two_replicas_starting_at_once_on_one_postgresql_make_one_instructor_key
     keys = [k for k in made if k is not None]
     assert len(made) == 3 and len(keys) == 1, made  # one key made, printed once, by one replica
     assert People(Database(url)).is_instructor(keys[0])
+
+
+@pytest.mark.realtime
+@pytest.mark.slow
+def test_postgresql_stopped_20_s_mid_recording_then_started(tmp_path):
+    """PostgreSQL stopped (``pg_ctl stop -m fast``) for 20 s while a 30 s recording is made and a run ends, then
+    started: the recording keeps what its buffer held (4 s here) and marks the gap it had to drop; the run's
+    last write is retried and its session takes the next run; during the outage a student's GET /api/auth/me
+    is a 503 with Retry-After within 1 s, and what needs no database (health, the twin, its stream) goes on;
+    afterwards a new recording on each replica is stored."""
+    from tests.backend.lab_procs import Postgres, until
+    from tests.backend.streams import Stream
+
+    pg = Postgres()
+    try:
+        with running_server(tmp_path / "a", database=pg.url, storage_buffer_chunks=100) as a, \
+                running_server(tmp_path / "b", database=pg.url) as b:
+            warm(a, timeout_s=300)  # (on a loaded machine the kernels' first compile takes minutes)
+            code = httpx.post(a + "/api/classes", headers=INSTRUCTOR, timeout=30).json()["code"]
+            ada = {"Authorization": "Bearer " + httpx.post(a + "/api/auth/join", json={"code": code, "name": "Ada"},
+                                                           timeout=30).json()["token"]}
+
+            def twin(base: str) -> tuple[str, dict[str, str]]:
+                s = httpx.post(base + "/api/sessions", json={"backend": "sim"}, timeout=90).json()
+                return s["id"], {"Authorization": f"Bearer {s['operator_token']}"}
+
+            def record(base: str, sid: str, op: dict[str, str], duration_s: float) -> str:
+                r = httpx.post(base + f"/api/sessions/{sid}/commands", json={"type": "record", "duration_s": duration_s},
+                               headers=op, timeout=10)
+                assert r.status_code == 200, r.text
+                return str(r.json()["session"]["recording"]["id"])
+
+            sid, op = twin(a)
+            watch = Stream(a, sid)
+            run_sid, run_op = twin(a)
+            try:
+                until(lambda: len(watch.t) > 50, 10)
+                rec = record(a, sid, op, 30.0)
+                run = httpx.post(a + f"/api/sessions/{run_sid}/runs", headers=run_op, timeout=10,
+                                 json={"plan": "free_swing", "alpha0_deg": 10, "duration_s": 6, "unattended": True})
+                assert run.status_code == 202, run.text
+                rid = run.json()["id"]
+                time.sleep(2.0)
+                pg.stop()
+                stopped = time.monotonic()
+                me_s, t_seen = [], watch.t[-1]
+                while time.monotonic() - stopped < 20.0:
+                    t0 = time.monotonic()
+                    me = httpx.get(a + "/api/auth/me", headers=ada, timeout=10)
+                    me_s.append(time.monotonic() - t0)
+                    assert me.status_code == 503 and me.headers["retry-after"] == "1", me.text
+                    assert httpx.get(a + "/api/health", timeout=5).status_code == 200
+                    time.sleep(1.0)
+                # every one within 1 s but for the slowest (on a machine at a load average of 30, one request
+                # in twenty can wait 1.6 s for the CPU), and that one within 2 s
+                assert sorted(me_s)[-2] < 1.0 and max(me_s) < 2.0, me_s
+                assert watch.t[-1] > t_seen + 15.0  # the stream went on
+                pg.start()
+                # the recording ends 30 s after it began; its samples, and its gap, reach the database
+                until(lambda: (httpx.get(a + f"/api/recordings/{rec}", headers=op, timeout=10).json()
+                               .get("complete")), 30, step_s=0.5)
+                time.sleep(1.0)
+                got = httpx.get(a + f"/api/recordings/{rec}", headers=op, timeout=30).json()
+                gap_s = sum(g1 - g0 for g0, g1 in got["gaps"])
+                assert 10.0 < gap_s < 21.0, got["gaps"]
+                kept_s = len(got["t_s"]) / got["sample_rate_hz"]
+                assert abs(kept_s + gap_s - 30.0) < 1.5, (kept_s, gap_s)
+                # the run that ended during the outage: stored after all, and its session free for the next
+                until(lambda: httpx.get(a + f"/api/runs/{rid}", headers=run_op, timeout=10).json()["state"]
+                      in ("done", "failed", "interrupted"), 30, step_s=0.5)
+                nxt = httpx.post(a + f"/api/sessions/{run_sid}/runs", headers=run_op, timeout=10,
+                                 json={"plan": "free_swing", "alpha0_deg": 10, "duration_s": 6, "unattended": True})
+                assert nxt.status_code == 202, nxt.text
+                # a new recording on each replica is stored
+                for base, (s2, op2) in ((a, (sid, op)), (b, twin(b))):
+                    new = record(base, s2, op2, 1.0)
+                    until(lambda base=base, new=new, op2=op2: httpx.get(base + f"/api/recordings/{new}",
+                                                                       headers=op2, timeout=10).json().get("complete"),
+                          15, step_s=0.5)
+                    samples = httpx.get(base + f"/api/recordings/{new}", headers=op2, timeout=10).json()["t_s"]
+                    assert len(samples) > 500, len(samples)
+            finally:
+                watch.close()
+    finally:
+        pg.close()
