@@ -51,9 +51,11 @@ class Gate:
         self._failed = ""
         self._stop = threading.Event()
         conn = type("GatedConnection", (_Gated,), {"gate": self})
+        # a connection that Redis closed (a restart, a cut healed) is made again once, at once; a call that
+        # times out is not tried again (that Redis does not answer: the gate shuts)
         self.client = redis.Redis.from_url(url, socket_timeout=CALL_TIMEOUT_S, socket_connect_timeout=CALL_TIMEOUT_S,
-                                           retry=Retry(NoBackoff(), 0), health_check_interval=10,
-                                           connection_class=conn)
+                                           retry=Retry(NoBackoff(), 1, supported_errors=(redis.ConnectionError,)),
+                                           health_check_interval=10, connection_class=conn)
         threading.Thread(target=self._run, name="gantry-broker-probe", daemon=True).start()
 
     @property

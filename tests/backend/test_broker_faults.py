@@ -153,6 +153,9 @@ def test_with_redis_frozen_the_broker_fails_fast_and_everything_else_answers_at_
         stop.set()
         for t in threads:
             t.join(10)
+        print(f"frozen 5 s: broker calls {[round(t, 3) for _, t, _ in broker_calls]} s; health p99 "
+              f"{np.percentile(during_health, 99):.3f} s of {len(during_health)}, twin commands p99 "
+              f"{np.percentile(during_commands, 99):.3f} s of {len(during_commands)}")
         assert statuses == {200}
         assert len(broker_calls) >= 8
         assert all(status == 503 and took < 0.5 and retry == "1" for status, took, retry in broker_calls), broker_calls
@@ -223,6 +226,7 @@ def test_redis_restarted_empty_lists_every_rig_again_and_a_session_goes_on(lab):
     """A Redis that lost everything: within 5 s the agent's rig is listed again, the open session's hold and record
     are written again by its replica, and the session is not closed."""
     a, b = str(lab["A"]), str(lab["B"])
+    until(lambda: all((rig(x, "r1") or {}).get("state") == "free" for x in (a, b)), 10, step_s=0.1)
     sid, token = open_on(a, "r1")
     op = Stream(a, sid, token)
     try:
