@@ -24,7 +24,7 @@ from tests.backend.lab_procs import Cut, agent, replica, start_redis, until
 from tests.backend.streams import Stream
 from tests.conftest import cli_env
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.realtime]  # TTLs, a freeze and a cut measured in wall seconds
 
 
 @pytest.fixture(scope="module")
