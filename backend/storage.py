@@ -153,7 +153,7 @@ class Storage:
                     if self._closing and not self._ops:
                         break
                     time.sleep(backoff_s)
-                    backoff_s = min(5.0, backoff_s * 2)
+                    backoff_s = min(2.0, backoff_s * 2)  # (what it waits for back is lost meanwhile)
                     with self._cv:
                         self._bound()
                     continue

@@ -202,13 +202,16 @@ def test_postgresql_stopped_20_s_mid_recording_then_started(tmp_path):
                 assert sorted(me_s)[-2] < 1.0 and max(me_s) < 2.0, me_s
                 assert watch.t[-1] > t_seen + 15.0  # the stream went on
                 pg.start()
+                outage_s = time.monotonic() - stopped
                 # the recording ends 30 s after it began; its samples, and its gap, reach the database
                 until(lambda: (httpx.get(a + f"/api/recordings/{rec}", headers=op, timeout=10).json()
                                .get("complete")), 30, step_s=0.5)
                 time.sleep(1.0)
                 got = httpx.get(a + f"/api/recordings/{rec}", headers=op, timeout=30).json()
                 gap_s = sum(g1 - g0 for g0, g1 in got["gaps"])
-                assert 10.0 < gap_s < 21.0, got["gaps"]
+                # what the 4 s buffer could not hold: the outage, less the buffer, plus at most the writer's
+                # 2 s backoff and its reconnect
+                assert 10.0 < gap_s < outage_s + 3.0, (got["gaps"], outage_s)
                 kept_s = len(got["t_s"]) / got["sample_rate_hz"]
                 assert abs(kept_s + gap_s - 30.0) < 1.5, (kept_s, gap_s)
                 # the run that ended during the outage: stored after all, and its session free for the next
