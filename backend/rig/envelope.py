@@ -7,6 +7,7 @@ before it may drive the motor.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from gantry_core import GantryParams
@@ -17,6 +18,7 @@ from gantry_core.twin import (
     RigConfig,
     Scenario,
     SineVoltage,
+    ZeroVoltage,
     check_gains,
     simulate,
 )
@@ -27,10 +29,15 @@ from .errors import Refused, unprocessable
 TAP_STEPS_RAD_S = (5.0, 4.0, 3.0, 2.0, math.pi / 2, 1.0, 0.5)  # the page offers taps up to 5 rad/s
 LAB_TAP_RAD_S = math.pi / 2  # the report's tap (part iii): a regulator must leave room for at least this
 LAW_HORIZON_S = 10.0
+TAP_HORIZON_S = 8.0
+# with the motor off, a tap's swing takes the cart furthest at its first half-period (0.78 s from rest); the
+# swing's own push then only shrinks
+COAST_HORIZON_S = 4.0
 SINE_HORIZON_S = 30.0  # a sine test settles and measures within this
 # Table 8's gains (report): gentle enough for a 0.3 m move (peak ~2 V, no overshoot to speak of)
 CENTRE_K = (112.42403, -28.21741, 31.30202, 8.97255, -134.13227)
 WAY_OUT = "send 'centre' to bring the cart to mid-track first"
+BACK_IN_M = 0.02  # a cart outside the window (or too close to its edge to centre) is brought this far inside first
 
 
 def _crash(spec: ControllerSpec, scen: Scenario, params: GantryParams, rig: RigConfig) -> tuple[str, list[str]]:
@@ -61,19 +68,50 @@ def vet_law(spec: Regulator | IntegralTracker, x0: tuple[float, float, float, fl
     return warn
 
 
+def _coast(scen: Scenario, params: GantryParams, rig: RigConfig) -> str:
+    """'' or how the cart, the motor off, leaves the window on its predicted path (coasting, the pendulum
+    swinging it to and fro) from scen's start: the path itself, not the coasting guard's bound of it."""
+    r = simulate(ZeroVoltage(), scen, params, dataclasses.replace(rig, window_guard=False), output_rate_hz=200.0)
+    lo, hi = rig.window_m
+    stops = [e for e in r.events if e.kind == "end_stop"]
+    if stops:
+        return f"the {stops[0].detail} end stop at {stops[0].t_s:.2f} s"
+    out = (r.x_m < lo) | (r.x_m > hi)
+    if out.any():
+        k = int(out.argmax())
+        return f"the cart at {r.x_m[k]:+.3f} m, outside {window_text(rig)}, at {r.t_s[k]:.2f} s (the motor off)"
+    return ""
+
+
+def _tap_crash(spec: ControllerSpec, x0: tuple[float, float, float, float], tap: float, params: GantryParams,
+               rig: RigConfig, held: bool) -> str:
+    coasting = isinstance(spec, ZeroVoltage)
+    scen = Scenario(COAST_HORIZON_S if coasting else TAP_HORIZON_S,
+                    initial_state=(x0[0], x0[1], x0[2], x0[3] + tap), hold_cart=held)
+    return _coast(scen, params, rig) if coasting else _crash(spec, scen, params, rig)[0]
+
+
 def tap_room(spec: ControllerSpec, x0: tuple[float, float, float, float], params: GantryParams,
-             rig: RigConfig) -> float:
-    """The largest tap (rad/s, either sign, from TAP_STEPS_RAD_S) after which the twin stays inside the window."""
-    for tap in TAP_STEPS_RAD_S:
-        if all(not _crash(spec, Scenario(8.0, initial_state=(x0[0], x0[1], x0[2], x0[3] + sign * tap)),
-                          params, rig)[0] for sign in (1.0, -1.0)):
-            return tap
-    return 0.0
+             rig: RigConfig, held: bool = False) -> float:
+    """The largest tap (rad/s, either sign, from TAP_STEPS_RAD_S) after which the twin stays inside the window:
+    under the law, or with the motor off (``spec`` ZeroVoltage; ``held``: the cart clamped) on its coasting path."""
+    def fits(tap: float) -> bool:
+        return all(not _tap_crash(spec, x0, sign * tap, params, rig, held) for sign in (1.0, -1.0))
+
+    if not isinstance(spec, ZeroVoltage):
+        return next((tap for tap in TAP_STEPS_RAD_S if fits(tap)), 0.0)
+    # coasting, a bigger tap swings the cart further (the motor off, nothing saturates): bisect the steps
+    steps = sorted(TAP_STEPS_RAD_S)
+    lo, hi = -1, len(steps)  # steps[lo] fits (-1: none known), steps[hi] does not
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (mid, hi) if fits(steps[mid]) else (lo, mid)
+    return steps[lo] if lo >= 0 else 0.0
 
 
 def vet_tap(spec: ControllerSpec, tap: float, x0: tuple[float, float, float, float], params: GantryParams,
-            rig: RigConfig) -> None:
-    what, _ = _crash(spec, Scenario(8.0, initial_state=(x0[0], x0[1], x0[2], x0[3] + tap)), params, rig)
+            rig: RigConfig, held: bool = False) -> None:
+    what = _tap_crash(spec, x0, tap, params, rig, held)
     if what:
         raise unprocessable("alpha_dot_rad_s", f"refused: the twin predicts that a tap of {tap:+g} rad/s from the present "
                                                f"state gives {what}; tap more gently, or {WAY_OUT}")
@@ -97,17 +135,29 @@ def centre_target(rig: RigConfig) -> float:
 
 
 def vet_centre(x0: tuple[float, float, float, float], params: GantryParams, rig: RigConfig,
-               to_m: float | None = None) -> IntegralTracker:
-    """Table 8's gentle law to mid-window (or to ``to_m``, which must lie inside the window with 1 cm to spare)."""
+               to_m: float | None = None) -> tuple[IntegralTracker, IntegralTracker | None]:
+    """Table 8's gentle law to mid-window (or to ``to_m``, which must lie inside the window with 1 cm to spare):
+    (that law, None). From where it would leave the window (the cart outside it, against an end stop, or a
+    swinging pendulum near its edge): (the same law to BACK_IN_M inside the window, run with the window's guard
+    off, the end stops vetted; then the move on from there, at rest), so the cart comes back from anywhere on
+    the track, slowly (under 1 V from an end stop)."""
     lo, hi = rig.window_m
     if to_m is not None and not lo + 0.01 <= to_m <= hi - 0.01:
         raise unprocessable("to_m", f"the cart can be moved to {lo + 0.01:+.3f} .. {hi - 0.01:+.3f} m "
                                     f"({window_text(rig)} less 1 cm), got {to_m:g} m")
     spec = IntegralTracker(CENTRE_K, centre_target(rig) if to_m is None else float(to_m))
     what, _ = _crash(spec, Scenario(LAW_HORIZON_S, initial_state=x0), params, rig)
-    if what:
-        raise Refused(409, f"the cart cannot be moved from here ({what}): wait for the pendulum to come to rest")
-    return spec
+    if not what:
+        return spec, None
+    back = IntegralTracker(CENTRE_K, min(max(x0[0], lo + BACK_IN_M), hi - BACK_IN_M))
+    r = simulate(back, Scenario(LAW_HORIZON_S, initial_state=x0), params, dataclasses.replace(rig, window_guard=False),
+                 output_rate_hz=50.0)
+    stuck = [e for e in r.events if e.kind in ("end_stop", "bad_command")]
+    on, _ = _crash(spec, Scenario(LAW_HORIZON_S, initial_state=(back.target_m, 0.0, 0.0, 0.0)), params, rig)
+    if stuck or on:
+        why = "; ".join(f"{e.kind.replace('_', ' ')} at {e.t_s:.2f} s ({e.detail})" for e in stuck) or on
+        raise Refused(409, f"the cart cannot be moved from here ({why}): wait for the pendulum to come to rest")
+    return back, spec
 
 
 class StallWatch:

@@ -176,6 +176,7 @@ class RigSession:
         # a board takes no law until the server says it passed commissioning (the twin is always ready)
         self.commissioned = plant.kind != "quanser"
         self._pulse_end: float | None = None
+        self._then: IntegralTracker | None = None  # the centring that follows a slow move back into the window
         self.n_late = 0  # samples handled more than LATE_S after their due time, since the session began
         # while a law runs: the model fed with the same volts beside the rig (its residual on the stream)
         self.shadow = ShadowTwin(params, rig)
@@ -206,6 +207,8 @@ class RigSession:
         """Motor off now (called in the loop thread), record why, and wait for a reset."""
         self.controller.set_controller(ZeroVoltage())
         self.mode = "off"
+        self._then = None
+        self.tap_limit_rad_s = 0.0
         self._event(kind, detail)
         if self.state in (State.IDLE, State.RUNNING):
             self._to(State.TRIPPED)
@@ -216,7 +219,7 @@ class RigSession:
                 "mode": self.mode,
                 "t_s": self.t_s, "sample_rate_hz": self.plant.sample_rate_hz, "v_max": self.rig.v_max,
                 "x_max_m": self.rig.x_max_m, "window_m": [lo, hi], "stops_m": list(self.rig.stops_m),
-                "tap_limit_rad_s": self.tap_limit_rad_s if self.mode in ("regulate", "track") else 0.0,
+                "tap_limit_rad_s": self.tap_limit_rad_s,
                 "controller": controller_dict(self.controller.controller),
                 "recording": dict(self.recording) if self.recording else None, "lag_s": self.lag_s,
                 "loop": self.loop_stats, "commissioned": self.commissioned,
@@ -309,8 +312,11 @@ class RigSession:
             self._apply(lambda: self._drive("sine", SineVoltage(cmd["amplitude_v"], cmd["omega_rad_s"], self.t_s)),
                         deadline)
         elif kind == "centre":
-            spec = env.vet_centre(x0, self.params, self.rig, cmd.get("to_m"))
-            self._apply(lambda: self._drive("centre", spec), deadline)
+            first, then = env.vet_centre(x0, self.params, self.rig, cmd.get("to_m"))
+            if then is not None:
+                warnings.append(f"the cart is brought back inside {env.window_text(self.rig)} first, slowly "
+                                f"(to {first.target_m:+.3f} m, the window's guard off, the end stops vetted)")
+            self._apply(lambda: self._drive("centre", first, window_guard=then is None, then=then), deadline)
         elif kind in ("free_swing", "release"):
             def swing() -> None:
                 self._drive("free_swing", ZeroVoltage(), driven=False)
@@ -321,11 +327,18 @@ class RigSession:
             self._apply(swing, deadline)
         elif kind == "tap":
             tap = float(cmd["alpha_dot_rad_s"])
-            if self.mode in ("regulate", "track") and abs(tap) > self.tap_limit_rad_s:
-                raise unprocessable("alpha_dot_rad_s", f"from here the rig has room for taps up to "
-                                                       f"+/-{self.tap_limit_rad_s:.3g} rad/s; {env.WAY_OUT}")
-            if self.mode != "off":
-                env.vet_tap(self.controller.controller, tap, x0, self.params, self.rig)
+            law = self.controller.controller
+            held = self.mode == "free_swing" and hasattr(self.plant, "hold_cart")
+            if self.mode not in ("regulate", "track"):
+                # the motor off (the cart coasting, a pendulum swinging it) or an open-loop drive: the room is
+                # the cart's predicted path from now, and the limit reported is this one
+                self.tap_limit_rad_s = env.tap_room(law, x0, self.params, self.rig, held)
+            if abs(tap) > self.tap_limit_rad_s:
+                room = (f"room for taps up to +/-{self.tap_limit_rad_s:.3g} rad/s" if self.tap_limit_rad_s
+                        else f"no room for a tap inside {env.window_text(self.rig)}")
+                raise unprocessable("alpha_dot_rad_s", f"refused: from here (x_c {x0[0]:+.3f} m) the rig has "
+                                                       f"{room}; {env.WAY_OUT}")
+            env.vet_tap(law, tap, x0, self.params, self.rig, held)
             def tapped() -> None:
                 self.plant.tap(tap)  # type: ignore[attr-defined]
                 self.shadow.tap(tap)  # the twin's own tap is known: the shadow gets it too
@@ -396,10 +409,14 @@ class RigSession:
 
     # ---- applied in the loop thread ----------------------------------------------------------
 
-    def _drive(self, mode: str, spec: ControllerSpec, driven: bool = True, tap_limit: float = 0.0) -> None:
+    def _drive(self, mode: str, spec: ControllerSpec, driven: bool = True, tap_limit: float = 0.0,
+               window_guard: bool = True, then: IntegralTracker | None = None) -> None:
         self._still = 0
         if hasattr(self.plant, "hold_cart"):
             self.plant.hold_cart(False)
+        # a latch set while the motor was off (the cart coasting out) says nothing of this law, vetted from now
+        self.controller.rearm(window_guard)
+        self._then = then
         self.controller.set_controller(spec, x_m=self._last[1])  # the last measured position
         if mode in ("regulate", "track"):
             self.shadow.start(self.present_state())
@@ -415,12 +432,17 @@ class RigSession:
             self.plant.hold_cart(False)  # the free swing is over: let go of the cart
         self.controller.set_controller(ZeroVoltage())
         self.mode = "off"
+        self._then = None
+        self.tap_limit_rad_s = 0.0  # with the motor off the room is worked out at each tap, from the cart's path
         if self.state is State.RUNNING:
             self._to(State.IDLE)
         self._publish({"type": "state", **self.describe()})
 
     def _reset(self) -> None:
         self.controller.reset_trip()
+        self.controller.rearm()
+        self._then = None
+        self.tap_limit_rad_s = 0.0
         if hasattr(self.plant, "hold_cart"):
             self.plant.hold_cart(False)
         self.controller.set_controller(ZeroVoltage())
@@ -499,9 +521,12 @@ class RigSession:
                             v = 0.0
                             self._trip("stall", stalled)
                         elif self.mode == "centre" and self._centred(s.x_m):
-                            self._motor_off()
-                            self._event("centred", f"the cart is at {s.x_m:+.3f} m and at rest; motor off")
-                            v = 0.0
+                            if self._then is not None:  # back inside the window: on to the target
+                                self._back_in(s.x_m)
+                            else:
+                                self._motor_off()
+                                self._event("centred", f"the cart is at {s.x_m:+.3f} m and at rest; motor off")
+                                v = 0.0
                 else:
                     v = 0.0
                 if not math.isfinite(v) or abs(v) > vmax:  # belt and braces: never more than v_max, never NaN
@@ -535,6 +560,18 @@ class RigSession:
             self._safe_off()
             if i:
                 self._flush(buf[:i])
+
+    def _back_in(self, x_m: float) -> None:
+        """The slow move back is done (inside the window, at rest): the window's guard on, and on to the target."""
+        then, self._then = self._then, None
+        if then is None:
+            return
+        self.controller.rearm()
+        self.controller.set_controller(then, x_m=x_m)
+        self._still = 0
+        self._event("back_in_window", f"the cart is at {x_m:+.3f} m, inside {env.window_text(self.rig)}, at rest; "
+                                      f"on to {then.target_m:+.3f} m")
+        self._publish({"type": "state", **self.describe()})
 
     def _shadowed(self, t_s: float, x_m: float, alpha_rad: float, v: float) -> None:
         detail = self.shadow.alarm(t_s, *self.shadow.step(x_m, alpha_rad, v, self.present_state))

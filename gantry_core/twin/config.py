@@ -53,6 +53,9 @@ class RigConfig:
         RK4 steps per sample.
     coast_guard : bool
         Also trip X_MAX when the cart, coasting at 0 V, would stop beyond it.
+    window_guard : bool
+        Trip when the cart leaves the travel window (or, with ``coast_guard``, would coast out of it). Off
+        only for the rig's own slow move back into the window from outside it (the track's end stops stay).
     """
 
     sample_rate_hz: float = 1000.0
@@ -72,6 +75,7 @@ class RigConfig:
     substeps: int = 1
     coast_guard: bool = True
     stop_margin_m: float = 0.05
+    window_guard: bool = True
 
     def __post_init__(self) -> None:
         _positive("sample_rate_hz", self.sample_rate_hz)
@@ -131,11 +135,12 @@ class RigConfig:
 
     def rig_vector(self, params: GantryParams | None = None) -> NDArray[np.float64]:
         left, right = self.stops_m
-        lo, hi = self.window_m
+        lo, hi = self.window_m if self.window_guard else (-math.inf, math.inf)
+        coast = self.coast_guard and self.window_guard
         return np.array([
             self.dt_s, self.K_EC, self.K_EP, self.v_max, hi, left, right, self.noise_x_m,
             self.noise_alpha_rad, float(self.seed), float(self.velocity_filter), float(self.plant == "linear"),
-            0.0, float(self.substeps), coast_time_s(params or GantryParams()) if self.coast_guard else 0.0, lo,
+            0.0, float(self.substeps), coast_time_s(params or GantryParams()) if coast else 0.0, lo,
             self.v_absurd, *coast_rows(params or GantryParams()).reshape(-1),
         ])
 

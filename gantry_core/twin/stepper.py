@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -35,6 +36,7 @@ class DigitalController:
     def __init__(self, rig: RigConfig | None = None, controller: ControllerSpec | None = None,
                  params: GantryParams | None = None) -> None:
         self.rig = rig or RigConfig()
+        self._params = params
         self._rig = self.rig.rig_vector(params)
         self._filt = self.rig.filter_vector()
         self._cs = np.zeros(kn.N_CS)
@@ -74,6 +76,16 @@ class DigitalController:
     def reset_trip(self) -> None:
         """Clear the X_MAX latch and restart the filters and integrator."""
         self._cs[:] = 0.0
+
+    def rearm(self, window_guard: bool = True) -> None:
+        """Clear the travel window's latch alone (filters and integral kept), guarding the window or not.
+
+        The latch is set whatever the law, at 0 V too: a cart coasting out of the window with the motor off
+        leaves it set. A rig re-arms it when it hands the motor to a law it has just vetted from the present
+        state; ``window_guard=False`` only for its own slow move back into the window from outside it.
+        """
+        self._cs[5] = 0.0
+        self._rig = dataclasses.replace(self.rig, window_guard=window_guard).rig_vector(self._params)
 
 
 class TwinPlantCore:
