@@ -1,7 +1,7 @@
 """Bookings of the board in advance: a time slot that is one person's, ahead of the queue.
 
 Kept in the data directory's database (a restart keeps them). Times are wall-clock seconds (UTC); a slot
-may not overlap another, lie in the past, or be longer than ``MAX_S``.
+may not overlap another, lie in the past, start more than ``TERM_S`` ahead, or be longer than ``MAX_S``.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from .db import Database, database
 from .people import Principal
 
 MAX_S = 4 * 3600.0
+TERM_S = 120 * 86400.0  # a booking starts within a term (about 17 weeks) from now: not in the year 9999
 MAX_AHEAD = 2  # a student's bookings to come at once (the instructor's are not counted)
 
 

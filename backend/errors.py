@@ -14,6 +14,8 @@ from fastapi.responses import JSONResponse
 
 from gantry_core import GantryError
 
+from .limits import TooManyError
+
 log = logging.getLogger("gantry.errors")
 
 
@@ -66,6 +68,11 @@ def install(app: FastAPI) -> None:
         log.warning("arithmetic error on a request: %r", exc)
         return JSONResponse({"detail": [{"loc": ["body"], "msg": f"the numbers given lead out of range ({exc}); "
                                          "use values of a physical size", "type": "value_error"}]}, status_code=422)
+
+    @app.exception_handler(TooManyError)
+    async def _too_many(_: Request, exc: TooManyError) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=429,
+                            headers={"Retry-After": str(max(1, math.ceil(exc.retry_after_s)))})
 
     @app.exception_handler(SessionStateError)
     async def _state(_: Request, exc: SessionStateError) -> JSONResponse:

@@ -15,6 +15,8 @@ from collections.abc import Awaitable, Callable, Iterable
 from typing import Any
 from urllib.parse import parse_qsl, urlsplit
 
+from .limits import SOURCE
+
 log = logging.getLogger("gantry.guard")
 Scope = dict[str, Any]
 ASGI = Callable[[Scope, Callable[[], Awaitable[dict[str, Any]]], Callable[[dict[str, Any]], Awaitable[None]]],
@@ -37,6 +39,29 @@ def implied_hosts(host: str) -> set[str]:
     else:
         names.add(host)
     return names
+
+
+DEFAULT_PORTS = {"http": 80, "https": 443, "ws": 80, "wss": 443}
+# the page's own files only (it has no inline script); Plotly and the strips set inline styles; the stream is
+# this server's own websocket. /docs and /redoc (FastAPI's pages) start their viewers from an inline script.
+CSP = ("default-src 'self'; script-src 'self'; style-src 'self' 'unsafe-inline'; img-src 'self' data: blob:; "
+       "connect-src 'self'; font-src 'self' data:; object-src 'none'; base-uri 'self'; form-action 'self'; "
+       "frame-ancestors 'none'")
+DOCS_CSP = CSP.replace("script-src 'self'", "script-src 'self' 'unsafe-inline'") + "; worker-src 'self' blob:"
+DOCS_PATHS = ("/docs", "/redoc")
+SECURITY_HEADERS = [(b"x-frame-options", b"DENY"), (b"x-content-type-options", b"nosniff"),
+                    (b"referrer-policy", b"same-origin")]
+
+
+def _origin_of(scheme: str, value: str) -> tuple[str, str, int | None]:
+    """(scheme, host, port) of an origin or of scheme + a Host header: the port made explicit."""
+    parts = urlsplit(value if "//" in value else f"{scheme}://{value}")
+    scheme = {"ws": "http", "wss": "https"}.get(parts.scheme.lower(), parts.scheme.lower())
+    try:
+        port = parts.port
+    except ValueError:  # a port that is not a number: matches nothing
+        return scheme, "?", -1
+    return scheme, (parts.hostname or "").lower(), port if port is not None else DEFAULT_PORTS.get(scheme)
 
 
 def _host_of(value: str) -> str:
@@ -83,6 +108,8 @@ class Guard:
                        send: Callable[[dict[str, Any]], Awaitable[None]]) -> None:
         if scope["type"] not in ("http", "websocket"):
             return await self.app(scope, receive, send)
+        client = scope.get("client")
+        SOURCE.set(str(client[0]) if client else "")  # limits per source (backend/limits.py) read it
         headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in scope["headers"]}
         host = _host_of(headers.get("host", ""))
         why = ""
@@ -91,7 +118,8 @@ class Guard:
                    "if it is really this server's")
         origin = headers.get("origin")
         if not why and origin is not None and (scope["type"] == "websocket" or scope.get("method") in STATE_CHANGING):
-            same = _host_of(origin) == host and urlsplit(origin).port == urlsplit("//" + headers.get("host", "")).port
+            # scheme, host and port: https://127.0.0.1:P is not the http server on P
+            same = _origin_of("", origin) == _origin_of(scope.get("scheme", "http"), headers.get("host", ""))
             if not same and origin.rstrip("/").lower() not in self.origins:
                 why = (f"requests from the page at {origin} are not allowed here (same origin only; "
                        "GANTRY_ALLOWED_ORIGINS lists others)")
@@ -131,11 +159,16 @@ class Guard:
                     return {"type": "http.disconnect"}
             return msg
 
+        csp = (DOCS_CSP if scope["path"].startswith(DOCS_PATHS) else CSP).encode()
+
         async def tracked(msg: dict[str, Any]) -> None:
             nonlocal started
             if too_large:
                 return  # whatever the app makes of a cut-off body, the answer is 413
-            started = started or msg["type"] == "http.response.start"
+            if msg["type"] == "http.response.start":
+                started = True
+                msg = msg | {"headers": [*msg.get("headers", []), *SECURITY_HEADERS,
+                                         (b"content-security-policy", csp)]}
             await send(msg)
 
         self.inflight += not operator

@@ -130,7 +130,9 @@ class Lab:
             raise SessionStateError(f"you already have {len(mine)} open session(s) (at most "
                                     f"{s.max_sessions_per_client} per client): close one first")
         if rig is not None:
-            return await self._create_remote(rig, reg, pendulum, cart_weight, owner)
+            remote = await self._create_remote(rig, reg, pendulum, cart_weight, owner)
+            await asyncio.to_thread(self.runs.store.own, remote.id, owner)  # its runs and recordings are read by this
+            return remote
         if backend == "quanser":
             if s.backend != "quanser":
                 raise unprocessable("backend", "this server has no Quanser board (start it with --backend quanser)")
@@ -167,6 +169,7 @@ class Lab:
                           speed=s.twin_speed if backend == "sim" else 1.0)
         self.sessions[sid] = session
         self._prune()
+        await asyncio.to_thread(self.runs.store.own, sid, owner)  # whose its runs and recordings are (backend/access)
         if backend == "quanser":  # a rig that cannot be told keeps its gate shut: no law (safe), and no dead session
             with contextlib.suppress(HTTPException, SessionStateError):
                 await self.commissioned(session)

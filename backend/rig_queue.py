@@ -45,6 +45,7 @@ if TYPE_CHECKING:
 log = logging.getLogger("gantry.queue")
 CLAIM_TTL_S = 60.0  # a turn claimed while its session opens (a board's rig process takes seconds to start)
 LEAVE_WAIT_S = 60.0  # a leave asked on another replica waits this long for the hand-over there
+CALL_WAIT_S = 15.0  # a leave while its ticket is being called waits this long for the call (a rig opens in 10 s)
 
 
 class RigQueue:
@@ -207,12 +208,23 @@ class RigQueue:
         """The student is done, or gives up their place; a turn is ended by its session's replica."""
         t = self.ticket(t.id) or t
         if t.state == "waiting":
-            with self._redis():
-                removed = self.r.lrem(self._q, 1, t.id)
-            if removed:
-                self._save(t, "done", "you left the queue")
-                return
-            t = self.ticket(t.id) or t  # called meanwhile
+            leave_key = wire.queue_key(self.rig_id, f"leave:{t.id}")
+            deadline = time.monotonic() + CALL_WAIT_S
+            while True:
+                with self._redis():
+                    removed = self.r.lrem(self._q, 1, t.id)
+                    if not removed:  # being called right now: its turn, once granted, ends at once (_home)
+                        self.r.set(leave_key, "1", px=int(LEAVE_WAIT_S * 1000))
+                if removed:  # still in the queue (or put back by a call that failed)
+                    self._save(t, "done", "you left the queue")
+                    return
+                t = self.ticket(t.id) or t
+                if t.state != "waiting":
+                    break
+                if time.monotonic() >= deadline:  # in no queue and never granted: left (a late grant ends at once)
+                    self._save(t, "done", "you left the queue")
+                    return
+                await asyncio.sleep(0.1)  # the call under way: granted (then ended below) or put back
         if t.state != "granted" or t.session_id is None:
             return
         s = self.lab.sessions.get(t.session_id)

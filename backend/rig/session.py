@@ -334,10 +334,10 @@ class RigSession:
                 # the cart's predicted path from now, and the limit reported is this one
                 self.tap_limit_rad_s = env.tap_room(law, x0, self.params, self.rig, held)
             if abs(tap) > self.tap_limit_rad_s:
-                room = (f"room for taps up to +/-{self.tap_limit_rad_s:.3g} rad/s" if self.tap_limit_rad_s
-                        else f"no room for a tap inside {env.window_text(self.rig)}")
+                space = (f"room for taps up to +/-{self.tap_limit_rad_s:.3g} rad/s" if self.tap_limit_rad_s
+                         else f"no room for a tap inside {env.window_text(self.rig)}")
                 raise unprocessable("alpha_dot_rad_s", f"refused: from here (x_c {x0[0]:+.3f} m) the rig has "
-                                                       f"{room}; {env.WAY_OUT}")
+                                                       f"{space}; {env.WAY_OUT}")
             env.vet_tap(law, tap, x0, self.params, self.rig, held)
             def tapped() -> None:
                 self.plant.tap(tap)  # type: ignore[attr-defined]

@@ -10,7 +10,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Header, HTTPException, Path, Query, Request, WebSocket, WebSocketDisconnect
 
-from ..bookings import MAX_AHEAD, MAX_S, OverlapError
+from ..bookings import MAX_AHEAD, MAX_S, TERM_S, OverlapError
 from ..errors import SessionStateError, unprocessable
 from ..lab import Lab
 from ..people import ANYONE, Principal
@@ -300,6 +300,9 @@ async def book(body: BookingIn, request: Request, authorization: Annotated[str |
         raise unprocessable("end", f"a booking lasts at most {MAX_S / 3600:g} h")
     if end <= time.time():
         raise unprocessable("end", "the slot is over already: book a time to come")
+    if start > time.time() + TERM_S:
+        raise unprocessable("start", f"a booking starts within {TERM_S / 86400:g} days (a term) from now, not "
+                                     f"{body.start.isoformat()}")
     if who.kind == "student":
         ahead = [b for b in await asyncio.to_thread(lab.bookings.list, body.rig_id) if b.owner == who]
         if len(ahead) >= MAX_AHEAD:
@@ -309,16 +312,27 @@ async def book(body: BookingIn, request: Request, authorization: Annotated[str |
         b = await asyncio.to_thread(lab.bookings.add, body.rig_id, who, start, end)
     except OverlapError as exc:
         o = exc.other
-        raise SessionStateError(f"the rig is booked from {_iso(o.start)} to {_iso(o.end)} by {o.owner.name}: "
+        by = f" by {o.owner.name}" if who.kind == "instructor" else ""  # names are the instructor's to see
+        raise SessionStateError(f"the rig is booked from {_iso(o.start)} to {_iso(o.end)}{by}: "
                                 "choose a slot that does not overlap it") from None
     return b.wire() | {"start": _iso(b.start), "end": _iso(b.end)}
 
 
 @router.get("/bookings")
-async def bookings(request: Request, rig_id: Annotated[str | None, Query(max_length=40)] = None) -> list[dict[str, Any]]:
-    """The bookings still to come or running, soonest first."""
-    got = await asyncio.to_thread(lab_of(request).bookings.list, rig_id)
-    return [b.wire() | {"start": _iso(b.start), "end": _iso(b.end)} for b in got]
+async def bookings(request: Request, rig_id: Annotated[str | None, Query(max_length=40)] = None,
+                   authorization: Annotated[str | None, Header()] = None) -> list[dict[str, Any]]:
+    """The bookings still to come or running, soonest first: whose each is, by name, for the instructor (and
+    a student's own, marked ``mine``); for everyone else only when the rig is taken."""
+    lab = lab_of(request)
+    who = await person(lab, authorization, request)
+    got = await asyncio.to_thread(lab.bookings.list, rig_id)
+    out = []
+    for b in got:
+        row = b.wire() | {"start": _iso(b.start), "end": _iso(b.end), "mine": b.owner == who}
+        if who.kind != "instructor" and b.owner != who:
+            row["owner"] = {"kind": b.owner.kind}
+        out.append(row)
+    return out
 
 
 @router.delete("/bookings/{bid}")

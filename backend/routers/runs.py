@@ -1,4 +1,5 @@
-"""Runs: experiments the server carries out on a session (operator only), read by anyone."""
+"""Runs: experiments the server carries out on a session (operator only), read by whoever may read its session's
+data (backend/access.py)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from fastapi import APIRouter, Body, Header, HTTPException, Path, Query, Request
 from ..lab import Lab
 from ..schemas.common import ErrorOut
 from ..schemas.runs import RunCreated, RunIn, RunOut
+from .recordings import may_read_session, owners, refuse, viewer
 from .sessions import operator
 
 router = APIRouter(tags=["runs"], responses={
@@ -51,16 +53,40 @@ async def start_run(sid: Id, request: Request, body: Annotated[RunIn, Body()],
 
 
 @router.get("/api/runs/{rid}", response_model=RunOut)
-async def get_run(rid: Id, request: Request) -> dict[str, Any]:
-    """A run: its plan, state, progress, exact times (session clock), prediction, result and recording."""
-    return await lab_of(request).runs.get(rid)
+async def get_run(rid: Id, request: Request, authorization: Annotated[str | None, Header()] = None) -> dict[str, Any]:
+    """A run: its plan, state, progress, exact times (session clock), prediction, result and recording. A signed-in
+    student's is theirs and the instructor's (and its notebook's readers')."""
+    run = await lab_of(request).runs.get(rid)
+    v = await viewer(request, authorization)
+    if not v.may_read(run["session_id"], (await owners(request, [run["session_id"]])).get(run["session_id"])):
+        nb = await asyncio.to_thread(lab_of(request).runs.store.notebook, run["notebook_id"]) \
+            if run.get("notebook_id") else None
+        if nb is None or (nb.get("owner") and v.who.owner != nb["owner"]):  # a notebook one may read shows it
+            refuse(v, f"run {rid}")
+    return run
 
 
 @router.get("/api/runs", response_model=list[RunOut])
 async def list_runs(request: Request, session_id: Annotated[str | None, Query(max_length=40)] = None,
-                    notebook_id: Annotated[str | None, Query(max_length=40)] = None) -> list[dict[str, Any]]:
-    """Runs, oldest first: all, one session's or one notebook's."""
-    return await lab_of(request).runs.list(session_id, notebook_id)
+                    notebook_id: Annotated[str | None, Query(max_length=40)] = None,
+                    authorization: Annotated[str | None, Header()] = None) -> list[dict[str, Any]]:
+    """Runs, oldest first: one notebook's (by the notebook's rule), one session's (by its owner's), or, without
+    either, one's own (the instructor's: every run)."""
+    lab = lab_of(request)
+    v = await viewer(request, authorization)
+    if notebook_id:
+        nb = await asyncio.to_thread(lab.runs.store.notebook, notebook_id)
+        if nb is not None:
+            from .notebooks import may_use
+
+            await may_use(request, nb, None if v.sessions else authorization)
+    if session_id and not notebook_id:
+        await may_read_session(request, v, session_id, f"session {session_id}")
+    runs = await lab.runs.list(session_id, notebook_id)
+    if session_id or notebook_id:
+        return runs
+    who = await owners(request, [r["session_id"] for r in runs])
+    return [r for r in runs if v.lists(r["session_id"], who.get(r["session_id"]))]
 
 
 @router.delete("/api/runs/{rid}", response_model=RunOut)

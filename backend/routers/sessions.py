@@ -39,9 +39,15 @@ async def operator(session: Session, authorization: str | None, lab: Lab | None 
     if session.token_ok(token):
         session.operated = True
         return
-    who = await asyncio.to_thread(lab.people.principal, authorization) if lab is not None else None
+    who = await principal(lab, authorization) if lab is not None else None
     if who is None or not (who.kind == "instructor" or (who.kind == "student" and who.owner == session.owner)):
         raise HTTPException(403, detail="only the session's operator may do this; observers can watch the stream")
+
+
+async def principal(lab: Lab, authorization: str) -> Principal | None:
+    """The bearer as a person: a known one (or a flood's guess) at once, else checked in a thread."""
+    decided, who = lab.people.screen(authorization)
+    return who if decided else await asyncio.to_thread(lab.people.principal, authorization)
 
 
 COOKIE = "gantry_person"  # the page's sign-in: HttpOnly, SameSite=Strict (and the guard's same-origin rule)
@@ -53,7 +59,7 @@ async def person(lab: Lab, authorization: str | None, request: Request | None = 
     cookie = request.cookies.get(COOKIE) if request is not None and not authorization else None
     if cookie:
         authorization = f"Bearer {cookie}"
-    who = await asyncio.to_thread(lab.people.principal, authorization) if authorization else ANYONE
+    who = await principal(lab, authorization) if authorization else ANYONE
     if who is None:
         raise HTTPException(401, detail="unknown token: join the class (POST /api/auth/join with the class code and "
                                         "your name) and send Authorization: Bearer <token>",
@@ -113,10 +119,24 @@ def created(s: Session) -> dict[str, Any]:
             "session": s.describe()}
 
 
+# what an observer needs of a session in a list (the rest, gains and labels, comes over its stream to whoever
+# watches it, or to the instructor and its student in full here)
+OBSERVED = ("id", "backend", "state", "mode", "t_s", "rig_id", "created_at", "observers", "operator_connected")
+
+
+def observed(s: Session) -> dict[str, Any]:
+    d = s.describe() | {"rig_id": s.rig_id}
+    return {k: d[k] for k in OBSERVED if k in d}
+
+
 @router.get("")
-def list_sessions(request: Request) -> list[dict[str, Any]]:
-    """Every session, open or recently closed (no tokens)."""
-    return [s.describe() for s in lab_of(request).sessions.values()]
+async def list_sessions(request: Request, authorization: Annotated[str | None, Header()] = None) -> list[dict[str, Any]]:
+    """Every session, open or recently closed (no tokens): in full for the instructor (and for a student, their
+    own), and for everyone else only what an observer needs (id, backend, state, mode, t_s, rig, observers)."""
+    lab = lab_of(request)
+    who = await person(lab, authorization, request) if authorization or request.cookies.get(COOKIE) else ANYONE
+    return [x.describe() if who.kind == "instructor" or (who.kind == "student" and x.owner == who.owner)
+            else observed(x) for x in list(lab.sessions.values())]
 
 
 @router.get("/{sid}")

@@ -21,6 +21,7 @@ CREATE TABLE IF NOT EXISTS runs (
 CREATE INDEX IF NOT EXISTS runs_by_notebook ON runs (notebook_id, created_at);
 CREATE INDEX IF NOT EXISTS runs_by_session ON runs (session_id, created_at);
 CREATE TABLE IF NOT EXISTS calibrations (board TEXT NOT NULL, fitted TEXT NOT NULL, at REAL NOT NULL);
+CREATE TABLE IF NOT EXISTS session_owners (session_id TEXT PRIMARY KEY, owner TEXT NOT NULL, created_at REAL NOT NULL);
 """
 # a notebook's details, as a notebook without them has them (one JSON column: the report's settings grow)
 NOTEBOOK_DEFAULTS: dict[str, Any] = {"section": "", "partners": [], "discussion": {}, "failed_runs": "appendix",
@@ -122,6 +123,28 @@ class RunStore:
         sql = "SELECT * FROM runs" + (" WHERE " + " AND ".join(where) if where else "") + " ORDER BY created_at"
         with self._connect() as db:
             return [self._run(r) for r in db.execute(sql, args).fetchall()]
+
+    # ---- whose a session's runs and recordings are ------------------------------------------
+
+    def own(self, session_id: str, owner: str) -> None:
+        """Record who opened a session ("student:<id>", "instructor:instructor", or a client's address): its runs
+        and recordings are read by that rule, after the session itself is gone."""
+        with self._lock, self._connect() as db:
+            db.execute("INSERT OR IGNORE INTO session_owners (session_id, owner, created_at) VALUES (?, ?, ?)",
+                       (session_id, owner, time.time()))
+
+    def owners(self, session_ids: list[str] | None = None) -> dict[str, str]:
+        """session id -> owner, of these sessions (or of all)."""
+        with self._connect() as db:
+            if session_ids is None:
+                rows = db.execute("SELECT session_id, owner FROM session_owners").fetchall()
+            else:
+                ids = sorted(set(session_ids))
+                if not ids:
+                    return {}
+                rows = db.execute(f"SELECT session_id, owner FROM session_owners WHERE session_id IN "
+                                  f"({', '.join('?' * len(ids))})", ids).fetchall()
+        return {r[0]: r[1] for r in rows}
 
     def latest_commission(self, board: str) -> dict[str, Any] | None:
         """The last finished commissioning run of this board: its result says whether the rig is ready."""

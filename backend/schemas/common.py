@@ -15,10 +15,21 @@ class Strict(BaseModel):
     @field_validator("*", mode="after")
     @classmethod
     def _no_nul(cls, value: Any) -> Any:
-        """No text with a NUL character: no store keeps one (PostgreSQL refuses it), and no name needs one."""
-        if isinstance(value, str) and "\x00" in value:
+        """No text with a NUL character, in a list or a mapping too: no store keeps one (PostgreSQL refuses it),
+        and no name needs one."""
+        if _has_nul(value):
             raise ValueError("must not contain a NUL character (\\u0000)")
         return value
+
+
+def _has_nul(value: Any) -> bool:
+    if isinstance(value, str):
+        return "\x00" in value
+    if isinstance(value, list | tuple | set | frozenset):
+        return any(_has_nul(v) for v in value)
+    if isinstance(value, dict):
+        return any(_has_nul(k) or _has_nul(v) for k, v in value.items())
+    return False
 
 
 Number = StrictFloat | StrictInt

@@ -10,7 +10,8 @@ from .common import Strict
 
 
 class JoinIn(Strict):
-    code: str = Field(min_length=4, max_length=16, description="the class code the instructor gave out")
+    code: str = Field(min_length=4, max_length=20, description="the class code the instructor gave out "
+                                                              "(ABCD-EFGH-JKLM; dashes, spaces and case do not matter)")
     name: str = Field(min_length=1, max_length=80, pattern=r"\S", description="your name, as the instructor sees it")
 
 

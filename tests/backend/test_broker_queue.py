@@ -157,7 +157,7 @@ def test_a_booking_of_an_agents_rig_comes_before_its_queue_on_every_replica(qlab
     assert booked.status_code == 201, booked.text
     overlap = httpx.post(a + "/api/bookings", json={"rig_id": "q1", "start": iso(start + 30), "end": iso(start + 90)},
                          headers=jo, timeout=10)
-    assert overlap.status_code == 409 and "Hal" in overlap.json()["detail"]
+    assert overlap.status_code == 409 and "Hal" not in overlap.json()["detail"]  # a name is the instructor's to see
     # Ivy's turn (granted before the booking) ends where the booking begins
     ivy_t = str(httpx.get(a + "/api/rigs/q1/queue", headers=INSTRUCTOR).json()["holder"]["ticket"])
     over = until(lambda: (v := ticket(b, ivy_t, ivy))["state"] != "granted" and v, 20, step_s=0.1)

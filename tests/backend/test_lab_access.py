@@ -274,14 +274,15 @@ def test_bookings_refuse_overlaps_and_bad_slots_and_go_ahead_of_the_queue(lab):
     assert mine.status_code == 201, mine.text
     over = c.post("/api/bookings", json={"rig_id": "board", "start": iso(now + 5400), "end": iso(now + 9000)},
                   headers=bob)
-    assert over.status_code == 409 and "by Ada" in over.json()["detail"]
+    assert over.status_code == 409 and "Ada" not in over.json()["detail"]  # names are the instructor's to see
     touching = c.post("/api/bookings", json={"rig_id": "board", "start": iso(now + 7200), "end": iso(now + 9000)},
                       headers=bob)
     assert touching.status_code == 201  # end to start: no overlap
     for body, field in (({"start": iso(now + 100), "end": iso(now + 50)}, "end"),
                         ({"start": iso(now - 200), "end": iso(now - 100)}, "end"),
                         ({"start": iso(now + 100), "end": iso(now + 100 + 5 * 3600)}, "end"),
-                        ({"start": "2026-12-18T09:00:00", "end": iso(now + 200)}, "start")):  # no time zone
+                        ({"start": "2026-12-18T09:00:00", "end": iso(now + 200)}, "start"),  # no time zone
+                        ({"start": "9999-01-01T09:00:00Z", "end": "9999-01-01T10:00:00Z"}, "start")):  # past a term
         r = c.post("/api/bookings", json={"rig_id": "board", **body}, headers=bob)
         assert r.status_code == 422 and field in r.json()["detail"][0]["loc"], (body, r.text)
     assert c.post("/api/bookings", json={"rig_id": "board", "start": iso(now + 10), "end": iso(now + 20)}).status_code == 401
@@ -294,7 +295,10 @@ def test_bookings_refuse_overlaps_and_bad_slots_and_go_ahead_of_the_queue(lab):
     assert c.delete(f"/api/bookings/{again.json()['id']}", headers=bob).status_code == 200
     assert c.delete(f"/api/bookings/{mine.json()['id']}", headers=bob).status_code == 403
     assert c.delete(f"/api/bookings/{mine.json()['id']}", headers=INSTRUCTOR).status_code == 200
-    assert [b["owner"]["name"] for b in c.get("/api/bookings").json()] == ["Bob"]
+    assert [b["owner"]["name"] for b in c.get("/api/bookings", headers=INSTRUCTOR).json()] == ["Bob"]
+    assert [b["owner"] for b in c.get("/api/bookings").json()] == [{"kind": "student"}]  # anyone: no name, no id
+    assert [b["owner"] for b in c.get("/api/bookings", headers=ada).json()] == [{"kind": "student"}]
+    assert [(b["mine"], b["owner"]["name"]) for b in c.get("/api/bookings", headers=bob).json()] == [(True, "Bob")]
 
     b = c.post("/api/rigs/board/queue", headers=bob).json()  # Bob holds the board, Cy waits
     op_b = Stream(base, b["session_id"], b["operator_token"])

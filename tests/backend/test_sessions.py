@@ -212,7 +212,7 @@ def test_record_download_and_survive_restart(tmp_path):
         assert abs(mat["t"].size - 3000) <= 2 and mat["alpha"].shape == mat["t"].shape
         c.delete(f"/api/sessions/{s['id']}", headers=h)
     with running_server(tmp_path) as base, httpx.Client(base_url=base, timeout=30) as c:
-        again = c.get("/api/recordings").json()
+        again = c.get("/api/recordings", params={"session_id": s["id"]}).json()  # anonymous practice: by its id
         assert [r["label"] for r in again] == ["free swing"]
         data = c.get(f"/api/recordings/{rec['id']}").json()
         assert abs(len(data["t_s"]) - 3000) <= 2 and data["controller"]["mode"] == "free_swing"
