@@ -126,8 +126,24 @@ def browser() -> Iterator[object]:
 
     with sync_playwright() as p:
         b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-        yield b
+        yield CspBypassing(b)
         b.close()
+
+
+class CspBypassing:
+    """The browser, its contexts bypassing the server's Content-Security-Policy unless asked not to: Playwright
+    polls wait_for_function's expressions with eval, which the policy refuses (tooling, not the page;
+    tests/frontend/test_csp.py checks the pages under their real policy, bypass_csp=False)."""
+
+    def __init__(self, browser: object) -> None:
+        self._browser = browser
+
+    def new_context(self, **options: object) -> object:
+        options.setdefault("bypass_csp", True)
+        return self._browser.new_context(**options)  # type: ignore[attr-defined]
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._browser, name)
 
 
 def free_port() -> int:

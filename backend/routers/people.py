@@ -17,6 +17,7 @@ router = APIRouter(prefix="/api", tags=["people"], responses={
     401: {"model": ErrorOut, "description": "no token, or one nobody issued"},
     403: {"model": ErrorOut, "description": "the instructor's only"},
     404: {"model": ErrorOut, "description": "no class with that code"},
+    429: {"model": ErrorOut, "description": "too many wrong class codes from this address lately (Retry-After)"},
 })
 
 

@@ -15,7 +15,9 @@ from .recordings import may_read_session, owners, refuse, viewer
 from .sessions import operator
 
 router = APIRouter(tags=["runs"], responses={
-    401: {"model": ErrorOut, "description": "no operator token"},
+    401: {"model": ErrorOut, "description": "no operator token (or, to read, a signed-in student's run asked without "
+                                            "signing in)"},
+    403: {"model": ErrorOut, "description": "not the session's operator, or another student's run"},
     404: {"model": ErrorOut, "description": "no such session or run"},
     409: {"model": ErrorOut, "description": "a run is in progress on the session, or the session cannot run one"},
 })

@@ -7,9 +7,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import httpx
 import pytest
 
-from ..conftest import running_server
+from ..conftest import INSTRUCTOR, INSTRUCTOR_KEY, running_server
 
 ST = Path(sys.executable).with_name("st")
 CHECKS = ("not_a_server_error,status_code_conformance,content_type_conformance,response_headers_conformance,"
@@ -21,15 +22,25 @@ CHECKS = ("not_a_server_error,status_code_conformance,content_type_conformance,r
 # (40 a phase and operation, two workers);
 # a second seed doubled the suite's longest test for no find since
 @pytest.mark.parametrize("seed", [3])
-def test_schemathesis_finds_no_server_error_and_no_nonconforming_response(tmp_path, seed):
+# as anyone, as the instructor and as a student of a class (their token from POST /api/auth/join): each sees
+# operations the others are refused at the door (the instructor's lists, a student's own data)
+@pytest.mark.parametrize("who", ["anyone", "instructor", "student"])
+def test_schemathesis_finds_no_server_error_and_no_nonconforming_response(tmp_path, seed, who):
     # a small CPU budget (25 twin runs of 8 s a request): the fuzzer still reaches every operation's happy path
     # with small requests, and a 2,500-cell map or an auto-tune (seconds each) is a quick 422
     with running_server(tmp_path, max_sessions=64, max_sessions_per_client=64, cpu_budget_steps=200_000) as base:
+        headers: list[str] = []
+        if who == "instructor":
+            headers = ["-H", f"Authorization: Bearer {INSTRUCTOR_KEY}"]
+        elif who == "student":
+            code = httpx.post(f"{base}/api/classes", headers=INSTRUCTOR, timeout=30).json()["code"]
+            token = httpx.post(f"{base}/api/auth/join", json={"code": code, "name": "Fuzz"}, timeout=30).json()["token"]
+            headers = ["-H", f"Authorization: Bearer {token}"]
         run = subprocess.run(
             [str(ST), "run", f"{base}/openapi.json", "--checks", CHECKS, "--max-examples", "40",
              "--phases", "examples,coverage,fuzzing", "--request-timeout", "10", "--workers", "2", "--seed", str(seed),
-             "--generation-database", "none", "--no-color"],  # no example database: the same cases everywhere
-            capture_output=True, text=True, timeout=600)
+             "--generation-database", "none", "--no-color", *headers],  # no example database: the same cases everywhere
+            capture_output=True, text=True, timeout=900)
     tail = run.stdout[-6000:]
     assert run.returncode == 0, tail
     assert "No issues found" in run.stdout or " passed" in run.stdout, tail

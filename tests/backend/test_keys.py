@@ -19,7 +19,7 @@ from backend.people import CODE_ALPHABET, People
 from backend.rig_queue import RigQueue
 from backend.turns import Ticket
 
-from ..conftest import INSTRUCTOR, running_server
+from ..conftest import INSTRUCTOR, running_server, warm
 from .lab_procs import start_redis
 
 
@@ -61,6 +61,7 @@ def test_a_flood_of_wrong_keys_from_elsewhere_never_delays_the_right_key(tmp_pat
     checked: a 50 ms scrypt) from 127.0.0.1 after 3 s of it answers 200 within 1 s. Once, the global bucket of
     10 checks a second refused it (401) or it waited 11.9 s behind the flood."""
     with running_server(tmp_path) as base:
+        warm(base)  # its rig and design processes started (a server still importing them answers in seconds)
         proc = flood(base, 6.0)
         try:
             time.sleep(3.0)
