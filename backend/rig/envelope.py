@@ -92,15 +92,17 @@ def _tap_crash(spec: ControllerSpec, x0: tuple[float, float, float, float], tap:
 
 
 def tap_room(spec: ControllerSpec, x0: tuple[float, float, float, float], params: GantryParams,
-             rig: RigConfig, held: bool = False) -> float:
+             rig: RigConfig, held: bool = False, bisect: bool = False) -> float:
     """The largest tap (rad/s, either sign, from TAP_STEPS_RAD_S) after which the twin stays inside the window:
-    under the law, or with the motor off (``spec`` ZeroVoltage; ``held``: the cart clamped) on its coasting path."""
+    under the law, or with the motor off (``spec`` ZeroVoltage; ``held``: the cart clamped) on its coasting path.
+    A law's room at its engagement tries every step, largest first; at a tap (``bisect``) it bisects them."""
     def fits(tap: float) -> bool:
         return all(not _tap_crash(spec, x0, sign * tap, params, rig, held) for sign in (1.0, -1.0))
 
-    if not isinstance(spec, ZeroVoltage):
+    if not (bisect or isinstance(spec, ZeroVoltage)):
         return next((tap for tap in TAP_STEPS_RAD_S if fits(tap)), 0.0)
-    # coasting, a bigger tap swings the cart further (the motor off, nothing saturates): bisect the steps
+    # coasting (or ``bisect``: asked at a tap, inside the command's deadline), a bigger tap swings the cart
+    # further: bisect the steps, 3 of them instead of up to 7
     steps = sorted(TAP_STEPS_RAD_S)
     lo, hi = -1, len(steps)  # steps[lo] fits (-1: none known), steps[hi] does not
     while hi - lo > 1:

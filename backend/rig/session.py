@@ -332,7 +332,7 @@ class RigSession:
             if self.mode not in ("regulate", "track"):
                 # the motor off (the cart coasting, a pendulum swinging it) or an open-loop drive: the room is
                 # the cart's predicted path from now, and the limit reported is this one
-                self.tap_limit_rad_s = env.tap_room(law, x0, self.params, self.rig, held)
+                self.tap_limit_rad_s = env.tap_room(law, x0, self.params, self.rig, held, bisect=True)
             if abs(tap) > self.tap_limit_rad_s:
                 space = (f"room for taps up to +/-{self.tap_limit_rad_s:.3g} rad/s" if self.tap_limit_rad_s
                          else f"no room for a tap inside {env.window_text(self.rig)}")

@@ -29,7 +29,9 @@ def rows(sent) -> np.ndarray:  # type: ignore[no-untyped-def]
 
 
 def now() -> float:
-    return time.monotonic() + 5
+    """A command's deadline: generous (the unpaced loop, at the rig's priority, takes most of the interpreter
+    while a command is vetted beside it: on a loaded machine that took over 5 s)."""
+    return time.monotonic() + 30
 
 
 @pytest.mark.parametrize("to_m", [-0.04, MID], ids=["centred at -0.04", "centred mid-track"])
@@ -180,3 +182,23 @@ def test_a_law_after_the_cart_coasted_out_and_back_is_not_tripped_by_the_old_lat
     finally:
         s.close()
     assert "x_limit" not in events(sent), events(sent)
+
+
+def test_a_tap_during_a_sine_is_held_to_the_limit_it_reports():
+    """An open-loop drive: the room is worked out at the tap under the sine, reported, and enforced."""
+    plant = FastTwin(MID)
+    s, sent = rig_session(plant)
+    try:
+        run_until(s, 0.05)
+        s.command({"type": "sine", "amplitude_v": 1.0, "omega_rad_s": 3.0}, now())
+        reply = s.command({"type": "tap", "alpha_dot_rad_s": 0.5}, now())
+        limit = reply["session"]["tap_limit_rad_s"]
+        assert 0.5 <= limit <= 5.0
+        bigger = [t for t in (1.0, 2.0, 3.0, 4.0, 5.0) if t > limit]
+        for tap in bigger[:1]:
+            with pytest.raises(Refused, match="taps up to"):
+                s.command({"type": "tap", "alpha_dot_rad_s": tap}, now())
+        run_until(s, s.t_s + 6.0)
+    finally:
+        s.close()
+    assert "end_stop" not in events(sent) and plant.x_min > LEFT and plant.x_max < RIGHT, events(sent)
