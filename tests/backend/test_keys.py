@@ -56,6 +56,7 @@ def flood(base: str, seconds: float, source: str = "127.0.0.2", n: int = 24) -> 
                             text=True)
 
 
+@pytest.mark.realtime  # a promise about the wall clock (1 s) under a real flood
 def test_a_flood_of_wrong_keys_from_elsewhere_never_delays_the_right_key(tmp_path):
     """24 connections flood wrong keys from 127.0.0.2 for 6 s; the instructor's first request (its key not yet
     checked: a 50 ms scrypt) from 127.0.0.1 after 3 s of it answers 200 within 1 s. Once, the global bucket of

@@ -78,7 +78,7 @@ def test_classes_and_joining_answer_each_mistake_with_its_own_status(tmp_path):
         assert c.post("/api/classes").status_code == 403  # anyone: not the instructor
         assert c.post("/api/classes", headers=bearer("guess-guess-guess")).status_code == 401
         code = c.post("/api/classes", headers=INSTRUCTOR)
-        assert code.status_code == 201 and len(code.json()["code"]) == 8
+        assert code.status_code == 201 and len(code.json()["code"].replace("-", "")) == 12  # 60 bits
         code = code.json()["code"]
         wrong = c.post("/api/auth/join", json={"code": "NOSUCH99", "name": "Ada"})
         assert wrong.status_code == 404 and "check it with your instructor" in wrong.json()["detail"]
