@@ -10,7 +10,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from ..conftest import INSTRUCTOR, INSTRUCTOR_KEY, running_server
+from ..conftest import INSTRUCTOR, INSTRUCTOR_KEY, running_server, warm
 
 ST = Path(sys.executable).with_name("st")
 CHECKS = ("not_a_server_error,status_code_conformance,content_type_conformance,response_headers_conformance,"
@@ -29,6 +29,7 @@ def test_schemathesis_finds_no_server_error_and_no_nonconforming_response(tmp_pa
     # a small CPU budget (25 twin runs of 8 s a request): the fuzzer still reaches every operation's happy path
     # with small requests, and a 2,500-cell map or an auto-tune (seconds each) is a quick 422
     with running_server(tmp_path, max_sessions=64, max_sessions_per_client=64, cpu_budget_steps=200_000) as base:
+        warm(base)  # its rig and design processes up: a loaded machine once took 10 s over the first openapi.json
         headers: list[str] = []
         if who == "instructor":
             headers = ["-H", f"Authorization: Bearer {INSTRUCTOR_KEY}"]
