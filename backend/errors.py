@@ -14,6 +14,8 @@ from fastapi.responses import JSONResponse
 
 from gantry_core import GantryError
 
+from .limits import TooManyError
+
 log = logging.getLogger("gantry.errors")
 
 
@@ -76,6 +78,11 @@ def install(app: FastAPI) -> None:
             return JSONResponse({"detail": "the lab's database does not answer just now: try again in a moment "
                                            "(what needs no database, the twin and the streams, goes on)"},
                                 status_code=503, headers={"Retry-After": "1"})
+
+    @app.exception_handler(TooManyError)
+    async def _too_many(_: Request, exc: TooManyError) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=429,
+                            headers={"Retry-After": str(max(1, math.ceil(exc.retry_after_s)))})
 
     @app.exception_handler(SessionStateError)
     async def _state(_: Request, exc: SessionStateError) -> JSONResponse:
