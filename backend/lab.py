@@ -67,7 +67,8 @@ class Lab:
                   f"to choose your own): {self.people.new_key}", file=sys.stderr, flush=True)
         s = self.settings
         self.bookings = Bookings(self.db)
-        self.turns = Turns(self, s.rig_id, s.slot_s, s.turn_timeout_s, self.bookings) if s.backend == "quanser" else None
+        self.turns = (Turns(self, s.rig_id, s.slot_s, s.turn_timeout_s, self.bookings, grace_s=s.turn_grace_s)
+                      if s.backend == "quanser" else None)
         self.twin_link = self._link("sim")  # twin sessions share one rig process, started now (imports take ~2 s)
         if s.broker:
             self.broker = await asyncio.to_thread(Broker, s.broker, self._dispatch, s.replica_id or None)

@@ -10,7 +10,10 @@ instructor. What changes is where the state lives and who acts on it:
   session, so two replicas never call two students; the session's own replica then keeps it alive as it keeps
   the rig's holder key (``remote.Broker``), so a turn whose web server died lapses with it;
 - the session's replica (its "home", where the session really is) ends the turn: the slot, the abandoned
-  call, a booking that begins, the student's leave (asked on any replica), and it runs the hand-over;
+  call, a holder gone past the grace, a booking that begins, the student's leave (asked on any replica), and it
+  runs the hand-over (the rule is ``turns.turn_over``, the board's own);
+- a holder is seen by whichever replica has their operator connection (the session or its mirror): it writes
+  when, and the home reads it;
 - one replica at a time (the clerk, a lease) calls the next student, by opening the session itself.
 
 Slot ends and calls are wall-clock seconds: the replicas share no monotonic clock (a lab's machines keep
@@ -24,7 +27,6 @@ import contextlib
 import json
 import logging
 import secrets
-import time
 from collections.abc import Iterator
 from typing import TYPE_CHECKING, Any
 
@@ -32,12 +34,13 @@ import redis
 from fastapi import HTTPException
 
 from .bookings import Booking
+from .clock import REAL, Clock
 from .errors import SessionStateError
 from .people import ANYONE, Principal
 from .remote import down
 from .rig import wire
 from .session import Session, State
-from .turns import Ticket, hand_over, refuse_now, serious, slot_length
+from .turns import Presence, Ticket, hand_over, refuse_now, serious, slot_length, turn_over
 
 if TYPE_CHECKING:
     from .lab import Lab
@@ -48,16 +51,17 @@ LEAVE_WAIT_S = 60.0  # a leave asked on another replica waits this long for the 
 
 
 class RigQueue:
-    def __init__(self, lab: Lab, rig_id: str) -> None:
+    def __init__(self, lab: Lab, rig_id: str, clock: Clock = REAL) -> None:
         assert lab.broker is not None
-        self.lab, self.rig_id, self.broker = lab, rig_id, lab.broker
+        self.lab, self.rig_id, self.broker, self.clock = lab, rig_id, lab.broker, clock
         self.r = lab.broker.r
         self._lock = asyncio.Lock()
         self._q = wire.queue_key(rig_id)
         self._turn, self._clerk = wire.queue_key(rig_id, "turn"), wire.queue_key(rig_id, "clerk")
         self._flag, self._readying = wire.queue_key(rig_id, "flag"), wire.queue_key(rig_id, "readying")
         self._slot = (lab.settings.slot_s, 0.0)  # the rig's slot (its agent's GANTRY_SLOT_S), and when it was read
-        self.turn_timeout_s = lab.settings.turn_timeout_s
+        self.turn_timeout_s, self.grace_s = lab.settings.turn_timeout_s, lab.settings.turn_grace_s
+        self.presence = Presence()
         self._ending: set[str] = set()  # tickets this replica is ending (a leave here, or the clock)
 
     @contextlib.contextmanager
@@ -70,9 +74,9 @@ class RigQueue:
     @property
     def slot_s(self) -> float:
         """The rig's own slot, as its agent registered it (read again after a second)."""
-        if time.monotonic() - self._slot[1] > 1.0:
+        if self.clock.now() - self._slot[1] > 1.0:
             reg = self.broker.rig(self.rig_id)
-            self._slot = (float((reg or {}).get("slot_s") or self._slot[0]), time.monotonic())
+            self._slot = (float((reg or {}).get("slot_s") or self._slot[0]), self.clock.now())
         return self._slot[0]
 
     # ---- tickets in Redis ---------------------------------------------------------------------
@@ -109,6 +113,16 @@ class RigQueue:
 
     def _mine(self, who: Principal) -> str:
         return wire.queue_key(self.rig_id, f"mine:{who.owner}")
+
+    def _seen(self, tid: str) -> str:
+        return wire.queue_key(self.rig_id, f"seen:{tid}")
+
+    def mine(self, who: Principal) -> Ticket | None:
+        """The principal's ticket that waits or holds the rig (a reload or a new tab finds its turn again)."""
+        with self._redis():
+            tid = self.r.get(self._mine(who))
+        t = self.ticket(_text(tid)) if tid else None
+        return t if t is not None and t.state in ("waiting", "granted") else None
 
     # ---- what the page and the registry read --------------------------------------------------
 
@@ -156,11 +170,12 @@ class RigQueue:
                                "reason": t.reason, "session_id": t.session_id, "operator_token": None,
                                "slot_left_s": None, "wait_s": None, "readying": pos == 1 and bool(readying)}
         if t.state == "waiting":  # the holder's slot left, then a whole slot per ticket ahead
-            left = max(0.0, (ahead.slot_end or 0.0) - time.time()) if ahead is not None and ahead.state == "granted" \
-                else 0.0
+            held = ahead is not None and ahead.state == "granted"
+            left = max(0.0, (ahead.slot_end or 0.0) - self.clock.wall()) if ahead is not None and held else 0.0
             out["wait_s"] = round(left + (pos - 1) * self.slot_s, 1)
+            out["watch_session_id"] = ahead.session_id if ahead is not None and held else None
         if t.state == "granted" and t.slot_end is not None:
-            out["slot_left_s"] = round(max(0.0, t.slot_end - time.time()), 1)
+            out["slot_left_s"] = round(max(0.0, t.slot_end - self.clock.wall()), 1)
             if mine:
                 out["operator_token"] = t.token
         return out
@@ -173,7 +188,7 @@ class RigQueue:
             tid = self.r.get(self._mine(who))
         t = self.ticket(_text(tid)) if tid else None
         if t is None or t.state not in ("waiting", "granted"):
-            t = Ticket(secrets.token_urlsafe(16), who, time.time(), rig=self.rig_id)
+            t = Ticket(secrets.token_urlsafe(16), who, self.clock.wall(), rig=self.rig_id)
             self._save(t)
             with self._redis():
                 self.r.set(self._mine(who), t.id)  # until the ticket is over
@@ -181,8 +196,9 @@ class RigQueue:
         await self.poke()
         return t
 
-    async def take_now(self, who: Principal) -> Session:
-        """A turn at once, if the rig is free and nobody waits; else 409 and the way to the queue."""
+    async def take_now(self, who: Principal) -> tuple[Ticket, Session]:
+        """A turn at once, if the rig is free and nobody waits (its ticket, granted, and its session); else 409
+        and the way to the queue."""
         booked = self._booked()
         refuse_now(self.rig_id, self.flag, booked, who)
         with self._redis():
@@ -193,15 +209,16 @@ class RigQueue:
         if n and booked is None:
             raise SessionStateError(f"the rig is in use ({n} waiting): join the queue with "
                                     f"POST /api/rigs/{self.rig_id}/queue")
-        t = Ticket(secrets.token_urlsafe(16), who, time.time(), rig=self.rig_id)
+        t = Ticket(secrets.token_urlsafe(16), who, self.clock.wall(), rig=self.rig_id)
         session = await self._grant(t, booked, queued=False)
         if session is None:
             raise SessionStateError(f"the rig {self.rig_id!r} is in use: join the queue with "
                                     f"POST /api/rigs/{self.rig_id}/queue")
         with self._redis():
             self.r.set(self._mine(who), t.id)  # until the ticket is over
+            self.r.set(self._seen(t.id), repr(self.clock.wall()), px=int(wire.TICKET_KEEP_S * 1000))
         session.operated = True  # asked for this very moment: present (the slot and idle expiry still bound it)
-        return session
+        return t, session
 
     async def leave(self, t: Ticket) -> None:
         """The student is done, or gives up their place; a turn is ended by its session's replica."""
@@ -224,9 +241,9 @@ class RigQueue:
         mirror = self.lab.find(t.session_id)  # the session's replica makes the rig ready: asked through the rig
         with self._redis():
             self.r.set(wire.queue_key(self.rig_id, f"leave:{t.id}"), "1", px=int(LEAVE_WAIT_S * 1000))
-        deadline = time.monotonic() + LEAVE_WAIT_S
-        while time.monotonic() < deadline and (self.ticket(t.id) or t).state == "granted":
-            await asyncio.sleep(0.1)
+        deadline = self.clock.now() + LEAVE_WAIT_S
+        while self.clock.now() < deadline and (self.ticket(t.id) or t).state == "granted":
+            await self.clock.sleep(0.1)
         if (self.ticket(t.id) or t).state == "granted" and mirror is not None:  # its replica does not answer
             await mirror.close()
 
@@ -238,7 +255,7 @@ class RigQueue:
             n = self.r.llen(self._q)
         if n:
             raise SessionStateError(f"{n} student(s) wait for this rig: the turn cannot be extended")
-        t.slot_end = time.time() + self.slot_s
+        t.slot_end = self.clock.wall() + self.slot_s
         self._save(t)
 
     def clear(self) -> None:
@@ -258,9 +275,12 @@ class RigQueue:
             reg = reg if reg is not None else self.broker.rig(self.rig_id)
             if reg is None:
                 return
-            self._slot = (float(reg.get("slot_s") or self._slot[0]), time.monotonic())
+            self._slot = (float(reg.get("slot_s") or self._slot[0]), self.clock.now())
             h = self.holder
             s = self.lab.sessions.get(h.session_id) if h is not None and h.session_id else None
+            if h is not None and s is not None and self.presence.look(h.id, s):  # here (the session or its mirror)
+                with self._redis():
+                    self.r.set(self._seen(h.id), repr(self.clock.wall()), px=int(wire.TICKET_KEEP_S * 1000))
             if h is not None and s is not None and not s.mirror:
                 await self._home(h, s)
                 h = self.holder
@@ -269,22 +289,18 @@ class RigQueue:
 
     async def _home(self, h: Ticket, s: Session) -> None:
         """The turn's own replica: is it over?"""
-        now, booked = time.time(), self._booked()
+        now, booked = self.clock.wall(), self._booked()
         with self._redis():
             leaving = self.r.delete(wire.queue_key(self.rig_id, f"leave:{h.id}"))
             operated = s.operated or bool(self.r.exists(wire.session_key(s.id) + ":operated"))
+            seen = self.r.get(self._seen(h.id))
+        h.seen_at = float(seen) if seen else None
         if s.state is State.CLOSED:
             self._closed(h, s, "done", "the session ended")
         elif leaving:
             await self._end(h, s, "done", "the student ended the turn")
-        elif booked is not None and h.owner != booked.owner:
-            await self._end(h, s, "done", f"the rig is booked from now by {booked.owner.name}: the motor was "
-                                          "stopped and the session closed")
-        elif h.slot_end is not None and now >= h.slot_end:
-            await self._end(h, s, "done", "the slot is over: the motor was stopped and the session closed")
-        elif not operated and h.called_at is not None and now - h.called_at > self.turn_timeout_s:
-            await self._end(h, s, "expired", f"nobody operated the rig within {self.turn_timeout_s:g} s of the "
-                                             "call: the turn passed to the next student")
+        elif (why := turn_over(h, now, booked, operated, self.turn_timeout_s, self.grace_s)) is not None:
+            await self._end(h, s, *why)
 
     def _clerk_lease(self) -> bool:
         me, ttl = self.broker.replica_id, int(wire.CLERK_TTL_S * 1000)
@@ -342,8 +358,9 @@ class RigQueue:
                     self.r.lpush(self._q, t.id)  # its place kept
                 wire.release(self.r, self._turn, t.id)
             raise
-        t.session_id, t.token, t.called_at = s.id, s.token, time.time()
-        t.slot_end = t.called_at + slot_length(self.lab.bookings, self.rig_id, t.owner, self.slot_s, booked)
+        t.session_id, t.token, t.called_at = s.id, s.token, self.clock.wall()
+        t.slot_end = t.called_at + slot_length(self.lab.bookings, self.rig_id, t.owner, self.slot_s, booked,
+                                               t.called_at)
         self._save(t, "granted", "")
         with self._redis():
             self.r.pexpire(self._turn, int(wire.HOLD_TTL_S * 1000))  # from now kept by the session's beat
@@ -358,7 +375,7 @@ class RigQueue:
                 with self._redis():
                     self.r.set(self._readying, "1", px=60_000)
                 try:
-                    await hand_over(s)
+                    await hand_over(s, self.clock)
                 finally:
                     with contextlib.suppress(redis.RedisError):
                         self.r.delete(self._readying)
@@ -370,14 +387,16 @@ class RigQueue:
     def _closed(self, t: Ticket, s: Session, state: str, reason: str) -> None:
         self._save(t, state, reason)  # first: the turn's key gone before would read as a lost web server
         self.broker.turns.pop(s.id, None)
+        self.presence.forget(t.id)
         why = serious(s)
         with self._redis():
             wire.release(self.r, self._turn, t.id)
+            self.r.delete(self._seen(t.id))
             if why:
                 self.r.set(self._flag, why, nx=True)
 
     def _booked(self) -> Booking | None:
-        return self.lab.bookings.now(self.rig_id)
+        return self.lab.bookings.now(self.rig_id, self.clock.wall())
 
 
 def _parse(raw: Any) -> Ticket:

@@ -51,6 +51,8 @@ class Settings(BaseSettings):
     rig_name: str = Field("", max_length=80, description="the board's name for people (default: its board type)")
     slot_s: float = Field(1200.0, ge=1, le=4 * 3600, description="a queued student's turn on the board")
     turn_timeout_s: float = Field(60.0, ge=1, le=3600, description="a called student who does not show up loses the turn")
+    turn_grace_s: float = Field(60.0, ge=1, le=3600, description="a holder gone this long (no operator connection, no "
+                                "heartbeat) loses the turn; back within it (a reload, a new tab), they keep it")
     max_sessions: int = Field(8, ge=1)
     max_sessions_per_client: int = Field(4, ge=1)
     recording_default_s: float = Field(30.0, gt=0)

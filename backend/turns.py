@@ -2,7 +2,9 @@
 
 A student asks for the rig (``join``) and waits; at the head, when the rig is free and ready, the queue opens
 a session for them (they get its operator token through their ticket). A turn ends when the student closes
-the session, when the slot is over, or when nobody operated it within ``turn_timeout_s`` of being called.
+the session, when the slot is over, when nobody operated it within ``turn_timeout_s`` of being called, or when
+its holder has been gone (no operator connection, no heartbeat, no command) for ``grace_s``: a reload or a new
+tab within the grace keeps the turn. ``turn_over`` is that rule, for this queue and the agents' alike.
 
 Between two students the rig is made ready in the ending session, before it closes: a benign trip (the
 operator lost, the travel window's guard) is reset, the cart is driven back to where the session started
@@ -29,6 +31,7 @@ import numpy as np
 from fastapi import HTTPException
 
 from .bookings import Booking, Bookings
+from .clock import REAL, Clock
 from .errors import SessionStateError
 from .people import Principal
 from .session import Session, State
@@ -60,15 +63,51 @@ class Ticket:
     session_id: str | None = None
     token: str = ""
     rig: str = ""
+    seen_at: float | None = None  # the holder last seen (an operator connection, a heartbeat), the queue's clock
+
+
+class Presence:
+    """Is a turn's holder there? An operator connection open, or a sign of them (a heartbeat, a command: the
+    session's ``last_activity`` moved) since the last look. A queue looks every tick and keeps when it last saw
+    them (``Ticket.seen_at``); ``turn_over`` ends the turn after the grace."""
+
+    def __init__(self) -> None:
+        self._marks: dict[str, float] = {}
+
+    def look(self, tid: str, s: Session) -> bool:
+        mark, last = s.last_activity, self._marks.get(tid)
+        self._marks[tid] = mark
+        return s.operator_sockets > 0 or (last is not None and mark != last)
+
+    def forget(self, tid: str) -> None:
+        self._marks.pop(tid, None)
+
+
+def turn_over(h: Ticket, now: float, booked: Booking | None, operated: bool, timeout_s: float,
+              grace_s: float) -> tuple[str, str] | None:
+    """Why the holder's turn ends now (the ticket's new state and the reason), or None: the rule of both queues.
+    ``now`` is on the clock of the ticket's times (this queue's: monotonic; the agents': the wall's)."""
+    if booked is not None and h.owner != booked.owner:
+        return "done", f"the rig is booked from now by {booked.owner.name}: the motor was stopped and the session closed"
+    if h.slot_end is not None and now >= h.slot_end:
+        return "done", "the slot is over: the motor was stopped and the session closed"
+    if not operated and h.called_at is not None and now - h.called_at > timeout_s:
+        return "expired", (f"nobody operated the rig within {timeout_s:g} s of the call: the turn passed to the next "
+                           "student")
+    if operated and h.seen_at is not None and now - h.seen_at > grace_s:
+        return "expired", (f"your page was gone for {grace_s:g} s (no operator connection, no heartbeat): the motor "
+                           "was stopped and the turn passed to the next student")
+    return None
 
 
 class Turns:
     """The queue of the server's hardware rig (one board per server; a registry of several comes with the broker)."""
 
     def __init__(self, lab: Lab, rig_id: str, slot_s: float, turn_timeout_s: float,
-                 bookings: Bookings | None = None) -> None:
+                 bookings: Bookings | None = None, grace_s: float = 60.0, clock: Clock = REAL) -> None:
         self.lab, self.rig_id, self.slot_s, self.turn_timeout_s = lab, rig_id, slot_s, turn_timeout_s
-        self.bookings = bookings
+        self.bookings, self.grace_s, self.clock = bookings, grace_s, clock
+        self.presence = Presence()
         self.tickets: dict[str, Ticket] = {}
         self.waiting: deque[Ticket] = deque()
         self.holder: Ticket | None = None
@@ -83,7 +122,7 @@ class Turns:
 
     def wait_s(self, t: Ticket) -> float:
         """The longest the ticket can wait: the holder's slot left, then a whole slot per ticket ahead."""
-        now = time.monotonic()
+        now = self.clock.now()
         left = max(0.0, (self.holder.slot_end or now) - now) if self.holder else 0.0
         return left + (self.position(t) - 1) * self.slot_s
 
@@ -95,8 +134,10 @@ class Turns:
                                "readying": self.readying and t.state == "waiting" and self.position(t) == 1}
         if t.state == "waiting":
             out["wait_s"] = round(self.wait_s(t), 1)
+            h = self.holder  # a waiting student watches the rig they wait for
+            out["watch_session_id"] = h.session.id if h is not None and h.session is not None else None
         if t.state == "granted" and t.slot_end is not None:
-            out["slot_left_s"] = round(max(0.0, t.slot_end - time.monotonic()), 1)
+            out["slot_left_s"] = round(max(0.0, t.slot_end - self.clock.now()), 1)
             if mine and t.session is not None:
                 out["operator_token"] = t.session.token
         return out
@@ -120,13 +161,17 @@ class Turns:
     def _mine(self, who: Principal) -> Ticket | None:
         return next((t for t in self.tickets.values() if t.owner == who and t.state in ("waiting", "granted")), None)
 
+    def mine(self, who: Principal) -> Ticket | None:
+        """The principal's ticket that waits or holds the rig (a reload or a new tab finds its turn again)."""
+        return self._mine(who)
+
     async def join(self, who: Principal, wait: bool = False) -> Ticket:
         """The principal's ticket (a new one at the back, or the one they hold). Granted at once if the rig is
         free; during a hand-over (tens of seconds) the queue's clock calls them when it is done, unless ``wait``."""
         t = self._mine(who)
         if t is None:
             self._prune()
-            t = Ticket(secrets.token_urlsafe(16), who, time.monotonic())
+            t = Ticket(secrets.token_urlsafe(16), who, self.clock.now())
             self.tickets[t.id] = t
             self.waiting.append(t)
         await (self.advance() if wait else self.poke())
@@ -134,12 +179,13 @@ class Turns:
 
     def _prune(self, keep_s: float = 3600.0) -> None:
         """Finished tickets are kept an hour (their owners may still ask how the turn ended)."""
-        now = time.monotonic()
+        now = self.clock.now()
         for tid in [k for k, t in self.tickets.items() if t.state in ("done", "expired") and now - t.created_at > keep_s]:
             del self.tickets[tid]
 
-    async def take_now(self, who: Principal) -> Session:
-        """A session at once, if the rig is free and nobody waits; else 409 and the way to the queue."""
+    async def take_now(self, who: Principal) -> tuple[Ticket, Session]:
+        """A turn at once, if the rig is free and nobody waits (its ticket, granted, and its session); else 409
+        and the way to the queue."""
         booked = self._booked()
         refuse_now(self.rig_id, self.flag, booked, who)
         if self.holder is not None or (self.waiting and booked is None):
@@ -150,7 +196,8 @@ class Turns:
             await self.leave(t)
             raise SessionStateError(t.reason or "the rig could not be opened")
         t.session.operated = True  # asked for this very moment: present (the slot and idle expiry still bound it)
-        return t.session
+        t.seen_at = self.clock.now()
+        return t, t.session
 
     async def leave(self, t: Ticket) -> None:
         """The student is done (or gives up their place)."""
@@ -167,7 +214,7 @@ class Turns:
             raise SessionStateError("only a turn that holds the rig can be extended")
         if self.waiting:
             raise SessionStateError(f"{len(self.waiting)} student(s) wait for this rig: the turn cannot be extended")
-        t.slot_end = time.monotonic() + self.slot_s
+        t.slot_end = self.clock.now() + self.slot_s
 
     def clear(self) -> None:
         self.flag = ""
@@ -182,20 +229,17 @@ class Turns:
     async def advance(self) -> None:
         """End what is over, then call the next student. Run every half second and after every change."""
         async with self._lock:
-            h, now, booked = self.holder, time.monotonic(), self._booked()
+            h, now, booked = self.holder, self.clock.now(), self._booked()
             if h is not None and h.session is not None:
                 s = h.session
-                if booked is not None and h.owner != booked.owner and s.state is not State.CLOSED:
-                    await self._end(h, "done", f"the rig is booked from now by {booked.owner.name}: the motor was "
-                                               "stopped and the session closed", locked=True)
-                elif s.state is State.CLOSED:
+                if s.state is State.CLOSED:
                     self._closed(h, "done", "the session ended")
-                elif h.slot_end is not None and now >= h.slot_end:
-                    await self._end(h, "done", "the slot is over: the motor was stopped and the session closed",
-                                    locked=True)
-                elif not h.session.operated and h.called_at is not None and now - h.called_at > self.turn_timeout_s:
-                    await self._end(h, "expired", f"nobody operated the rig within {self.turn_timeout_s:g} s of "
-                                                  "the call: the turn passed to the next student", locked=True)
+                else:
+                    if self.presence.look(h.id, s):
+                        h.seen_at = now
+                    why = turn_over(h, now, booked, s.operated, self.turn_timeout_s, self.grace_s)
+                    if why is not None:
+                        await self._end(h, *why, locked=True)
             others = any(x.on_board for x in self.lab.live())  # the instructor's own session
             # in a booked slot only its owner is called (wherever they stand in the queue)
             first = next((w for w in self.waiting if booked is None or w.owner == booked.owner), None)
@@ -215,16 +259,17 @@ class Turns:
                     self.flag = f"the board could not be opened: {t.reason}"
                     return
                 self.waiting.remove(t)
-                t.session, t.state, t.called_at = session, "granted", time.monotonic()
+                t.session, t.state, t.called_at = session, "granted", self.clock.now()
                 t.slot_end = self._slot_end(t, booked)
                 t.reason = ""
                 self.holder = t
 
     def _booked(self) -> Booking | None:
-        return self.bookings.now(self.rig_id) if self.bookings is not None else None
+        return self.bookings.now(self.rig_id, self.clock.wall()) if self.bookings is not None else None
 
     def _slot_end(self, t: Ticket, booked: Booking | None) -> float:
-        return time.monotonic() + slot_length(self.bookings, self.rig_id, t.owner, self.slot_s, booked)
+        return self.clock.now() + slot_length(self.bookings, self.rig_id, t.owner, self.slot_s, booked,
+                                              self.clock.wall())
 
     async def _end(self, t: Ticket, state: str, reason: str, locked: bool = False) -> None:
         if not locked:
@@ -238,6 +283,7 @@ class Turns:
 
     def _closed(self, t: Ticket, state: str, reason: str) -> None:
         t.state, t.reason = state, reason
+        self.presence.forget(t.id)
         if self.holder is t:
             self.holder = None
         why = serious(t.session)
@@ -247,7 +293,7 @@ class Turns:
     async def _ready(self, s: Session) -> None:
         self.readying = True
         try:
-            await hand_over(s)
+            await hand_over(s, self.clock)
         finally:
             self.readying = False
 
@@ -262,9 +308,8 @@ def refuse_now(rig_id: str, flag: str, booked: Booking | None, who: Principal) -
 
 
 def slot_length(bookings: Bookings | None, rig_id: str, owner: Principal, slot_s: float,
-                booked: Booking | None) -> float:
-    """A slot from now (s): a whole one, to the end of the owner's booking, or to the start of someone else's."""
-    wall = time.time()
+                booked: Booking | None, wall: float) -> float:
+    """A slot from ``wall`` (s): a whole one, to the end of the owner's booking, or to the start of someone else's."""
     if booked is not None:
         return booked.end - wall
     nxt = bookings.next_start(rig_id, owner, wall) if bookings is not None else None
@@ -277,7 +322,7 @@ def serious(s: Session | None) -> str:
     return f"{last['kind']}: {last.get('detail', '')}".strip() if last is not None else ""
 
 
-async def hand_over(s: Session) -> None:
+async def hand_over(s: Session, clock: Clock = REAL) -> None:
     """The hand-over: the cart back to where the session started, the pendulum at rest (see the module)."""
     try:
         await s.command({"type": "stop"})
@@ -291,19 +336,19 @@ async def hand_over(s: Session) -> None:
         # ahead of the samples before it (rows go in 40 ms chunks), and the deque keeps only the last 100
         seen = s.events_seen
         await s.command({"type": "centre", "to_m": 0.0})
-        deadline = time.monotonic() + CENTRE_WAIT_S
-        while time.monotonic() < deadline and s.state is State.RUNNING:
+        deadline = clock.now() + CENTRE_WAIT_S
+        while clock.now() < deadline and s.state is State.RUNNING:
             s.heartbeat()  # the server stands in for the operator during the hand-over move
             if any(e.get("kind") == "centred" for e in s.events_since(seen)):
                 break
-            await asyncio.sleep(0.1)
-        deadline = time.monotonic() + REST_WAIT_S
-        while time.monotonic() < deadline:
+            await clock.sleep(0.1)
+        deadline = clock.now() + REST_WAIT_S
+        while clock.now() < deadline:
             t1 = s.t_samples_s
             rows = s.rows_between(t1 - 1.0, t1)
             if len(rows) > 10 and float(np.ptp(rows[:, 2])) < REST_RANGE_RAD:
                 break
-            await asyncio.sleep(0.2)
+            await clock.sleep(0.2)
     except (HTTPException, SessionStateError) as exc:
         log.warning("hand-over of session %s: %s", s.id, getattr(exc, "detail", exc))
 

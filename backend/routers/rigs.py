@@ -178,6 +178,20 @@ async def _ticket(request: Request, tid: str, authorization: str | None,
     return t, ticket
 
 
+@router.get("/tickets")
+async def my_tickets(request: Request, authorization: Annotated[str | None, Header()] = None) -> list[dict[str, Any]]:
+    """Your tickets that wait or hold a rig, each as ``GET /api/tickets/{ticket}`` gives it (with your operator
+    token once granted): a reload or a new tab finds its place or its turn again (back within the grace, the
+    turn is still yours)."""
+    lab = lab_of(request)
+    who = await person(lab, authorization, request)
+    signed_in(who)
+    queues: list[Turns | RigQueue] = [lab.turns] if lab.turns is not None else []
+    if lab.broker is not None:
+        queues += [lab.queue(r["id"]) for r in lab.broker.rigs()]
+    return [q.view(t, who) for q in queues if (t := q.mine(who)) is not None]
+
+
 @router.get("/tickets/{tid}")
 async def ticket(tid: TicketId, request: Request, authorization: Annotated[str | None, Header()] = None) -> dict[str, Any]:
     """Your place (``position``, 1 = next; ``wait_s`` the longest wait), or your turn once ``granted``:

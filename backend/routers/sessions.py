@@ -90,7 +90,9 @@ async def create(request: Request, body: Annotated[SessionIn | None, Body()] = N
     if body.rig is not None:  # an agent's rig (the broker's): anyone on a twin, a student or the instructor on a board
         reg = await asyncio.to_thread(lab.broker.rig, body.rig) if lab.broker is not None else None
         if reg is not None and who.kind == "student":  # a student's turn: the queue's bookkeeping (slot, hand-over)
-            return created(await lab.queue(body.rig).take_now(who))
+            q = lab.queue(body.rig)
+            t, s = await q.take_now(who)
+            return created(s) | {"ticket": q.view(t, who)}
         if reg is not None and who.kind == "anyone" and (reg["queue_length"] or reg["turn"]):
             raise SessionStateError(f"students wait for the rig {body.rig!r}: join the class and its queue "
                                     f"(POST /api/auth/join, then POST /api/rigs/{body.rig}/queue)")
@@ -106,8 +108,9 @@ async def create(request: Request, body: Annotated[SessionIn | None, Body()] = N
                                             "join with POST /api/auth/join {code, name} and send Authorization: "
                                             "Bearer <token> (anyone may practise on the twin: backend 'sim')",
                                 headers={"WWW-Authenticate": "Bearer"})
-        if who.kind == "student":  # a student's turn: the queue's bookkeeping (slot, hand-over)
-            return created(await lab.turns.take_now(who))
+        if who.kind == "student":  # a student's turn: the queue's bookkeeping (slot, hand-over), and its ticket
+            t, s = await lab.turns.take_now(who)
+            return created(s) | {"ticket": lab.turns.view(t, who)}
     return created(await lab.create(backend, pendulum, cart_weight, who.owner or client_of(request)))
 
 
