@@ -199,14 +199,14 @@ class Turns:
         t.seen_at = self.clock.now()
         return t, t.session
 
-    async def leave(self, t: Ticket) -> None:
-        """The student is done (or gives up their place)."""
+    async def leave(self, t: Ticket, reason: str = "the student ended the turn") -> None:
+        """The student is done (or gives up their place), or the instructor ends the turn (``reason`` says so)."""
         if t.state == "waiting":
             with contextlib.suppress(ValueError):
                 self.waiting.remove(t)
             t.state = "done"
         elif t.state == "granted":
-            await self._end(t, "done", "the student ended the turn")
+            await self._end(t, "done", reason)
         await self.poke()
 
     async def extend(self, t: Ticket) -> None:

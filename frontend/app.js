@@ -55,6 +55,8 @@ async function returned(msg) {
   $("session-notice").textContent = `You are the operator again. The motor stopped${ev ? ` (${ev.kind.replace(/_/g, " ")}: ${ev.detail})` : ""}; press Reset to go on.`;
 }
 
+// what the instructor did to this session (stopped it, ended it): kept on screen until another session
+let told = "", toldFor = null;
 let controls = [];
 function applyLimits(src) {
   for (const k of ["v_max", "x_max_m", "window_m", "stops_m", "tap_max_rad_s", "tap_limit_rad_s"]) if (src[k] !== undefined) limits[k] = src[k];
@@ -74,17 +76,18 @@ function readout() {
 }
 
 live.on((msg) => {
-  if (msg.type === "hello") { returned(msg); view.restart(); }
+  if (msg.type === "hello") { returned(msg); view.restart(); if (msg.id !== toldFor) told = ""; }
   if (msg.type === "hello" || msg.type === "state") {
     const changed = msg.tap_limit_rad_s !== limits.tap_limit_rad_s || String(msg.window_m) !== String(limits.window_m) || msg.v_max !== limits.v_max;
     if (changed) applyLimits(msg);
   }
-  if (msg.type === "state" && msg.state !== "tripped") $("session-notice").textContent = "";
+  if (msg.type === "state" && msg.state !== "tripped") $("session-notice").textContent = told;
   if (msg.type === "hello" || msg.type === "state") sessionBar();
   else if (msg.type === "event") addEvent(msg);
   else if (msg.type === "recording") { $("rec-status").textContent = `recording ${msg.state}: ${msg.label}`; loadRecordings(); }
   else if (msg.type === "dropped") $("session-notice").textContent = `slow connection: ${msg.frames} frames skipped`;
   else if (msg.type === "closed") { $("session-error").textContent = msg.reason; }
+  else if (msg.type === "notice") { told = msg.detail; toldFor = live.session && live.session.id; $("session-notice").textContent = told; }
   else if (msg.type === "samples") readout();
 });
 

@@ -28,18 +28,37 @@ function thumb(sid) {
   return th;
 }
 
+// the last 10 s of α (deg, left scale, blue) and x_c (m, right scale, orange), with a time axis: read at a glance
+const A_DEG = 20, X_M = 0.5; // the scales' limits: ±20° and ±0.5 m
 function draw(canvas, th) {
   const g = canvas.getContext("2d"), w = canvas.width, h = canvas.height;
+  const L = 30, R = 36, T = 4, B = 14, pw = w - L - R, ph = h - T - B, mid = T + ph / 2;
   g.clearRect(0, 0, w, h);
-  if (!th || th.t.length < 2) return;
+  g.font = "9px sans-serif"; g.lineWidth = 1;
+  g.strokeStyle = "#bbb"; g.strokeRect(L, T, pw, ph);
+  g.beginPath(); g.moveTo(L, mid); g.lineTo(L + pw, mid); g.stroke();
+  g.fillStyle = "#0b5fb3"; g.textAlign = "right";
+  g.fillText(`+${A_DEG}°`, L - 2, T + 8); g.fillText("α 0", L - 2, mid + 3); g.fillText(`−${A_DEG}°`, L - 2, T + ph);
+  g.fillStyle = "#b35c0b"; g.textAlign = "left";
+  g.fillText(`+${X_M} m`, L + pw + 2, T + 8); g.fillText("x 0", L + pw + 2, mid + 3); g.fillText(`−${X_M} m`, L + pw + 2, T + ph);
+  g.fillStyle = "#555"; g.textAlign = "left"; g.fillText("−10 s", L, h - 2);
+  g.textAlign = "right"; g.fillText("now", L + pw, h - 2);
+  if (!th || th.t.length < 2) { canvas.setAttribute("aria-label", "no samples yet"); return; }
   const t1 = th.t[th.t.length - 1], t0 = t1 - 10;
-  for (const [ys, scale, colour] of [[th.a, 0.3, "#0b5fb3"], [th.x, 0.5, "#b35c0b"]]) {
+  const clip = (v) => Math.max(-1, Math.min(1, v));
+  for (const [ys, scale, colour] of [[th.a.map((a) => (a * 180) / Math.PI), A_DEG, "#0b5fb3"], [th.x, X_M, "#b35c0b"]]) {
     g.strokeStyle = colour; g.beginPath();
-    ys.forEach((y, i) => { const px = ((th.t[i] - t0) / 10) * w, py = h / 2 - (y / scale) * (h / 2); i ? g.lineTo(px, py) : g.moveTo(px, py); });
+    ys.forEach((y, i) => {
+      const px = L + ((th.t[i] - t0) / 10) * pw, py = mid - clip(y / scale) * (ph / 2);
+      i ? g.lineTo(px, py) : g.moveTo(px, py);
+    });
     g.stroke();
   }
-  canvas.setAttribute("aria-label", `α ${(th.a[th.a.length - 1] * 180 / Math.PI).toFixed(1)}°, x_c ${th.x[th.x.length - 1].toFixed(3)} m`);
+  canvas.setAttribute("aria-label", `last 10 s: α ${(th.a[th.a.length - 1] * 180 / Math.PI).toFixed(1)}°, x_c ${th.x[th.x.length - 1].toFixed(3)} m`);
 }
+
+const age = (s) => (s < 60 ? "under a minute" : s < 3600 ? `${Math.floor(s / 60)} min` : `${(s / 3600).toFixed(1)} h`);
+const canvas = (sid) => `<canvas width="260" height="64" role="img" data-sid="${esc(sid)}" aria-label="no samples yet"></canvas>`;
 
 async function act(fn) {
   showError($("console-error"));
@@ -47,14 +66,14 @@ async function act(fn) {
 }
 
 async function refresh() {
-  const [rigs, sessions, classes] = await Promise.all([api("GET", "/api/rigs"), api("GET", "/api/sessions"), call("GET", "/api/classes")]);
+  const [rigs, sessions, classes] = await Promise.all([api("GET", "/api/rigs"), call("GET", "/api/sessions"), call("GET", "/api/classes")]);
   fill($("rigs").tBodies[0], rigs.map((r) => `<tr data-rig="${esc(r.id)}">
     <th scope="row">${esc(r.name)} <span class="muted">(${esc(r.id)})</span></th>
     <td class="rig-state">${esc(r.state)}${r.flag ? `: ${esc(r.flag)}` : ""}</td>
     <td>${r.holder ? esc(r.holder.name) : r.kind === "twin" ? `${r.sessions} session(s)` : "—"}</td>
     <td>${r.queue_length}</td>
-    <td>${r.session_id ? `<canvas width="200" height="40" role="img" data-sid="${esc(r.session_id)}" aria-label="no samples yet"></canvas>` : ""}</td>
-    <td><button type="button" class="stop" data-stop="${esc(r.id)}">STOP</button>
+    <td>${r.session_id ? canvas(r.session_id) : ""}</td>
+    <td><button type="button" class="stop" data-stop="${esc(r.id)}">${r.kind === "twin" ? "STOP all twins" : "STOP"}</button>
         ${r.flag ? `<button type="button" data-clear="${esc(r.id)}">Clear (I have looked at it)</button>` : ""}</td></tr>`).join(""));
   const queued = rigs.filter((r) => r.queue_length); // the board's queue, and each lab rig's (shared by the replicas)
   const lines = await Promise.all(queued.map(async (r) => {
@@ -63,9 +82,13 @@ async function refresh() {
   }));
   $("queue").textContent = lines.join("; ");
   const open = sessions.filter((s) => s.state !== "closed");
-  fill($("sessions").tBodies[0], open.map((s) => `<tr data-session="${esc(s.id)}"><th scope="row">${esc(s.id)}</th>
-    <td>${s.backend === "sim" ? "twin" : "board"}</td><td>${esc(s.state)}</td><td>${esc(s.mode)}</td><td>${s.observers}</td>
-    <td><button type="button" data-reset="${esc(s.id)}">Reset</button> <button type="button" data-end="${esc(s.id)}">End</button></td></tr>`).join(""));
+  fill($("sessions").tBodies[0], open.map((s) => `<tr data-session="${esc(s.id)}"><th scope="row">${esc(s.student || "?")}
+      <span class="muted">(${esc(s.id)})</span></th>
+    <td>${esc(s.rig || (s.backend === "sim" ? "twin" : "board"))}</td><td>${esc(s.state)}</td>
+    <td>${s.run ? `${esc(s.run.plan.replace(/_/g, " "))} (${esc(s.run.state)}, ${Math.round(100 * (s.run.progress || 0))} %)` : esc(s.mode)}</td>
+    <td>${age(s.age_s || 0)}</td><td>${canvas(s.id)}</td><td>${s.observers}</td>
+    <td><button type="button" class="stop" data-stop-session="${esc(s.id)}">STOP</button>
+      <button type="button" data-reset="${esc(s.id)}">Reset</button> <button type="button" data-end="${esc(s.id)}">End</button></td></tr>`).join(""));
   fill($("classes"), classes.map((c) => `<li><code>${esc(c)}</code></li>`).join(""));
   for (const c of document.querySelectorAll("canvas[data-sid]")) draw(c, thumb(c.dataset.sid));
   for (const [sid, th] of thumbs) if (!open.some((s) => s.id === sid)) { th.ws.close(); thumbs.delete(sid); }
@@ -76,6 +99,7 @@ document.addEventListener("click", (e) => {
   if (!b) return;
   if (b.dataset.stop) act(() => call("POST", `/api/rigs/${b.dataset.stop}/stop`));
   else if (b.dataset.clear) act(() => call("POST", `/api/rigs/${b.dataset.clear}/clear`));
+  else if (b.dataset.stopSession) act(() => call("POST", `/api/sessions/${b.dataset.stopSession}/commands`, { type: "stop" }));
   else if (b.dataset.reset) act(() => call("POST", `/api/sessions/${b.dataset.reset}/commands`, { type: "reset" }));
   else if (b.dataset.end) act(() => call("DELETE", `/api/sessions/${b.dataset.end}`));
 });
@@ -83,8 +107,16 @@ $("new-class").addEventListener("click", () => act(() => call("POST", "/api/clas
 
 async function signIn(k) {
   sessionStorage.setItem(KEY, k);
-  const me = await call("GET", "/api/auth/me");
-  if (me.kind !== "instructor") { sessionStorage.removeItem(KEY); throw new Error("that is not the instructor's key"); }
+  const me = await call("GET", "/api/auth/me").catch((err) => {
+    if (err.status === 401 || err.status === 403) return { kind: "wrong" };
+    throw err;
+  });
+  if (me.kind !== "instructor") {
+    sessionStorage.removeItem(KEY);
+    throw new Error(me.kind === "student" ? "that is a student's token, not the instructor's key"
+      : "that is not the instructor's key: the server printed it once when it first started (or it is the " +
+        "GANTRY_INSTRUCTOR_KEY it was started with); check for a typing mistake and try again");
+  }
   $("signin").hidden = true; $("console").hidden = false;
   await refresh();
   setInterval(() => refresh().catch((err) => showError($("console-error"), err)), 2000);

@@ -20,7 +20,7 @@ from ..schemas.people import AnyRigIn, BookingIn
 from ..session import Session, State
 from ..turns import Ticket, Turns
 from .people import instructor
-from .sessions import person
+from .sessions import person, tell
 
 router = APIRouter(prefix="/api", tags=["rigs"], responses={
     401: {"model": ErrorOut, "description": "no token, or one nobody issued"},
@@ -272,6 +272,7 @@ async def stop(rig_id: RigId, request: Request, authorization: Annotated[str | N
         with contextlib.suppress(HTTPException, SessionStateError):
             await s.command({"type": "stop"})
             stopped.append(s.id)
+            tell(s, f"the instructor stopped every session on {'the twin' if rig_id == 'twin' else 'this rig'}")
     return {"stopped": stopped}
 
 

@@ -10,6 +10,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Body, Header, HTTPException, Request, WebSocket, WebSocketDisconnect
 from starlette.websockets import WebSocketState
 
+from ..clock import REAL
 from ..errors import SessionStateError, field_errors, unprocessable
 from ..lab import Lab
 from ..people import ANYONE, Principal
@@ -29,19 +30,26 @@ def lab_of(request: Request) -> Lab:
     return request.app.state.lab
 
 
-async def operator(session: Session, authorization: str | None, lab: Lab | None = None) -> None:
+async def operator(session: Session, authorization: str | None, lab: Lab | None = None) -> str:
     """401 without a bearer token, 403 with the wrong one: one operator per rig. The session's token, or its
-    student's own token, or the instructor's key (who may stop, reset or end any session)."""
+    student's own token, or the instructor's key (who may stop, reset or end any session): which of them
+    ("operator", "student" or "instructor")."""
     if not authorization or not authorization.lower().startswith("bearer "):
         raise HTTPException(401, detail="this needs the operator's token: Authorization: Bearer <operator_token>",
                             headers={"WWW-Authenticate": "Bearer"})
     token = authorization[7:].strip()
     if session.token_ok(token):
         session.operated = True
-        return
+        return "operator"
     who = await asyncio.to_thread(lab.people.principal, authorization) if lab is not None else None
     if who is None or not (who.kind == "instructor" or (who.kind == "student" and who.owner == session.owner)):
         raise HTTPException(403, detail="only the session's operator may do this; observers can watch the stream")
+    return who.kind
+
+
+def tell(s: Session, detail: str) -> None:
+    """A notice on the session's stream for its student's page (who stopped or ended it, and why)."""
+    s.hub.publish_threadsafe({"type": "notice", "detail": detail})
 
 
 COOKIE = "gantry_person"  # the page's sign-in: HttpOnly, SameSite=Strict (and the guard's same-origin rule)
@@ -121,9 +129,40 @@ def created(s: Session) -> dict[str, Any]:
 
 
 @router.get("")
-def list_sessions(request: Request) -> list[dict[str, Any]]:
-    """Every session, open or recently closed (no tokens)."""
-    return [s.describe() for s in lab_of(request).sessions.values()]
+async def list_sessions(request: Request, authorization: Annotated[str | None, Header()] = None,
+                        mine: bool = False) -> list[dict[str, Any]]:
+    """Every session, open or recently closed (no tokens). With the instructor's key, each names its student
+    (or "anonymous twin"), its rig, the run in progress and its age (the room at a glance); ``mine=true`` with
+    a student's token: that student's open sessions, with the same fields (the page's list, with End)."""
+    lab = lab_of(request)
+    if not (authorization or request.cookies.get(COOKIE)):
+        if mine:
+            raise HTTPException(401, detail="mine=true lists a signed-in student's sessions: send Authorization: "
+                                            "Bearer <your token from POST /api/auth/join>",
+                                headers={"WWW-Authenticate": "Bearer"})
+        return [x.describe() for x in lab.sessions.values()]
+    who = await person(lab, authorization, request)
+    if mine:
+        if who.kind == "anyone":
+            raise HTTPException(401, detail="mine=true lists a signed-in student's sessions: join the class first")
+        chosen = [x for x in lab.live() if x.owner == who.owner and not x.mirror]
+    elif who.kind == "instructor":
+        chosen = list(lab.sessions.values())
+    else:
+        return [x.describe() for x in lab.sessions.values()]
+    names = await asyncio.to_thread(lambda: {o: lab.people.name_of(o) for o in {x.owner for x in chosen}})
+    return [room_row(lab, x, names.get(x.owner, "")) for x in chosen]
+
+
+def room_row(lab: Lab, s: Session, name: str) -> dict[str, Any]:
+    """A session as the instructor's room (and its student) sees it: who, on which rig, doing what, since when."""
+    run = (lab.runs.active.get(s.id) or (None,))[0]
+    rig = s.rig_id or ("twin" if s.backend == "sim" else lab.turns.rig_id if lab.turns is not None else "board")
+    return s.describe() | {
+        "student": name or ("anonymous twin" if s.backend == "sim" else "anonymous"), "owner_kind": s.owner.split(":")[0]
+        if s.owner.startswith(("student:", "instructor")) else "anyone", "rig": rig,
+        "run": {k: run.get(k) for k in ("id", "plan", "state", "progress", "step")} if run else None,
+        "age_s": round(max(0.0, REAL.wall() - s.created_at), 1)}
 
 
 @router.get("/{sid}")
@@ -137,7 +176,13 @@ async def delete(sid: str, request: Request, authorization: Annotated[str | None
     """Motor off, then close (operator only)."""
     lab = lab_of(request)
     s = lab.get(sid)
-    await operator(s, authorization, lab)
+    if await operator(s, authorization, lab) == "instructor":
+        tell(s, "the instructor ended this session: the motor was stopped and the rig made ready for the next "
+                "student")
+        t = lab.turns.holder if lab.turns is not None else None
+        if t is not None and t.session is s:  # the student's ticket says who ended the turn
+            await lab.turns.leave(t, "the instructor ended your turn")  # type: ignore[union-attr]
+            return s.describe()
     await lab.close(s)
     return s.describe()
 
@@ -152,11 +197,15 @@ async def command(sid: str, cmd: Command, request: Request,
     """
     lab = lab_of(request)
     s = lab.get(sid)
-    await operator(s, authorization, lab)
+    by = await operator(s, authorization, lab)
     if cmd.type == "heartbeat":
         s.heartbeat()
         return {"accepted": "heartbeat", "warnings": [], "session": s.describe()}
-    return await s.command(cmd.model_dump())
+    out = await s.command(cmd.model_dump())
+    if by == "instructor" and cmd.type in ("stop", "reset"):
+        tell(s, "the instructor stopped the motor of this session" if cmd.type == "stop"
+             else "the instructor reset this session")
+    return out
 
 
 @router.post("/{sid}/heartbeat")

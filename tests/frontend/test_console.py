@@ -29,6 +29,8 @@ def test_the_instructor_sees_every_rig_and_stops_and_ends_a_students_session(bro
             pg.fill("#key", "not-the-key-at-all")
             pg.click("#signin button[type=submit]")
             pg.wait_for_function("document.getElementById('signin-error').textContent.length > 0")
+            said = pg.inner_text("#signin-error")  # an instructor's message, not a student's "join the class"
+            assert "not the instructor's key" in said and "join" not in said, said
             pg.fill("#key", INSTRUCTOR_KEY)
             pg.click("#signin button[type=submit]")
             pg.wait_for_selector("#console:not([hidden])")
@@ -45,8 +47,22 @@ def test_the_instructor_sees_every_rig_and_stops_and_ends_a_students_session(bro
             pg.wait_for_function(f"document.querySelector('{row}') && document.querySelector('{row}').innerText.includes('Ada')")
             assert "in_use" in pg.inner_text(row + " .rig-state")
             assert "1. Bob" in pg.inner_text("#queue")
-            pg.wait_for_function(f"document.querySelector('{row} canvas').getAttribute('aria-label').startsWith('α')")
+            pg.wait_for_function(f"document.querySelector('{row} canvas').getAttribute('aria-label').includes('α')")
+            mine = f"#sessions tr[data-session='{s['id']}']"  # the room: each session by its student's name
+            pg.wait_for_function(f"(document.querySelector(\"{mine}\") || {{innerText: ''}}).innerText.includes('Ada')")
+            assert "board" in pg.inner_text(mine) and "under a minute" in pg.inner_text(mine)
             assert axe_violations(pg) == []
+            pg.click(f"{mine} button[data-stop-session]")  # this session's own STOP
+            deadline = time.monotonic() + 10
+            while c.get(f"/api/sessions/{s['id']}").json()["mode"] != "off":
+                assert time.monotonic() < deadline, "the instructor's STOP of one session did not turn the motor off"
+                time.sleep(0.1)
+            op.wait(lambda st: any(m.get("detail", "").startswith("the instructor stopped") for m in st.of("notice")),
+                    10, "the student told who stopped the session")
+            sine = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "sine", "amplitude_v": 1.0,
+                                                                     "omega_rad_s": 5},
+                          headers={"Authorization": f"Bearer {s['operator_token']}"})
+            assert sine.status_code == 200, sine.text
             pg.click(f"{row} button[data-stop]")  # STOP: the motor off, Ada's session kept
             deadline = time.monotonic() + 10
             while c.get(f"/api/sessions/{s['id']}").json()["mode"] != "off":
