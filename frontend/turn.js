@@ -88,7 +88,7 @@ export class Turn {
   update(t) {
     this.render(t);
     const s = this.live.session;
-    if (t.state === "granted" && t.operator_token && (!s || s.id !== t.session_id || !this.live.isOperator)) {
+    if (t.state === "granted" && t.operator_token && this.live.token !== t.operator_token) { // not connected as it yet
       sessionStorage.setItem(`gantry-token-${t.session_id}`, t.operator_token);
       this.watching = null;
       this.live.connect(t.session_id, t.operator_token);
