@@ -59,21 +59,19 @@ def test_the_instructor_sees_every_rig_and_stops_and_ends_a_students_session(bro
                 time.sleep(0.1)
             op.wait(lambda st: any(m.get("detail", "").startswith("the instructor stopped") for m in st.of("notice")),
                     10, "the student told who stopped the session")
-            sine = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "sine", "amplitude_v": 1.0,
-                                                                     "omega_rad_s": 5},
-                          headers={"Authorization": f"Bearer {s['operator_token']}"})
-            assert sine.status_code == 200, sine.text
-            pg.click(f"{row} button[data-stop]")  # STOP: the motor off, Ada's session kept
-            deadline = time.monotonic() + 10
-            while c.get(f"/api/sessions/{s['id']}").json()["mode"] != "off":
-                assert time.monotonic() < deadline, "the instructor's STOP did not turn the motor off"
-                time.sleep(0.1)
+            pg.click(f"{row} button[data-stop]")  # STOP for the whole rig: one button, Ada's session kept
+            op.wait(lambda st: any("every session on this rig" in m.get("detail", "") for m in st.of("notice")),
+                    10, "the student told the instructor stopped the rig")
+            assert c.get(f"/api/sessions/{s['id']}").json()["mode"] == "off"
             pg.click(f"#sessions tr[data-session='{s['id']}'] button[data-end]")  # end it: Bob is called
             deadline = time.monotonic() + 40
             while c.get(f"/api/tickets/{bob_t['ticket']}", headers=bob).json()["state"] != "granted":
                 assert time.monotonic() < deadline, "Bob was not called after the instructor ended Ada's session"
                 time.sleep(0.2)
             pg.wait_for_function(f"document.querySelector('{row}').innerText.includes('Bob')", timeout=10_000)
+            assert any("the instructor ended this session" in m.get("detail", "") for m in op.of("notice"))
+            assert c.get(f"/api/tickets/{s['ticket']['ticket']}", headers=ada).json()["reason"] == \
+                "the instructor ended your turn"
             pg.click("#new-class")
             pg.wait_for_function("document.querySelectorAll('#classes li').length === 2")
             assert errors == []
