@@ -34,6 +34,9 @@ def test_a_student_joins_queues_behind_another_and_gets_the_board_when_it_is_han
         pg.click("#start-hw")  # Ada holds the board: Bob is queued
         pg.wait_for_function("document.getElementById('turn-info').textContent.includes('place 1')")
         assert pg.is_visible("#leave-turn") and pg.inner_text("#leave-turn") == "Leave the queue"
+        # while he waits, Bob's page shows the rig he waits for, live, as an observer
+        pg.wait_for_function(f"window.gantry.live.session && window.gantry.live.session.id === '{held.json()['id']}'")
+        assert pg.evaluate("window.gantry.live.role") == "observer" and "watching the rig" in pg.inner_text("#turn-info")
         assert c.delete(f"/api/sessions/{held.json()['id']}", headers=ada).status_code == 200  # Ada is done
         pg.wait_for_function("document.getElementById('turn-info').textContent.includes('your turn')", timeout=40_000)
         pg.wait_for_function("window.gantry.live.role === 'operator' && window.gantry.live.session.backend === 'quanser'")
@@ -44,5 +47,13 @@ def test_a_student_joins_queues_behind_another_and_gets_the_board_when_it_is_han
         pg.wait_for_function("document.getElementById('turn-info').textContent.includes('the student ended the turn')",
                              timeout=40_000)
         assert next(r for r in c.get("/api/rigs").json() if r["kind"] == "quanser")["state"] == "free"
+        # a session Bob opened elsewhere (another tab, a script) is listed on his page, with End
+        bob = {"Authorization": "Bearer " + pg.evaluate("localStorage.getItem('gantry-person')")}
+        twin = c.post("/api/sessions", json={"backend": "sim"}, headers=bob).json()
+        mine = f"#my-sessions [data-session='{twin['id']}'] button[data-end]"
+        pg.wait_for_selector(mine, timeout=15_000)
+        pg.click(mine)
+        pg.wait_for_function(f"!document.querySelector(\"{mine}\")", timeout=15_000)
+        assert c.get(f"/api/sessions/{twin['id']}").json()["state"] == "closed"
         assert errors == []
         context.close()
