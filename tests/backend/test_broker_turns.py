@@ -7,6 +7,7 @@ from __future__ import annotations
 import time
 
 import httpx
+import pytest
 
 from tests.backend.lab_procs import agent, replica
 from tests.backend.streams import Stream
@@ -16,6 +17,7 @@ from tests.conftest import INSTRUCTOR, new_database
 GRACE_S = 5.0
 
 
+@pytest.mark.realtime  # the grace on real replicas' clocks (tests/backend/test_turns.py: in virtual time)
 def test_a_holder_seen_on_the_other_replica_keeps_the_turn_and_loses_it_after_the_grace_once_gone(
         broker, postgres, tmp_path):
     db = new_database(postgres)

@@ -32,6 +32,7 @@ def board(c: httpx.Client) -> dict[str, Any]:
     return next(r for r in c.get("/api/rigs").json() if r["kind"] == "quanser")
 
 
+@pytest.mark.realtime  # the grace on a real server's clock (tests/backend/test_turns.py has it in virtual time)
 def test_a_free_board_taken_at_once_has_a_ticket_and_a_closed_tab_passes_the_turn_after_the_grace(period):
     c, base, code = period
     ada, bob = student(c, code, "Ada"), student(c, code, "Bob")
@@ -81,6 +82,7 @@ def test_a_free_board_taken_at_once_has_a_ticket_and_a_closed_tab_passes_the_tur
         op.close()
 
 
+@pytest.mark.realtime  # the board's watchdog: a promise about the wall clock
 def test_five_hand_overs_in_a_row_leave_the_board_free_never_tripped_nor_flagged(period):
     c, base, code = period
     names = ["Ada", "Bob", "Cy", "Dee", "Eve", "Fay"]
