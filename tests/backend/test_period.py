@@ -20,8 +20,12 @@ BOARD = "q2_usb:0 (emulated)"
 
 
 @pytest.fixture
-def period(tmp_path):
+def period(tmp_path, monkeypatch):
     commissioned(tmp_path, BOARD)  # the emulated board passed commissioning: the hand-over centres the cart
+    # the board's clock in lockstep (as fake_quanser's): no stall of this VM can expire its watchdog, so a trip
+    # or a flag is the queue's own doing (the grace is still the server's wall clock)
+    monkeypatch.setenv("GANTRY_HIL_DOUBLE_LOCKSTEP", "1")
+    monkeypatch.setenv("GANTRY_HIL_DOUBLE_SPEED", "8")
     with running_server(tmp_path, backend="quanser", quanser_sdk="emulated", slot_s=600.0, turn_timeout_s=30.0,
                         turn_grace_s=GRACE_S) as base, httpx.Client(base_url=base, timeout=60) as c:
         code = c.post("/api/classes", headers=INSTRUCTOR).json()["code"]
@@ -32,7 +36,7 @@ def board(c: httpx.Client) -> dict[str, Any]:
     return next(r for r in c.get("/api/rigs").json() if r["kind"] == "quanser")
 
 
-@pytest.mark.realtime  # the grace on a real server's clock (tests/backend/test_turns.py has it in virtual time)
+@pytest.mark.realtime  # the grace on a real server's wall clock (tests/backend/test_turns.py: in virtual time)
 def test_a_free_board_taken_at_once_has_a_ticket_and_a_closed_tab_passes_the_turn_after_the_grace(period):
     c, base, code = period
     ada, bob = student(c, code, "Ada"), student(c, code, "Bob")
@@ -82,7 +86,6 @@ def test_a_free_board_taken_at_once_has_a_ticket_and_a_closed_tab_passes_the_tur
         op.close()
 
 
-@pytest.mark.realtime  # the board's watchdog: a promise about the wall clock
 def test_five_hand_overs_in_a_row_leave_the_board_free_never_tripped_nor_flagged(period):
     c, base, code = period
     names = ["Ada", "Bob", "Cy", "Dee", "Eve", "Fay"]
