@@ -20,7 +20,7 @@ from ..schemas.people import AnyRigIn, BookingIn
 from ..session import Session, State
 from ..turns import Ticket, Turns
 from .people import instructor
-from .sessions import person
+from .sessions import person, tell
 
 router = APIRouter(prefix="/api", tags=["rigs"], responses={
     401: {"model": ErrorOut, "description": "no token, or one nobody issued"},
@@ -178,6 +178,20 @@ async def _ticket(request: Request, tid: str, authorization: str | None,
     return t, ticket
 
 
+@router.get("/tickets")
+async def my_tickets(request: Request, authorization: Annotated[str | None, Header()] = None) -> list[dict[str, Any]]:
+    """Your tickets that wait or hold a rig, each as ``GET /api/tickets/{ticket}`` gives it (with your operator
+    token once granted): a reload or a new tab finds its place or its turn again (back within the grace, the
+    turn is still yours)."""
+    lab = lab_of(request)
+    who = await person(lab, authorization, request)
+    signed_in(who)
+    queues: list[Turns | RigQueue] = [lab.turns] if lab.turns is not None else []
+    if lab.broker is not None:
+        queues += [lab.queue(r["id"]) for r in lab.broker.rigs()]
+    return [q.view(t, who) for q in queues if (t := q.mine(who)) is not None]
+
+
 @router.get("/tickets/{tid}")
 async def ticket(tid: TicketId, request: Request, authorization: Annotated[str | None, Header()] = None) -> dict[str, Any]:
     """Your place (``position``, 1 = next; ``wait_s`` the longest wait), or your turn once ``granted``:
@@ -258,6 +272,7 @@ async def stop(rig_id: RigId, request: Request, authorization: Annotated[str | N
         with contextlib.suppress(HTTPException, SessionStateError):
             await s.command({"type": "stop"})
             stopped.append(s.id)
+            tell(s, f"the instructor stopped every session on {'the twin' if rig_id == 'twin' else 'this rig'}")
     return {"stopped": stopped}
 
 

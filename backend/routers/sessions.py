@@ -10,6 +10,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Body, Header, HTTPException, Request, WebSocket, WebSocketDisconnect
 from starlette.websockets import WebSocketState
 
+from ..clock import REAL
 from ..errors import SessionStateError, field_errors, unprocessable
 from ..lab import Lab
 from ..people import ANYONE, Principal
@@ -29,19 +30,26 @@ def lab_of(request: Request) -> Lab:
     return request.app.state.lab
 
 
-async def operator(session: Session, authorization: str | None, lab: Lab | None = None) -> None:
+async def operator(session: Session, authorization: str | None, lab: Lab | None = None) -> str:
     """401 without a bearer token, 403 with the wrong one: one operator per rig. The session's token, or its
-    student's own token, or the instructor's key (who may stop, reset or end any session)."""
+    student's own token, or the instructor's key (who may stop, reset or end any session): which of them
+    ("operator", "student" or "instructor")."""
     if not authorization or not authorization.lower().startswith("bearer "):
         raise HTTPException(401, detail="this needs the operator's token: Authorization: Bearer <operator_token>",
                             headers={"WWW-Authenticate": "Bearer"})
     token = authorization[7:].strip()
     if session.token_ok(token):
         session.operated = True
-        return
+        return "operator"
     who = await principal(lab, authorization) if lab is not None else None
     if who is None or not (who.kind == "instructor" or (who.kind == "student" and who.owner == session.owner)):
         raise HTTPException(403, detail="only the session's operator may do this; observers can watch the stream")
+    return who.kind
+
+
+def tell(s: Session, detail: str) -> None:
+    """A notice on the session's stream for its student's page (who stopped or ended it, and why)."""
+    s.hub.publish_threadsafe({"type": "notice", "detail": detail})
 
 
 async def principal(lab: Lab, authorization: str) -> Principal | None:
@@ -96,7 +104,9 @@ async def create(request: Request, body: Annotated[SessionIn | None, Body()] = N
     if body.rig is not None:  # an agent's rig (the broker's): anyone on a twin, a student or the instructor on a board
         reg = await asyncio.to_thread(lab.broker.rig, body.rig) if lab.broker is not None else None
         if reg is not None and who.kind == "student":  # a student's turn: the queue's bookkeeping (slot, hand-over)
-            return created(await lab.queue(body.rig).take_now(who))
+            q = lab.queue(body.rig)
+            t, s = await q.take_now(who)
+            return created(s) | {"ticket": q.view(t, who)}
         if reg is not None and who.kind == "anyone" and (reg["queue_length"] or reg["turn"]):
             raise SessionStateError(f"students wait for the rig {body.rig!r}: join the class and its queue "
                                     f"(POST /api/auth/join, then POST /api/rigs/{body.rig}/queue)")
@@ -112,8 +122,9 @@ async def create(request: Request, body: Annotated[SessionIn | None, Body()] = N
                                             "join with POST /api/auth/join {code, name} and send Authorization: "
                                             "Bearer <token> (anyone may practise on the twin: backend 'sim')",
                                 headers={"WWW-Authenticate": "Bearer"})
-        if who.kind == "student":  # a student's turn: the queue's bookkeeping (slot, hand-over)
-            return created(await lab.turns.take_now(who))
+        if who.kind == "student":  # a student's turn: the queue's bookkeeping (slot, hand-over), and its ticket
+            t, s = await lab.turns.take_now(who)
+            return created(s) | {"ticket": lab.turns.view(t, who)}
     return created(await lab.create(backend, pendulum, cart_weight, who.owner or client_of(request)))
 
 
@@ -134,13 +145,41 @@ def observed(s: Session) -> dict[str, Any]:
 
 
 @router.get("")
-async def list_sessions(request: Request, authorization: Annotated[str | None, Header()] = None) -> list[dict[str, Any]]:
-    """Every session, open or recently closed (no tokens): in full for the instructor (and for a student, their
-    own), and for everyone else only what an observer needs (id, backend, state, mode, t_s, rig, observers)."""
+async def list_sessions(request: Request, authorization: Annotated[str | None, Header()] = None,
+                        mine: bool = False) -> list[dict[str, Any]]:
+    """Every session, open or recently closed (no tokens). With the instructor's key, each names its student
+    (or "anonymous twin"), its rig, the run in progress and its age (the room at a glance); ``mine=true`` with
+    a student's token: that student's open sessions, with the same fields (the page's list, with End)."""
     lab = lab_of(request)
-    who = await person(lab, authorization, request) if authorization or request.cookies.get(COOKIE) else ANYONE
-    return [x.describe() if who.kind == "instructor" or (who.kind == "student" and x.owner == who.owner)
-            else observed(x) for x in list(lab.sessions.values())]
+    if not (authorization or request.cookies.get(COOKIE)):
+        if mine:
+            raise HTTPException(401, detail="mine=true lists a signed-in student's sessions: send Authorization: "
+                                            "Bearer <your token from POST /api/auth/join>",
+                                headers={"WWW-Authenticate": "Bearer"})
+        return [observed(x) for x in list(lab.sessions.values())]
+    who = await person(lab, authorization, request)
+    if mine:
+        if who.kind == "anyone":
+            raise HTTPException(401, detail="mine=true lists a signed-in student's sessions: join the class first")
+        chosen = [x for x in lab.live() if x.owner == who.owner and not x.mirror]
+    elif who.kind == "instructor":
+        chosen = list(lab.sessions.values())
+    else:  # a student: their own in full, the others as an observer sees them
+        return [x.describe() if who.kind == "student" and x.owner == who.owner else observed(x)
+                for x in list(lab.sessions.values())]
+    names = await asyncio.to_thread(lambda: {o: lab.people.name_of(o) for o in {x.owner for x in chosen}})
+    return [room_row(lab, x, names.get(x.owner, "")) for x in chosen]
+
+
+def room_row(lab: Lab, s: Session, name: str) -> dict[str, Any]:
+    """A session as the instructor's room (and its student) sees it: who, on which rig, doing what, since when."""
+    run = (lab.runs.active.get(s.id) or (None,))[0]
+    rig = s.rig_id or ("twin" if s.backend == "sim" else lab.turns.rig_id if lab.turns is not None else "board")
+    return s.describe() | {
+        "student": name or ("anonymous twin" if s.backend == "sim" else "anonymous"), "owner_kind": s.owner.split(":")[0]
+        if s.owner.startswith(("student:", "instructor")) else "anyone", "rig": rig,
+        "run": {k: run.get(k) for k in ("id", "plan", "state", "progress", "step")} if run else None,
+        "age_s": round(max(0.0, REAL.wall() - s.created_at), 1)}
 
 
 @router.get("/{sid}")
@@ -154,7 +193,13 @@ async def delete(sid: str, request: Request, authorization: Annotated[str | None
     """Motor off, then close (operator only)."""
     lab = lab_of(request)
     s = lab.get(sid)
-    await operator(s, authorization, lab)
+    if await operator(s, authorization, lab) == "instructor":
+        tell(s, "the instructor ended this session: the motor was stopped and the rig made ready for the next "
+                "student")
+        t = lab.turns.holder if lab.turns is not None else None
+        if t is not None and t.session is s:  # the student's ticket says who ended the turn
+            await lab.turns.leave(t, "the instructor ended your turn")  # type: ignore[union-attr]
+            return s.describe()
     await lab.close(s)
     return s.describe()
 
@@ -169,11 +214,15 @@ async def command(sid: str, cmd: Command, request: Request,
     """
     lab = lab_of(request)
     s = lab.get(sid)
-    await operator(s, authorization, lab)
+    by = await operator(s, authorization, lab)
     if cmd.type == "heartbeat":
         s.heartbeat()
         return {"accepted": "heartbeat", "warnings": [], "session": s.describe()}
-    return await s.command(cmd.model_dump())
+    out = await s.command(cmd.model_dump())
+    if by == "instructor" and cmd.type in ("stop", "reset"):
+        tell(s, "the instructor stopped the motor of this session" if cmd.type == "stop"
+             else "the instructor reset this session")
+    return out
 
 
 @router.post("/{sid}/heartbeat")
