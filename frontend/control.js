@@ -53,6 +53,8 @@ export class ControlPart {
     $("compute").addEventListener("click", () => this.compute());
     $("poles").addEventListener("keydown", (e) => { if (e.key === "Enter") this.compute(); });
     // a K and a prediction belong to the inputs they were computed from: a change makes them stale
+    // a K and a prediction belong to the inputs they were computed from: new poles make K stale; a new tap,
+    // target or start keeps K and predicts again (a warning that no longer holds goes with the old prediction)
     for (const f of ["poles", "tap", "target", "start"]) {
       const el = $(f); if (el) el.addEventListener("input", () => this.stale(f === "poles"));
     }
@@ -66,6 +68,9 @@ export class ControlPart {
   // the rig's limits (GET /api/limits, or the session's own): the fields' bounds, checked before anything is sent
   setLimits(lim) {
     const el = (f) => this.$(f);
+    const moved = this.limits && String(this.limits.window_m) !== String(lim.window_m);
+    this.limits = { window_m: [...lim.window_m] };
+    if (moved) this.stale(false); // part (iii) starts mid-window: another window, another prediction
     // the tap: the largest a run may ask for (the regulator in the session may allow less: the rig says so)
     if (el("tap")) { const t = lim.tap_max_rad_s; el("tap").min = String(-t); el("tap").max = String(t); }
     if (el("target")) for (const f of ["target", "start"]) { el(f).min = String(lim.window_m[0]); el(f).max = String(lim.window_m[1]); }
@@ -73,8 +78,18 @@ export class ControlPart {
 
   stale(polesChanged) {
     const $ = this.$;
+    clearTimeout(this.again);
     if (polesChanged && this.K) { this.K = null; $("K").textContent = "— (the poles changed: compute again)"; $("cl").textContent = ""; }
-    if (this.prediction) { this.prediction = null; $("warnings").textContent = "the prediction is for the old inputs: compute again"; }
+    const had = this.prediction || this.predicting || this.pending;
+    this.prediction = null; this.predicting = null; this.pending = false;
+    if (!had) return;
+    if (!this.K) { $("warnings").textContent = "the prediction is for the old poles: compute again"; return; }
+    $("warnings").textContent = "";
+    this.pending = true;
+    this.again = setTimeout(() => {
+      this.pending = false;
+      const f = this.inputs(); if (f) this.predict(f).catch((err) => showError($("poles-error"), err));
+    }, 300);
   }
 
   async spec() {
@@ -96,10 +111,33 @@ export class ControlPart {
     return this.cfg.controller === "regulator" ? nums({ tap: `${id}-tap` }) : nums({ target: `${id}-target`, start: `${id}-start` });
   }
 
+  // where the run will start: part (iii)'s run re-centres the cart (mid-window), part (iv)'s moves it to "from"
+  startM(f) {
+    const w = (this.limits || window.gantry.limits).window_m;
+    return this.cfg.controller === "regulator" ? 0.5 * (w[0] + w[1]) : f.start;
+  }
+
   scenario(f) {
+    const start = { x_m: this.startM(f) };
     return this.cfg.controller === "regulator"
-      ? { controller: { type: "regulator", K: this.K }, tap: { alpha_dot_rad_s: f.tap, at_s: 0 } }
-      : { controller: { type: "integral", K: this.K, target_m: f.target } }; // from x_c = 0; a run predicts from its own start
+      ? { controller: { type: "regulator", K: this.K }, tap: { alpha_dot_rad_s: f.tap, at_s: 0 }, start }
+      : { controller: { type: "integral", K: this.K, target_m: f.target }, start };
+  }
+
+  // the twin's prediction of the run from where it starts; its warnings (each once) replace the last ones
+  async predict(f) {
+    const $ = this.$, req = { ...this.scenario(f), duration_s: this.cfg.duration, output_rate_hz: 200 };
+    this.predicting = req;
+    const p = await post("/api/simulate", req);
+    if (this.predicting !== req) return; // the inputs changed meanwhile: a newer prediction is on its way
+    this.predicting = null; this.prediction = p; this.shown = "prediction";
+    const from = `from x_c = ${fmt(req.start.x_m, 3)} m`;
+    const warn = p.events.map((e) => `predicted ${from}: ${e.kind.replace(/_/g, " ")} at ${fmt(e.t_s, 2)} s (${e.detail})`);
+    if (p.metrics.voltage_std_last_2s_v > 0.5) {
+      warn.push(`predicted ${from}: the voltage chatters at rest (std ${fmt(p.metrics.voltage_std_last_2s_v, 2)} V): gains this large were erratic on hardware`);
+    }
+    $("warnings").textContent = [...new Set(warn)].join(" · ");
+    this.draw();
   }
 
   async compute() {
@@ -116,11 +154,8 @@ export class ControlPart {
       $("K").textContent = `[${g.K.map((k) => fmt(k, 2)).join(", ")}]`;
       $("cl").textContent = `closed-loop poles: ${g.closed_loop_poles.map(cx).join(", ")}`;
       this.K = g.K; this.computedFor = f;
-      const p = await post("/api/simulate", { ...this.scenario(f), duration_s: this.cfg.duration, output_rate_hz: 200 });
-      this.prediction = p; this.shown = "prediction";
-      const warn = [...g.warnings, ...p.events.map((e) => `predicted ${e.kind.replace(/_/g, " ")} at ${fmt(e.t_s, 2)} s: ${e.detail}`)];
-      $("warnings").textContent = warn.join(" · ");
-      this.draw();
+      // the gains' own warnings are the twin's from x_c = 0: the page predicts from where the run starts instead
+      await this.predict(f);
     } catch (err) { showError($("poles-error"), err); }
   }
 

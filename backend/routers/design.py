@@ -16,6 +16,7 @@ from gantry_core import (
     place_gains,
     poles_from_spec,
 )
+from gantry_core.explore import window_centre
 from gantry_core.twin import IntegralTracker, Regulator, RigConfig, Scenario, simulate
 
 from ..errors import field_errors
@@ -37,10 +38,13 @@ def gain_warnings(model_params: GantryParams | None, K: np.ndarray, controller: 
     """What the twin predicts for the report's test of each controller: saturation, travel."""
     if model_params is None:
         return []
-    spec = Regulator(tuple(K)) if controller == "regulator" else IntegralTracker(tuple(K), 0.5)
-    scen = Scenario(8.0, tap_alpha_dot_rad_s=np.pi / 2) if controller == "regulator" else Scenario(8.0)
-    r = simulate(spec, scen, params=model_params, rig=RigConfig(), output_rate_hz=100.0)
-    what = "a pi/2 rad/s tap" if controller == "regulator" else "a 0.5 m step"
+    rig = RigConfig()
+    mid = window_centre(rig)  # a tap run starts mid-window, after a centre (the explorer's test too)
+    spec = Regulator(tuple(K), mid) if controller == "regulator" else IntegralTracker(tuple(K), 0.5)
+    scen = (Scenario(8.0, tap_alpha_dot_rad_s=np.pi / 2, initial_state=(mid, 0.0, 0.0, 0.0))
+            if controller == "regulator" else Scenario(8.0))
+    r = simulate(spec, scen, params=model_params, rig=rig, output_rate_hz=100.0)
+    what = f"a pi/2 rad/s tap from mid-window ({mid:.3f} m)" if controller == "regulator" else "a 0.5 m step from 0"
     out = []
     for e in r.events:
         out.append(f"twin prediction for {what}: {e.kind.replace('_', ' ')} at {e.t_s:.2f} s ({e.detail})")

@@ -11,7 +11,7 @@ from fastapi import APIRouter, Request, Response
 from gantry_core import GantryParams
 from gantry_core.twin import Event, simulate, simulate_batch
 
-from ..convert import check_budget, controller_spec, rig_config, scenario
+from ..convert import check_budget, controller_spec, rig_config, scenario, start_x_m
 from ..deps import SettingsDep
 from ..errors import field_errors, finite, unprocessable
 from ..schemas.common import resolve
@@ -36,9 +36,9 @@ def run_one(body: SimulateIn, settings: Settings) -> bytes:
     """In a design worker: the answer's JSON itself. Built here, not as a SimulateOut that the server would
     validate and encode again: for a 30 s run at 200 Hz that was most of the request's time."""
     params = _model_params(body)
-    spec, alpha0, hold = controller_spec(body.controller)
-    r = simulate(spec, scenario(body, alpha0, hold), params, rig_config(body, settings), body.output_rate_hz,
-                 body.settling_band)
+    spec, alpha0, hold = controller_spec(body.controller, x_start_m=start_x_m(body))
+    rig = rig_config(body, settings)
+    r = simulate(spec, scenario(body, alpha0, hold, rig), params, rig, body.output_rate_hz, body.settling_band)
 
     def series(a: np.ndarray) -> list[float] | str:
         if body.encoding == "f32":
@@ -60,11 +60,12 @@ async def simulate_many(body: BatchIn, settings: SettingsDep, request: Request) 
 
 def run_batch(body: BatchIn, settings: Settings) -> BatchOut:
     params = _model_params(body)
-    specs = [controller_spec(d, f"designs.{i}") for i, d in enumerate(body.designs)]
+    specs = [controller_spec(d, f"designs.{i}", start_x_m(body)) for i, d in enumerate(body.designs)]
     if len({(a, h) for _, a, h in specs}) > 1:
         raise unprocessable("designs", "a batch shares one scenario: free-swing designs cannot be mixed with others")
     _, alpha0, hold = specs[0]
-    res = simulate_batch([s for s, _, _ in specs], scenario(body, alpha0, hold), params, rig_config(body, settings),
+    rig = rig_config(body, settings)
+    res = simulate_batch([s for s, _, _ in specs], scenario(body, alpha0, hold, rig), params, rig,
                          min(body.output_rate_hz, 200.0), body.settling_band)
     return BatchOut(results=[DesignOut(metrics=finite(r.metrics), events=events_out(r.events), feasible=r.feasible)
                              for r in res])

@@ -116,8 +116,19 @@ class TapIn(Strict):
     at_s: float = Field(0.0, ge=0)
 
 
+class StartIn(Strict):
+    """Where the run starts: the rig's state when the law is engaged (a run's start_m, mid-window after a centre)."""
+
+    x_m: float = Field(0.0, ge=-1.0, le=1.0, description="cart position from the start position, m (inside the window)")
+    alpha_rad: float = Field(0.0, ge=-0.5, le=0.5, description="pendulum angle, rad")
+    x_dot_m_s: float = Field(0.0, ge=-2.0, le=2.0, description="cart velocity, m/s")
+    alpha_dot_rad_s: float = Field(0.0, ge=-20.0, le=20.0, description="pendulum angular velocity, rad/s")
+
+
 class ScenarioFields(Strict):
     tap: TapIn | None = None
+    start: StartIn | None = Field(None, description="the state the run starts from (default: at rest at x_c = 0); "
+                                                    "a regulator holds the cart where it starts, as the rig engages it")
     duration_s: float = Field(10.0, gt=0, le=60)
     plant: Literal["twin", "linear"] = "twin"
     sample_rate_hz: float = Field(1000.0, gt=0, le=10_000)

@@ -108,11 +108,10 @@ def _metrics(t: NDArray[np.float64], x: NDArray[np.float64], alpha: NDArray[np.f
                        "alpha_settling_time_s (disturbance band) is the robust figure")
     if isinstance(controller, IntegralTracker):
         target = controller.target_m
-        m["x_overshoot_pct"] = (
-            max(0.0, float(np.max((x - target) / target)) * 100.0) if target != 0 else math.nan
-        )
-        if target == 0:
-            reasons["x_overshoot_pct"] = "target_m is 0, so overshoot has no scale"
+        span = target - float(x[0])  # the move, from where the run starts
+        m["x_overshoot_pct"] = max(0.0, float(np.max((x - target) / span)) * 100.0) if abs(span) >= 1e-3 else math.nan
+        if abs(span) < 1e-3:
+            reasons["x_overshoot_pct"] = "the cart starts at target_m, so overshoot has no scale"
         m["x_settling_time_s"] = put("x_settling_time_s", settling_time_initial_final(t, x, target, 0.02))
     return m, reasons
 

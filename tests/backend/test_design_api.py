@@ -127,6 +127,40 @@ def test_simulate_tap_and_step(api):
     assert 0 < step["metrics"]["x_overshoot_pct"] < 10 and step["metrics"]["x_settling_time_s"] > 1
 
 
+def test_simulate_from_where_the_run_starts(api):
+    """Part (iii)'s run starts mid-window (after a centre): predicted from x_c = 0, the auto-tuned regulator's
+    tap leaves the window by its left edge (5 cm away); predicted from where the run starts, it does not."""
+    tuned = api.post("/api/autotune", json={"controller": "regulator"}).json()
+    K = tuned["best"]["K"]
+    tap = {"alpha_dot_rad_s": math.pi / 2, "at_s": 0.0}
+    body = {"controller": {"type": "regulator", "K": K}, "tap": tap, "duration_s": 8}
+    mid = api.post("/api/simulate", json={**body, "start": {"x_m": 0.275}}).json()
+    assert [e["kind"] for e in mid["events"] if e["kind"] == "x_limit"] == []
+    x = np.asarray(mid["x_m"])
+    assert_allclose(x[0], 0.275, atol=1e-4)
+    assert -0.05 < x.min() < 0.275 - 0.02 and x.max() < 0.6  # it moves, and stays inside the window
+    assert_allclose(x[-1], 0.275, atol=0.005)  # the regulator holds the cart where the run started
+    edge = api.post("/api/simulate", json=body).json()
+    assert [e["kind"] for e in edge["events"]].count("x_limit") == 1
+    many = api.post("/api/simulate/batch", json={"designs": [body["controller"]] * 2, "tap": tap, "duration_s": 8,
+                                                 "start": {"x_m": 0.275}}).json()
+    assert [r["feasible"] for r in many["results"]] == [mid["events"] == []] * 2
+    assert all("x_limit" not in [e["kind"] for e in r["events"]] for r in many["results"])
+    # a start with velocities: the state at t = 0 is the one given
+    moving = api.post("/api/simulate", json={**body, "tap": None, "start": {
+        "x_m": 0.2, "alpha_rad": 0.02, "x_dot_m_s": 0.0, "alpha_dot_rad_s": math.pi / 2}, "output_rate_hz": 1000}).json()
+    assert_allclose([moving["x_m"][0], moving["alpha_rad"][0]], [0.2, 0.02], atol=2e-3)
+
+
+def test_integral_move_predicted_from_its_start(api):
+    """Part (iv) from start_m 0.2 to 0.5: the overshoot is measured on the 0.3 m move, not on 0.5 m."""
+    body = {"controller": {"type": "integral", "K": TABLE8["K"], "target_m": 0.5}, "duration_s": 8}
+    r = api.post("/api/simulate", json={**body, "start": {"x_m": 0.2}}).json()
+    assert_allclose([r["x_m"][0], r["metrics"]["x_final_m"]], [0.2, 0.5], atol=2e-3)
+    x = np.asarray(r["x_m"])
+    assert_allclose(r["metrics"]["x_overshoot_pct"], 100 * max(0.0, x.max() - 0.5) / 0.3, rtol=1e-9)
+
+
 def test_simulate_f32_encoding_is_the_same_run_in_a_tenth_of_the_bytes(api):
     body = {"controller": {"type": "integral", "K": TABLE8["K"], "target_m": 0.5}, "duration_s": 30}
     plain = api.post("/api/simulate", json=body)
@@ -200,6 +234,17 @@ BAD = [
     ("/api/simulate", {"controller": {"type": "warp"}}, "does not match any of the expected tags"),
     ("/api/simulate", {"controller": {"type": "sine", "amplitude_v": 1, "omega_rad_s": 1},
                        "tap": {"alpha_dot_rad_s": 1, "at_s": 20}}, "falls after the run ends"),
+    ("/api/simulate", {"controller": {"type": "regulator", "K": TABLE5["K"]}, "start": {"x_m": 0.7}},
+     "body.start.x_m: the run must start inside the travel window"),
+    ("/api/simulate", {"controller": {"type": "regulator", "K": TABLE5["K"]}, "start": {"alpha_dot_rad_s": "fast"}},
+     "body.start.alpha_dot_rad_s: Input should be a valid number"),
+    ("/api/simulate", {"controller": {"type": "regulator", "K": TABLE5["K"]}, "start": {"x_m": 0.1, "v": 2}},
+     "body.start.v: Extra inputs are not permitted"),
+    ("/api/simulate", {"controller": {"type": "regulator", "K": TABLE5["K"]}, "start": {"alpha_rad": 3}},
+     "body.start.alpha_rad: Input should be less than or equal to 0.5"),
+    ("/api/simulate", {"controller": {"type": "free_swing"}, "start": {"x_m": 0.1}}, "body.start: a free swing"),
+    ("/api/simulate/batch", {"designs": [{"type": "regulator", "K": TABLE5["K"]}], "start": {"x_m": -0.3}},
+     "body.start.x_m: the run must start inside"),
     ("/api/simulate/batch", {"designs": [{"type": "regulator", "K": TABLE5["K"]}] * 10_001}, "at most 10000"),
     ("/api/simulate/batch", {"designs": [{"type": "regulator", "K": TABLE5["K"]}] * 5000, "duration_s": 60},
      "over the limit"),
