@@ -60,7 +60,7 @@ function applyLimits(src) {
   for (const k of ["v_max", "x_max_m", "window_m", "stops_m", "tap_max_rad_s", "tap_limit_rad_s"]) if (src[k] !== undefined) limits[k] = src[k];
   view.setLimits(limits);
   for (const c of controls) c.setLimits(limits);
-  setBounds("sine-amp", 0.1, limits.v_max);
+  setBounds("sine-amp", 0.1, limits.v_max); setBounds("sweep-amp", 0.1, limits.v_max);
 }
 
 // the readout under the rig, 4 times a second (a screen reader's user reads it when they want to)

@@ -1,5 +1,5 @@
 // Parts (i) and (ii): the model and the free-swing run; the Bode plot, sine-test runs and sweeps.
-import { cx, fmt, post, showError } from "./api.js";
+import { cx, esc, fmt, post, showError } from "./api.js";
 import { HUE, plot } from "./charts.js";
 import { nums } from "./form.js";
 import { renderTable } from "./notebook.js";
@@ -71,11 +71,33 @@ export class BodePart {
       if (f) this.run({ plan: "sine_test", ...f });
     });
     $("run-sweep").addEventListener("click", () => {
-      const f = nums({ amplitude_v: "sine-amp", omega_min_rad_s: "sweep-min", omega_max_rad_s: "sweep-max", count: "sweep-count",
-        cycles: "sine-cycles" });
+      // an empty amplitude: the server picks the largest the twin keeps inside the window at every point
+      const auto = $("sweep-amp").value.trim() === "";
+      const f = nums({ ...(auto ? {} : { amplitude_v: "sweep-amp" }), omega_min_rad_s: "sweep-min", omega_max_rad_s: "sweep-max",
+        count: "sweep-count", cycles: "sine-cycles" });
       if (f) this.run({ plan: "bode_sweep", ...f });
     });
-    notebook.on(() => { renderTable($("table4"), notebook.table("table4")); this.draw(); });
+    notebook.on(() => { this.table4(notebook.table("table4")); this.draw(); });
+    notebook.onRun((run) => { // which point of a sweep is running, and at which frequency
+      if (run && run.plan === "bode_sweep" && run.step) $("sine-status").textContent = `sweep running… ${run.step}`;
+    });
+  }
+
+  // Table 4, ordered by ω (the server's order); a long note is a numbered footnote under the table, so every row
+  // stays one line high
+  table4(t) {
+    if (!t) return;
+    const col = t.columns.indexOf("note"), notes = [];
+    const rows = t.rows.map((r) => r.map((v, i) => {
+      if (i !== col || !v) return v;
+      let n = notes.indexOf(v);
+      if (n < 0) { notes.push(v); n = notes.length - 1; }
+      return `see note ${n + 1}`;
+    }));
+    renderTable($("table4"), { ...t, rows });
+    const ol = $("table4-notes");
+    ol.hidden = !notes.length;
+    ol.innerHTML = notes.map((n) => `<li>${esc(n)}</li>`).join("");
   }
 
   get points() {
@@ -123,8 +145,11 @@ export class BodePart {
     try {
       const run = await this.nb.run(plan);
       const last = plan.plan === "bode_sweep" ? run.result.points[run.result.points.length - 1] : run.result;
+      const chosen = run.result.amplitude_chosen;
       $("sine-status").textContent = plan.plan === "bode_sweep"
-        ? `${run.result.points.length} points measured (largest difference from the model ${fmt(run.result.max_error_vs_model_pct, 1)} %)`
+        ? `${run.result.points.length} points measured at ${fmt(run.result.amplitude_v, 3)} V` +
+          (chosen ? ` (the largest that stays in the window at every point, limited at ${fmt(chosen.limited_by_omega_rad_s, 3)} rad/s)` : "") +
+          `; largest difference from the model ${fmt(run.result.max_error_vs_model_pct, 1)} %`
         : `|G| = ${fmt(last.gain_rad_per_v, 4)} rad/V at ${fmt(last.omega_rad_s, 3)} rad/s`;
       $("sine-note").textContent = last.note || "";
     } catch (err) { showError($("sine-error"), err); $("sine-status").textContent = ""; }

@@ -37,7 +37,8 @@ def _poles(run: dict[str, Any]) -> str:
 
 
 def sine_points(runs: list[dict[str, Any]]) -> list[tuple[str, dict[str, Any]]]:
-    """(run id, point) of every sine test and every point of every sweep, in the order they ran."""
+    """(run id, point) of every sine test and every point of every sweep, in the order they ran (Table 4 orders
+    them by omega)."""
     out: list[tuple[str, dict[str, Any]]] = []
     for r in runs:
         if r["plan"] == "sine_test" and r["state"] == "done":
@@ -68,7 +69,7 @@ def notebook_tables(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
     t4 = [[p["omega_rad_s"], p["amplitude_v"], p["model_gain_rad_per_v"], p["gain_rad_per_v"], p["model_gain_db"],
            p["gain_db"], p["error_vs_model_pct"], p["model_phase_deg"], p["phase_deg"], p["twin_gain_rad_per_v"],
-           p.get("note"), rid] for rid, p in sine_points(runs)]
+           p.get("note"), rid] for rid, p in sorted(sine_points(runs), key=lambda q: q[1]["omega_rad_s"])]
 
     t56 = []
     for r in (r for r in done if r["plan"] == "tap_response"):

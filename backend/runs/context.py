@@ -56,6 +56,7 @@ class RunContext:
         self.notes: list[str] = []
         self._on_step = on_step
         self._step = ""
+        self.stage = ""  # where in a longer run the steps are (a sweep's point and frequency), told before each
         self.step = "starting"  # what the run is doing: told to the run's readers, named if it fails or overruns
         self._clock = (self.t_s, self.clock.now())  # the session's clock when it last moved, and when that was
 
@@ -65,8 +66,8 @@ class RunContext:
 
     @step.setter
     def step(self, what: str) -> None:
-        self._step = what
-        self._on_step(what)
+        self._step = f"{self.stage}: {what}" if self.stage else what
+        self._on_step(self._step)
 
     @property
     def twin(self) -> bool:

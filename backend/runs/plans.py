@@ -22,6 +22,7 @@ from gantry_core import (
     frequency_response,
     pendulum_frequency,
 )
+from gantry_core.explore import window_centre
 from gantry_core.twin import runs as measure
 
 from ..schemas.runs import (
@@ -60,7 +61,7 @@ def expected_length_s(plan: Any, model: LinearModel) -> float:
         return plan.duration_s + 1.0
     if isinstance(plan, SineTestPlan | BodeSweepPlan):
         settle = plan.settle_s if plan.settle_s is not None else measure.auto_settle_s(model)
-        omegas = [plan.omega_rad_s] if isinstance(plan, SineTestPlan) else plan.frequencies()
+        omegas = [plan.omega_rad_s] if isinstance(plan, SineTestPlan) else plan.frequencies(coupled_mode(model)[0])
         return sum(measure.sine_length_s(w, settle, plan.cycles) + MOVE_ALLOWANCE_S for w in omegas)
     if isinstance(plan, TapResponsePlan | StepResponsePlan):
         return plan.duration_s + 2 * MOVE_ALLOWANCE_S
@@ -118,7 +119,8 @@ async def _free_swing(ctx: RunContext, plan: FreeSwingPlan, run: dict[str, Any])
 
 async def sine_point(ctx: RunContext, amplitude_v: float, omega: float, settle_s: float | None, cycles: int,
                      run: dict[str, Any], p0: float, p1: float) -> tuple[dict[str, Any], dict[str, Any]]:
-    """One sine test: re-centre, drive, wait settle_s + cycles, measure; (result, prediction)."""
+    """One sine test: re-centre, drive, wait settle_s + cycles, measure; (result, prediction). The steps it
+    tells are prefixed with ctx.stage (a sweep's 'point 3 of 9, 3.1 rad/s')."""
     params, rig = ctx.s.params, ctx.s.rig
     model = LinearModel.from_params(params)
     settle = settle_s if settle_s is not None else measure.auto_settle_s(model)
@@ -160,15 +162,34 @@ async def sine_point(ctx: RunContext, amplitude_v: float, omega: float, settle_s
 
 
 async def _sweep(ctx: RunContext, plan: BodeSweepPlan, run: dict[str, Any]) -> None:
-    omegas = plan.frequencies()
-    points: list[dict[str, Any]] = []
-    run["result"] = {"points": points}
-    for i, w in enumerate(omegas):
-        point, _ = await sine_point(ctx, plan.amplitude_v, w, plan.settle_s, plan.cycles, run,
-                                    i / len(omegas), (i + 1) / len(omegas))
-        points.append(point)
-        ctx.save()
     model = LinearModel.from_params(ctx.s.params)
+    omegas = plan.frequencies(coupled_mode(model)[0])
+    amplitude, chosen = plan.amplitude_v, None
+    if amplitude is None:  # the largest that the twin predicts keeps the cart in the window at every point
+        settle = plan.settle_s if plan.settle_s is not None else measure.auto_settle_s(model)
+        centre = (window_centre(ctx.s.rig), 0.0, 0.0, 0.0)  # each point starts re-centred
+        amplitude, limiting = await ctx.compute("choosing the amplitude: the largest the twin keeps in the window",
+                                                measure.largest_sine_amplitude, omegas, settle, plan.cycles, centre,
+                                                ctx.s.params, ctx.s.rig)
+        if amplitude <= 0.0:
+            raise RunFailedError(f"no amplitude keeps the cart inside the travel window at {limiting:g} rad/s: "
+                                 "give omega_min_rad_s higher")
+        chosen = {"amplitude_v": amplitude, "limited_by_omega_rad_s": limiting,
+                  "rule": "the largest amplitude (to 0.05 V, 90 %) at which the twin keeps the cart inside the travel "
+                          "window at every point, from mid-window"}
+        ctx.notes.append(f"amplitude {amplitude:g} V chosen: the largest that stays in the window at every point "
+                         f"(limited at {limiting:.3g} rad/s)")
+    points: list[dict[str, Any]] = []
+    run["result"] = {"points": points, "omegas_rad_s": omegas, "amplitude_v": amplitude, "amplitude_chosen": chosen}
+    try:
+        for i, w in enumerate(omegas):
+            ctx.stage = f"point {i + 1} of {len(omegas)}, {w:.3g} rad/s"
+            point, _ = await sine_point(ctx, amplitude, w, plan.settle_s, plan.cycles, run,
+                                        i / len(omegas), (i + 1) / len(omegas))
+            points.append(point)
+            ctx.save()
+    finally:
+        ctx.stage = ""
     grid = np.geomspace(min(omegas) / 2, max(omegas) * 2, 200)
     curve = frequency_response(model, grid)
     # the curve's phase on the same branch as the points' (unwrapped from 0.01 rad/s up)
@@ -179,7 +200,8 @@ async def _sweep(ctx: RunContext, plan: BodeSweepPlan, run: dict[str, Any]) -> N
                          "omega_n_rad_s": wn, "zeta": zeta}
     worst = max(points, key=lambda q: abs(q["error_vs_model_pct"]))
     run["result"] = {"points": points, "max_error_vs_model_pct": worst["error_vs_model_pct"],
-                     "peak_omega_rad_s": max(points, key=lambda q: q["gain_rad_per_v"])["omega_rad_s"]}
+                     "peak_omega_rad_s": max(points, key=lambda q: q["gain_rad_per_v"])["omega_rad_s"],
+                     "omegas_rad_s": omegas, "amplitude_v": amplitude, "amplitude_chosen": chosen}
 
 
 # ---- parts (iii) and (iv) ----------------------------------------------------------------------

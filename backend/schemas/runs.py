@@ -7,6 +7,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Field, model_validator
 
+from gantry_core.twin.runs import log_points
+
 from ..rig.envelope import PULSE_MAX_V
 from .common import IntegralGains, RegulatorGains, Strict
 
@@ -46,15 +48,19 @@ class SineTestPlan(_Plan):
 
 
 class BodeSweepPlan(_Plan):
-    """Part (ii) automated: one sine test per frequency, in order (a list, or a range and a count)."""
+    """Part (ii) automated: one sine test per frequency, in order (a list, or a range and a count). By default
+    (nothing but the plan) 9 points log-spaced from 2 to 10 rad/s with omega_n among them, at the largest
+    amplitude the twin predicts keeps the cart inside the travel window at every point."""
 
     plan: Literal["bode_sweep"]
-    amplitude_v: float = Field(0.5, gt=0, le=10)
+    amplitude_v: float | None = Field(None, gt=0, le=10, description="default: the largest amplitude (V) that the "
+                                      "twin predicts keeps the cart inside the window at every point, from mid-window")
     omegas_rad_s: Annotated[list[Omega], Field(min_length=1, max_length=40)] | None = None
     omega_min_rad_s: Omega | None = None
     omega_max_rad_s: Omega | None = None
     count: int | None = Field(None, ge=2, le=40)
-    spacing: Literal["linear", "log"] = "linear"
+    spacing: Literal["linear", "log"] = Field("log", description="log: log-spaced with omega_n among the points "
+                                                                 "(when it lies in the range); linear: equal steps")
     settle_s: float | None = Field(None, ge=0, le=60)
     cycles: int = Field(5, ge=1, le=50)
 
@@ -64,19 +70,26 @@ class BodeSweepPlan(_Plan):
         if self.omegas_rad_s is not None and any(v is not None for v in ranged):
             raise ValueError("give omegas_rad_s, or omega_min_rad_s, omega_max_rad_s and count, not both")
         if self.omegas_rad_s is None:
-            if any(v is None for v in ranged):
-                raise ValueError("give omegas_rad_s (a list), or omega_min_rad_s, omega_max_rad_s and count")
-            if self.omega_min_rad_s >= self.omega_max_rad_s:  # type: ignore[operator]
-                raise ValueError("omega_min_rad_s must be below omega_max_rad_s")
+            lo, hi = self.range()
+            if lo >= hi:
+                raise ValueError(f"omega_min_rad_s ({lo:g}) must be below omega_max_rad_s ({hi:g})")
         return self
 
-    def frequencies(self) -> list[float]:
+    def range(self) -> tuple[float, float]:
+        return (DEFAULT_SWEEP[0] if self.omega_min_rad_s is None else float(self.omega_min_rad_s),
+                DEFAULT_SWEEP[1] if self.omega_max_rad_s is None else float(self.omega_max_rad_s))
+
+    def frequencies(self, omega_n_rad_s: float) -> list[float]:
+        """The points, rad/s: the list given, or the range's (log-spaced with omega_n among them, or linear)."""
         if self.omegas_rad_s is not None:
             return list(self.omegas_rad_s)
-        lo, hi, n = float(self.omega_min_rad_s), float(self.omega_max_rad_s), int(self.count)  # type: ignore[arg-type]
+        (lo, hi), n = self.range(), DEFAULT_SWEEP[2] if self.count is None else int(self.count)
         if self.spacing == "log":
-            return [lo * (hi / lo) ** (i / (n - 1)) for i in range(n)]
+            return log_points(lo, hi, n, omega_n_rad_s)
         return [lo + (hi - lo) * i / (n - 1) for i in range(n)]
+
+
+DEFAULT_SWEEP = (2.0, 10.0, 9)  # rad/s, rad/s, points: the lab's 3 and 7 rad/s inside, and omega_n between
 
 
 class TapResponsePlan(_Plan):

@@ -129,6 +129,56 @@ def twin_gain(amplitude_v: float, omega_rad_s: float, settle_s: float, cycles: i
     return sine_measure(r.t_s, r.alpha_meas_rad, omega_rad_s, amplitude_v, settle_s)
 
 
+def log_points(lo: float, hi: float, n: int, through: float) -> list[float]:
+    """n frequencies from lo to hi, log-spaced, with ``through`` (omega_n) among them when it lies inside and
+    n >= 3: each side of it log-spaced, its share of the n - 1 steps that of its width in log(omega).
+
+    >>> [round(w, 3) for w in log_points(2, 10, 9, 4.8065)]
+    [2.0, 2.49, 3.1, 3.86, 4.806, 5.773, 6.933, 8.326, 10.0]
+    """
+    if not (lo < through < hi and n >= 3):
+        return [lo * (hi / lo) ** (i / (n - 1)) for i in range(n)]
+    below = min(n - 2, max(1, round((n - 1) * math.log(through / lo) / math.log(hi / lo))))
+    above = n - 1 - below
+    return ([lo * (through / lo) ** (i / below) for i in range(below)]
+            + [through * (hi / through) ** (i / above) for i in range(above + 1)])
+
+
+def largest_sine_amplitude(omegas_rad_s: Sequence[float], settle_s: float, cycles: int, x0: State,
+                           params: GantryParams, rig: RigConfig, v_high: float | None = None,
+                           margin: float = 0.9) -> tuple[float, float]:
+    """The largest amplitude (V) whose sine test at every omega keeps the cart inside the travel window on the
+    twin from x0 (as the rig vets each sine: for the test's length and a second more), times ``margin`` (the
+    run's own start is a few mm from x0), rounded down to 0.05 V; and the omega that limits it.
+
+    The slowest omega first (it swings the cart furthest): bisection there, then each other omega only checks
+    the amplitude found so far and bisects below it if it does not fit (about 20 runs of the twin in all).
+
+    Examples
+    --------
+    >>> v, w = largest_sine_amplitude([3.0, 7.0], 4.0, 2, (0.275, 0.0, 0.0, 0.0), GantryParams(), RigConfig())
+    >>> v, w
+    (3.2, 3.0)
+    """
+    v_high = float(rig.v_max if v_high is None else v_high)
+
+    def fits(v: float, w: float) -> bool:
+        r = simulate(SineVoltage(v, w, 0.0), Scenario(sine_length_s(w, settle_s, cycles) + 1.0,
+                                                       initial_state=_state(x0)), params, rig, output_rate_hz=50.0)
+        return not any(e.kind in ("x_limit", "end_stop") for e in r.events)
+
+    best, limiting = v_high, float(min(omegas_rad_s))
+    for w in sorted(float(w) for w in omegas_rad_s):
+        if fits(best, w):
+            continue
+        lo, hi = 0.0, best
+        for _ in range(10):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if fits(mid, w) else (lo, mid)
+        best, limiting = lo, w
+    return math.floor(20.0 * margin * best + 1e-9) / 20.0, limiting
+
+
 def linear_range(omega_rad_s: float, settle_s: float, cycles: int, params: GantryParams, rig: RigConfig,
                  v_high: float, tolerance: float = LINEAR_TOLERANCE) -> tuple[float, float]:
     """The largest amplitude (V) at omega whose twin response stays within ``tolerance`` of the linear

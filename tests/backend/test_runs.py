@@ -139,7 +139,7 @@ def test_a_tap_run_under_full_cpu_load_measures_what_the_twin_predicts(client, s
 @pytest.mark.slow
 def test_a_bode_sweep_measures_the_linear_model_at_half_a_volt(op):
     rid = op.run({"plan": "bode_sweep", "amplitude_v": 0.5, "omega_min_rad_s": 2, "omega_max_rad_s": 10,
-                  "count": 6}).json()["id"]
+                  "count": 6, "spacing": "linear"}).json()["id"]
     run = op.finish(rid)
     assert run["state"] == "done", run["reason"]
     pts = run["result"]["points"]
