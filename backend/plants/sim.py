@@ -31,6 +31,7 @@ class SimPlant:
         self._started = False
         self.end_stop = 0
         self.closed = False
+        self._held_at: float | None = None
 
     @property
     def lag_s(self) -> float:
@@ -52,6 +53,16 @@ class SimPlant:
 
     def write(self, volts: float) -> None:
         self._volts = float(volts)
+
+    # the twin's clock can stop (backend.rig.hold): while held no sample is due; the pacing then goes on from
+    # where it stopped, never catching up the pause
+    def hold(self) -> None:
+        self._held_at = self._clock()
+
+    def resume(self) -> None:
+        if self._held_at is not None:
+            self._t0 += self._clock() - self._held_at
+            self._held_at = None
 
     def close(self) -> None:
         self.closed = True

@@ -43,6 +43,7 @@ from ..clock import REAL, Clock
 from ..plants import Plant, PlantError
 from . import envelope as env
 from .errors import Refused, state_error, unprocessable
+from .hold import Holdable, OperatorHold
 from .outbox import Outbox
 
 log = logging.getLogger("gantry.rig")
@@ -180,6 +181,8 @@ class RigSession:
         # while a law runs: the model fed with the same volts beside the rig (its residual on the stream)
         self.shadow = ShadowTwin(params, rig)
         self.shadow_trip = False  # trip (not only tell) on a residual beyond the bounds
+        # the twin holds for a lost operator instead of tripping (backend.rig.hold); a board never does
+        self.hold = OperatorHold(clock=clock) if plant.kind == "sim" and isinstance(plant, Holdable) else None
         self._thread = threading.Thread(target=self._run, name=f"gantry-loop-{sid}", daemon=True)
         self._thread.start()
 
@@ -221,7 +224,8 @@ class RigSession:
                 "recording": dict(self.recording) if self.recording else None, "lag_s": self.lag_s,
                 "loop": self.loop_stats, "commissioned": self.commissioned,
                 "samples": self._n_late, "samples_late": self.n_late,
-                "lockstep": bool(getattr(self.plant, "lockstep", False))}
+                "lockstep": bool(getattr(self.plant, "lockstep", False)),
+                "hold": self.hold.describe() if self.hold is not None else None}
 
     # ---- liveness (rig process's reader thread) ----------------------------------------------
 
@@ -469,6 +473,9 @@ class RigSession:
         speed = float(getattr(plant, "speed", 1.0))
         try:
             while not self._stop.is_set():
+                if self.hold is not None and self.hold.held:
+                    t_wall0 += self._holding()  # the pause is no lateness
+                    continue
                 s = plant.read()
                 now = time.monotonic()
                 if self._n_late == 0:
@@ -487,6 +494,9 @@ class RigSession:
                 v_cmd, v = ctrl.step(s.x_m, s.alpha_rad, s.t_s)
                 if self.state is State.RUNNING:
                     why = self._guard()
+                    if why == "operator_lost" and self.hold is not None:
+                        self._begin_hold()  # this sample is applied as ever; the clock stops after it
+                        why = ""
                     if why:
                         v = 0.0
                         self._trip(why, self._detail(why, s.x_m, v_cmd))
@@ -519,9 +529,9 @@ class RigSession:
                 self._last = (s.t_s, s.x_m, s.alpha_rad, v)
                 buf[i] = self._last
                 i += 1
-                if i == n:
+                if i == n or (i and self.hold is not None and self.hold.held):  # all of it out before a hold
+                    self._flush(buf[:i])
                     i = 0
-                    self._flush(buf)
                 if self.recording and s.t_s >= self.recording["t_end_s"]:
                     self._record_stop()
         except PlantError as exc:
@@ -535,6 +545,39 @@ class RigSession:
             self._safe_off()
             if i:
                 self._flush(buf[:i])
+
+    def _begin_hold(self) -> None:
+        """The twin's operator is lost: its clock stops after this sample (the loop holds until they are back)."""
+        assert self.hold is not None
+        self.hold.begin(self._operator_lost(self.clock.now()), self.t_s)
+        self.plant.hold()  # type: ignore[attr-defined]
+        self._event("held", self.hold.begin_text())
+        self._publish({"type": "state", **self.describe()})
+
+    def _holding(self) -> float:
+        """One turn of the loop while the twin holds: commands, then resume, trip or wait 5 ms. The hold's
+        length (wall seconds) when it ends, else 0."""
+        assert self.hold is not None
+        while not self._commands.empty():
+            self._commands.get_nowait()()
+        now = self.clock.now()
+        lost, gone = self._operator_lost(now), self.server.lost(now)
+        if self.state is State.RUNNING and lost and not gone and not self.hold.expired():
+            time.sleep(0.005)
+            return 0.0
+        held_s = self.hold.end()
+        self.plant.resume()  # type: ignore[attr-defined]
+        if self.state is not State.RUNNING:  # stopped, reset or closed meanwhile: nothing to hold for
+            self._event("resumed", f"the motor was stopped after {held_s:.1f} s held; the twin's clock goes on")
+        elif gone:
+            self._trip("server_lost", f"{gone} while the twin held; motor cut to 0 V")
+        elif lost:
+            self._trip("operator_lost", f"{lost}; the twin held {held_s:.0f} s for its operator, who did not "
+                                        "come back: motor cut to 0 V")
+        else:
+            self._event("resumed", f"the operator is back after {held_s:.1f} s: the twin goes on where it held")
+        self._publish({"type": "state", **self.describe()})
+        return held_s
 
     def _shadowed(self, t_s: float, x_m: float, alpha_rad: float, v: float) -> None:
         detail = self.shadow.alarm(t_s, *self.shadow.step(x_m, alpha_rad, v, self.present_state))

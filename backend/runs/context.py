@@ -81,7 +81,7 @@ class RunContext:
     def _clock_moving(self) -> None:
         """RunFailedError when the rig's samples have stopped arriving (not its trip: that is check's)."""
         t, now = self.t_s, self.clock.now()
-        if t != self._clock[0]:
+        if t != self._clock[0] or (self.s.describe().get("hold") or {}).get("held"):  # a held twin's clock stops
             self._clock = (t, now)
         elif now - self._clock[1] > CLOCK_STALL_S:
             raise RunFailedError(f"no samples from the rig for {now - self._clock[1]:.0f} s (its clock stopped at "

@@ -181,14 +181,13 @@ def test_a_killed_replica_leaves_no_motor_driven_and_the_other_serves_on(lab):
             until(lambda: any(abs(v) > 0.5 for v in seen_b.v[-100:]), 5)
             killed = time.monotonic()
             c.kill()
-            # the operator's signs came through C: the rig stops the motor by itself within its 0.5 s liveness
-            lost = until(lambda: [m for m in seen_b.of("event") if m["kind"] == "operator_lost"], 2.0)
+            # the operator's signs came through C: within its 0.5 s liveness the rig, a twin, holds by itself (its
+            # clock stops: no sample, no volt after it; a board would stop its motor, test_lab_edges.py)
+            lost = until(lambda: [m for m in seen_b.of("event") if m["kind"] == "held"], 2.0)
             assert time.monotonic() - killed < 1.5 and lost
             t_lost = lost[0]["t_s"]
-            until(lambda: seen_b.t and seen_b.t[-1] > t_lost + 0.5, 3)
-            with seen_b._lock:
-                after = [v for t, v in zip(seen_b.t, seen_b.v, strict=True) if t > t_lost]
-            assert after and all(v == 0.0 for v in after)
+            time.sleep(0.5)
+            assert seen_b.t[-1] <= t_lost + 1e-9
             # C's key lapses: the agent closes its session and the rig is free for the next student, on B
             until(lambda: httpx.get(b + f"/api/sessions/{sid}").json()["state"] == "closed", 6)
             until(lambda: rig(b, "r1")["state"] == "free", 8, step_s=0.1)

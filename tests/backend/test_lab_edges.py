@@ -1,8 +1,11 @@
-"""The rough edges of the lab's parts (#27) on a real server: the sweep that works by default."""
+"""The rough edges of the lab's parts (#27) on a real server: the sweep that works by default, a twin that waits
+for its student (and a board that does not)."""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import httpx
 import numpy as np
@@ -12,8 +15,10 @@ from gantry_core import GantryParams, LinearModel, coupled_mode
 from gantry_core.twin import RigConfig, Scenario, SineVoltage, simulate
 from gantry_core.twin.runs import auto_settle_s, log_points, sine_length_s
 
-from ..conftest import running_server
-from .test_runs import Op
+from ..conftest import INSTRUCTOR, running_server
+from .conftest import commissioned
+from .streams import Stream
+from .test_runs import K5, Op, auth
 
 W_N = 4.8065
 
@@ -74,3 +79,114 @@ def test_a_sweep_with_nothing_but_its_plan_ends_done(op):
     t4 = next(t for t in op.c.get(f"/api/notebooks/{nb}").json()["tables"] if t["id"] == "table4")
     omegas = [row[0] for row in t4["rows"]]
     assert omegas == sorted(omegas) and len(omegas) == 10 and 7.5 in omegas
+
+
+def finish(c: httpx.Client, rid: str, timeout_s: float) -> dict:
+    deadline = time.monotonic() + timeout_s
+    while (run := c.get(f"/api/runs/{rid}").json())["state"] not in ("done", "failed", "interrupted"):
+        assert time.monotonic() < deadline, (run["state"], run.get("step"))
+        time.sleep(0.2)
+    return run
+
+
+def states(st: Stream) -> list[str]:
+    return [m["state"] for m in st.of("state")] + [m["state"] for m in st.of("hello")]
+
+
+@pytest.mark.realtime
+@pytest.mark.slow
+def test_a_twin_run_whose_operator_drops_for_2_s_holds_and_ends_done(client, server):
+    """The operator's stream closes mid-tap-response (a reload, a lost Wi-Fi) and comes back 2 s later: the twin
+    held (its clock stopped, no sample made) instead of tripping, resumed, and the run ends done; its window has
+    every sample, and measured equals the twin's prediction as without the drop."""
+    s = client.post("/api/sessions", json={"backend": "sim"}).json()
+    sid, token = s["id"], s["operator_token"]
+    op, obs = Stream(server, sid, token), Stream(server, sid)
+    try:
+        obs.wait(lambda st: len(st.t) > 20, 10, "samples")
+        rid = client.post(f"/api/sessions/{sid}/runs", json={"plan": "tap_response", "K": K5},
+                          headers=auth(token)).json()["id"]
+        obs.wait(lambda st: any((m.get("step") or "").startswith("recording the response") for m in st.of("run")),
+                 60, "the tap's response being recorded")
+        time.sleep(0.5)
+        op.close()  # the page goes away
+        # (on a loaded machine the twin may also have held a moment for heartbeats that came late: as it should)
+        obs.wait(lambda st: any(e["kind"] == "held" and "closed" in e["detail"] for e in st.of("event")), 3,
+                 "the twin holding")
+        held = next(e for e in obs.of("event") if e["kind"] == "held" and "closed" in e["detail"])
+        assert "within 60 s" in held["detail"]
+        t_held = obs.t[-1]
+        time.sleep(2.0)  # the operator away for 2 s: the twin's clock has stopped
+        assert obs.t[-1] == t_held, "no sample while the twin holds"
+        desc = client.get(f"/api/sessions/{sid}").json()
+        assert desc["state"] == "running" and desc["hold"]["held"] and desc["hold"]["grace_s"] == 60
+        assert client.get(f"/api/runs/{rid}").json()["state"] == "running"
+        op = Stream(server, sid, token)  # back: the page reloaded
+        obs.wait(lambda st: any(e["kind"] == "resumed" and e["t_s"] >= held["t_s"] for e in st.of("event")), 3,
+                 "the twin resuming")
+        run = finish(client, rid, 60)
+        assert run["state"] == "done", run["reason"]
+        assert "tripped" not in states(obs) and "tripped" not in states(op)
+        assert not any(e["kind"] == "operator_lost" for e in obs.of("event"))
+        resumed = next(e for e in obs.of("event") if e["kind"] == "resumed" and e["t_s"] >= held["t_s"])
+        assert resumed["t_s"] == pytest.approx(held["t_s"], abs=2e-3) and "after 2." in resumed["detail"]
+        # every sample of the run's window, 1 ms apart across the pause; and the twin's figures as predicted
+        t = np.asarray(obs.since(run["t_stimulus_s"])[0])
+        t = t[t <= run["t_stimulus_s"] + 8.0]
+        assert np.all(np.diff(t) < 1.5 * 4e-3)  # the observer's 250 Hz, no gap at the hold
+        m = run["result"]["metrics"]
+        for name in ("peak_alpha_deg", "alpha_settling_time_s", "peak_voltage_v"):
+            assert m[name]["measured"] == pytest.approx(m[name]["predicted"], rel=0.02), name
+        hold = client.get(f"/api/sessions/{sid}").json()["hold"]
+        assert hold["held"] is False and hold["count"] >= 1 and hold["total_s"] >= 2.0
+    finally:
+        op.close()
+        obs.close()
+        client.delete(f"/api/sessions/{sid}", headers=auth(token))
+
+
+@pytest.mark.realtime
+def test_on_the_board_double_the_same_drop_still_stops_the_motor_within_0_6_s(tmp_path: Path, monkeypatch):
+    """quanser-emulated (the HIL double over the twin): the operator's stream drops while a sine drives the
+    motor; the board writes 0 V within 0.6 s and the session trips (operator_lost); back 2 s later, it is still
+    tripped, and nothing held."""
+    writes = tmp_path / "writes.log"
+    monkeypatch.setenv("GANTRY_HIL_DOUBLE_LOG", str(writes))
+    commissioned(tmp_path / "data", board="q2_usb:0 (emulated)")
+    with running_server(tmp_path / "data", backend="quanser", quanser_sdk="emulated") as base, \
+            httpx.Client(base_url=base, timeout=30) as c:
+        s = c.post("/api/sessions", json={"backend": "quanser"}, headers=INSTRUCTOR).json()
+        sid, token = s["id"], s["operator_token"]
+        op, obs = Stream(base, sid, token), Stream(base, sid)
+        try:
+            obs.wait(lambda st: len(st.t) > 20, 10, "samples")
+            r = c.post(f"/api/sessions/{sid}/commands", json={"type": "sine", "amplitude_v": 1.0, "omega_rad_s": 3},
+                       headers=auth(token))
+            assert r.status_code == 200, r.text
+            obs.wait(lambda st: any(abs(v) > 0.5 for v in st.v[-50:]), 5, "the motor driven")
+            assert r.json()["session"]["hold"] is None  # a board never holds
+            dropped = time.monotonic()
+            op.close()
+            obs.wait(lambda st: any(e["kind"] == "operator_lost" for e in st.of("event")), 3, "operator_lost")
+            zero = next(t for t, v in board_writes(writes) if t > dropped and v == 0.0)
+            assert zero - dropped <= 0.6, zero - dropped
+            time.sleep(2.0)
+            op = Stream(base, sid, token)
+            op.wait(lambda st: bool(st.of("hello")) and st.of("hello")[-1]["role"] == "operator", 5, "the operator back")
+            desc = c.get(f"/api/sessions/{sid}").json()
+            assert desc["state"] == "tripped" and desc["mode"] == "off"
+            assert not any(e["kind"] in ("held", "resumed") for e in obs.of("event"))
+            assert all(v == 0.0 for _, v in board_writes(writes) if _ > zero)
+        finally:
+            op.close()
+            obs.close()
+            c.delete(f"/api/sessions/{sid}", headers=auth(token))
+
+
+def board_writes(log: Path) -> list[tuple[float, float]]:
+    out = []
+    for line in log.read_text().splitlines():
+        t, v = line.split()
+        if v != "closed":
+            out.append((float(t), float(v)))
+    return out

@@ -306,7 +306,8 @@ def test_a_command_the_loop_did_not_take_in_time_is_never_run_later():
 @pytest.mark.parametrize("backend", ["sim", "quanser"])
 def test_a_lease_excuses_an_absent_operator_on_the_twin_only(request, backend):
     """An unattended run's lease (the server standing in for the operator, on a loaded machine) holds on the
-    twin for as long as it says, then lapses; on the board the rig ignores it: a real motor needs its operator."""
+    twin for as long as it says, then lapses (and the twin holds for its operator, backend.rig.hold); on the board
+    the rig ignores it: a real motor needs its operator, and it trips."""
 
     def scenario(s, sent, board=None):  # type: ignore[no-untyped-def]
         run_until(s, 0.2, 10)
@@ -326,7 +327,7 @@ def test_a_lease_excuses_an_absent_operator_on_the_twin_only(request, backend):
             beats.join()
         s.operator_beat(lease_s=1.5)  # the operator's last sign, with a lease
         t_lease = s.live.last_s  # in the loop's clock
-        return t_lease, wait_event(sent, "operator_lost", timeout_s=5)
+        return t_lease, wait_event(sent, "operator_lost", "held", timeout_s=5)
 
     if backend == "quanser":
         request.getfixturevalue("rig_priority")
@@ -342,6 +343,7 @@ def test_a_lease_excuses_an_absent_operator_on_the_twin_only(request, backend):
             s.close()
     after = lost["t_s"] - t_lease
     # in the loop's clock: the first sample past the lease (or the liveness), to the sample
+    assert lost["kind"] == ("held" if backend == "sim" else "operator_lost")
     if backend == "sim":
         assert 1.5 - 1e-6 < after <= 1.5 + 0.002, after  # the lease, not the 0.5 s liveness, then at once
     else:
@@ -399,7 +401,9 @@ def test_nan_gains_cannot_even_be_sent(session, client):
 
 
 @pytest.mark.realtime
-def test_a_frozen_operator_stops_the_motor_within_0_6_s(client, server):
+def test_a_frozen_operator_holds_the_twin_within_0_6_s(client, server):
+    """The twin holds (its clock stops) for a frozen operator; a board stops its motor as fast
+    (test_lab_edges.py, on the HIL double)."""
     s = client.post("/api/sessions", json={}).json()
     url = server.replace("http", "ws", 1) + f"/api/sessions/{s['id']}/stream"
     op = subprocess.Popen([sys.executable, str(Path(__file__).with_name("operator_client.py")), url,
@@ -415,11 +419,11 @@ def test_a_frozen_operator_stops_the_motor_within_0_6_s(client, server):
         obs.wait(lambda st: abs(st.v[-1]) > 0.5, 3, "the motor driven")
         t_freeze = obs.t[-1]
         op.send_signal(signal.SIGSTOP)  # a page that hangs, a laptop that sleeps: its socket stays open
-        obs.wait(lambda st: any(e["kind"] == "operator_lost" for e in st.of("event")), 3, "operator_lost")
-        lost = next(e for e in obs.of("event") if e["kind"] == "operator_lost")
+        obs.wait(lambda st: any(e["kind"] == "held" for e in st.of("event")), 3, "held")
+        lost = next(e for e in obs.of("event") if e["kind"] == "held")
         assert lost["t_s"] - t_freeze <= 0.6 + 0.05, (lost, t_freeze)  # + the observer's last-frame age (40 ms)
-        obs.wait(lambda st: st.t[-1] > lost["t_s"] + 0.3, 3, "samples after the stop")
-        assert all(v == 0.0 for v in obs.since(lost["t_s"] + 0.002)[3])
+        time.sleep(0.3)
+        assert obs.t[-1] <= lost["t_s"] + 1e-9, "the twin's clock stopped: no sample after the hold"
     finally:
         op.send_signal(signal.SIGCONT)
         op.kill()

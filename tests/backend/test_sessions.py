@@ -140,7 +140,9 @@ def test_observer_watches_but_cannot_command(session, client, server):
         obs.close()
 
 
-def test_operator_socket_closing_while_driving_stops_the_motor(client, server):
+def test_operator_socket_closing_while_driving_holds_the_twin(client, server):
+    """On the twin a lost operator holds it (backend.rig.hold; a board stops its motor: test_lab_edges.py): the
+    twin's clock stops at once, and the session closes cleanly while it holds."""
     s = client.post("/api/sessions", json={"backend": "sim"}).json()
     op = Stream(server, s["id"], s["operator_token"])
     obs = Stream(server, s["id"])
@@ -151,23 +153,30 @@ def test_operator_socket_closing_while_driving_stops_the_motor(client, server):
         obs.wait(lambda st: any(abs(v) > 1 for v in st.v[-50:]), 3, "the motor driven")
         t_close = obs.t[-1]
         op.close()
-        obs.wait(lambda st: any(e["kind"] == "operator_lost" for e in st.of("event")), 3, "operator_lost")
-        lost = next(e for e in obs.of("event") if e["kind"] == "operator_lost")
-        assert lost["t_s"] - t_close < 0.5
-        obs.wait(lambda st: st.t[-1] > lost["t_s"] + 0.3, 3, "samples after the stop")
-        assert all(v == 0.0 for v in obs.since(lost["t_s"] + 0.002)[3])
+        obs.wait(lambda st: any(e["kind"] == "held" for e in st.of("event")), 3, "held")
+        held = next(e for e in obs.of("event") if e["kind"] == "held")
+        assert held["t_s"] - t_close < 0.5 and "connection closed" in held["detail"]
+        time.sleep(0.3)
+        assert obs.t[-1] <= held["t_s"] + 1e-9, "no sample after the hold"
+        assert client.get(f"/api/sessions/{s['id']}").json()["state"] == "running"
+        assert client.delete(f"/api/sessions/{s['id']}", headers=auth(s["operator_token"])).status_code == 200
+        assert client.get(f"/api/sessions/{s['id']}").json()["state"] == "closed"
     finally:
         obs.close()
         client.delete(f"/api/sessions/{s['id']}", headers=auth(s["operator_token"]))
 
 
-def test_rest_operator_without_heartbeat_is_stopped(client, server):
+def test_rest_operator_without_heartbeat_is_held_on_the_twin(client, server):
     s = client.post("/api/sessions", json={"backend": "sim"}).json()
     obs = Stream(server, s["id"])
     try:
         client.post(f"/api/sessions/{s['id']}/commands", json={"type": "sine", "amplitude_v": 1, "omega_rad_s": 3},
                     headers=auth(s["operator_token"]))
-        obs.wait(lambda st: any(e["kind"] == "operator_lost" for e in st.of("event")), 3, "operator_lost")
+        obs.wait(lambda st: any(e["kind"] == "held" for e in st.of("event")), 3, "held")
+        assert "no sign of the operator" in next(e for e in obs.of("event") if e["kind"] == "held")["detail"]
+        # a heartbeat by REST brings the operator back: the twin goes on
+        client.post(f"/api/sessions/{s['id']}/heartbeat", headers=auth(s["operator_token"]))
+        obs.wait(lambda st: any(e["kind"] == "resumed" for e in st.of("event")), 3, "resumed")
     finally:
         obs.close()
         client.delete(f"/api/sessions/{s['id']}", headers=auth(s["operator_token"]))
