@@ -33,8 +33,9 @@ function sessionBar() {
   $("session-info").textContent = s ? `session ${s.id} · ${s.backend === "sim" ? "digital twin" : "Quanser rig"} · ${s.mode}` +
     (s.commissioned === false ? " · not commissioned: see Rig check" : "") : "no session";
   $("role").textContent = live.role ? (live.isOperator ? "you are the operator" : "observer (watching only)") : "";
-  $("state").textContent = s ? s.state : "";
-  $("state").className = `badge state ${s ? s.state : ""}`;
+  const held = s && s.hold && s.hold.held;
+  $("state").textContent = s ? (held ? "held" : s.state) : "";
+  $("state").className = `badge state ${s ? (held ? "held" : s.state) : ""}`;
   $("window-info").textContent = s && s.window_m ? `travel window ${fmt(s.window_m[0], 3)} to ${fmt(s.window_m[1], 3)} m` +
     (s.tap_limit_rad_s ? ` · taps up to ±${fmt(s.tap_limit_rad_s, 2)} rad/s` : "") : "";
   operatorControls();
@@ -79,7 +80,12 @@ live.on((msg) => {
     const changed = msg.tap_limit_rad_s !== limits.tap_limit_rad_s || String(msg.window_m) !== String(limits.window_m) || msg.v_max !== limits.v_max;
     if (changed) applyLimits(msg);
   }
-  if (msg.type === "state" && msg.state !== "tripped") $("session-notice").textContent = "";
+  if (msg.type === "state" && msg.state !== "tripped") {
+    // the twin holds for its operator (a reload, a lost connection): it goes on by itself when they are back
+    $("session-notice").textContent = msg.hold && msg.hold.held
+      ? `The twin holds, its clock stopped: ${msg.hold.why}. It goes on when the operator is back (within ${fmt(msg.hold.grace_s, 2)} s); nothing is measured across the pause.`
+      : "";
+  }
   if (msg.type === "hello" || msg.type === "state") sessionBar();
   else if (msg.type === "event") addEvent(msg);
   else if (msg.type === "recording") { $("rec-status").textContent = `recording ${msg.state}: ${msg.label}`; loadRecordings(); }

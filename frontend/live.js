@@ -34,8 +34,9 @@ export class Live {
 
   watch(id) { this.connect(id, sessionStorage.getItem(`gantry-token-${id}`)); }
 
-  connect(id, token) {
+  connect(id, token, again = false) {
     if (this.ws) this.ws.close();
+    if (!again) this.retries = 0;
     this.t = []; this.x = []; this.alpha = []; this.v = []; this.removed = 0; this.arrived = null; this.rate = 1;
     this.shadow = { t: [], x: [], alpha: [], removed: 0 };
     this.token = token || null;
@@ -45,7 +46,17 @@ export class Live {
     const auth = this.token;
     ws.onopen = () => { if (auth) ws.send(JSON.stringify({ type: "auth", token: auth })); };
     ws.onmessage = (ev) => this.receive(JSON.parse(ev.data));
-    ws.onclose = (ev) => { if (this.ws === ws) this.emit({ type: "closed", reason: ev.reason || "stream closed" }); };
+    ws.onclose = (ev) => {
+      if (this.ws !== ws) return;
+      this.emit({ type: "closed", reason: ev.reason || "stream closed" });
+      // the operator's connection lost (a network drop, a server restart): back in a second, and again, while the
+      // twin holds for them; a wrong token or a session that is gone (4403, 4404) or closed is the end
+      const s = this.session;
+      if (auth && ev.code < 4000 && s && s.id === id && s.state !== "closed") {
+        this.retries = (this.retries || 0) + 1;
+        if (this.retries <= 90) setTimeout(() => { if (this.ws === ws) this.connect(id, auth, true); }, 1000);
+      }
+    };
     clearInterval(this.heartbeat);
     if (this.token) {
       this.heartbeat = setInterval(() => { if (ws.readyState === 1) ws.send('{"type":"heartbeat"}'); }, 200);
@@ -72,7 +83,7 @@ export class Live {
       sh.t.push(msg.t_s); sh.x.push(msg.x_res_m); sh.alpha.push(msg.alpha_res_rad);
       if (sh.t.length > 20000) { for (const a of [sh.t, sh.x, sh.alpha]) a.splice(0, 5000); sh.removed += 5000; }
     } else if (msg.type === "hello" || msg.type === "state") {
-      if (msg.type === "hello" && (msg.role === "operator" || !this.token)) this.role = msg.role;
+      if (msg.type === "hello" && (msg.role === "operator" || !this.token)) { this.role = msg.role; this.retries = 0; }
       this.session = msg; this.vmax = msg.v_max;
     }
     this.emit(msg);

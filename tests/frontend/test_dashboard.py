@@ -214,7 +214,8 @@ def test_keyboard_only_and_escape_interrupts_a_sine_run_which_is_not_measured(pa
 
 
 def test_a_reload_brings_back_the_notebook_and_the_operator(page, base, shots):
-    """Mid-run, the page reloads: the motor stops on the lost operator, and everything comes back."""
+    """Mid-run, the page reloads: the twin holds for its lost operator (backend.rig.hold) and goes on when the
+    page is back, the run included; everything comes back, and nothing tripped."""
     ensure_session(page)
     if page.locator("#part3-notebook tbody tr td.muted").count():  # alone: a tap run for part (iii) first
         page.evaluate("window.gantry.notebook.run({plan: 'tap_response', K: [40.13, -63.95, 19.30, 2.16]})")
@@ -222,23 +223,26 @@ def test_a_reload_brings_back_the_notebook_and_the_operator(page, base, shots):
                                timeout=60_000)
     sid, nid = page.evaluate("[window.gantry.live.session.id, window.gantry.notebook.id]")
     tab(page, "part2")
+    rows = page.evaluate("window.gantry.notebook.table('table4').rows.length")
     page.fill("#sine-amp", "0.5")
+    page.fill("#sine-omega", "3")
     page.click("#run-sine")
     page.wait_for_function("window.gantry.live.session.mode === 'sine'", timeout=30_000)
     page.reload()
     page.wait_for_function("window.gantry.live.role === 'operator' && window.gantry.notebook.data !== null")
     assert page.evaluate("[window.gantry.live.session.id, window.gantry.notebook.id]") == [sid, nid]
-    page.wait_for_function("document.getElementById('session-notice').innerText.includes('Reset')", timeout=10_000)
-    assert "operator" in page.inner_text("#session-notice")  # why the motor stopped
-    assert page.is_enabled("#reset")
+    # the run goes on where the twin held, and ends done: a new row in Table 4
+    page.wait_for_function(f"window.gantry.notebook.table('table4').rows.length === {rows + 1}", timeout=60_000)
+    events = page.evaluate("fetch(`/api/sessions/${window.gantry.live.session.id}`).then(r => r.json())"
+                           ".then(s => s.events.map(e => e.kind))")
+    assert "held" in events and "resumed" in events and "operator_lost" not in events, events
+    assert page.evaluate("window.gantry.live.session.state") != "tripped"
     tab(page, "part3")
     assert page.locator("#part3-notebook tbody tr").count() >= 1  # Tables 5-6 are back
     assert page.locator("#part3-notebook tbody tr td.muted").count() == 0
     assert page.locator("#part3-table tbody tr").count() >= 5  # and the last tap run's figures
     page.wait_for_function("(document.getElementById('part3-chart').data || []).length === 4")  # once Plotly is in
     assert page.locator("#table1 tbody tr").count() >= 1
-    page.click("#reset")
-    page.wait_for_function("window.gantry.live.session.state === 'idle'")
     assert page.inner_text("#session-notice") == ""
     page.screenshot(path=str(shots / "reloaded.png"), full_page=True)
     assert page.errors == []
