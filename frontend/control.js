@@ -224,9 +224,15 @@ export class ControlPart {
   table() {
     const r = this.lastRun; if (!r) return;
     const m = r.result.metrics;
-    const names = [["peak_alpha_deg", "peak |α| (deg)"], ["alpha_settling_time_s", "α settling time, 5 % of peak (s)"],
-      ["alpha_settling_time_peak_error_s", "α settling, the report's stepinfo (s)"], ["peak_voltage_v", "peak voltage (V)"],
-      ["max_abs_x_m", "max |x_c| (m)"], ["x_overshoot_pct", "x_c overshoot (%)"], ["x_settling_time_s", "x_c settling time, 2 % (s)"],
+    // each settling time by its rule, as the server names it (the report's τ_s is the 5 %-of-peak one)
+    const defs = r.result.definitions || {};
+    const label = (k, fallback) => (defs[k] ? `${defs[k]} (s)` : fallback);
+    const names = [["peak_alpha_deg", "peak |α| (deg)"],
+      ["alpha_settling_time_s", label("alpha_settling_time_s", "α settling time τ_s, the report's: within 5 % of its peak (s)")],
+      ["alpha_settling_time_peak_error_s", label("alpha_settling_time_peak_error_s", "α settling time, stepinfo rule: 5 % of the peak error about 0.5° (s)")],
+      ["peak_voltage_v", "peak voltage (V)"],
+      ["max_abs_x_m", "max |x_c| (m)"], ["x_overshoot_pct", "x_c overshoot (%)"],
+      ["x_settling_time_s", label("x_settling_time_s", "x_c settling time: within 2 % of the move (s)")],
       ["x_final_m", "final x_c (m)"]].filter(([k]) => m[k]);
     this.$("table").tBodies[0].innerHTML = names.map(([k, label]) =>
       `<tr><td>${label}</td><td>${fmt(m[k].predicted)}</td><td>${fmt(m[k].measured)}</td></tr>`).join("");

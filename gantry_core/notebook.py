@@ -98,11 +98,15 @@ def notebook_tables(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
                      "|G| twin, nonlinear (rad/V)", "note", "run"], "rows": t4},
         {"id": "table5_6", "title": "Tables 5-6 - part (iii): state feedback after a tap, twin (predicted) and "
                                     "experiment", "columns": [
-            "alphadot(0) (rad/s)", "poles", "K", "tau_s alpha predicted (s)", "tau_s alpha measured (s)",
-            "tau_s report's stepinfo predicted (s)", "tau_s report's stepinfo measured (s)", "peak alpha predicted (deg)",
+            "alphadot(0) (rad/s)", "poles", "K", "tau_s alpha, the report's (5 % of peak), predicted (s)",
+            "tau_s alpha, the report's (5 % of peak), measured (s)",
+            "tau_s alpha, stepinfo rule (5 % of peak error about 0.5 deg), predicted (s)",
+            "tau_s alpha, stepinfo rule (5 % of peak error about 0.5 deg), measured (s)", "peak alpha predicted (deg)",
             "peak alpha measured (deg)", "peak voltage measured (V)", "run"], "rows": t56},
         {"id": "table7_8", "title": "Tables 7-8 - part (iv): integral control, the cart's move", "columns": [
-            "target (m)", "poles", "K", "tau_s alpha predicted (s)", "tau_s alpha measured (s)",
-            "tau_s x_c predicted (s)", "tau_s x_c measured (s)", "overshoot measured (%)", "final x_c measured (m)",
+            "target (m)", "poles", "K", "tau_s alpha, the report's (5 % of peak), predicted (s)",
+            "tau_s alpha, the report's (5 % of peak), measured (s)",
+            "tau_s x_c (2 % of the move) predicted (s)", "tau_s x_c (2 % of the move) measured (s)",
+            "overshoot measured (%)", "final x_c measured (m)",
             "peak voltage measured (V)", "run"], "rows": t78},
     ]

@@ -10,6 +10,7 @@ from fastapi import APIRouter, Request, Response
 
 from gantry_core import GantryParams
 from gantry_core.twin import Event, simulate, simulate_batch
+from gantry_core.twin.runs import definitions
 
 from ..convert import check_budget, controller_spec, rig_config, scenario, start_x_m
 from ..deps import SettingsDep
@@ -47,7 +48,7 @@ def run_one(body: SimulateIn, settings: Settings) -> bytes:
 
     out = {"t_s": series(r.t_s), "x_m": series(r.x_m), "alpha_rad": series(r.alpha_rad),
            "voltage_v": series(r.v_applied_v), "events": [e.model_dump() for e in events_out(r.events)],
-           "metrics": finite(r.metrics), "metric_notes": r.reasons}
+           "metrics": finite(r.metrics), "metric_notes": r.reasons, "metric_definitions": definitions(r.metrics)}
     return json.dumps(out, allow_nan=False).encode()
 
 

@@ -224,7 +224,8 @@ async def _tap(ctx: RunContext, plan: TapResponsePlan, run: dict[str, Any]) -> N
     model = LinearModel.from_params(params)
     run["prediction"] = {"metrics": p, "series": measure.series(pred), "start_state": x0, "x_ref_m": x_ref}
     run["result"] = {"tap_alpha_dot_rad_s": x0[3], "K": list(plan.K), "poles": _poles(list(plan.K), model, False),
-                     "metrics": _pair(m, p, why_m, why_p), "series": measure.window_series(w)}
+                     "metrics": _pair(m, p, why_m, why_p), "definitions": measure.definitions(m),
+                     "series": measure.window_series(w)}
 
 
 async def _step(ctx: RunContext, plan: StepResponsePlan, run: dict[str, Any]) -> None:
@@ -243,4 +244,5 @@ async def _step(ctx: RunContext, plan: StepResponsePlan, run: dict[str, Any]) ->
     model = LinearModel.from_params(params)
     run["prediction"] = {"metrics": p, "series": measure.series(pred), "start_state": x0}
     run["result"] = {"target_m": plan.target_m, "K": list(plan.K), "poles": _poles(list(plan.K), model, True),
-                     "metrics": _pair(m, p, why_m, why_p), "series": measure.window_series(w)}
+                     "metrics": _pair(m, p, why_m, why_p), "definitions": measure.definitions(m),
+                     "series": measure.window_series(w)}

@@ -175,6 +175,8 @@ class SimulateOut(Strict):
     events: list[EventOut]
     metrics: dict[str, float | None]
     metric_notes: dict[str, str]
+    metric_definitions: dict[str, str] = Field(description="each settling time's rule; alpha_settling_time_s is "
+                                                           "the report's tau_s (within 5 % of the peak)")
 
 
 class DesignOut(Strict):

@@ -43,8 +43,29 @@ def _put(out: dict[str, float], reasons: dict[str, str], name: str, m: Metric) -
         reasons[name] = m.reason
 
 
+# Each settling time by its rule; the report's own tau_s is the 5 %-of-peak one (its "settling time" of alpha after
+# a tap or a move, the figure Tables 5-8 compare). The stepinfo rule is the MATLAB call of the report's appendix,
+# whose band sits near 0 deg on a sampled, quantised alpha (see the reasons it gives).
+SETTLING_TIMES: dict[str, str] = {
+    "alpha_settling_time_s": "α settling time τ_s, the report's: |α| within 5 % of its peak from then on",
+    "alpha_settling_time_peak_error_s": "α settling time, stepinfo rule: within 5 % of the peak error about "
+                                        "y_final = 0.5° (the MATLAB call in the report's appendix)",
+    "alpha_settling_time_initial_final_s": "α settling time, initial-to-final rule: within 2 % of |y_final − y(0)|",
+    "x_settling_time_s": "x_c settling time: within 2 % of the move",
+}
+
+
+def definitions(metrics: dict[str, float]) -> dict[str, str]:
+    """The rule of each settling time among ``metrics`` (the report's tau_s said so).
+
+    >>> definitions({"alpha_settling_time_s": 1.9, "peak_voltage_v": 3.7})
+    {'alpha_settling_time_s': "α settling time τ_s, the report's: |α| within 5 % of its peak from then on"}
+    """
+    return {k: v for k, v in SETTLING_TIMES.items() if k in metrics}
+
+
 def tap_metrics(t: ArrayLike, x: ArrayLike, alpha: ArrayLike, v: ArrayLike) -> tuple[dict[str, float], dict[str, str]]:
-    """Part (iii): peak abs(alpha), alpha's settling time by the three definitions, peak voltage, travel.
+    """Part (iii): peak abs(alpha), alpha's settling time by the three rules (SETTLING_TIMES), peak voltage, travel.
 
     Examples
     --------
@@ -57,7 +78,7 @@ def tap_metrics(t: ArrayLike, x: ArrayLike, alpha: ArrayLike, v: ArrayLike) -> t
     m: dict[str, float] = {"peak_alpha_deg": math.degrees(float(np.max(np.abs(aa))))}
     why: dict[str, str] = {}
     _put(m, why, "alpha_settling_time_s", settling_time_disturbance(ta, aa, 0.05))
-    # the report's MATLAB call: stepinfo on alpha in degrees, y_final 0.5 deg, 5 % of the peak error
+    # the stepinfo rule, as the report's appendix calls it: alpha in degrees, y_final 0.5 deg, 5 % of the peak error
     _put(m, why, "alpha_settling_time_peak_error_s", settling_time_peak_error(ta, np.degrees(aa), 0.5, 0.05))
     _put(m, why, "alpha_settling_time_initial_final_s", settling_time_initial_final(ta, aa, 0.0, 0.02))
     m["peak_voltage_v"] = float(np.max(np.abs(va)))

@@ -89,7 +89,7 @@ def _metrics(t: NDArray[np.float64], x: NDArray[np.float64], alpha: NDArray[np.f
     tail = t >= t[-1] - 2.0
     m = {
         "alpha_settling_time_s": put("alpha_settling_time_s", settling_time_disturbance(t, alpha, band)),
-        # report's MATLAB call: stepinfo on alpha in degrees, y_final 0.5 deg, 5 % of the peak error
+        # the stepinfo rule, as the report's appendix calls it: alpha in degrees, y_final 0.5 deg, 5 % of the peak error
         "alpha_settling_time_peak_error_s": put(
             "alpha_settling_time_peak_error_s", settling_time_peak_error(t, alpha_deg, 0.5, 0.05)
         ),
@@ -103,9 +103,9 @@ def _metrics(t: NDArray[np.float64], x: NDArray[np.float64], alpha: NDArray[np.f
         "saturated_samples": float(st[2]),
     }
     reasons.setdefault("alpha_settling_time_peak_error_s",
-                       "the report's stepinfo call: a band of 5 % of the peak error around y_final = 0.5 deg, so its "
-                       "lower edge sits near 0 deg and a small negative tail of alpha counts as unsettled; "
-                       "alpha_settling_time_s (disturbance band) is the robust figure")
+                       "the stepinfo rule (the MATLAB call in the report's appendix): a band of 5 % of the peak error "
+                       "around y_final = 0.5 deg, so its lower edge sits near 0 deg and a small negative tail of alpha "
+                       "counts as unsettled; alpha_settling_time_s (within 5 % of the peak) is the report's tau_s")
     if isinstance(controller, IntegralTracker):
         target = controller.target_m
         span = target - float(x[0])  # the move, from where the run starts

@@ -120,11 +120,18 @@ def test_simulate_tap_and_step(api):
                                           "tap": {"alpha_dot_rad_s": math.pi / 2, "at_s": 0.0}, "duration_s": 6}).json()
     assert len(reg["t_s"]) == 6 * 200 and reg["events"] == []
     assert 1.5 < reg["metrics"]["alpha_settling_time_s"] < 3.0
+    # each settling time named by its rule; the report's tau_s is the 5 %-of-peak one, and only it says "report's"
+    defs = reg["metric_definitions"]
+    assert set(defs) == {"alpha_settling_time_s", "alpha_settling_time_peak_error_s"}
+    assert "the report's" in defs["alpha_settling_time_s"] and "5 % of its peak" in defs["alpha_settling_time_s"]
+    assert defs["alpha_settling_time_peak_error_s"].startswith("α settling time, stepinfo rule: within 5 % of the peak error")
+    assert "report's tau_s" in reg["metric_notes"]["alpha_settling_time_peak_error_s"]
     step = api.post("/api/simulate", json={"controller": {"type": "integral", "K": TABLE8["K"], "target_m": 0.5},
                                            "duration_s": 8}).json()
     assert abs(step["metrics"]["x_final_m"] - 0.5) < 0.002
     assert_allclose(step["metrics"]["alpha_settling_time_s"], 2.19, rtol=0.05)
     assert 0 < step["metrics"]["x_overshoot_pct"] < 10 and step["metrics"]["x_settling_time_s"] > 1
+    assert step["metric_definitions"]["x_settling_time_s"] == "x_c settling time: within 2 % of the move"
 
 
 def test_simulate_from_where_the_run_starts(api):

@@ -91,7 +91,8 @@ def test_regulator_table5_prediction_and_tap_run(page, shots):
     row = page.evaluate("Array.from(document.querySelector('#part3-table').rows)"
                         ".find(r => r.cells[0].innerText.startsWith('α settling time')).innerText")
     predicted_s, measured_s = (float(v) for v in row.split("\t")[1:3])
-    assert predicted_s == pytest.approx(1.92, abs=0.05)  # 5 % disturbance band (2.48 s by the report's definition)
+    assert predicted_s == pytest.approx(1.92, abs=0.05)  # the report's tau_s, 5 % of the peak (7.2 s by stepinfo's rule)
+    assert "the report's" in row and "stepinfo" not in row
     assert measured_s == pytest.approx(predicted_s, rel=0.02)  # the same start state: the same response
     peak = page.evaluate("Array.from(document.querySelector('#part3-table').rows)"
                          ".find(r => r.cells[0].innerText.startsWith('peak |α|')).innerText")
