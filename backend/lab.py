@@ -113,9 +113,10 @@ class Lab:
         return [x for x in self.sessions.values() if x.state is not State.CLOSED]
 
     async def create(self, backend: str, pendulum: str, cart_weight: bool, owner: str,
-                     rig: str | None = None, signed_in: bool = True) -> Session:
+                     rig: str | None = None, signed_in: bool = True, imperfect: bool = False) -> Session:
         """A session on this server's twin or board, or (``rig``) on a rig agent's rig through the broker: a
-        board there is for someone ``signed_in`` (a student or the instructor)."""
+        board there is for someone ``signed_in`` (a student or the instructor). ``imperfect``: this server's twin
+        drawn within the rig's tolerances, seeded (gantry_core.twin.imperfect)."""
         s = self.settings
         reg = self.broker.rig(rig) if rig is not None and self.broker is not None else None
         if reg is not None and reg["kind"] == "quanser" and not signed_in:
@@ -156,8 +157,9 @@ class Lab:
             rig_params = GantryParams.preset(pendulum, cart_weight)  # type: ignore[arg-type]
             plant_params = GantryParams.preset(pendulum, cart_weight, **s.twin_overrides)  # type: ignore[arg-type]
         try:
-            reply = await link.request({"op": "open", "sid": sid, "params": rig_params, "plant_params": plant_params},
-                                       timeout_s=60.0)
+            seed = secrets.randbelow(2**31) if imperfect and backend == "sim" else None
+            reply = await link.request({"op": "open", "sid": sid, "params": rig_params, "plant_params": plant_params,
+                                        "imperfection_seed": seed}, timeout_s=60.0)
         except Refused as exc:
             if backend == "quanser":
                 await asyncio.to_thread(self.board_links.pop(sid).close)

@@ -30,7 +30,8 @@ function operatorControls() {
 
 function sessionBar() {
   const s = live.session;
-  $("session-info").textContent = s ? `session ${s.id} · ${s.backend === "sim" ? "digital twin" : "Quanser rig"} · ${s.mode}` +
+  const imp = s && s.imperfection;
+  $("session-info").textContent = s ? `session ${s.id} · ${s.backend === "sim" ? (imp ? `digital twin, imperfect (seed ${imp.seed})` : "digital twin") : "Quanser rig"} · ${s.mode}` +
     (s.commissioned === false ? " · not commissioned: see Rig check" : "") : "no session";
   $("role").textContent = live.role ? (live.isOperator ? "you are the operator" : "observer (watching only)") : "";
   const held = s && s.hold && s.hold.held;
@@ -97,7 +98,8 @@ live.on((msg) => {
 async function start(backend) {
   showError($("session-error"));
   try {
-    const s = backend === "quanser" ? await turn.start() : await live.start(backend);
+    // a twin as imperfect as a rig (friction, motor, pendulum within the IP02's tolerances; noisy encoders), unless unticked
+    const s = backend === "quanser" ? await turn.start() : await live.start(backend, undefined, undefined, { imperfect: $("imperfect").checked });
     if (s) setHash({ session: s.id });
   } catch (err) { showError($("session-error"), err); }
 }

@@ -25,8 +25,8 @@ export class Live {
   get latestT() { return this.t.length ? this.t[this.t.length - 1] : 0; }
 
   // a session on this server's twin or board, or (rig) on a lab rig that a rig agent serves through the broker
-  async start(backend, person, rig) {
-    const s = await post("/api/sessions", rig ? { rig } : { backend }, person);
+  async start(backend, person, rig, extra = {}) {
+    const s = await post("/api/sessions", rig ? { rig } : { backend, ...extra }, person);
     sessionStorage.setItem(`gantry-token-${s.id}`, s.operator_token);
     this.connect(s.id, s.operator_token);
     return s;

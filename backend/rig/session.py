@@ -147,7 +147,8 @@ class RigSession:
     """Owns a plant and runs its loop thread; ``command`` is called from the rig process's worker threads."""
 
     def __init__(self, sid: str, plant: Plant, rig: RigConfig, params: GantryParams, out: Outbox,
-                 server: ServerWatch, stream_rate_hz: float, liveness_timeout_s: float, clock: Clock = REAL) -> None:
+                 server: ServerWatch, stream_rate_hz: float, liveness_timeout_s: float, clock: Clock = REAL,
+                 imperfection: dict[str, Any] | None = None) -> None:
         self.clock = clock  # the liveness's (the operator's heartbeats, the server's); the loop is paced by its plant
         self.id, self.plant, self.rig, self.params, self.out, self.server = sid, plant, rig, params, out, server
         self.backend = plant.kind
@@ -183,6 +184,7 @@ class RigSession:
         self.shadow_trip = False  # trip (not only tell) on a residual beyond the bounds
         # the twin holds for a lost operator instead of tripping (backend.rig.hold); a board never does
         self.hold = OperatorHold(clock=clock) if plant.kind == "sim" and isinstance(plant, Holdable) else None
+        self.imperfection = imperfection  # how this twin differs from its model (seed, spreads), None: it does not
         self._thread = threading.Thread(target=self._run, name=f"gantry-loop-{sid}", daemon=True)
         self._thread.start()
 
@@ -225,7 +227,7 @@ class RigSession:
                 "loop": self.loop_stats, "commissioned": self.commissioned,
                 "samples": self._n_late, "samples_late": self.n_late,
                 "lockstep": bool(getattr(self.plant, "lockstep", False)),
-                "hold": self.hold.describe() if self.hold is not None else None}
+                "hold": self.hold.describe() if self.hold is not None else None, "imperfection": self.imperfection}
 
     # ---- liveness (rig process's reader thread) ----------------------------------------------
 

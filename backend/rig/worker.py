@@ -12,6 +12,7 @@ or two; on a closed channel the process then closes its plants and exits.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import gc
 import logging
 import os
@@ -23,6 +24,7 @@ from typing import Any
 
 from gantry_core import GantryParams
 from gantry_core.twin import RigConfig
+from gantry_core.twin.imperfect import Imperfection
 
 from ..plants import Plant, PlantError
 from .errors import Refused
@@ -115,11 +117,16 @@ def main(channel: Any, cfg: WorkerConfig) -> None:
         op = msg["op"]
         if op == "open":
             params = msg.get("params") or cfg.params
+            plant_params, plant_cfg, imperfection = msg.get("plant_params") or params, cfg, None
+            if msg.get("imperfection_seed") is not None and cfg.kind == "sim":  # a twin as imperfect as a rig
+                plant_params, rig, imperfection = Imperfection(int(msg["imperfection_seed"])).draw(plant_params, cfg.rig)
+                plant_cfg = dataclasses.replace(cfg, rig=rig)
             try:
-                plant = _plant(cfg, msg.get("plant_params") or params)
+                plant = _plant(plant_cfg, plant_params)
             except PlantError as exc:
                 raise Refused(422, str(exc), "backend") from None
-            s = RigSession(msg["sid"], plant, cfg.rig, params, out, watch, cfg.stream_rate_hz, cfg.liveness_timeout_s)
+            s = RigSession(msg["sid"], plant, cfg.rig, params, out, watch, cfg.stream_rate_hz, cfg.liveness_timeout_s,
+                           imperfection=imperfection)
             s.shadow_trip = cfg.shadow_trip
             sessions[s.id] = s
             return {"session": s.describe()}

@@ -104,7 +104,9 @@ async def create(request: Request, body: Annotated[SessionIn | None, Body()] = N
                                 headers={"WWW-Authenticate": "Bearer"})
         if who.kind == "student":  # a student's turn: the queue's bookkeeping (slot, hand-over)
             return created(await lab.turns.take_now(who))
-    return created(await lab.create(backend, pendulum, cart_weight, who.owner or client_of(request)))
+    imperfect = body.imperfect if body.imperfect is not None else who.kind == "student"
+    return created(await lab.create(backend, pendulum, cart_weight, who.owner or client_of(request),
+                                    imperfect=imperfect))
 
 
 def created(s: Session) -> dict[str, Any]:

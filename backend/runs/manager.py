@@ -135,6 +135,9 @@ class RunManager:
                 raise RunFailedError(f"the run did not end within {budget_s:.3g} s (it was {ctx.step}): "
                                      "motor off") from None
             run["progress"] = 1.0
+            imperfection = session.describe().get("imperfection")
+            if imperfection and isinstance(run["result"], dict):  # an imperfect twin: its seed and spread, for the report
+                run["result"]["imperfection"] = imperfection
             end = ("done", "; ".join(ctx.notes) if ctx.notes else None)
         except asyncio.CancelledError:
             end = ("interrupted", "aborted by the operator: motor off, nothing measured")

@@ -15,6 +15,9 @@ class SessionIn(Strict):
     rig: str | None = Field(None, pattern=r"^[A-Za-z0-9_-]{1,40}$",
                             description="a rig on another machine, by its id in GET /api/rigs (a server with --broker)")
     model: ModelSelector | None = None
+    imperfect: bool | None = Field(None, description="this server's twin as imperfect as a rig: friction, motor "
+                                   "and pendulum drawn within the IP02's tolerances, noisy encoders, seeded (the seed "
+                                   "and spread in the session's imperfection); default: on for a student of the class")
 
 
 class FreeSwingCmd(Strict):

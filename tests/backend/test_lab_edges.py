@@ -194,3 +194,48 @@ def board_writes(log: Path) -> list[tuple[float, float]]:
         if v != "closed":
             out.append((float(t), float(v)))
     return out
+
+
+@pytest.mark.slow
+def test_an_imperfect_twin_measures_what_a_rig_would_and_says_how_it_differs(fastest):
+    """A student's twin by default (a script's on asking): friction, motor and pendulum drawn within the
+    tolerances from a seed, noisy encoders; measured and predicted then differ as on a rig (the nominal model
+    predicts), and the run's result carries the seed and the spread for the report. An anonymous session's twin
+    stays perfect unless it asks."""
+    from gantry_core.twin.imperfect import TOLERANCES
+
+    c = fastest
+    anyone = c.post("/api/sessions", json={"backend": "sim"}).json()
+    assert anyone["session"]["imperfection"] is None
+    c.delete(f"/api/sessions/{anyone['id']}", headers=auth(anyone["operator_token"]))
+    code = c.post("/api/classes", headers=INSTRUCTOR).json()["code"]
+    token = c.post("/api/auth/join", json={"code": code, "name": "Ada"}).json()["token"]
+    c.cookies.clear()
+    ada = c.post("/api/sessions", json={"backend": "sim"}, headers=auth(token)).json()
+    assert ada["session"]["imperfection"] is not None  # a student's: on by default
+    c.delete(f"/api/sessions/{ada['id']}", headers=auth(ada["operator_token"]))
+    opted_out = c.post("/api/sessions", json={"backend": "sim", "imperfect": False}, headers=auth(token)).json()
+    assert opted_out["session"]["imperfection"] is None
+    c.delete(f"/api/sessions/{opted_out['id']}", headers=auth(opted_out["operator_token"]))
+
+    o = Op.__new__(Op)
+    r = c.post("/api/sessions", json={"backend": "sim", "imperfect": True})
+    o.c, o.id, o.token, o.unattended = c, r.json()["id"], r.json()["operator_token"], True
+    o.stream = Stream(c.base, o.id, o.token)  # type: ignore[attr-defined]
+    try:
+        imp = r.json()["session"]["imperfection"]
+        assert isinstance(imp["seed"], int) and set(imp["drawn"]) == set(TOLERANCES)
+        for name, d in imp["drawn"].items():
+            assert abs(d["value"] / d["nominal"] - 1) <= TOLERANCES[name] + 1e-12, name
+            assert d["deviation_pct"] == pytest.approx(100 * (d["value"] / d["nominal"] - 1))
+        assert imp["noise"]["alpha_rad_std"] == pytest.approx(0.5 * RigConfig().K_EP)
+        run = o.finish(o.run({"plan": "tap_response", "K": [40.13189, -63.95054, 19.30092, 2.16577]}).json()["id"])
+        assert run["state"] == "done", run["reason"]
+        assert run["result"]["imperfection"] == imp
+        m = run["result"]["metrics"]
+        diffs = {k: abs(m[k]["measured"] / m[k]["predicted"] - 1)
+                 for k in ("alpha_settling_time_s", "peak_voltage_v", "max_travel_m", "peak_alpha_deg")}
+        # not equal to 4-5 digits (the peak angle, a few ms after the tap, is within a count or two); as a rig, not wild
+        assert sum(d > 2e-3 for d in diffs.values()) >= 2 and all(d < 0.3 for d in diffs.values()), diffs
+    finally:
+        o.close()

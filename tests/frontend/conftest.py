@@ -43,6 +43,7 @@ def ensure_session(pg):
     """Each test can run alone: start a twin session unless this page already operates one."""
     if not pg.evaluate("window.gantry.live.isOperator && window.gantry.live.session !== null "
                        "&& window.gantry.live.session.state !== 'closed'"):
+        pg.uncheck("#imperfect")  # a perfect twin: the tests compare measured with predicted to 2 %
         pg.click("#start-sim")
         pg.wait_for_function("window.gantry.live.role === 'operator' && window.gantry.live.t.length > 50")
     if pg.evaluate("window.gantry.live.session.state") == "tripped":
