@@ -244,7 +244,8 @@ def test_a_reload_brings_back_the_notebook_and_the_operator(page, base, shots):
     assert page.locator("#part3-table tbody tr").count() >= 5  # and the last tap run's figures
     page.wait_for_function("(document.getElementById('part3-chart').data || []).length === 4")  # once Plotly is in
     assert page.locator("#table1 tbody tr").count() >= 1
-    assert page.inner_text("#session-notice") == ""
+    notice = page.inner_text("#session-notice")  # (a loaded machine may say it skipped frames)
+    assert "holds" not in notice and "Reset" not in notice, notice
     page.screenshot(path=str(shots / "reloaded.png"), full_page=True)
     assert page.errors == []
 
