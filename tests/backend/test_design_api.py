@@ -120,7 +120,7 @@ def test_simulate_tap_and_step(api):
                                           "tap": {"alpha_dot_rad_s": math.pi / 2, "at_s": 0.0}, "duration_s": 6}).json()
     assert len(reg["t_s"]) == 6 * 200 and reg["events"] == []
     assert 1.5 < reg["metrics"]["alpha_settling_time_s"] < 3.0
-    # each settling time named by its rule; the report's tau_s is the 5 %-of-peak one, and only it says "report's"
+    # each settling time named by its rule; the report's tau_s is the 5 %-of-peak one
     defs = reg["metric_definitions"]
     assert set(defs) == {"alpha_settling_time_s", "alpha_settling_time_peak_error_s"}
     assert "the report's" in defs["alpha_settling_time_s"] and "5 % of its peak" in defs["alpha_settling_time_s"]

@@ -136,7 +136,7 @@ def test_a_twin_run_whose_operator_drops_for_2_s_holds_and_ends_done(client, ser
         assert np.all(np.diff(t) < 1.5 * 4e-3)  # the observer's 250 Hz, no gap at the hold
         m = run["result"]["metrics"]
         defs = run["result"]["definitions"]  # each settling time by its rule, the report's tau_s said so
-        assert [k for k, v in defs.items() if "the report's" in v] == ["alpha_settling_time_s"]
+        assert [k for k, v in defs.items() if "τ_s, the report's" in v] == ["alpha_settling_time_s"]
         assert set(defs) == {"alpha_settling_time_s", "alpha_settling_time_peak_error_s",
                              "alpha_settling_time_initial_final_s"}
         for name in ("peak_alpha_deg", "alpha_settling_time_s", "peak_voltage_v"):
