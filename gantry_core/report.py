@@ -246,16 +246,18 @@ def report_tables(kept: list[dict[str, Any]], params: GantryParams) -> list[Tabl
                              Row("τ_s (α), the twin", [ts[0]], "time")], "iii", run_id=r["id"]))
         rows6 = [Row("α̇(0) [at the tap]", [(pred.get("start_state") or [None] * 4)[3], res["tap_alpha_dot_rad_s"]],
                      "rate"),
-                 Row("τ_s (α), 5 % of its peak", list(ts), "time"),
-                 Row("τ_s (α), the report's stepinfo", list(_metric(r, "alpha_settling_time_peak_error_s")), "time"),
+                 Row("τ_s (α), the report's: 5 % of its peak", list(ts), "time"),
+                 Row("τ_s (α), stepinfo rule: 5 % of the peak error about 0.5°",
+                     list(_metric(r, "alpha_settling_time_peak_error_s")), "time"),
                  Row("peak |α|", list(_metric(r, "peak_alpha_deg")), "deg"),
                  Row("peak |V|", list(_metric(r, "peak_voltage_v")), "volt"),
                  Row("max |x_c|", list(_metric(r, "max_abs_x_m")), "metre")]
         tables.append(Table(_numbered(6, i, len(taps)), f"experiment and twin with state feedback (run {r['id']})",
                             ["variable", "twin", "experiment", "units"], rows6, "iii",
-                            "The twin starts from the state the rig measured at the tap. τ_s (α), 5 % of its peak: "
-                            "the time after which |α| stays within 5 % of its peak; the report's stepinfo: MATLAB's "
-                            "stepinfo on α in degrees, y_final 0.5°, a 5 % band of the peak error.", r["id"]))
+                            "The twin starts from the state the rig measured at the tap. τ_s (α), the report's: the "
+                            "time after which |α| stays within 5 % of its peak; the stepinfo rule: MATLAB's stepinfo "
+                            "on α in degrees, y_final 0.5°, a 5 % band of the peak error (the call in the report's "
+                            "appendix).", r["id"]))
 
     steps = [r for r in kept if r["plan"] == "step_response"]
     for i, r in enumerate(steps):

@@ -49,7 +49,8 @@ class Op:
     """A session with its operator connected (the stream's heartbeats), as the page is."""
 
     def __init__(self, client: httpx.Client, base: str, unattended: bool = False) -> None:
-        r = client.post("/api/sessions", json={"backend": "sim"})
+        # a perfect twin (a student's is imperfect by default): these tests compare measured with predicted
+        r = client.post("/api/sessions", json={"backend": "sim", "imperfect": False})
         assert r.status_code == 201, r.text
         self.c, self.id, self.token = client, r.json()["id"], r.json()["operator_token"]
         self.unattended = unattended
