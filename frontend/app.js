@@ -30,11 +30,13 @@ function operatorControls() {
 
 function sessionBar() {
   const s = live.session;
-  $("session-info").textContent = s ? `session ${s.id} · ${s.backend === "sim" ? "digital twin" : "Quanser rig"} · ${s.mode}` +
+  const imp = s && s.imperfection;
+  $("session-info").textContent = s ? `session ${s.id} · ${s.backend === "sim" ? (imp ? `digital twin, imperfect (seed ${imp.seed})` : "digital twin") : "Quanser rig"} · ${s.mode}` +
     (s.commissioned === false ? " · not commissioned: see Rig check" : "") : "no session";
   $("role").textContent = live.role ? (live.isOperator ? "you are the operator" : "observer (watching only)") : "";
-  $("state").textContent = s ? s.state : "";
-  $("state").className = `badge state ${s ? s.state : ""}`;
+  const held = s && s.hold && s.hold.held;
+  $("state").textContent = s ? (held ? "held" : s.state) : "";
+  $("state").className = `badge state ${s ? (held ? "held" : s.state) : ""}`;
   $("window-info").textContent = s && s.window_m ? `travel window ${fmt(s.window_m[0], 3)} to ${fmt(s.window_m[1], 3)} m` +
     (s.tap_limit_rad_s ? ` · taps up to ±${fmt(s.tap_limit_rad_s, 2)} rad/s` : "") : "";
   operatorControls();
@@ -62,7 +64,7 @@ function applyLimits(src) {
   for (const k of ["v_max", "x_max_m", "window_m", "stops_m", "tap_max_rad_s", "tap_limit_rad_s"]) if (src[k] !== undefined) limits[k] = src[k];
   view.setLimits(limits);
   for (const c of controls) c.setLimits(limits);
-  setBounds("sine-amp", 0.1, limits.v_max);
+  setBounds("sine-amp", 0.1, limits.v_max); setBounds("sweep-amp", 0.1, limits.v_max);
 }
 
 // the readout under the rig, 4 times a second (a screen reader's user reads it when they want to)
@@ -81,7 +83,13 @@ live.on((msg) => {
     const changed = msg.tap_limit_rad_s !== limits.tap_limit_rad_s || String(msg.window_m) !== String(limits.window_m) || msg.v_max !== limits.v_max;
     if (changed) applyLimits(msg);
   }
-  if (msg.type === "state" && msg.state !== "tripped") $("session-notice").textContent = told;
+  if (msg.type === "state" && msg.state !== "tripped") {
+    // the twin holds for its operator (a reload, a lost connection): it goes on by itself when they are back;
+    // otherwise the notice is what the instructor last told this session ("" if nothing)
+    $("session-notice").textContent = msg.hold && msg.hold.held
+      ? `The twin holds, its clock stopped: ${msg.hold.why}. It goes on when the operator is back (within ${fmt(msg.hold.grace_s, 2)} s); nothing is measured across the pause.`
+      : told;
+  }
   if (msg.type === "hello" || msg.type === "state") sessionBar();
   else if (msg.type === "event") addEvent(msg);
   else if (msg.type === "recording") { $("rec-status").textContent = `recording ${msg.state}: ${msg.label}`; loadRecordings(); }
@@ -94,7 +102,8 @@ live.on((msg) => {
 async function start(backend) {
   showError($("session-error"));
   try {
-    const s = backend === "quanser" ? await turn.start() : await live.start(backend);
+    // a twin as imperfect as a rig (friction, motor, pendulum within the IP02's tolerances; noisy encoders), unless unticked
+    const s = backend === "quanser" ? await turn.start() : await live.start(backend, undefined, undefined, { imperfect: $("imperfect").checked });
     if (s) setHash({ session: s.id });
   } catch (err) { showError($("session-error"), err); }
 }

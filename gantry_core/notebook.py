@@ -37,7 +37,8 @@ def _poles(run: dict[str, Any]) -> str:
 
 
 def sine_points(runs: list[dict[str, Any]]) -> list[tuple[str, dict[str, Any]]]:
-    """(run id, point) of every sine test and every point of every sweep, in the order they ran."""
+    """(run id, point) of every sine test and every point of every sweep, in the order they ran (Table 4 orders
+    them by omega)."""
     out: list[tuple[str, dict[str, Any]]] = []
     for r in runs:
         if r["plan"] == "sine_test" and r["state"] == "done":
@@ -68,7 +69,7 @@ def notebook_tables(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
     t4 = [[p["omega_rad_s"], p["amplitude_v"], p["model_gain_rad_per_v"], p["gain_rad_per_v"], p["model_gain_db"],
            p["gain_db"], p["error_vs_model_pct"], p["model_phase_deg"], p["phase_deg"], p["twin_gain_rad_per_v"],
-           p.get("note"), rid] for rid, p in sine_points(runs)]
+           p.get("note"), rid] for rid, p in sorted(sine_points(runs), key=lambda q: q[1]["omega_rad_s"])]
 
     t56 = []
     for r in (r for r in done if r["plan"] == "tap_response"):
@@ -97,11 +98,15 @@ def notebook_tables(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
                      "|G| twin, nonlinear (rad/V)", "note", "run"], "rows": t4},
         {"id": "table5_6", "title": "Tables 5-6 - part (iii): state feedback after a tap, twin (predicted) and "
                                     "experiment", "columns": [
-            "alphadot(0) (rad/s)", "poles", "K", "tau_s alpha predicted (s)", "tau_s alpha measured (s)",
-            "tau_s report's stepinfo predicted (s)", "tau_s report's stepinfo measured (s)", "peak alpha predicted (deg)",
+            "alphadot(0) (rad/s)", "poles", "K", "tau_s alpha, the report's (5 % of peak), predicted (s)",
+            "tau_s alpha, the report's (5 % of peak), measured (s)",
+            "tau_s alpha, stepinfo rule (5 % of peak error about 0.5 deg), predicted (s)",
+            "tau_s alpha, stepinfo rule (5 % of peak error about 0.5 deg), measured (s)", "peak alpha predicted (deg)",
             "peak alpha measured (deg)", "peak voltage measured (V)", "run"], "rows": t56},
         {"id": "table7_8", "title": "Tables 7-8 - part (iv): integral control, the cart's move", "columns": [
-            "target (m)", "poles", "K", "tau_s alpha predicted (s)", "tau_s alpha measured (s)",
-            "tau_s x_c predicted (s)", "tau_s x_c measured (s)", "overshoot measured (%)", "final x_c measured (m)",
+            "target (m)", "poles", "K", "tau_s alpha, the report's (5 % of peak), predicted (s)",
+            "tau_s alpha, the report's (5 % of peak), measured (s)",
+            "tau_s x_c (2 % of the move) predicted (s)", "tau_s x_c (2 % of the move) measured (s)",
+            "overshoot measured (%)", "final x_c measured (m)",
             "peak voltage measured (V)", "run"], "rows": t78},
     ]

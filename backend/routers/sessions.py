@@ -125,7 +125,9 @@ async def create(request: Request, body: Annotated[SessionIn | None, Body()] = N
         if who.kind == "student":  # a student's turn: the queue's bookkeeping (slot, hand-over), and its ticket
             t, s = await lab.turns.take_now(who)
             return created(s) | {"ticket": lab.turns.view(t, who)}
-    return created(await lab.create(backend, pendulum, cart_weight, who.owner or client_of(request)))
+    imperfect = body.imperfect if body.imperfect is not None else who.kind == "student"
+    return created(await lab.create(backend, pendulum, cart_weight, who.owner or client_of(request),
+                                    imperfect=imperfect))
 
 
 def created(s: Session) -> dict[str, Any]:

@@ -56,6 +56,7 @@ class RunContext:
         self.notes: list[str] = []
         self._on_step = on_step
         self._step = ""
+        self.stage = ""  # where in a longer run the steps are (a sweep's point and frequency), told before each
         self.step = "starting"  # what the run is doing: told to the run's readers, named if it fails or overruns
         self._clock = (self.t_s, self.clock.now())  # the session's clock when it last moved, and when that was
 
@@ -65,8 +66,8 @@ class RunContext:
 
     @step.setter
     def step(self, what: str) -> None:
-        self._step = what
-        self._on_step(what)
+        self._step = f"{self.stage}: {what}" if self.stage else what
+        self._on_step(self._step)
 
     @property
     def twin(self) -> bool:
@@ -80,7 +81,7 @@ class RunContext:
     def _clock_moving(self) -> None:
         """RunFailedError when the rig's samples have stopped arriving (not its trip: that is check's)."""
         t, now = self.t_s, self.clock.now()
-        if t != self._clock[0]:
+        if t != self._clock[0] or (self.s.describe().get("hold") or {}).get("held"):  # a held twin's clock stops
             self._clock = (t, now)
         elif now - self._clock[1] > CLOCK_STALL_S:
             raise RunFailedError(f"no samples from the rig for {now - self._clock[1]:.0f} s (its clock stopped at "

@@ -43,8 +43,29 @@ def _put(out: dict[str, float], reasons: dict[str, str], name: str, m: Metric) -
         reasons[name] = m.reason
 
 
+# Each settling time by its rule; the report's own tau_s is the 5 %-of-peak one (its "settling time" of alpha after
+# a tap or a move, the figure Tables 5-8 compare). The stepinfo rule is the MATLAB call of the report's appendix,
+# whose band sits near 0 deg on a sampled, quantised alpha (see the reasons it gives).
+SETTLING_TIMES: dict[str, str] = {
+    "alpha_settling_time_s": "α settling time τ_s, the report's: |α| within 5 % of its peak from then on",
+    "alpha_settling_time_peak_error_s": "α settling time, stepinfo rule: within 5 % of the peak error about "
+                                        "y_final = 0.5° (the MATLAB call in the report's appendix)",
+    "alpha_settling_time_initial_final_s": "α settling time, initial-to-final rule: within 2 % of |y_final − y(0)|",
+    "x_settling_time_s": "x_c settling time: within 2 % of the move",
+}
+
+
+def definitions(metrics: dict[str, float]) -> dict[str, str]:
+    """The rule of each settling time among ``metrics`` (the report's tau_s said so).
+
+    >>> definitions({"alpha_settling_time_s": 1.9, "peak_voltage_v": 3.7})
+    {'alpha_settling_time_s': "α settling time τ_s, the report's: |α| within 5 % of its peak from then on"}
+    """
+    return {k: v for k, v in SETTLING_TIMES.items() if k in metrics}
+
+
 def tap_metrics(t: ArrayLike, x: ArrayLike, alpha: ArrayLike, v: ArrayLike) -> tuple[dict[str, float], dict[str, str]]:
-    """Part (iii): peak abs(alpha), alpha's settling time by the three definitions, peak voltage, travel.
+    """Part (iii): peak abs(alpha), alpha's settling time by the three rules (SETTLING_TIMES), peak voltage, travel.
 
     Examples
     --------
@@ -57,7 +78,7 @@ def tap_metrics(t: ArrayLike, x: ArrayLike, alpha: ArrayLike, v: ArrayLike) -> t
     m: dict[str, float] = {"peak_alpha_deg": math.degrees(float(np.max(np.abs(aa))))}
     why: dict[str, str] = {}
     _put(m, why, "alpha_settling_time_s", settling_time_disturbance(ta, aa, 0.05))
-    # the report's MATLAB call: stepinfo on alpha in degrees, y_final 0.5 deg, 5 % of the peak error
+    # the stepinfo rule, as the report's appendix calls it: alpha in degrees, y_final 0.5 deg, 5 % of the peak error
     _put(m, why, "alpha_settling_time_peak_error_s", settling_time_peak_error(ta, np.degrees(aa), 0.5, 0.05))
     _put(m, why, "alpha_settling_time_initial_final_s", settling_time_initial_final(ta, aa, 0.0, 0.02))
     m["peak_voltage_v"] = float(np.max(np.abs(va)))
@@ -127,6 +148,56 @@ def twin_gain(amplitude_v: float, omega_rad_s: float, settle_s: float, cycles: i
               params: GantryParams, rig: RigConfig) -> dict[str, float]:
     r = predict_sine(amplitude_v, omega_rad_s, settle_s, cycles, x0, params, rig)
     return sine_measure(r.t_s, r.alpha_meas_rad, omega_rad_s, amplitude_v, settle_s)
+
+
+def log_points(lo: float, hi: float, n: int, through: float) -> list[float]:
+    """n frequencies from lo to hi, log-spaced, with ``through`` (omega_n) among them when it lies inside and
+    n >= 3: each side of it log-spaced, its share of the n - 1 steps that of its width in log(omega).
+
+    >>> [round(w, 3) for w in log_points(2, 10, 9, 4.8065)]
+    [2.0, 2.49, 3.1, 3.86, 4.806, 5.773, 6.933, 8.326, 10.0]
+    """
+    if not (lo < through < hi and n >= 3):
+        return [lo * (hi / lo) ** (i / (n - 1)) for i in range(n)]
+    below = min(n - 2, max(1, round((n - 1) * math.log(through / lo) / math.log(hi / lo))))
+    above = n - 1 - below
+    return ([lo * (through / lo) ** (i / below) for i in range(below)]
+            + [through * (hi / through) ** (i / above) for i in range(above + 1)])
+
+
+def largest_sine_amplitude(omegas_rad_s: Sequence[float], settle_s: float, cycles: int, x0: State,
+                           params: GantryParams, rig: RigConfig, v_high: float | None = None,
+                           margin: float = 0.9) -> tuple[float, float]:
+    """The largest amplitude (V) whose sine test at every omega keeps the cart inside the travel window on the
+    twin from x0 (as the rig vets each sine: for the test's length and a second more), times ``margin`` (the
+    run's own start is a few mm from x0), rounded down to 0.05 V; and the omega that limits it.
+
+    The slowest omega first (it swings the cart furthest): bisection there, then each other omega only checks
+    the amplitude found so far and bisects below it if it does not fit (about 20 runs of the twin in all).
+
+    Examples
+    --------
+    >>> v, w = largest_sine_amplitude([3.0, 7.0], 4.0, 2, (0.275, 0.0, 0.0, 0.0), GantryParams(), RigConfig())
+    >>> v, w
+    (3.2, 3.0)
+    """
+    v_high = float(rig.v_max if v_high is None else v_high)
+
+    def fits(v: float, w: float) -> bool:
+        r = simulate(SineVoltage(v, w, 0.0), Scenario(sine_length_s(w, settle_s, cycles) + 1.0,
+                                                       initial_state=_state(x0)), params, rig, output_rate_hz=50.0)
+        return not any(e.kind in ("x_limit", "end_stop") for e in r.events)
+
+    best, limiting = v_high, float(min(omegas_rad_s))
+    for w in sorted(float(w) for w in omegas_rad_s):
+        if fits(best, w):
+            continue
+        lo, hi = 0.0, best
+        for _ in range(10):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if fits(mid, w) else (lo, mid)
+        best, limiting = lo, w
+    return math.floor(20.0 * margin * best + 1e-9) / 20.0, limiting
 
 
 def linear_range(omega_rad_s: float, settle_s: float, cycles: int, params: GantryParams, rig: RigConfig,

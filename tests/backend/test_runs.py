@@ -49,7 +49,8 @@ class Op:
     """A session with its operator connected (the stream's heartbeats), as the page is."""
 
     def __init__(self, client: httpx.Client, base: str, unattended: bool = False) -> None:
-        r = client.post("/api/sessions", json={"backend": "sim"})
+        # a perfect twin (a student's is imperfect by default): these tests compare measured with predicted
+        r = client.post("/api/sessions", json={"backend": "sim", "imperfect": False})
         assert r.status_code == 201, r.text
         self.c, self.id, self.token = client, r.json()["id"], r.json()["operator_token"]
         self.unattended = unattended
@@ -139,7 +140,7 @@ def test_a_tap_run_under_full_cpu_load_measures_what_the_twin_predicts(client, s
 @pytest.mark.slow
 def test_a_bode_sweep_measures_the_linear_model_at_half_a_volt(op):
     rid = op.run({"plan": "bode_sweep", "amplitude_v": 0.5, "omega_min_rad_s": 2, "omega_max_rad_s": 10,
-                  "count": 6}).json()["id"]
+                  "count": 6, "spacing": "linear"}).json()["id"]
     run = op.finish(rid)
     assert run["state"] == "done", run["reason"]
     pts = run["result"]["points"]
