@@ -97,6 +97,7 @@ class Contents:
     left_out: int
     unfinished: int
     backends: list[str] = field(default_factory=list)
+    imperfections: list[str] = field(default_factory=list)  # the imperfect twins measured on (seed and spread)
 
 
 def run_line(run: dict[str, Any]) -> str:
@@ -145,7 +146,24 @@ def contents(nb: dict[str, Any], runs: list[dict[str, Any]], storage: Storage, a
                           str(discussion.get(key) or "")))
     return Contents(nb["title"], authors, nb.get("section") or "", _date(nb, runs), nb["id"], model_summary(params),
                     parts, sel.appendix, chosen, sel.left_out, sel.unfinished,
-                    sorted({str(r.get("backend") or "sim") for r in sel.kept}))
+                    sorted({str(r.get("backend") or "sim") for r in sel.kept}), imperfections(sel.kept))
+
+
+def imperfections(runs: list[dict[str, Any]]) -> list[str]:
+    """Each imperfect twin the kept runs were measured on, once: its seed, what was drawn against each
+    parameter's tolerance, and the encoders' noise (so a reader can tell a twin's spread from a design's)."""
+    out, seen = [], set()
+    for r in runs:
+        imp = (r.get("result") or {}).get("imperfection") if isinstance(r.get("result"), dict) else None
+        if not imp or imp.get("seed") in seen:
+            continue
+        seen.add(imp.get("seed"))
+        drawn = ", ".join(f"{name} {d['deviation_pct']:+.1f} % (±{d['tolerance_pct']:g} %)"
+                          for name, d in sorted((imp.get("drawn") or {}).items()))
+        noise = (imp.get("noise") or {}).get("counts_std")
+        out.append(f"an imperfect twin, seed {imp.get('seed')}: {drawn}"
+                   + (f"; encoder noise {noise:g} count(s) std" if noise is not None else ""))
+    return out
 
 
 def polynomial(coeffs: list[float], var: str = "s") -> list[tuple[str, str]]:
@@ -243,6 +261,7 @@ def footer(c: Contents) -> str:
         bits.append(f"{c.unfinished} run(s) still going when the report was made")
     if c.backends:
         bits.append("measured on " + ", ".join("the twin" if b == "sim" else b for b in c.backends))
+    bits.extend(c.imperfections)
     return "; ".join(bits) + "."
 
 
