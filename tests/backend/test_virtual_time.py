@@ -4,6 +4,7 @@ lapse exactly when their time says, in no wall time."""
 from __future__ import annotations
 
 import asyncio
+import contextvars
 from pathlib import Path
 from typing import Any
 
@@ -11,7 +12,8 @@ import pytest
 
 from backend.bookings import Bookings
 from backend.clock import VirtualClock
-from backend.people import SCRYPT_PER_S, People, Principal
+from backend.limits import SOURCE
+from backend.people import SCRYPT_PER_SOURCE_S, SCRYPT_SOURCE_BURST, People, Principal
 from backend.runs.context import CLOCK_STALL_S, RunContext, RunFailedError
 from backend.session import State
 
@@ -19,15 +21,23 @@ KEY = "virtual-time-instructor-key-0123456789"
 
 
 def test_the_instructor_key_checks_refill_at_their_rate_on_the_peoples_clock(tmp_path: Path) -> None:
+    """A source that floods wrong keys spends its own checks (a burst, then one a second); another source's
+    key is checked at once whatever that flood does (#31: limits per source)."""
     clock = VirtualClock()
     people = People(tmp_path / "people.sqlite3", instructor_key=KEY, clock=clock)
-    for i in range(SCRYPT_PER_S):  # a flood of wrong guesses spends the second's checks
-        assert people.is_instructor(f"guess-{i}") is False
-    assert people.is_instructor(KEY) is False  # refused unchecked: no check left this second
-    asyncio.run(clock.advance(0.5 / SCRYPT_PER_S))
-    assert people.is_instructor(KEY) is False  # half a check's worth of time: still none
-    asyncio.run(clock.advance(0.5 / SCRYPT_PER_S))
-    assert people.is_instructor(KEY) is True  # one check's worth: the key is checked, and passes
+
+    def from_(source: str, token: str) -> bool:
+        return contextvars.copy_context().run(lambda: (SOURCE.set(source), people.is_instructor(token))[1])
+
+    for i in range(SCRYPT_SOURCE_BURST + 5):  # the flood spends this source's burst, then is refused unchecked
+        assert from_("10.0.0.9", f"guess-{i}") is False
+    assert from_("10.0.0.9", KEY) is False  # refused unchecked: no check left for this source
+    assert from_("10.0.0.1", KEY) is True  # the instructor's own machine: checked at once
+    people._known_keys.clear()  # the next check of the right key is a real one again
+    asyncio.run(clock.advance(0.5 / SCRYPT_PER_SOURCE_S))
+    assert from_("10.0.0.9", KEY) is False  # half a check's worth of time: still none
+    asyncio.run(clock.advance(1.0 / SCRYPT_PER_SOURCE_S))
+    assert from_("10.0.0.9", KEY) is True  # a check's worth more: the key is checked, and passes
 
 
 def test_a_booking_holds_its_rig_from_its_start_to_its_end_on_the_bookings_clock(tmp_path: Path) -> None:
