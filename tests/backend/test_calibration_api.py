@@ -28,7 +28,8 @@ def run(c: httpx.Client, s: dict[str, Any], plan: dict[str, Any], unattended: bo
                headers=auth(s["operator_token"]))
     assert r.status_code == 202, r.text
     deadline = time.monotonic() + 120
-    while (got := c.get(f"/api/runs/{r.json()['id']}").json())["state"] in ("queued", "running"):
+    mine = auth(s["operator_token"])  # a board's runs are its operator's and the instructor's to read
+    while (got := c.get(f"/api/runs/{r.json()['id']}", headers=mine).json())["state"] in ("queued", "running"):
         assert time.monotonic() < deadline, got
         time.sleep(0.2)
     assert got["state"] == "done", got["reason"]

@@ -56,7 +56,7 @@ class Rig:
         r = self.c.post(f"/api/sessions/{self.s['id']}/runs", json={"plan": "commission"}, headers=self.h)
         assert r.status_code == 202, r.text
         deadline = time.monotonic() + 90
-        while (run := self.c.get(f"/api/runs/{r.json()['id']}").json())["state"] in ("queued", "running"):
+        while (run := self.c.get(f"/api/runs/{r.json()['id']}", headers=self.h).json())["state"] in ("queued", "running"):
             assert time.monotonic() < deadline, run
             time.sleep(0.1)
         assert run["state"] == "done", (run["state"], run["reason"])
@@ -100,7 +100,7 @@ def test_a_healthy_board_takes_no_law_until_commissioning_passes(board):
     if r.status_code == 202:  # the run asks the rig to centre the cart first: refused, so the run fails
         rid = r.json()["id"]
         deadline = time.monotonic() + 10
-        while (run := c.get(f"/api/runs/{rid}").json())["state"] in ("running", "queued"):
+        while (run := c.get(f"/api/runs/{rid}", headers=h).json())["state"] in ("running", "queued"):
             assert time.monotonic() < deadline, run
             time.sleep(0.05)
         assert run["state"] == "failed" and "commissioning" in run["reason"]
