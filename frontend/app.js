@@ -160,14 +160,23 @@ for (const tab of tabs) {
   });
 }
 
+// the notebook's recordings, whichever session made them (a run's, by its run; an earlier session's too), and
+// this session's own: never those of a session the page only watches (another student's, while in the queue)
 async function loadRecordings() {
-  if (!live.session) return;
-  const recs = await get(`/api/recordings?session_id=${live.session.id}`);
-  $("rec-table").tBodies[0].innerHTML = recs.reverse().map((r) => { // the newest first
+  const nb = notebook.data;
+  const own = live.session && live.isOperator ? live.session.id : null;
+  const runs = new Set(nb ? nb.runs.map((r) => r.id) : []);
+  const sids = [...new Set([...(nb ? nb.runs.map((r) => r.session_id) : []), own].filter(Boolean))];
+  const lists = await Promise.all(sids.map((sid) => get(`/api/recordings?session_id=${sid}`).catch(() => [])));
+  const recs = lists.flat().filter((r) => r.session_id === own || (r.plan && runs.has(r.plan.run_id)))
+    .sort((a, b) => b.created_at - a.created_at); // the newest first
+  $("rec-table").tBodies[0].innerHTML = recs.map((r) => {
     const len = r.t_end_s === null ? "recording…" : fmt(r.t_end_s - r.t_start_s, 1);
     const what = r.plan ? `run: ${esc(r.plan.plan)}` : `${esc(r.controller.type)} (${esc(r.controller.mode)})`;
     const links = ["csv", "mat", "json"].map((f) => `<a href="/api/recordings/${r.id}?format=${f}" download>${f.toUpperCase()}</a>`).join(" ");
-    return `<tr><td>${r.id}</td><td>${esc(r.label)}</td><td>${len}</td><td>${what}</td><td>${links}</td></tr>`;
+    const from = r.session_id === own ? "this session" : esc(r.session_id);
+    return `<tr data-recording="${esc(r.id)}"><td>${r.id}</td><td>${esc(r.label)}</td><td>${len}</td><td>${what}</td>` +
+      `<td>${from}</td><td>${links}</td></tr>`;
   }).join("");
 }
 
