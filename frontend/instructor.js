@@ -88,7 +88,8 @@ async function refresh() {
     <td>${s.run ? `${esc(s.run.plan.replace(/_/g, " "))} (${esc(s.run.state)}, ${Math.round(100 * (s.run.progress || 0))} %)` : esc(s.mode)}</td>
     <td>${age(s.age_s || 0)}</td><td>${canvas(s.id)}</td><td>${s.observers}</td>
     <td><button type="button" class="stop" data-stop-session="${esc(s.id)}">STOP</button>
-      <button type="button" data-reset="${esc(s.id)}">Reset</button> <button type="button" data-end="${esc(s.id)}">End</button></td></tr>`).join(""));
+      <button type="button" data-reset="${esc(s.id)}">Reset</button> <button type="button" data-end="${esc(s.id)}">End</button>
+      ${s.owner ? `<button type="button" data-notebooks="${esc(s.owner)}" data-name="${esc(s.student)}">Notebooks</button>` : ""}</td></tr>`).join(""));
   fill($("classes"), classes.map((c) => `<li><code>${esc(c)}</code></li>`).join(""));
   for (const c of document.querySelectorAll("canvas[data-sid]")) draw(c, thumb(c.dataset.sid));
   for (const [sid, th] of thumbs) if (!open.some((s) => s.id === sid)) { th.ws.close(); thumbs.delete(sid); }
@@ -102,7 +103,32 @@ document.addEventListener("click", (e) => {
   else if (b.dataset.stopSession) act(() => call("POST", `/api/sessions/${b.dataset.stopSession}/commands`, { type: "stop" }));
   else if (b.dataset.reset) act(() => call("POST", `/api/sessions/${b.dataset.reset}/commands`, { type: "reset" }));
   else if (b.dataset.end) act(() => call("DELETE", `/api/sessions/${b.dataset.end}`));
+  else if (b.dataset.notebooks) act(() => notebooks(b.dataset.notebooks, b.dataset.name));
+  else if (b.dataset.report) act(() => report(b.dataset.report));
 });
+// a student's notebooks, read-only: each with its runs (plan, state, when) and its report to download
+async function notebooks(owner, name) {
+  const mine = (await call("GET", "/api/notebooks")).filter((n) => n.owner === owner);
+  const full = await Promise.all(mine.map((n) => call("GET", `/api/notebooks/${n.id}`)));
+  $("notebooks-h").textContent = `${name}'s notebooks (read-only)`;
+  $("notebooks-list").innerHTML = full.length ? full.map((n) => `<article class="notebook" data-notebook="${esc(n.id)}">
+    <h3>${esc(n.title || "untitled")} <span class="muted">(${esc(n.id)}, ${n.runs.length} run(s))</span>
+      <button type="button" data-report="${esc(n.id)}">Report (HTML)</button></h3>
+    ${n.runs.length ? `<ul>${n.runs.map((r) => `<li>${esc(r.plan.replace(/_/g, " "))}: ${esc(r.state)}
+      <span class="muted">(${new Date(r.created_at * 1000).toLocaleTimeString()}, session ${esc(r.session_id)})</span></li>`).join("")}</ul>`
+    : `<p class="muted">no runs yet</p>`}</article>`).join("") : `<p class="muted">${esc(name)} has no notebook yet</p>`;
+  $("notebooks").hidden = false;
+}
+
+// the report as the student hands it in, fetched with the key (a link would not carry it) and saved
+async function report(nid) {
+  const r = await fetch(`/api/notebooks/${nid}/report?format=html`, { headers: { Authorization: `Bearer ${key()}` } });
+  if (!r.ok) throw new Error(`the report could not be made (${r.status})`);
+  const a = document.createElement("a");
+  a.href = URL.createObjectURL(await r.blob()); a.download = `gantry-notebook-${nid}.html`;
+  a.click(); setTimeout(() => URL.revokeObjectURL(a.href), 1000);
+}
+
 $("new-class").addEventListener("click", () => act(() => call("POST", "/api/classes")));
 
 async function signIn(k) {

@@ -180,6 +180,7 @@ def room_row(lab: Lab, s: Session, name: str) -> dict[str, Any]:
     return s.describe() | {
         "student": name or ("anonymous twin" if s.backend == "sim" else "anonymous"), "owner_kind": s.owner.split(":")[0]
         if s.owner.startswith(("student:", "instructor")) else "anyone", "rig": rig,
+        "owner": s.owner if s.owner.startswith("student:") else "",  # their notebooks' owner (the console's link)
         "run": {k: run.get(k) for k in ("id", "plan", "state", "progress", "step")} if run else None,
         "age_s": round(max(0.0, REAL.wall() - s.created_at), 1)}
 

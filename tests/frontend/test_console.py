@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import httpx
 
@@ -79,3 +80,48 @@ def test_the_instructor_sees_every_rig_and_stops_and_ends_a_students_session(bro
             if op is not None:
                 op.close()
             context.close()
+
+
+def test_a_students_notebooks_are_one_click_away_from_their_session_in_the_room_read_only(browser, tmp_path):
+    from ..backend.test_runs import Op, auth
+
+    with running_server(tmp_path, twin_speed=16.0) as base, httpx.Client(base_url=base, timeout=60) as c:
+        code = c.post("/api/classes", headers=INSTRUCTOR).json()["code"]
+        ada, bob = (c.post("/api/auth/join", json={"code": code, "name": n}).json()["token"] for n in ("Ada", "Bob"))
+        c.cookies.clear()  # each student by their Bearer, not the last one's cookie
+        with httpx.Client(base_url=base, timeout=60, headers=auth(ada)) as a:
+            nid = a.post("/api/notebooks", json={"title": "group 7, Tuesday"}).json()["id"]
+            op = Op(a, base, unattended=True)  # Ada's own session, open while the instructor looks
+            op.token = ada
+            run = op.finish(op.run({"plan": "free_swing", "alpha0_deg": 8, "duration_s": 10, "notebook_id": nid})
+                            .json()["id"])
+            assert run["state"] == "done", run["reason"]
+            other = c.post("/api/notebooks", json={"title": "Bob's own"}, headers=auth(bob))
+            assert other.status_code == 201, other.text
+            context = browser.new_context(viewport=VIEW, accept_downloads=True)
+            pg = context.new_page()
+            errors: list[str] = []
+            pg.on("pageerror", lambda e: errors.append(str(e)))
+            try:
+                pg.goto(base + "/instructor")
+                pg.fill("#key", INSTRUCTOR_KEY)
+                pg.click("#signin button[type=submit]")
+                mine = f"#sessions tr[data-session='{op.id}']"
+                pg.wait_for_selector(f"{mine} button[data-notebooks]")
+                assert "Ada" in pg.inner_text(mine)
+                pg.click(f"{mine} button[data-notebooks]")  # one click: her notebooks, each with its runs
+                pg.wait_for_function("document.getElementById('notebooks-list').textContent.includes('group 7')")
+                shown = pg.inner_text("#notebooks")
+                assert "Ada's notebooks (read-only)" in shown and "free swing: done" in shown, shown
+                assert f"session {op.id}" in shown and "1 run(s)" in shown, shown
+                assert "Bob's own" not in shown  # only hers
+                assert pg.locator("#notebooks input, #notebooks textarea, #notebooks [contenteditable]").count() == 0
+                with pg.expect_download() as got:  # the report as she would hand it in, fetched with the key
+                    pg.click(f"#notebooks [data-report='{nid}']")
+                html = Path(got.value.path()).read_text()
+                assert "group 7, Tuesday" in html and "<html" in html.lower()
+                assert axe_violations(pg) == []
+                assert errors == []
+            finally:
+                context.close()
+                op.close()
