@@ -47,7 +47,9 @@ def test_the_instructor_sees_every_rig_and_stops_and_ends_a_students_session(bro
             row = "#rigs tr[data-rig=board]"
             pg.wait_for_function(f"document.querySelector('{row}') && document.querySelector('{row}').innerText.includes('Ada')")
             assert "in_use" in pg.inner_text(row + " .rig-state")
-            assert "1. Bob" in pg.inner_text("#queue")
+            # waited for, not read once: a refresh that asked while Ada's own ticket still waited for the board to
+            # open (take_now queues, then opens) showed "1. Ada" (seen once on this VM)
+            pg.wait_for_function("document.getElementById('queue').textContent === 'waiting for board: 1. Bob'")
             pg.wait_for_function(f"document.querySelector('{row} canvas').getAttribute('aria-label').includes('α')")
             mine = f"#sessions tr[data-session='{s['id']}']"  # the room: each session by its student's name
             pg.wait_for_function(f"(document.querySelector(\"{mine}\") || {{innerText: ''}}).innerText.includes('Ada')")
