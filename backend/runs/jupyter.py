@@ -38,7 +38,11 @@ def samples(run):
         with open(path) as f:
             text = f.read()
     else:
-        text = urllib.request.urlopen(BASE + "/api/recordings/" + rid + "?format=csv").read().decode()
+        # a signed-in student's recordings are theirs: their token from the environment (never in this file)
+        token = os.environ.get("GANTRY_TOKEN")
+        req = urllib.request.Request(BASE + "/api/recordings/" + rid + "?format=csv",
+                                     headers={"Authorization": "Bearer " + token} if token else {})
+        text = urllib.request.urlopen(req).read().decode()
     lines = text.splitlines()
     t_start = float(lines[0].rsplit("t_start_s ", 1)[1])
     data = np.loadtxt(lines[2:], delimiter=",").reshape(-1, 4)

@@ -160,7 +160,7 @@ async def _leave_while_called(r: redis.Redis) -> None:
 
     session = SimpleNamespace(id="s1", mirror=False, state=None)
     broker = SimpleNamespace(r=r, replica_id="A", turns={}, rig=lambda rid: None)
-    lab = SimpleNamespace(broker=broker, settings=SimpleNamespace(slot_s=1200.0, turn_timeout_s=60.0),
+    lab = SimpleNamespace(broker=broker, settings=SimpleNamespace(slot_s=1200.0, turn_timeout_s=60.0, turn_grace_s=60.0),
                           sessions={"s1": session})
     q = RigQueue(lab, "q1")  # type: ignore[arg-type]
     ended: list[tuple[str, str]] = []

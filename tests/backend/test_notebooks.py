@@ -113,11 +113,15 @@ def _execute(book: nbformat.NotebookNode, cwd: Path) -> dict:
     return json.loads(out)
 
 
-def test_the_jupyter_notebook_executes_and_reproduces_the_tables(lab, tmp_path):
+def test_the_jupyter_notebook_executes_and_reproduces_the_tables(lab, tmp_path, monkeypatch):
     c, nb, _ = lab
     r = c.get(f"/api/notebooks/{nb['id']}/report", params={"format": "ipynb"})
     assert r.status_code == 200
-    got = _execute(nbformat.reads(r.text, as_version=4), tmp_path)  # no data/ here: it fetches from the server
+    assert c.headers["authorization"].split()[1] not in r.text  # the student's token is never in the file
+    # no data/ here: it fetches from the server, with the student's token from the environment (their
+    # recordings are private: without it the server answers 401)
+    monkeypatch.setenv("GANTRY_TOKEN", c.headers["authorization"].split()[1])
+    got = _execute(nbformat.reads(r.text, as_version=4), tmp_path)
     assert max(got["worst_relative_difference"].values()) < 1e-6
     assert [t["id"] for t in got["tables"]] == [t["id"] for t in nb["tables"]]
 
@@ -189,7 +193,9 @@ def test_the_notebook_keeps_section_discussion_and_the_runs_left_out(lab):
     r = c.patch(f"/api/notebooks/{nb['id']}", json={"discussion": {"i": "ω_p within 1 % of eq. (11)."}})
     got = c.get(f"/api/notebooks/{nb['id']}").json()
     assert got["section"] == "Tuesday 2 pm, bench 3" and got["failed_runs"] == "appendix" and got["left_out"] == []
-    assert got["discussion"] == {"i": "ω_p within 1 % of eq. (11).", "iii": "The tap settles in about 2 s."}
+    # the fixture's notebook is the module's: another test may have written another part's discussion
+    assert got["discussion"]["i"] == "ω_p within 1 % of eq. (11)."
+    assert got["discussion"]["iii"] == "The tap settles in about 2 s."
     for body, field in [({"left_out": ["not-a-run"]}, "left_out"), ({"discussion": {"v": "x"}}, "discussion"),
                         ({"failed_runs": "hide"}, "failed_runs"), ({"section": "x" * 101}, "section")]:
         r = c.patch(f"/api/notebooks/{nb['id']}", json=body)
