@@ -17,6 +17,7 @@ from fastapi import HTTPException
 from gantry_core import GantryParams
 from gantry_core.twin import RigConfig
 
+from .access import private
 from .bookings import Bookings
 from .db import Database
 from .errors import SessionStateError, unprocessable
@@ -137,7 +138,7 @@ class Lab:
                                     f"{s.max_sessions_per_client} per client): close one first")
         if rig is not None:
             remote = await self._create_remote(rig, reg, pendulum, cart_weight, owner)
-            await asyncio.to_thread(self.runs.store.own, remote.id, owner)  # its runs and recordings are read by this
+            await self._own(remote)
             return remote
         if backend == "quanser":
             if s.backend != "quanser":
@@ -176,7 +177,7 @@ class Lab:
                           speed=s.twin_speed if backend == "sim" else 1.0)
         self.sessions[sid] = session
         self._prune()
-        await asyncio.to_thread(self.runs.store.own, sid, owner)  # whose its runs and recordings are (backend/access)
+        await self._own(session)
         if backend == "quanser":  # a rig that cannot be told keeps its gate shut: no law (safe), and no dead session
             with contextlib.suppress(HTTPException, SessionStateError):
                 await self.commissioned(session)
@@ -250,6 +251,19 @@ class Lab:
             why = self.broker.closed_why(sid) if self.broker is not None else ""
             raise HTTPException(404, detail=f"no session {sid!r}" + (f": it was closed ({why})" if why else ""))
         return session
+
+    async def _own(self, session: Session) -> None:
+        """Record whose the session's runs and recordings are (backend/access), for a signed-in person only:
+        anonymous practice is open whatever is recorded, so a twin for anyone opens with the database down (#31:
+        what needs no database goes on). A record that cannot be written closes the session again (its client is
+        told 503, and no session they were never given keeps a rig)."""
+        if not private(session.owner):
+            return
+        try:
+            await asyncio.to_thread(self.runs.store.own, session.id, session.owner)
+        except BaseException:
+            await self.close(session)
+            raise
 
     async def close(self, session: Session, ticketed: bool = True) -> None:
         """Motor off and close; a session that is a student's turn on the board ends the turn (the hand-over)."""
