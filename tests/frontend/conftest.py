@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -49,6 +50,25 @@ def ensure_session(pg):
     if pg.evaluate("window.gantry.live.session.state") == "tripped":
         pg.click("#reset")
         pg.wait_for_function("window.gantry.live.session.state === 'idle'")
+    no_run_going(pg)
+
+
+# the runs of the page's session still queued or running (an earlier test's, in a random order, may still be ending:
+# its page saw the result it waited for a moment before the server let the session go)
+GOING = """async () => {
+  const s = window.gantry.live.session;
+  if (!s) return 0;
+  const r = await fetch(`/api/runs?session_id=${s.id}`);
+  return r.ok ? (await r.json()).filter(x => x.state === "running" || x.state === "queued").length : 0;
+}"""
+
+
+def no_run_going(pg, timeout_s: float = 60.0) -> None:
+    """Each test starts on a session with no run going (runs are not queued: a second is refused)."""
+    deadline = time.monotonic() + timeout_s
+    while pg.evaluate(GOING):
+        assert time.monotonic() < deadline, "a run is still going on the page's session"
+        time.sleep(0.2)
 
 
 def tab(pg, name):
