@@ -39,13 +39,18 @@ class BoardDouble:
 
     def writes(self) -> list[tuple[float, float | None]]:
         """(time.monotonic(), volts) of every analog write, None for 'closed', from whichever process wrote."""
-        if not self.log.exists():
-            return []
-        out: list[tuple[float, float | None]] = []
-        for line in self.log.read_text().splitlines():
-            t, v = line.split()
-            out.append((float(t), None if v == "closed" else float(v)))
-        return out
+        return double_writes(self.log)
+
+
+def double_writes(log: Path) -> list[tuple[float, float | None]]:
+    """The board double's write log (GANTRY_HIL_DOUBLE_LOG): (time.monotonic(), volts), None for 'closed'."""
+    if not log.exists():
+        return []
+    out: list[tuple[float, float | None]] = []
+    for line in log.read_text().splitlines():
+        t, v = line.split()
+        out.append((float(t), None if v == "closed" else float(v)))
+    return out
 
 
 def commissioned(data_dir: Path, board: str = "q2_usb:0") -> None:

@@ -16,7 +16,7 @@ from gantry_core.twin import RigConfig, Scenario, SineVoltage, simulate
 from gantry_core.twin.runs import auto_settle_s, log_points, sine_length_s
 
 from ..conftest import INSTRUCTOR, running_server
-from .conftest import commissioned
+from .conftest import commissioned, double_writes
 from .streams import Stream
 from .test_runs import K5, Op, auth
 
@@ -188,12 +188,8 @@ def test_on_the_board_double_the_same_drop_still_stops_the_motor_within_0_6_s(tm
 
 
 def board_writes(log: Path) -> list[tuple[float, float]]:
-    out = []
-    for line in log.read_text().splitlines():
-        t, v = line.split()
-        if v != "closed":
-            out.append((float(t), float(v)))
-    return out
+    """The double's voltage writes (its closings left out)."""
+    return [(t, v) for t, v in double_writes(log) if v is not None]
 
 
 @pytest.mark.slow
