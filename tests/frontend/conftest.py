@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -73,3 +74,34 @@ def no_run_going(pg, timeout_s: float = 60.0) -> None:
 
 def tab(pg, name):
     pg.click(f"[data-tab={name}]")
+
+
+DIAGNOSIS = """async () => {
+  const s = window.gantry && window.gantry.live.session;
+  if (!s) return null;
+  const got = async (url) => {
+    try { const r = await fetch(url); return r.ok ? await r.json() : r.status; } catch (e) { return String(e); }
+  };
+  const d = await got(`/api/sessions/${s.id}`);
+  const runs = await got(`/api/runs?session_id=${s.id}`);
+  const keep = ["state", "mode", "t_s", "hold", "loop", "samples_late", "lag_s", "events", "operator_connected"];
+  return {session: typeof d === "object" ? Object.fromEntries(keep.map(k => [k, d[k]])) : d,
+          runs: Array.isArray(runs) ? runs.map(r => ({id: r.id, plan: r.plan, state: r.state, progress: r.progress,
+                                                     step: r.step, reason: r.reason, t_start_s: r.t_start_s})) : runs};
+}"""
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Iterator[Any]:
+    """A failed browser test says where its page's session was: its state, hold, loop, events and runs (what
+    a run was doing when the test gave up is what tells a slow machine from a run that hangs)."""
+    outcome: Any = yield
+    report = outcome.get_result()
+    pg = getattr(item, "funcargs", {}).get("page")
+    if report.failed and call.when == "call" and pg is not None:
+        import json
+        try:
+            got = pg.evaluate(DIAGNOSIS)
+        except Exception as exc:  # the page itself may be what failed
+            got = f"(the page could not say: {exc})"
+        report.sections.append(("the page's session when the test failed", json.dumps(got, indent=1)))
