@@ -29,16 +29,20 @@ _STARTED = time.monotonic()  # as the tests' collection begins (pytest imports t
 
 
 def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter, config: pytest.Config) -> None:
-    """The tier this run was (scripts/check: the default tier; --realtime: the realtime tier) and its time."""
+    """The tier this run was (scripts/check: the default tier; --realtime, --deep: those tiers), its time, and its
+    workers (the default tier runs a file a worker, pytest-xdist)."""
     expr = config.getoption("markexpr") or ""
-    tier = {"not realtime": "default", "realtime": "realtime", "": "both"}.get(expr.strip(), f"-m {expr!r}")
+    tier = {"not realtime and not deep": "default", "realtime": "realtime", "deep": "deep", "": "all"}.get(
+        expr.strip(), f"-m {expr!r}")
     counts = ", ".join(f"{len(terminalreporter.stats[k])} {k}" for k in ("passed", "failed", "error", "skipped")
                        if terminalreporter.stats.get(k))
     order = "in file order"
     if config.pluginmanager.hasplugin("randomly") and config.getoption("randomly_reorganize", True):
         order = f"in a random order (again: --randomly-seed={config.getoption('randomly_seed')})"
+    workers = getattr(config.option, "numprocesses", None)
+    where = f", {config.getoption('dist')} on {workers} workers" if workers else ""
     terminalreporter.write_line(f"tier {tier}: {counts or 'nothing run'} in {time.monotonic() - _STARTED:.1f} s, "
-                                f"{order}")
+                                f"{order}{where}")
 
 
 # the instructor's key of every server the tests start (a board is operated by a student or the instructor)

@@ -17,15 +17,20 @@ CHECKS = ("not_a_server_error,status_code_conformance,content_type_conformance,r
           "response_schema_conformance")
 
 
+# two depths: the default tier's quick pass (every operation's examples and boundary cases, and a few generated
+# ones) and the deep tier's (40 generated cases a phase and operation: about 3 min a role on 2 cores, which the
+# default tier cannot afford). One fixed seed (it once found a ragged Q giving 500, now a 422), so every machine
+# fuzzes the same cases; a second seed doubled the suite's longest test for no find since
+DEPTHS = {"quick": 8, "deep": 40}
+
+
 @pytest.mark.slow
-# one fixed seed (it once found a ragged Q giving 500, now a 422), so every machine fuzzes the same cases
-# (40 a phase and operation, two workers);
-# a second seed doubled the suite's longest test for no find since
 @pytest.mark.parametrize("seed", [3])
+@pytest.mark.parametrize("depth", ["quick", pytest.param("deep", marks=pytest.mark.deep)])
 # as anyone, as the instructor and as a student of a class (their token from POST /api/auth/join): each sees
 # operations the others are refused at the door (the instructor's lists, a student's own data)
 @pytest.mark.parametrize("who", ["anyone", "instructor", "student"])
-def test_schemathesis_finds_no_server_error_and_no_nonconforming_response(tmp_path, seed, who):
+def test_schemathesis_finds_no_server_error_and_no_nonconforming_response(tmp_path, seed, who, depth):
     # a small CPU budget (25 twin runs of 8 s a request): the fuzzer still reaches every operation's happy path
     # with small requests, and a 2,500-cell map or an auto-tune (seconds each) is a quick 422
     with running_server(tmp_path, max_sessions=64, max_sessions_per_client=64, cpu_budget_steps=200_000) as base:
@@ -38,7 +43,7 @@ def test_schemathesis_finds_no_server_error_and_no_nonconforming_response(tmp_pa
             token = httpx.post(f"{base}/api/auth/join", json={"code": code, "name": "Fuzz"}, timeout=30).json()["token"]
             headers = ["-H", f"Authorization: Bearer {token}"]
         run = subprocess.run(
-            [str(ST), "run", f"{base}/openapi.json", "--checks", CHECKS, "--max-examples", "40",
+            [str(ST), "run", f"{base}/openapi.json", "--checks", CHECKS, "--max-examples", str(DEPTHS[depth]),
              "--phases", "examples,coverage,fuzzing", "--request-timeout", "10", "--workers", "2", "--seed", str(seed),
              "--generation-database", "none", "--no-color", *headers],  # no example database: the same cases everywhere
             capture_output=True, text=True, timeout=900)
