@@ -177,7 +177,7 @@ class RigSession:
         self._still = 0  # samples the cart has been at its centre target and at rest
         # a board takes no law until the server says it passed commissioning (the twin is always ready)
         self.commissioned = plant.kind != "quanser"
-        self._drive_end: float | None = None  # a pulse's or a sine's end (session time): the rig ends them itself
+        self._pulse_end: float | None = None
         self._then: IntegralTracker | None = None  # the centring that follows a slow move back into the window
         self.n_late = 0  # samples handled more than LATE_S after their due time, since the session began
         # while a law runs: the model fed with the same volts beside the rig (its residual on the stream)
@@ -313,13 +313,10 @@ class RigSession:
                 warnings.append(f"from here the travel window leaves room for taps up to +/-{room:.3g} rad/s")
             self._apply(lambda: self._drive(kind, spec, tap_limit=room), deadline)
         elif kind == "sine":
-            horizon = float(cmd.get("horizon_s") or env.SINE_HORIZON_S)
-            env.vet_sine(cmd["amplitude_v"], cmd["omega_rad_s"], 0.0, x0, self.params, self.rig, horizon)
-
-            def sine() -> None:  # vetted for its horizon, and no longer: the rig ends it there, as it ends a pulse
-                self._drive("sine", SineVoltage(cmd["amplitude_v"], cmd["omega_rad_s"], self.t_s))
-                self._drive_end = self.t_s + horizon
-            self._apply(sine, deadline)
+            env.vet_sine(cmd["amplitude_v"], cmd["omega_rad_s"], 0.0, x0, self.params, self.rig,
+                         float(cmd.get("horizon_s") or env.SINE_HORIZON_S))
+            self._apply(lambda: self._drive("sine", SineVoltage(cmd["amplitude_v"], cmd["omega_rad_s"], self.t_s)),
+                        deadline)
         elif kind == "centre":
             first, then = env.vet_centre(x0, self.params, self.rig, cmd.get("to_m"))
             if then is not None:
@@ -358,7 +355,7 @@ class RigSession:
 
             def pulse() -> None:
                 self._drive("pulse", ConstantVoltage(v))
-                self._drive_end = self.t_s + d
+                self._pulse_end = self.t_s + d
             self._apply(pulse, deadline)
         elif kind == "watchdog_test":
             test = getattr(self.plant, "watchdog_test", None)
@@ -421,7 +418,6 @@ class RigSession:
     def _drive(self, mode: str, spec: ControllerSpec, driven: bool = True, tap_limit: float = 0.0,
                window_guard: bool = True, then: IntegralTracker | None = None) -> None:
         self._still = 0
-        self._drive_end = None  # the law before this one had its own end
         if hasattr(self.plant, "hold_cart"):
             self.plant.hold_cart(False)
         # a latch set while the motor was off (the cart coasting out) says nothing of this law, vetted from now
@@ -516,10 +512,9 @@ class RigSession:
                 self.t_s = s.t_s
                 while not self._commands.empty():
                     self._commands.get_nowait()()
-                if self._drive_end is not None and s.t_s >= self._drive_end:
-                    self._drive_end = None
-                    if self.mode in ("pulse", "sine"):
-                        self._motor_off()  # the rig ends its own pulses and sines, to the sample
+                if self.mode == "pulse" and self._pulse_end is not None and s.t_s >= self._pulse_end:
+                    self._pulse_end = None
+                    self._motor_off()  # the rig ends its own pulses, to the sample
                 v_cmd, v = ctrl.step(s.x_m, s.alpha_rad, s.t_s)
                 if self.state is State.RUNNING:
                     why = self._guard()

@@ -33,8 +33,6 @@ class SineCmd(Strict):
     type: Literal["sine"]
     amplitude_v: float = Field(ge=0, le=10)
     omega_rad_s: float = Field(gt=0, le=200)
-    horizon_s: float = Field(30.0, gt=0, le=120, description="how long the sine drives (the rig vets it over this "
-                             "and ends it there, motor off)")
 
 
 class RegulateCmd(Strict):

@@ -202,27 +202,3 @@ def test_a_tap_during_a_sine_is_held_to_the_limit_it_reports():
     finally:
         s.close()
     assert "end_stop" not in events(sent) and plant.x_min > LEFT and plant.x_max < RIGHT, events(sent)
-
-
-def test_a_sine_drives_for_the_horizon_it_was_vetted_for_and_no_longer():
-    """The rig vets a sine over its horizon (30 s unless asked): past it nothing was vetted, so the rig ends it
-    there, to the sample, as it ends a pulse (a sweep's point drove on, unvetted, while the run computed its
-    predictions, and the centring after it left the window). A law that replaces it has no such end."""
-    plant = FastTwin(MID)
-    s, sent = rig_session(plant)
-    try:
-        run_until(s, 0.05)
-        reply = s.command({"type": "sine", "amplitude_v": 1.0, "omega_rad_s": 3.0, "horizon_s": 2.0}, now())
-        t0 = reply["t_applied_s"]
-        run_until(s, t0 + 2.5)
-        assert s.mode == "off" and s.state.value == "idle"
-        r = rows(sent)
-        driven = r[(r[:, 0] > t0) & (r[:, 3] != 0.0)]
-        assert driven[-1, 0] == pytest.approx(t0 + 2.0, abs=2e-3)  # the last volt at the horizon, to the sample
-        assert not np.any(r[r[:, 0] > t0 + 2.0 + 2e-3, 3])
-        s.command({"type": "sine", "amplitude_v": 1.0, "omega_rad_s": 3.0, "horizon_s": 1.0}, now())
-        s.command({"type": "centre"}, now())  # the centring replaces it before its end: it is not cut at 1 s
-        wait_event(sent, "centred", timeout_s=60)
-    finally:
-        s.close()
-    assert "x_limit" not in events(sent), events(sent)
