@@ -14,6 +14,7 @@ import dataclasses
 import logging
 import time
 import uuid
+from collections.abc import Awaitable
 from typing import Any
 
 from fastapi import HTTPException
@@ -33,6 +34,7 @@ FINAL = ("done", "interrupted", "failed")
 # a run that has not ended after this (wall clock) fails, whatever it waits for: 3 x its length in the session's
 # clock (with its re-centrings) at the session's speed, plus a minute; a run never stays "running" for ever
 BUDGET_FACTOR, BUDGET_MARGIN_S = 3.0, 60.0
+FINAL_STEP_S = 20.0  # each step of a run's end (motor off, recording stopped, stored), at most
 
 
 class RunManager:
@@ -73,6 +75,24 @@ class RunManager:
         pending = self.unsaved.get(run["id"])
         if pending is not None and pending[0] < seq:  # an older copy waiting: this newer one is stored
             self.unsaved.pop(run["id"], None)
+
+    @staticmethod
+    async def _bounded(run: dict[str, Any], what: str, step: Awaitable[Any]) -> bool:
+        """One step of a run's end, given FINAL_STEP_S (wall): False, and logged, if it did not end in time."""
+        try:
+            await asyncio.wait_for(step, FINAL_STEP_S)
+            return True
+        except TimeoutError:
+            log.error("run %s: %s took over %g s; the run ends without waiting for it", run["id"], what, FINAL_STEP_S)
+            return False
+
+    def _keep(self, run: dict[str, Any]) -> None:
+        """A copy of the run for readers, stored later (as a write the database refused is)."""
+        self._seq += 1
+        first = run["id"] not in self.unsaved
+        self.unsaved[run["id"]] = (self._seq, copy.deepcopy(run))
+        if first:
+            asyncio.get_running_loop().create_task(self._save_later(run["id"]))
 
     async def _save_later(self, rid: str) -> None:
         delay_s = 0.5
@@ -192,14 +212,18 @@ class RunManager:
         finally:
             if keeper:
                 keeper.cancel()
-            await ctx.motor_off()
+            # each step of the end is bounded: a run must never stay "running" after its plan (CI saw one at
+            # 100 % for minutes; these say which step it was, in the log)
+            await self._bounded(run, "turning the motor off", ctx.motor_off())
             if session.state is not State.CLOSED and session.recording and \
                     session.recording.get("id") == run["recording_id"]:
                 with contextlib.suppress(HTTPException, SessionStateError):
-                    await session.command({"type": "record_stop"})
+                    await self._bounded(run, "stopping its recording", session.command({"type": "record_stop"}))
             run["t_end_s"] = ctx.t_s
             run["state"], run["reason"], run["step"] = *end, None
-            await self._save(run)  # stored before it stops being the live copy: no reader sees a stale state
+            # stored before it stops being the live copy: no reader sees a stale state
+            if not await self._bounded(run, "storing it", self._save(run)):
+                self._keep(run)  # kept and stored later: readers get this copy meanwhile
             self.active.pop(session.id, None)
             self._tell(session, run)
 

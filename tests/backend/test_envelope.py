@@ -28,6 +28,11 @@ def rows(sent) -> np.ndarray:  # type: ignore[no-untyped-def]
     return np.concatenate(chunks) if chunks else np.zeros((0, 4))
 
 
+def by_hand(s, push) -> None:  # type: ignore[no-untyped-def]
+    """A push of the cart by hand, done by the loop between two samples (as the rig does its commands)."""
+    s._apply(push, now())
+
+
 def now() -> float:
     """A command's deadline: generous (the unpaced loop, at the rig's priority, takes most of the interpreter
     while a command is vetted beside it: on a loaded machine that took over 5 s)."""
@@ -171,10 +176,12 @@ def test_a_law_after_the_cart_coasted_out_and_back_is_not_tripped_by_the_old_lat
     s, sent = rig_session(plant)
     try:
         run_until(s, 0.05)
-        plant.core.x[0] = LO - 0.01  # pushed out by hand, the motor off
+        # pushed out by hand, the motor off: in the loop's own thread, between two samples (a write from this
+        # thread could land inside a step, which then wrote back the state it had read, and the push was lost)
+        by_hand(s, lambda: plant.core.x.__setitem__(0, LO - 0.01))
         run_until(s, s.t_s + 0.2)
         assert s.controller.tripped  # the idle latch
-        plant.core.x[0] = MID  # and back by hand
+        by_hand(s, lambda: plant.core.x.__setitem__(0, MID))  # and back by hand
         run_until(s, s.t_s + 0.2)
         s.command({"type": "sine", "amplitude_v": 0.5, "omega_rad_s": 3.0}, now())
         run_until(s, s.t_s + 1.0)

@@ -324,3 +324,35 @@ def test_a_run_that_overruns_its_time_fails_naming_its_step(op, monkeypatch):
     assert time.monotonic() - t0 < 10
     s = op.c.get(f"/api/sessions/{op.id}").json()
     assert s["mode"] == "off" and s["state"] == "idle"
+
+
+def test_a_run_whose_last_write_hangs_still_ends_for_its_readers(op, monkeypatch):
+    """The end of a run is bounded step by step (backend.runs.manager.FINAL_STEP_S): a store that does not answer
+    the run's final write does not leave it "running" (CI once saw a run at 100 % for minutes); its end is told
+    from the copy kept for readers while the write goes on."""
+    import threading
+
+    from backend.runs import manager
+    from backend.runs.store import RunStore
+
+    monkeypatch.setattr(manager, "FINAL_STEP_S", 0.5)
+    release, blocked = threading.Event(), threading.Event()
+    save = RunStore.save
+
+    def hangs_at_the_end(self, run):  # type: ignore[no-untyped-def]
+        if run["state"] in ("done", "failed", "interrupted") and not release.is_set():
+            blocked.set()
+            release.wait(60)
+        save(self, run)
+
+    monkeypatch.setattr(RunStore, "save", hangs_at_the_end)
+    rid = op.run({"plan": "centre"}).json()["id"]
+    try:
+        run = op.finish(rid, timeout_s=20)
+        assert blocked.is_set() and run["state"] == "done", run  # told while the write still hangs
+        listed = [r for r in op.c.get(f"/api/runs?session_id={op.id}").json() if r["id"] == rid]
+        assert [r["state"] for r in listed] == ["done"]
+        again = op.run({"plan": "centre"}).json()["id"]  # the session is free for the next run
+        assert op.finish(again, timeout_s=60)["state"] == "done"
+    finally:
+        release.set()
