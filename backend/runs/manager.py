@@ -34,7 +34,8 @@ FINAL = ("done", "interrupted", "failed")
 # a run that has not ended after this (wall clock) fails, whatever it waits for: 3 x its length in the session's
 # clock (with its re-centrings) at the session's speed, plus a minute; a run never stays "running" for ever
 BUDGET_FACTOR, BUDGET_MARGIN_S = 3.0, 60.0
-FINAL_STEP_S = 20.0  # each step of a run's end (motor off, recording stopped, stored), at most
+FINAL_STEP_S = 20.0  # each step of a run's end (motor off, recording stopped), at most
+STORE_WAIT_S = 20.0  # and its last write: past it the run ends from a kept copy, stored later
 
 
 class RunManager:
@@ -45,6 +46,7 @@ class RunManager:
         # runs the database did not take yet (an outage), by id: (which write, the copy), retried until taken
         self.unsaved: dict[str, tuple[int, dict[str, Any]]] = {}
         self._seq = 0
+        self._ending: set[str] = set()  # runs whose end has begun: an abort then waits for it, never cuts it short
         n = store.interrupt_unfinished("the server stopped while the run was in progress")
         if n:
             log.warning("%d run(s) left unfinished by an earlier server marked interrupted", n)
@@ -77,13 +79,14 @@ class RunManager:
             self.unsaved.pop(run["id"], None)
 
     @staticmethod
-    async def _bounded(run: dict[str, Any], what: str, step: Awaitable[Any]) -> bool:
+    async def _bounded(run: dict[str, Any], what: str, step: Awaitable[Any], within_s: float | None = None) -> bool:
         """One step of a run's end, given FINAL_STEP_S (wall): False, and logged, if it did not end in time."""
+        within_s = FINAL_STEP_S if within_s is None else within_s
         try:
-            await asyncio.wait_for(step, FINAL_STEP_S)
+            await asyncio.wait_for(step, within_s)
             return True
         except TimeoutError:
-            log.error("run %s: %s took over %g s; the run ends without waiting for it", run["id"], what, FINAL_STEP_S)
+            log.error("run %s: %s took over %g s; the run ends without waiting for it", run["id"], what, within_s)
             return False
 
     def _keep(self, run: dict[str, Any]) -> None:
@@ -210,6 +213,7 @@ class RunManager:
             log.exception("run %s failed", run["id"])
             end = ("failed", f"the run failed on the server: {exc!r}")
         finally:
+            self._ending.add(run["id"])
             if keeper:
                 keeper.cancel()
             # each step of the end is bounded: a run must never stay "running" after its plan (CI saw one at
@@ -222,9 +226,10 @@ class RunManager:
             run["t_end_s"] = ctx.t_s
             run["state"], run["reason"], run["step"] = *end, None
             # stored before it stops being the live copy: no reader sees a stale state
-            if not await self._bounded(run, "storing it", self._save(run)):
+            if not await self._bounded(run, "storing it", self._save(run), STORE_WAIT_S):
                 self._keep(run)  # kept and stored later: readers get this copy meanwhile
             self.active.pop(session.id, None)
+            self._ending.discard(run["id"])
             self._tell(session, run)
 
     @staticmethod
@@ -270,6 +275,10 @@ class RunManager:
             run = await self.get(rid)  # 404 if it never was
             raise SessionStateError(f"run {rid} is {run['state']} already: there is nothing to abort")
         run, task = self.active[sid]
+        if run["id"] in self._ending:  # its end has begun (motor off first): wait for it, do not cut it short
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(asyncio.shield(task), 3 * FINAL_STEP_S)
+            return self._public(run)
         task.cancel()
         with contextlib.suppress(asyncio.CancelledError):
             await task

@@ -327,7 +327,7 @@ def test_a_run_that_overruns_its_time_fails_naming_its_step(op, monkeypatch):
 
 
 def test_a_run_whose_last_write_hangs_still_ends_for_its_readers(op, monkeypatch):
-    """The end of a run is bounded step by step (backend.runs.manager.FINAL_STEP_S): a store that does not answer
+    """The end of a run is bounded step by step (backend.runs.manager: FINAL_STEP_S, STORE_WAIT_S): a store that does not answer
     the run's final write does not leave it "running" (CI once saw a run at 100 % for minutes); its end is told
     from the copy kept for readers while the write goes on."""
     import threading
@@ -335,7 +335,7 @@ def test_a_run_whose_last_write_hangs_still_ends_for_its_readers(op, monkeypatch
     from backend.runs import manager
     from backend.runs.store import RunStore
 
-    monkeypatch.setattr(manager, "FINAL_STEP_S", 0.5)
+    monkeypatch.setattr(manager, "STORE_WAIT_S", 0.5)  # the store's bound only: the rig's steps keep theirs
     release, blocked = threading.Event(), threading.Event()
     save = RunStore.save
 
@@ -348,8 +348,13 @@ def test_a_run_whose_last_write_hangs_still_ends_for_its_readers(op, monkeypatch
     monkeypatch.setattr(RunStore, "save", hangs_at_the_end)
     rid = op.run({"plan": "centre"}).json()["id"]
     try:
+        assert blocked.wait(30)
+        # STOP pressed while the run is ending: the abort waits for the end, it does not cut it short (a cut
+        # end left the run "running" for good, and the session refused every run after it)
+        stopped = op.c.delete(f"/api/runs/{rid}", headers=auth(op.token))
+        assert stopped.status_code in (200, 409), stopped.text
         run = op.finish(rid, timeout_s=20)
-        assert blocked.is_set() and run["state"] == "done", run  # told while the write still hangs
+        assert run["state"] == "done", run  # told while the write still hangs
         listed = [r for r in op.c.get(f"/api/runs?session_id={op.id}").json() if r["id"] == rid]
         assert [r["state"] for r in listed] == ["done"]
         again = op.run({"plan": "centre"}).json()["id"]  # the session is free for the next run

@@ -80,7 +80,10 @@ DIAGNOSIS = """async () => {
   const s = window.gantry && window.gantry.live.session;
   if (!s) return null;
   const got = async (url) => {
-    try { const r = await fetch(url); return r.ok ? await r.json() : r.status; } catch (e) { return String(e); }
+    try {  // never a hang of its own: 5 s a request
+      const r = await fetch(url, {signal: AbortSignal.timeout(5000)});
+      return r.ok ? await r.json() : r.status;
+    } catch (e) { return String(e); }
   };
   const d = await got(`/api/sessions/${s.id}`);
   const runs = await got(`/api/runs?session_id=${s.id}`);
