@@ -59,25 +59,29 @@ def test_part_iii_predicts_from_mid_window_and_part_iv_from_its_start(page):
 
 def test_a_sweep_from_the_page_names_its_frequency_and_table_4_reads_in_order(page):
     """The sweep's amplitude left empty (the server picks it); the status names the point and frequency running;
-    Table 4 comes by omega (a sine test run before it in its place), one line a row, a long note under it."""
+    Table 4 comes by omega (a sine test run after it in its place), one line a row, a long note under it.
+
+    The sweep is above the coupled mode (9 V chosen, the pendulum within about 11 deg), and the test beyond the
+    linear range (7 V at 7 rad/s, about 24 deg) comes last: a centring from so large a swing was seen to trip
+    x_limit on a loaded machine (the session's events said so), which is the next run's concern, not this test's."""
     ensure_session(page)
     tab(page, "part2")
-    page.evaluate("window.gantry.notebook.run({plan: 'sine_test', amplitude_v: 0.5, omega_rad_s: 7.5})")
-    page.wait_for_function("window.gantry.notebook.table('table4').rows.length === 1", timeout=60_000)
-    page.fill("#sweep-min", "7")
-    page.fill("#sweep-max", "8")
+    page.fill("#sweep-min", "12")
+    page.fill("#sweep-max", "14")
     page.fill("#sweep-count", "2")
     assert page.input_value("#sweep-amp") == ""
     page.click("#run-sweep")
-    page.wait_for_function("document.getElementById('sine-status').innerText.includes('point 2 of 2, 8 rad/s')",
+    page.wait_for_function("document.getElementById('sine-status').innerText.includes('point 2 of 2, 14 rad/s')",
                            timeout=90_000)
     page.wait_for_function("document.getElementById('sine-status').innerText.includes('points measured at')",
                            timeout=90_000)
     status = page.inner_text("#sine-status")
     assert "the largest that stays in the window at every point" in status, status
+    page.evaluate("window.gantry.notebook.run({plan: 'sine_test', amplitude_v: 7, omega_rad_s: 7})")
+    page.wait_for_function("window.gantry.notebook.table('table4').rows.length === 3", timeout=60_000)
     rows = page.evaluate("Array.from(document.querySelector('#table4 tbody').rows).map(r => "
                          "[Number(r.cells[0].innerText), r.getBoundingClientRect().height, r.cells[10].innerText])")
-    assert [r[0] for r in rows] == [7, 7.5, 8]
+    assert [r[0] for r in rows] == [7, 12, 14]
     line = page.evaluate("document.querySelector('#table4 thead tr').getBoundingClientRect().height")
     assert all(r[1] <= 1.5 * line for r in rows), rows  # one line a row, however long the note
     noted = [r for r in rows if r[2] != "—"]
