@@ -68,20 +68,15 @@ class RunManager:
             if must:
                 raise
             log.warning("run %s could not be stored now (%s): kept, and tried again", run["id"], exc)
-            pending = self.unsaved.get(run["id"])
-            if pending is None or pending[0] < seq:
-                self.unsaved[run["id"]] = (seq, snapshot)
-            if pending is None:
-                asyncio.get_running_loop().create_task(self._save_later(run["id"]))
+            self._keep(run["id"], seq, snapshot)
             return
         pending = self.unsaved.get(run["id"])
         if pending is not None and pending[0] < seq:  # an older copy waiting: this newer one is stored
             self.unsaved.pop(run["id"], None)
 
     @staticmethod
-    async def _bounded(run: dict[str, Any], what: str, step: Awaitable[Any], within_s: float | None = None) -> bool:
-        """One step of a run's end, given FINAL_STEP_S (wall): False, and logged, if it did not end in time."""
-        within_s = FINAL_STEP_S if within_s is None else within_s
+    async def _bounded(run: dict[str, Any], what: str, step: Awaitable[Any], within_s: float) -> bool:
+        """One step of a run's end, given within_s (wall): False, and logged, if it did not end in time."""
         try:
             await asyncio.wait_for(step, within_s)
             return True
@@ -89,13 +84,13 @@ class RunManager:
             log.error("run %s: %s took over %g s; the run ends without waiting for it", run["id"], what, within_s)
             return False
 
-    def _keep(self, run: dict[str, Any]) -> None:
-        """A copy of the run for readers, stored later (as a write the database refused is)."""
-        self._seq += 1
-        first = run["id"] not in self.unsaved
-        self.unsaved[run["id"]] = (self._seq, copy.deepcopy(run))
-        if first:
-            asyncio.get_running_loop().create_task(self._save_later(run["id"]))
+    def _keep(self, rid: str, seq: int, snapshot: dict[str, Any]) -> None:
+        """Write ``seq``'s copy of the run later (readers get it meanwhile), unless a newer one waits already."""
+        pending = self.unsaved.get(rid)
+        if pending is None or pending[0] < seq:
+            self.unsaved[rid] = (seq, snapshot)
+        if pending is None:
+            asyncio.get_running_loop().create_task(self._save_later(rid))
 
     async def _save_later(self, rid: str) -> None:
         delay_s = 0.5
@@ -218,16 +213,18 @@ class RunManager:
                 keeper.cancel()
             # each step of the end is bounded: a run must never stay "running" after its plan (CI saw one at
             # 100 % for minutes; these say which step it was, in the log)
-            await self._bounded(run, "turning the motor off", ctx.motor_off())
+            await self._bounded(run, "turning the motor off", ctx.motor_off(), FINAL_STEP_S)
             if session.state is not State.CLOSED and session.recording and \
                     session.recording.get("id") == run["recording_id"]:
                 with contextlib.suppress(HTTPException, SessionStateError):
-                    await self._bounded(run, "stopping its recording", session.command({"type": "record_stop"}))
+                    await self._bounded(run, "stopping its recording", session.command({"type": "record_stop"}),
+                                        FINAL_STEP_S)
             run["t_end_s"] = ctx.t_s
             run["state"], run["reason"], run["step"] = *end, None
             # stored before it stops being the live copy: no reader sees a stale state
             if not await self._bounded(run, "storing it", self._save(run), STORE_WAIT_S):
-                self._keep(run)  # kept and stored later: readers get this copy meanwhile
+                self._seq += 1
+                self._keep(run["id"], self._seq, copy.deepcopy(run))  # readers get this copy meanwhile
             self.active.pop(session.id, None)
             self._ending.discard(run["id"])
             self._tell(session, run)
