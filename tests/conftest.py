@@ -11,6 +11,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import httpx
 import pytest
@@ -103,6 +104,19 @@ def running_server(data_dir: Path, **settings: object) -> Iterator[str]:
     finally:
         server.should_exit = True
         thread.join(timeout=15)
+
+
+@contextmanager
+def browser_page(browser: Any, **context_args: Any) -> Iterator[tuple[Any, list[str]]]:
+    """A page in a browser context of its own, and the list its uncaught errors go to; the context closed after."""
+    context = browser.new_context(**context_args)
+    pg = context.new_page()
+    errors: list[str] = []
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    try:
+        yield pg, errors
+    finally:
+        context.close()
 
 
 @pytest.fixture(scope="module")

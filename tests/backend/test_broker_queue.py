@@ -22,7 +22,7 @@ import redis
 
 from tests.backend.lab_procs import Proc, agent, replica, running, until
 from tests.backend.streams import Stream
-from tests.conftest import INSTRUCTOR, new_database
+from tests.conftest import INSTRUCTOR, browser_page, new_database
 
 SLOT_S = 8.0
 CALL_S = 3.0  # the turn's timeout: a called student who does not operate the rig within it loses the turn
@@ -286,11 +286,7 @@ def test_the_page_queues_a_student_for_a_lab_rig_in_use_and_hands_it_over(qlab, 
     fay = join(a, code, "Fay")
     r = httpx.post(a + "/api/sessions", json={"rig": "q1"}, headers=fay, timeout=20)
     assert r.status_code == 201, r.text
-    context = browser.new_context(viewport={"width": 1280, "height": 900})
-    pg = context.new_page()
-    errors: list[str] = []
-    pg.on("pageerror", lambda e: errors.append(str(e)))
-    try:
+    with browser_page(browser, viewport={"width": 1280, "height": 900}) as (pg, errors):
         pg.goto(b + "/")
         pg.wait_for_selector("#lab-rigs:not([hidden])")
         assert "Twin rig q1 (twin, in use)" in pg.inner_text("#lab-rig")
@@ -313,5 +309,3 @@ def test_the_page_queues_a_student_for_a_lab_rig_in_use_and_hands_it_over(qlab, 
         pg.click("#leave-turn")
         until(lambda: rig(a)["state"] == "free", 70, step_s=0.2)
         assert errors == []
-    finally:
-        context.close()

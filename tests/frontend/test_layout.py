@@ -11,6 +11,7 @@ import httpx
 import numpy as np
 import pytest
 
+from ..conftest import browser_page
 from .conftest import ensure_session, tab
 
 pytestmark = pytest.mark.browser
@@ -35,11 +36,7 @@ def axe_violations(pg) -> list[str]:
 @pytest.mark.parametrize("width", list(WIDTHS))
 def test_every_tab_at_every_width_by_touch_and_keyboard_with_stop_in_sight_and_axe_clean(browser, base, shots, width):
     w, h = WIDTHS[width]
-    ctx = browser.new_context(viewport={"width": w, "height": h}, has_touch=True)
-    pg = ctx.new_page()
-    errors: list[str] = []
-    pg.on("pageerror", lambda e: errors.append(str(e)))
-    try:
+    with browser_page(browser, viewport={"width": w, "height": h}, has_touch=True) as (pg, errors):
         pg.goto(base + "/")
         pg.wait_for_function("window.gantry && window.gantry.state.model !== null && window.Plotly !== undefined")
         pg.tap("#start-sim")
@@ -72,8 +69,6 @@ def test_every_tab_at_every_width_by_touch_and_keyboard_with_stop_in_sight_and_a
         assert pg.evaluate("[...document.querySelectorAll('[role=tab]')].filter(t => t.tabIndex === 0).length") == 1
         assert pg.locator("h1").count() == 1
         assert errors == []
-    finally:
-        ctx.close()
 
 
 def sent(pg, action):

@@ -6,7 +6,7 @@ from __future__ import annotations
 import httpx
 
 from ..backend.test_runs import Op, auth
-from ..conftest import INSTRUCTOR, running_server
+from ..conftest import INSTRUCTOR, browser_page, running_server
 from .conftest import VIEW, tab
 
 SWING = {"plan": "free_swing", "alpha0_deg": 8, "duration_s": 10, "unattended": True}
@@ -15,11 +15,7 @@ SWING = {"plan": "free_swing", "alpha0_deg": 8, "duration_s": 10, "unattended": 
 def test_the_recordings_tab_lists_the_notebooks_recordings_from_every_session_that_made_them(browser, tmp_path):
     with running_server(tmp_path, twin_speed=16.0) as base, httpx.Client(base_url=base, timeout=60) as c:
         code = c.post("/api/classes", headers=INSTRUCTOR).json()["code"]
-        context = browser.new_context(viewport=VIEW)
-        pg = context.new_page()
-        errors: list[str] = []
-        pg.on("pageerror", lambda e: errors.append(str(e)))
-        try:
+        with browser_page(browser, viewport=VIEW) as (pg, errors):
             pg.goto(base + "/")
             pg.wait_for_function("window.gantry && window.gantry.notebook.id !== null")
             token = pg.evaluate("""async (code) => {  // joined on this computer: the page's cookie and its token
@@ -56,5 +52,3 @@ def test_the_recordings_tab_lists_the_notebooks_recordings_from_every_session_th
                 assert first.id in got[str(r1["recording_id"])] and "run: free_swing" in got[str(r1["recording_id"])]
                 assert next(iter(got)) == str(r2["recording_id"])
                 assert errors == []
-        finally:
-            context.close()
