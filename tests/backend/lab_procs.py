@@ -13,11 +13,13 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
+import httpx
 import redis
 
-from tests.conftest import cli_env, free_port, warm
+from tests.conftest import INSTRUCTOR, cli_env, free_port, new_database, warm
 
 COMMAND = Path(sys.executable).parent / "gantry-lab"
 
@@ -85,6 +87,37 @@ def agent(url: str, where: Path, rig_id: str, backend: str = "sim", **env: str) 
         assert p.p.poll() is None and time.monotonic() < deadline, p.output()
         time.sleep(0.1)
     return p
+
+
+@contextlib.contextmanager
+def queue_lab(broker: str, postgres: str, where: Path, slot_s: float, call_s: float) -> Iterator[dict[str, object]]:
+    """Replicas A and B on one new PostgreSQL database and the broker, the twin rig agent q1 with its slot, and a
+    class made on A: the replicas' URLs, the class code and where it all is."""
+    db = new_database(postgres)
+    procs: list[Proc] = [agent(broker, where, "q1", GANTRY_SLOT_S=str(slot_s))]
+    bases = {}
+    try:
+        for name in ("A", "B"):
+            p, bases[name] = replica(broker, where, name, "--database", db, GANTRY_REPLICA_ID=name,
+                                     GANTRY_TURN_TIMEOUT_S=str(call_s))
+            procs.append(p)
+        code = httpx.post(bases["A"] + "/api/classes", headers=INSTRUCTOR).json()["code"]
+        yield {**bases, "code": code, "broker": broker, "where": where, "db": db, "procs": procs}
+    finally:
+        for p in procs:
+            p.stop()
+
+
+def join(base: str, code: str, name: str) -> dict[str, str]:
+    """A student joins the class: the header of their token."""
+    r = httpx.post(base + "/api/auth/join", json={"code": code, "name": name})
+    assert r.status_code in (200, 201), r.text
+    return {"Authorization": f"Bearer {r.json()['token']}"}
+
+
+def listed(base: str, rig_id: str = "q1") -> dict[str, object]:
+    """The rig as the lab's list of rigs shows it."""
+    return next(r for r in httpx.get(base + "/api/rigs", timeout=5).json() if r["id"] == rig_id)
 
 
 def until(what, timeout_s: float, step_s: float = 0.02):  # type: ignore[no-untyped-def]

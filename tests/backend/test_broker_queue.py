@@ -20,9 +20,9 @@ import httpx
 import pytest
 import redis
 
-from tests.backend.lab_procs import Proc, agent, replica, running, until
+from tests.backend.lab_procs import agent, join, listed, queue_lab, replica, running, until
 from tests.backend.streams import Stream
-from tests.conftest import INSTRUCTOR, browser_page, new_database
+from tests.conftest import INSTRUCTOR
 
 SLOT_S = 8.0
 CALL_S = 3.0  # the turn's timeout: a called student who does not operate the rig within it loses the turn
@@ -31,30 +31,11 @@ CALL_S = 3.0  # the turn's timeout: a called student who does not operate the ri
 @pytest.fixture(scope="module")
 def qlab(broker: str, postgres: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, object]]:
     """Replicas A and B on one PostgreSQL and the broker, and the twin rig agent q1 with an 8 s slot."""
-    where = tmp_path_factory.mktemp("qlab")
-    db = new_database(postgres)
-    q1 = agent(broker, where, "q1", GANTRY_SLOT_S=str(SLOT_S))
-    procs: list[Proc] = [q1]
-    bases = {}
-    for name in ("A", "B"):
-        p, base = replica(broker, where, name, "--database", db, GANTRY_REPLICA_ID=name,
-                          GANTRY_TURN_TIMEOUT_S=str(CALL_S))
-        procs.append(p)
-        bases[name] = base
-    code = httpx.post(bases["A"] + "/api/classes", headers=INSTRUCTOR).json()["code"]
-    yield {**bases, "code": code, "broker": broker, "where": where, "db": db, "procs": procs}
-    for p in procs:
-        p.stop()
+    with queue_lab(broker, postgres, tmp_path_factory.mktemp("qlab"), SLOT_S, CALL_S) as lab:
+        yield lab
 
 
-def join(base: str, code: str, name: str) -> dict[str, str]:
-    r = httpx.post(base + "/api/auth/join", json={"code": code, "name": name})
-    assert r.status_code in (200, 201), r.text
-    return {"Authorization": f"Bearer {r.json()['token']}"}
-
-
-def rig(base: str) -> dict[str, object]:
-    return next(r for r in httpx.get(base + "/api/rigs", timeout=5).json() if r["id"] == "q1")
+rig = listed
 
 
 def ticket(base: str, tid: str, who: dict[str, str]) -> dict[str, object]:
@@ -278,34 +259,3 @@ def test_a_replica_that_dies_with_a_turn_leaves_the_rig_to_the_next_student(qlab
         until(lambda: rig(a)["state"] == "free", 10, step_s=0.1)
     finally:
         c.stop()
-
-
-@pytest.mark.browser
-def test_the_page_queues_a_student_for_a_lab_rig_in_use_and_hands_it_over(qlab, browser):
-    a, b, code = str(qlab["A"]), str(qlab["B"]), str(qlab["code"])
-    fay = join(a, code, "Fay")
-    r = httpx.post(a + "/api/sessions", json={"rig": "q1"}, headers=fay, timeout=20)
-    assert r.status_code == 201, r.text
-    with browser_page(browser, viewport={"width": 1280, "height": 900}) as (pg, errors):
-        pg.goto(b + "/")
-        pg.wait_for_selector("#lab-rigs:not([hidden])")
-        assert "Twin rig q1 (twin, in use)" in pg.inner_text("#lab-rig")
-        pg.fill("#class-code", code)
-        pg.fill("#your-name", "Gil")
-        pg.click("#join button[type=submit]")
-        pg.wait_for_selector("#join", state="hidden")
-        pg.select_option("#lab-rig", "q1")
-        pg.click("#start-rig")
-        pg.wait_for_function("document.getElementById('turn-info').textContent.includes('place 1')")
-        assert rig(a)["queue_length"] == 1
-        # Fay ends her turn (on A): the page hears its call and becomes the operator of the next session
-        fay_t = str(httpx.get(a + "/api/rigs/q1/queue", headers=INSTRUCTOR).json()["holder"]["ticket"])
-        assert httpx.delete(a + f"/api/tickets/{fay_t}", headers=fay, timeout=70).status_code == 200
-        pg.wait_for_function("window.gantry.live.role === 'operator' && window.gantry.live.t.length > 100",
-                             timeout=20_000)
-        assert pg.evaluate("window.gantry.turn.pushed") is True
-        assert "your turn" in pg.inner_text("#turn-info")
-        assert rig(a)["holder"]["name"] == "Gil"  # type: ignore[index]
-        pg.click("#leave-turn")
-        until(lambda: rig(a)["state"] == "free", 70, step_s=0.2)
-        assert errors == []

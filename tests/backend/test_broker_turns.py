@@ -9,9 +9,9 @@ import time
 import httpx
 import pytest
 
-from tests.backend.lab_procs import agent, replica
+from tests.backend.lab_procs import agent, join, replica
 from tests.backend.streams import Stream
-from tests.backend.test_broker_queue import join, ticket
+from tests.backend.test_broker_queue import ticket
 from tests.conftest import INSTRUCTOR, new_database
 
 GRACE_S = 5.0
