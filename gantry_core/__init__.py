@@ -10,27 +10,8 @@ experiment analysis and the digital twin. No I/O, no server.
 [40.1, -64.0, 19.3, 2.2]
 """
 
-from .analysis import (
-    FrequencyResponse,
-    bode,
-    coupled_mode,
-    eigenvalues,
-    frequency_response,
-    pendulum_frequency,
-    state_space,
-    transfer_function,
-)
-from .design import (
-    PoleSpec,
-    closed_loop_poles,
-    design_matrices,
-    integral_augment,
-    lqr_gains,
-    parse_pole,
-    place_gains,
-    poles_from_spec,
-    validate_poles,
-)
+from typing import TYPE_CHECKING
+
 from .errors import (
     AnalysisError,
     DimensionError,
@@ -50,6 +31,52 @@ from .metrics import (
 )
 from .model import STATE_NAMES, STATE_UNITS, LinearModel, dynamics, motor_force, output_matrices, state_matrices
 from .params import DERIVED_INFO, PARAMETER_INFO, GantryParams
+
+# The model's analysis and the controller design need python-control (with scipy.signal, about 1.8 s of CPU to
+# import): they are imported when first asked for (PEP 562), so that a process that only steps the twin (a rig
+# process, at every board session's start) never pays for them. ``from gantry_core import place_gains`` is the same.
+_LAZY = {
+    ".analysis": ("FrequencyResponse", "bode", "coupled_mode", "eigenvalues", "frequency_response",
+                  "pendulum_frequency", "state_space", "transfer_function"),
+    ".design": ("PoleSpec", "closed_loop_poles", "design_matrices", "integral_augment", "lqr_gains", "parse_pole",
+                "place_gains", "poles_from_spec", "validate_poles"),
+}
+_HOME = {name: module for module, names in _LAZY.items() for name in names}
+
+if TYPE_CHECKING:
+    from .analysis import (
+        FrequencyResponse,
+        bode,
+        coupled_mode,
+        eigenvalues,
+        frequency_response,
+        pendulum_frequency,
+        state_space,
+        transfer_function,
+    )
+    from .design import (
+        PoleSpec,
+        closed_loop_poles,
+        design_matrices,
+        integral_augment,
+        lqr_gains,
+        parse_pole,
+        place_gains,
+        poles_from_spec,
+        validate_poles,
+    )
+
+
+def __getattr__(name: str) -> object:
+    import importlib
+
+    module = _HOME.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module, __name__), name)
+    globals()[name] = value
+    return value
+
 
 __version__ = "0.1.0"
 

@@ -10,7 +10,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.signal import find_peaks
 
 from .errors import AnalysisError
 from .metrics import _record
@@ -55,6 +54,8 @@ def free_swing(t: ArrayLike, alpha: ArrayLike, min_peaks: int = 3) -> FreeSwing:
     if ta.size < 10 or swing == 0.0:
         raise AnalysisError("the record has no swing to analyse (too short or constant)")
     dt = float(np.median(np.diff(ta)))
+    from scipy.signal import find_peaks  # here: a rig process imports this module, and never needs it
+
     idx, _ = find_peaks(y, prominence=0.5 * swing, distance=max(1, int(0.1 / dt)))
     idx = idx[y[idx] > 0]
     if idx.size < max(2, min_peaks):

@@ -8,11 +8,23 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.signal import cont2discrete
 
 from ..errors import DimensionError, ParameterError
 from ..params import GantryParams
 from . import _kernel as kn
+
+
+def tustin(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArray[np.float64], D: NDArray[np.float64],
+           dt: float) -> tuple[NDArray[np.float64], ...]:
+    """``scipy.signal.cont2discrete(..., method="bilinear")``'s four matrices, by its own formulas (the
+    generalised bilinear transform at alpha = 1/2). Written here for the rig process's start: importing
+    scipy.signal costs about 1.1 s of CPU in every rig process (twice numba's), for a 2 x 2 solve; tested
+    against scipy to 1e-12 (tests/core/test_twin.py)."""
+    ima = np.eye(A.shape[0]) - 0.5 * dt * A
+    Ad = np.linalg.solve(ima, np.eye(A.shape[0]) + 0.5 * dt * A).astype(np.float64)
+    Bd = np.linalg.solve(ima, dt * B).astype(np.float64)
+    Cd = np.linalg.solve(ima.T, C.T).T.astype(np.float64)
+    return Ad, Bd, Cd, (D + 0.5 * C @ Bd).astype(np.float64)
 
 
 def _positive(name: str, value: float, allow_zero: bool = False) -> None:
@@ -129,7 +141,7 @@ class RigConfig:
         Ac = np.array([[0.0, 1.0], [-wc * wc, -2 * z * wc]])
         Bc = np.array([[0.0], [1.0]])
         Cc = np.array([[0.0, wc * wc]])
-        Ad, Bd, Cd, Dd, _ = cont2discrete((Ac, Bc, Cc, np.zeros((1, 1))), self.dt_s, method="bilinear")
+        Ad, Bd, Cd, Dd = tustin(Ac, Bc, Cc, np.zeros((1, 1)), self.dt_s)
         ss = np.linalg.solve(np.eye(2) - Ad, Bd).reshape(-1)  # filter state at rest for a unit input
         return np.concatenate([Ad.reshape(-1), Bd.reshape(-1), Cd.reshape(-1), Dd.reshape(-1), ss])
 

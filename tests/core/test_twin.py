@@ -188,3 +188,36 @@ def test_batch_agrees_with_single_runs():
         assert_allclose(res.metrics["alpha_settling_time_s"], single.metrics["alpha_settling_time_s"], rtol=1e-12)
         assert res.feasible == (single.events == [])
     assert [r.feasible for r in batch] == [True, False, True]
+
+
+@pytest.mark.parametrize("cutoff, damping, dt", [(50.0, 0.9, 0.001), (120.0, 0.7071, 0.002), (3.0, 0.05, 0.01)])
+def test_the_velocity_filters_tustin_matrices_are_scipys(cutoff, damping, dt):
+    # the twin's own bilinear transform (written so a rig process need not import scipy.signal) against scipy's
+    from scipy.signal import cont2discrete
+
+    from gantry_core.twin.config import tustin
+
+    wc, z = cutoff, damping
+    A, B = np.array([[0.0, 1.0], [-wc * wc, -2 * z * wc]]), np.array([[0.0], [1.0]])
+    C, D = np.array([[0.0, wc * wc]]), np.zeros((1, 1))
+    ours = tustin(A, B, C, D, dt)
+    theirs = cont2discrete((A, B, C, D), dt, method="bilinear")[:4]
+    for o, t in zip(ours, theirs, strict=True):
+        assert o.shape == t.shape
+        assert_allclose(o, t, rtol=1e-12, atol=1e-12)
+
+
+def test_a_process_that_steps_the_twin_imports_neither_python_control_nor_scipy_signal():
+    # a rig process imports what it needs at every board session's start: the twin, not the design tools
+    import subprocess
+    import sys
+
+    code = ("import sys, backend.rig.worker, backend.plants.sim, backend.plants.hil_double; "
+            "print(sorted(m for m in ('control', 'scipy.signal') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr
+    import gantry_core
+
+    assert gantry_core.place_gains.__module__ == "gantry_core.design"
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        gantry_core.nope  # noqa: B018
