@@ -29,6 +29,7 @@ export const get = (path) => api("GET", path);
 export function showError(el, err) {
   if (!el) return;
   el.textContent = err ? (err.message || String(err)) : "";
+  if (err) console.warn(`#${el.id}: ${el.textContent}`); // for whoever reads the console (a test's failure report)
 }
 
 // text typed by a user (a recording's label) goes into HTML escaped: a watcher's page must not run it

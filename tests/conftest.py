@@ -29,6 +29,26 @@ CLI_NUMBA_CACHE = Path(tempfile.gettempdir()) / "gantry-tests-numba-cache"
 _STARTED = time.monotonic()  # as the tests' collection begins (pytest imports this file first)
 
 
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    item.stash[_TEST_START] = time.monotonic()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Iterator[Any]:
+    """A failed browser test's report has what its pages said while it ran (CspBypassing's log)."""
+    outcome: Any = yield
+    report = outcome.get_result()
+    b = getattr(item, "funcargs", {}).get("browser")
+    if report.failed and call.when == "call" and isinstance(b, CspBypassing):
+        t0 = item.stash.get(_TEST_START, 0.0)
+        lines = [f"{t - t0:8.2f} s  {line}" for t, line in b.log if t >= t0][-80:]
+        report.sections.append(("what the browser's pages said (the last 80 lines)", "\n".join(lines) or "nothing"))
+
+
+_TEST_START = pytest.StashKey[float]()
+
+
 def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter, config: pytest.Config) -> None:
     """The tier this run was (scripts/check: the default tier; --realtime, --deep: those tiers), its time, and its
     workers (the default tier runs a file a worker, pytest-xdist)."""
@@ -151,14 +171,31 @@ def browser() -> Iterator[object]:
 class CspBypassing:
     """The browser, its contexts bypassing the server's Content-Security-Policy unless asked not to: Playwright
     polls wait_for_function's expressions with eval, which the policy refuses (tooling, not the page;
-    tests/frontend/test_csp.py checks the pages under their real policy, bypass_csp=False)."""
+    tests/frontend/test_csp.py checks the pages under their real policy, bypass_csp=False).
+
+    What each page says (its console, its uncaught errors, its answers of 400 and more, its failed requests
+    and closed websockets) is written down as it happens, for a failed test's report (``browser_log``): the page
+    is usually closed by then, and a wait that timed out says nothing of why."""
 
     def __init__(self, browser: object) -> None:
         self._browser = browser
+        self.log: list[tuple[float, str]] = []
 
     def new_context(self, **options: object) -> object:
         options.setdefault("bypass_csp", True)
-        return self._browser.new_context(**options)  # type: ignore[attr-defined]
+        context = self._browser.new_context(**options)  # type: ignore[attr-defined]
+        context.on("page", self._watch)
+        return context
+
+    def _watch(self, pg: Any) -> None:
+        n = sum(1 for _, line in self.log if line.startswith("page ") and " opened" in line) + 1
+        note = lambda what: self.log.append((time.monotonic(), f"page {n}: {what}"))  # noqa: E731
+        note("opened")
+        pg.on("console", lambda m: note(f"console.{m.type}: {m.text}"))
+        pg.on("pageerror", lambda e: note(f"uncaught: {e}"))
+        pg.on("response", lambda r: r.status >= 400 and note(f"{r.request.method} {r.url} -> {r.status}"))
+        pg.on("requestfailed", lambda r: note(f"{r.method} {r.url} failed: {r.failure}"))
+        pg.on("websocket", lambda ws: ws.on("close", lambda _: note(f"websocket closed: {ws.url}")))
 
     def __getattr__(self, name: str) -> object:
         return getattr(self._browser, name)

@@ -86,7 +86,7 @@ def test_an_operator_on_one_replica_and_an_observer_on_the_other_share_the_rig(l
             assert rig(b, "r1")["holder"]["kind"] == "anyone"
             stop = httpx.post(b + "/api/rigs/r1/stop", headers=INSTRUCTOR, timeout=10)
             assert stop.status_code == 200 and stop.json()["stopped"] == [sid]
-            until(lambda: httpx.get(a + f"/api/sessions/{sid}").json()["mode"] == "off", 2)
+            until(lambda: httpx.get(a + f"/api/sessions/{sid}").json()["mode"] == "off", 15)
             assert httpx.post(b + "/api/rigs/r1/stop", timeout=10).status_code == 403
         finally:
             for s in (op, seen_a, seen_b):

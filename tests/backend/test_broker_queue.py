@@ -24,8 +24,10 @@ from tests.backend.lab_procs import agent, join, listed, queue_lab, replica, run
 from tests.backend.streams import Stream
 from tests.conftest import INSTRUCTOR
 
-SLOT_S = 8.0
-CALL_S = 3.0  # the turn's timeout: a called student who does not operate the rig within it loses the turn
+# wide enough for a loaded 2-core machine: Ada's steps fit in her slot, a called student's first request lands
+# within the call (at 8 s and 3 s they did not always)
+SLOT_S = 15.0
+CALL_S = 6.0  # the turn's timeout: a called student who does not operate the rig within it loses the turn
 
 
 @pytest.fixture(scope="module")
@@ -93,31 +95,31 @@ def test_the_queue_of_an_agents_rig_serves_in_order_whichever_replica_is_asked(q
         assert extend.status_code == 409 and "2 student(s) wait" in extend.json()["detail"]
         left = httpx.delete(a + f"/api/sessions/{sid}", headers={"Authorization": f"Bearer {token}"}, timeout=70)
         assert left.status_code == 200, left.text
+        handed = time.monotonic()  # Bob is called after this
         assert abs(watch.x[-1]) < 0.01, watch.x[-1]  # centred by the hand-over before it closed
     finally:
         watch.close()
     assert ticket(b, ada_t, ada)["state"] == "done"
     assert 0 < kept.pttl(f"gantry:ticket:{ada_t}") <= 7200_000  # an ended one is kept two hours
     # Bob is called (by whichever replica calls), his token to him only; he never shows up: the turn passes on
-    granted = until(lambda: (v := ticket(b, bob_t, bob))["state"] == "granted" and v, 5, step_s=0.1)
-    assert granted["operator_token"] and granted["slot_left_s"] > SLOT_S - 2  # type: ignore[operator]
+    granted = until(lambda: (v := ticket(b, bob_t, bob))["state"] == "granted" and v, 15, step_s=0.1)
+    assert granted["operator_token"] and granted["slot_left_s"] > SLOT_S - CALL_S  # type: ignore[operator]
     assert ticket(a, bob_t, cy)["operator_token"] is None
     assert ticket(a, cy_t, cy)["position"] == 1
-    t0 = time.monotonic()
     gone = until(lambda: (v := ticket(a, bob_t, bob))["state"] != "granted" and v, CALL_S + 20, step_s=0.1)
     assert gone["state"] == "expired" and "nobody operated" in gone["reason"]
-    assert time.monotonic() - t0 > CALL_S - 1.5
+    assert time.monotonic() - handed > CALL_S - 0.5  # called after the hand-over: not before the call's time
     # Cy is called; she operates through the replica that is not her session's: the call counts as answered
     mine = until(lambda: (v := ticket(b, cy_t, cy))["state"] == "granted" and v, 20, step_s=0.1)
-    called = time.monotonic()
     csid, ctoken = str(mine["session_id"]), str(mine["operator_token"])
     other = base["A" if home_of(str(qlab["broker"]), csid) == "B" else "B"]
     beat = httpx.post(other + f"/api/sessions/{csid}/heartbeat", headers={"Authorization": f"Bearer {ctoken}"})
     assert beat.status_code == 200, beat.text
     assert httpx.post(other + f"/api/tickets/{cy_t}/extend", headers=cy, timeout=5).status_code == 200  # nobody waits
+    extended = time.monotonic()  # the slot's end is a whole slot from a moment before this
     done = until(lambda: (v := ticket(other, cy_t, cy))["state"] != "granted" and v, SLOT_S + 20, step_s=0.1)
     assert done["state"] == "done" and "slot is over" in done["reason"], done
-    assert time.monotonic() - called == pytest.approx(SLOT_S, abs=2.5)  # a whole slot from the extension
+    assert SLOT_S - 1.0 < time.monotonic() - extended < SLOT_S + 5.0  # a whole slot from the extension
     until(lambda: rig(a)["state"] == "free" and rig(b)["state"] == "free", 10, step_s=0.1)
     assert rig(a)["queue_length"] == 0
 
@@ -132,7 +134,7 @@ def test_a_booking_of_an_agents_rig_comes_before_its_queue_on_every_replica(qlab
     r = httpx.post(a + "/api/sessions", json={"rig": "q1"}, headers=ivy, timeout=20)
     assert r.status_code == 201, r.text
     tj = httpx.post(b + "/api/rigs/q1/queue", headers=jo, timeout=10).json()
-    start = time.time() + 3.0
+    start = time.time() + 6.0  # after the steps below, on a loaded machine too
     booked = httpx.post(b + "/api/bookings", json={"rig_id": "q1", "start": iso(start), "end": iso(start + 60)},
                         headers=hal, timeout=10)
     assert booked.status_code == 201, booked.text

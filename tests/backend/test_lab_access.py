@@ -97,9 +97,16 @@ def test_classes_and_joining_answer_each_mistake_with_its_own_status(tmp_path):
         assert twin.status_code == 201
 
 
+# the board's slot and call, on the wall clock (the queue's rules in virtual time: tests/backend/test_turns.py):
+# wide enough that a loaded 2-core machine fits a test's steps in a slot and a called student's first request in
+# the call (at 4 s and 3 s it did not always), short enough that the tests that wait for a lapse are quick
+SLOT_S = 10.0
+CALL_S = 6.0
+
+
 @pytest.fixture
 def lab(fake_quanser, tmp_path):
-    with running_server(tmp_path, backend="quanser", slot_s=4.0, turn_timeout_s=3.0) as base, \
+    with running_server(tmp_path, backend="quanser", slot_s=SLOT_S, turn_timeout_s=CALL_S) as base, \
             httpx.Client(base_url=base, timeout=60) as c:
         code = c.post("/api/classes", headers=INSTRUCTOR).json()["code"]
         yield c, base, code, fake_quanser
@@ -127,7 +134,7 @@ def test_the_board_is_a_students_or_the_instructors_and_nobody_drives_anothers(l
     assert stop.status_code == 200 and stop.json()["stopped"] == [s["id"]]
     queued = c.post("/api/rigs/board/queue", headers=bob)
     assert queued.status_code == 201 and queued.json()["position"] == 1 and queued.json()["operator_token"] is None
-    assert queued.json()["wait_s"] == pytest.approx(4.0, abs=4.0)  # at most Ada's slot left
+    assert queued.json()["wait_s"] == pytest.approx(SLOT_S / 2, abs=SLOT_S / 2)  # at most Ada's slot left
     assert c.post("/api/rigs/board/queue", headers=bob).json()["ticket"] == queued.json()["ticket"]  # one each
     peek = ticket(c, queued.json()["ticket"], ada)  # another student sees the place, never the token
     assert peek["operator_token"] is None
@@ -147,7 +154,7 @@ def test_the_queue_serves_in_order_expires_slots_skips_the_absent_and_extends_on
     cc = c.post("/api/rigs/board/queue", headers=cy).json()
     assert (b["position"], cc["position"]) == (1, 2)
     assert next(r for r in c.get("/api/rigs").json() if r["kind"] == "quanser")["queue_length"] == 2
-    op = Stream(base, a["session_id"], a["operator_token"])  # Ada operates; her 4 s slot runs out
+    op = Stream(base, a["session_id"], a["operator_token"])  # Ada operates; her slot runs out
     try:
         over = until(c, a["ticket"], ada, "done", 30)
         assert "slot is over" in over["reason"]
@@ -156,13 +163,13 @@ def test_the_queue_serves_in_order_expires_slots_skips_the_absent_and_extends_on
     got_b = until(c, b["ticket"], bob, "granted")  # Bob is called and never shows up: his turn passes
     assert ticket(c, cc["ticket"], cy)["position"] == 1
     gone = until(c, b["ticket"], bob, "expired", 30)
-    assert "nobody operated the rig within 3 s" in gone["reason"]
+    assert f"nobody operated the rig within {CALL_S:g} s" in gone["reason"]
     assert c.get(f"/api/sessions/{got_b['session_id']}").json()["state"] == "closed"
     got_c = until(c, cc["ticket"], cy, "granted")
     op = Stream(base, got_c["session_id"], got_c["operator_token"])
     try:
         ext = c.post(f"/api/tickets/{cc['ticket']}/extend", headers=cy)
-        assert ext.status_code == 200 and ext.json()["slot_left_s"] == pytest.approx(4.0, abs=0.5)
+        assert ext.status_code == 200 and ext.json()["slot_left_s"] == pytest.approx(SLOT_S, abs=0.5)
         assert c.post(f"/api/tickets/{cc['ticket']}/extend", headers=dee).status_code == 403  # not Dee's
         d = c.post("/api/rigs/board/queue", headers=dee).json()
         no = c.post(f"/api/tickets/{cc['ticket']}/extend", headers=cy)
@@ -177,10 +184,10 @@ def test_the_queue_serves_in_order_expires_slots_skips_the_absent_and_extends_on
 def test_a_student_called_while_holding_too_many_sessions_loses_the_turn_and_the_board_is_not_flagged(lab):
     c, _, code, _ = lab
     ada, bob, cy = (student(c, code, n) for n in ("Ada", "Bob", "Cy"))
-    a = c.post("/api/rigs/board/queue", headers=ada).json()
-    b, cc = (c.post("/api/rigs/board/queue", headers=w).json() for w in (bob, cy))
     for _ in range(4):  # the cap per client (max_sessions_per_client): Bob's twins, all open when he is called
         assert c.post("/api/sessions", json={"backend": "sim"}, headers=bob).status_code == 201
+    a = c.post("/api/rigs/board/queue", headers=ada).json()  # Ada never operates: the rest fits in her call
+    b, cc = (c.post("/api/rigs/board/queue", headers=w).json() for w in (bob, cy))
     assert c.delete(f"/api/tickets/{a['ticket']}", headers=ada).status_code == 200
     gone = until(c, b["ticket"], bob, "expired")
     assert "already had 4 open session(s) (at most 4)" in gone["reason"]
@@ -253,7 +260,7 @@ def test_a_tickets_changes_are_pushed_and_only_its_owner_gets_the_token(lab):
         assert c.delete(f"/api/tickets/{b['ticket']}", headers=bob).status_code == 200
         while (last := json.loads(mine.recv(timeout=40)))["state"] == "granted":
             pass
-        assert last["state"] in ("done", "expired")  # the test's slot is 4 s, its call 3 s
+        assert last["state"] in ("done", "expired")  # the test's slot and call are short
     from websockets.exceptions import InvalidStatus
 
     with pytest.raises(InvalidStatus, match="403"):  # refused at the handshake: no such ticket
@@ -305,7 +312,7 @@ def test_bookings_refuse_overlaps_and_bad_slots_and_go_ahead_of_the_queue(lab):
     try:
         cc = c.post("/api/rigs/board/queue", headers=cy).json()
         soon = time.time()
-        r = c.post("/api/bookings", json={"rig_id": "board", "start": iso(soon + 2), "end": iso(soon + 12)}, headers=ada)
+        r = c.post("/api/bookings", json={"rig_id": "board", "start": iso(soon + 4), "end": iso(soon + 24)}, headers=ada)
         assert r.status_code == 201, r.text
         a = c.post("/api/rigs/board/queue", headers=ada).json()
         assert (ticket(c, cc["ticket"], cy)["position"], a["position"]) == (1, 2)
@@ -316,7 +323,7 @@ def test_bookings_refuse_overlaps_and_bad_slots_and_go_ahead_of_the_queue(lab):
     got = until(c, a["ticket"], ada, "granted")  # Ada, booked, goes ahead of Cy
     op_a = Stream(base, got["session_id"], got["operator_token"])
     try:
-        assert got["slot_left_s"] == pytest.approx(12 - (time.time() - soon), abs=2.5)  # to her booking's end
+        assert got["slot_left_s"] == pytest.approx(24 - (time.time() - soon), abs=2.5)  # to her booking's end (past a slot)
         assert ticket(c, cc["ticket"], cy)["state"] == "waiting"
     finally:
         op_a.close()

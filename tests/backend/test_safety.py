@@ -261,7 +261,7 @@ def test_after_the_boards_watchdog_the_session_says_to_open_a_new_one(fake_quans
         with pytest.raises(Refused, match=r"the control loop has ended \(the board's watchdog expired.*close this "
                                           r"session and open a new one") as refused:
             s.command({"type": "reset"}, time.monotonic() + 1.5)
-        assert refused.value.status == 409 and time.monotonic() - t0 < 0.2
+        assert refused.value.status == 409 and time.monotonic() - t0 < 1.0  # refused, not left to its 1.5 s deadline
         assert s.command({"type": "stop"}, time.monotonic() + 1.5)["accepted"] == "stop"
     finally:
         s.close()

@@ -155,7 +155,7 @@ def test_operator_socket_closing_while_driving_holds_the_twin(client, server):
         op.close()
         obs.wait(lambda st: any(e["kind"] == "held" for e in st.of("event")), 3, "held")
         held = next(e for e in obs.of("event") if e["kind"] == "held")
-        assert held["t_s"] - t_close < 0.5 and "connection closed" in held["detail"]
+        assert held["t_s"] - t_close < 1.5 and "connection closed" in held["detail"]  # the close, not the liveness
         time.sleep(0.3)
         assert obs.t[-1] <= held["t_s"] + 1e-9, "no sample after the hold"
         assert client.get(f"/api/sessions/{s['id']}").json()["state"] == "running"
@@ -276,7 +276,7 @@ def test_idle_session_expires_and_closes(tmp_path):
         try:
             watcher.wait(lambda st: any(m["state"] == "closed" for m in st.of("state")), 10, "the session to expire")
             closed = next(m for m in watcher.of("state") if m["state"] == "closed")
-            assert 1.9 < closed["t_s"] < 5.0, closed["t_s"]  # expired after 2 s idle (the reaper looks every 1 s)
+            assert 1.9 < closed["t_s"] < 8.0, closed["t_s"]  # expired after 2 s idle (the reaper looks every 1 s)
             assert c.get(f"/api/sessions/{s['id']}").json()["state"] == "closed"
             r = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "stop"}, headers=auth(s["operator_token"]))
             assert r.status_code == 409

@@ -190,15 +190,17 @@ def test_the_live_view_draws_by_columns_and_the_rig_only_when_it_moves(page):
     rig0 = page.evaluate(f"{view}.rig.draws")
     page.wait_for_timeout(1000)
     assert page.evaluate(f"{view}.rig.draws") - rig0 <= 2  # a still rig is not redrawn
-    d0, f0, t0 = page.evaluate(f"[{view}.strips[0][0].draws, {view}.frames, window.gantry.live.latestT]")
-    page.evaluate("window.gantry.live.command({type: 'release', alpha0_deg: 10})")
-    page.wait_for_timeout(2000)
+    d0, t0 = page.evaluate(f"[{view}.strips[0][0].draws, window.gantry.live.latestT]")
+    page.evaluate("() => window.gantry.live.command({type: 'release', alpha0_deg: 10})")  # answered
+    # the α strip grows to show a 10 deg swing (however long a loaded machine takes to stream it)
+    page.wait_for_function(f"{view}.strips[0][0].range[1] >= 10", timeout=15_000)
+    f_swing, rig_swing = page.evaluate(f"[{view}.frames, {view}.rig.draws]")
+    page.wait_for_timeout(1000)
     d1, f1, t1, rig1 = page.evaluate(f"[{view}.strips[0][0].draws, {view}.frames, window.gantry.live.latestT, {view}.rig.draws]")
     width = page.evaluate(f"{view}.strips[0][0].geometry().cols")
     # one shift per completed column at most: (stream seconds) x (columns per second), not one per message
     assert 0 < d1 - d0 <= (t1 - t0) * width / 30 + 3
-    assert rig1 - rig0 > 0.5 * (f1 - f0)  # a swinging pendulum is drawn at the frame rate
-    assert page.evaluate(f"{view}.strips[0][0].range[1]") >= 10  # the α strip grew to show a 10 deg swing
+    assert rig1 - rig_swing > 0.5 * (f1 - f_swing)  # a swinging pendulum is drawn at the frame rate
     page.evaluate("window.gantry.live.command({type: 'stop'})")
 
 
