@@ -67,15 +67,22 @@ if TYPE_CHECKING:
     )
 
 
-def __getattr__(name: str) -> object:
-    import importlib
+if not TYPE_CHECKING:  # to mypy the names are the imports above: a misspelt one is still an error
 
-    module = _HOME.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(module, __name__), name)
-    globals()[name] = value
-    return value
+    def __getattr__(name: str) -> object:
+        import importlib
+
+        if f".{name}" in _LAZY:  # the submodule itself (gantry_core.design), as an eager import made it
+            return importlib.import_module(f".{name}", __name__)
+        module = _HOME.get(name)
+        if module is None:
+            raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+        value = getattr(importlib.import_module(module, __name__), name)
+        globals()[name] = value
+        return value
+
+    def __dir__() -> list[str]:  # the lazy names too (a notebook's tab completion)
+        return sorted({*globals(), *_HOME, *(m[1:] for m in _LAZY)})
 
 
 __version__ = "0.1.0"

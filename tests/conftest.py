@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 import shutil
 import subprocess
 import tempfile
 import threading
 import time
+from collections import deque
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -27,6 +29,7 @@ CLI_NUMBA_CACHE = Path(tempfile.gettempdir()) / "gantry-tests-numba-cache"
 
 
 _STARTED = time.monotonic()  # as the tests' collection begins (pytest imports this file first)
+_TEST_START = pytest.StashKey[float]()
 
 
 @pytest.hookimpl(tryfirst=True)
@@ -40,13 +43,12 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) ->
     outcome: Any = yield
     report = outcome.get_result()
     b = getattr(item, "funcargs", {}).get("browser")
-    if report.failed and call.when == "call" and isinstance(b, CspBypassing):
+    if report.failed and call.when in ("setup", "call") and isinstance(b, CspBypassing):
         t0 = item.stash.get(_TEST_START, 0.0)
-        lines = [f"{t - t0:8.2f} s  {line}" for t, line in b.log if t >= t0][-80:]
-        report.sections.append(("what the browser's pages said (the last 80 lines)", "\n".join(lines) or "nothing"))
-
-
-_TEST_START = pytest.StashKey[float]()
+        lines = [f"{t - t0:8.2f} s  {line}" for t, line in b.log if t >= t0]
+        if len(lines) > 80:  # the first lines (often the first error) and the last
+            lines[20:-60] = [f"   ... {len(lines) - 80} lines ..."]
+        report.sections.append(("what the browser's pages said", "\n".join(lines) or "nothing"))
 
 
 def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter, config: pytest.Config) -> None:
@@ -174,12 +176,13 @@ class CspBypassing:
     tests/frontend/test_csp.py checks the pages under their real policy, bypass_csp=False).
 
     What each page says (its console, its uncaught errors, its answers of 400 and more, its failed requests
-    and closed websockets) is written down as it happens, for a failed test's report (``browser_log``): the page
+    and closed websockets) is written down as it happens (``log``), for a failed test's report: the page
     is usually closed by then, and a wait that timed out says nothing of why."""
 
     def __init__(self, browser: object) -> None:
         self._browser = browser
-        self.log: list[tuple[float, str]] = []
+        self.log: deque[tuple[float, str]] = deque(maxlen=20_000)  # a module's pages; bounded all the same
+        self._pages = itertools.count(1)
 
     def new_context(self, **options: object) -> object:
         options.setdefault("bypass_csp", True)
@@ -188,7 +191,7 @@ class CspBypassing:
         return context
 
     def _watch(self, pg: Any) -> None:
-        n = sum(1 for _, line in self.log if line.startswith("page ") and " opened" in line) + 1
+        n = next(self._pages)
         note = lambda what: self.log.append((time.monotonic(), f"page {n}: {what}"))  # noqa: E731
         note("opened")
         pg.on("console", lambda m: note(f"console.{m.type}: {m.text}"))

@@ -84,7 +84,9 @@ def main(channel: Any, cfg: WorkerConfig) -> None:
     sys.setswitchinterval(0.001)  # the channel's reader must not wait 5 ms turns behind a loop for the GIL
     raise_priority()
     warm_up(cfg)
-    # everything imported so far (numba, scipy, python-control: millions of objects) out of the collector's
+    # everything imported so far (numpy, numba, the twin's kernels: millions of objects; python-control and
+    # scipy.signal are not, and nothing here may import them later, after the freeze: tests/backend/
+    # test_rig_imports.py) out of the collector's
     # sight: a full collection that walked them held the GIL for tens of milliseconds, and the board's
     # watchdog cuts the motor after 100 ms of a stalled loop
     gc.collect()

@@ -103,12 +103,12 @@ def test_the_queue_of_an_agents_rig_serves_in_order_whichever_replica_is_asked(q
     assert 0 < kept.pttl(f"gantry:ticket:{ada_t}") <= 7200_000  # an ended one is kept two hours
     # Bob is called (by whichever replica calls), his token to him only; he never shows up: the turn passes on
     granted = until(lambda: (v := ticket(b, bob_t, bob))["state"] == "granted" and v, 15, step_s=0.1)
-    assert granted["operator_token"] and granted["slot_left_s"] > SLOT_S - CALL_S  # type: ignore[operator]
+    assert granted["operator_token"] and granted["slot_left_s"] > SLOT_S - 2.5  # type: ignore[operator]  # a slot of his own, not Ada's rest
     assert ticket(a, bob_t, cy)["operator_token"] is None
     assert ticket(a, cy_t, cy)["position"] == 1
     gone = until(lambda: (v := ticket(a, bob_t, bob))["state"] != "granted" and v, CALL_S + 20, step_s=0.1)
     assert gone["state"] == "expired" and "nobody operated" in gone["reason"]
-    assert time.monotonic() - handed > CALL_S - 0.5  # called after the hand-over: not before the call's time
+    assert time.monotonic() - handed > CALL_S - 1.5  # not before the call's time (a tick may call him as DELETE answers)
     # Cy is called; she operates through the replica that is not her session's: the call counts as answered
     mine = until(lambda: (v := ticket(b, cy_t, cy))["state"] == "granted" and v, 20, step_s=0.1)
     csid, ctoken = str(mine["session_id"]), str(mine["operator_token"])
@@ -144,7 +144,8 @@ def test_a_booking_of_an_agents_rig_comes_before_its_queue_on_every_replica(qlab
     # Ivy's turn (granted before the booking) ends where the booking begins
     ivy_t = str(httpx.get(a + "/api/rigs/q1/queue", headers=INSTRUCTOR).json()["holder"]["ticket"])
     over = until(lambda: (v := ticket(b, ivy_t, ivy))["state"] != "granted" and v, 20, step_s=0.1)
-    assert over["state"] == "done" and time.time() > start - 0.5, over
+    assert over["state"] == "done" and "booked from now by Hal" in over["reason"], over
+    assert start - 0.5 < time.time() < start + 5.0  # where the booking begins, before her slot's end (about +9 s)
     # in the booked slot only its owner is called, though Jo waited first
     th = httpx.post(a + "/api/rigs/q1/queue", headers=hal, timeout=10).json()
     assert until(lambda: ticket(b, str(th["ticket"]), hal)["state"] == "granted", 20, step_s=0.1)

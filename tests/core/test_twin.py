@@ -206,18 +206,3 @@ def test_the_velocity_filters_tustin_matrices_are_scipys(cutoff, damping, dt):
         assert o.shape == t.shape
         assert_allclose(o, t, rtol=1e-12, atol=1e-12)
 
-
-def test_a_process_that_steps_the_twin_imports_neither_python_control_nor_scipy_signal():
-    # a rig process imports what it needs at every board session's start: the twin, not the design tools
-    import subprocess
-    import sys
-
-    code = ("import sys, backend.rig.worker, backend.plants.sim, backend.plants.hil_double; "
-            "print(sorted(m for m in ('control', 'scipy.signal') if m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
-    assert out.stdout.strip() == "[]", out.stdout + out.stderr
-    import gantry_core
-
-    assert gantry_core.place_gains.__module__ == "gantry_core.design"
-    with pytest.raises(AttributeError, match="no attribute 'nope'"):
-        gantry_core.nope  # noqa: B018
