@@ -81,7 +81,13 @@ class Storage:
         self._flush_s = flush_s
         self._samples: deque[tuple[str, np.ndarray]] = deque()
         self._ops: deque[tuple[str, tuple[Any, ...]]] = deque()
-        self._cv = threading.Condition()
+        lock = threading.RLock()
+        self._cv = threading.Condition(lock)  # the writer waits on it for work
+        # what settle() waits on: items (chunks and operations) handed to the writer, and those it is done with
+        # (written, or past the buffer's bound made a gap). A count, not an empty queue: a server that records
+        # all the time never has an empty one
+        self._settled = threading.Condition(lock)
+        self._queued = self._finished = 0
         self._closing = False
         self.dropped_chunks = 0
         with self.db.connect() as db:  # (the file's WAL mode is set by its first connect)
@@ -102,6 +108,7 @@ class Storage:
         """Queue rows of (t_s, x_m, alpha_rad, v); when the buffer is full the oldest chunk becomes a gap."""
         with self._cv:
             self._samples.append((session_id, rows.copy()))
+            self._queued += 1
             self._bound()
             self._cv.notify()
 
@@ -111,10 +118,14 @@ class Storage:
             sid, old = self._samples.popleft()
             self.dropped_chunks += 1
             self._ops.append(("gap", (sid, float(old[0, 0]), float(old[-1, 0]))))
+            self._queued += 1
+            self._finished += 1
+            self._settled.notify_all()
 
     def _op(self, kind: str, args: tuple[Any, ...]) -> None:
         with self._cv:
             self._ops.append((kind, args))
+            self._queued += 1
             self._cv.notify()
 
     def start_recording(self, session_id: str, rec: dict[str, Any]) -> None:
@@ -165,7 +176,11 @@ class Storage:
                 chunks = list(self._samples)
                 self._samples.clear()
                 closing = self._closing
-            if (ops or chunks) and not self._write(db, _coalesce(ops), chunks):
+            if (ops or chunks) and self._write(db, _coalesce(ops), chunks):
+                with self._cv:
+                    self._finished += len(ops) + len(chunks)
+                    self._settled.notify_all()
+            elif ops or chunks:
                 if broken(db):  # the server went away (restarted): a new connection, not this dead one again
                     log.warning("storage lost its database connection: reconnecting")
                     with contextlib.suppress(*DbError):
@@ -199,12 +214,13 @@ class Storage:
             time.sleep(0.2)
             return False
 
-    def flush(self, timeout_s: float = 5.0) -> None:
-        """Wait until everything queued so far is on disk."""
-        deadline = time.monotonic() + timeout_s
-        while (self._samples or self._ops) and time.monotonic() < deadline:
-            time.sleep(0.01)
-        time.sleep(0.1)
+    def settle(self, timeout_s: float = 2.0) -> bool:
+        """Wait until everything handed to the writer before this call is on disk (or, past the buffer's bound,
+        a gap): a read after it sees a recording that has just stopped whole, with its end. False if that did
+        not happen within ``timeout_s`` (a database that does not answer: the read then says so itself)."""
+        with self._cv:
+            mark = self._queued
+            return self._settled.wait_for(lambda: self._finished >= mark, timeout_s)
 
     def close(self) -> None:
         with self._cv:

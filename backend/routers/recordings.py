@@ -69,6 +69,8 @@ async def list_recordings(request: Request, session_id: Annotated[str | None, Qu
     v = await viewer(request, authorization)
     if session_id:
         await may_read_session(request, v, session_id, f"session {session_id}")
+    await asyncio.to_thread(storage.settle)  # a recording stopped a moment ago is listed with its end
+    if session_id:
         return await asyncio.to_thread(storage.recordings, session_id)
     recs = await asyncio.to_thread(storage.recordings, None)
     who = await owners(request, [r["session_id"] for r in recs])
@@ -82,6 +84,7 @@ async def get_recording(rid: Annotated[str, Path(max_length=64)], request: Reque
     """The samples at the full loop rate: t (s), x_c (m), alpha (rad), v (V)."""
     storage = lab_of(request).storage
     assert storage is not None
+    await asyncio.to_thread(storage.settle)  # one stopped a moment ago: whole, its last rows included
     rec = await asyncio.to_thread(storage.recording, rid)
     if rec is None:
         raise HTTPException(404, detail=f"no recording {rid}")

@@ -76,6 +76,44 @@ def test_runs_notebooks_and_calibrations(db):
     assert store.calibration("q2_usb:0")["fitted"] == {"B_eq": 5.1}  # type: ignore[index]
 
 
+def test_settle_waits_for_what_was_handed_to_the_writer_before_it_not_for_an_empty_queue(db):
+    # a recording that has just stopped is read whole once settle() returns, on a server that keeps recording
+    import threading
+
+    st = Storage(db, flush_s=0.05)
+    go, real_write = threading.Event(), st._write
+    st._write = lambda *a: go.wait(10) and real_write(*a)  # type: ignore[method-assign]  # the writer held
+    stop = threading.Event()
+
+    def another_session_records() -> None:  # the queue is never empty
+        t = 0.0
+        while not stop.is_set():
+            st.put_samples("s2", np.array([[t, 0.0, 0.0, 0.0]]))
+            t += 0.001
+            time.sleep(0.002)
+
+    busy = threading.Thread(target=another_session_records, daemon=True)
+    try:
+        st.start_recording("s1", {"id": "rec1", "label": "tap", "backend": "sim", "sample_rate_hz": 1000.0,
+                                  "t_start_s": 0.0, "controller": {"type": "regulate"}})
+        rows = np.column_stack([np.arange(2000) / 1000.0, np.zeros(2000), np.zeros(2000), np.ones(2000)])
+        st.put_samples("s1", rows)
+        st.stop_recording("rec1", 2.0)
+        busy.start()
+        assert st.settle(0.3) is False  # nothing written yet: settle says so when its time is up
+        assert st.recording("rec1") is None
+        go.set()
+        assert st.settle(5.0) is True
+        rec = st.recording("rec1")
+        assert rec is not None and rec["complete"]
+        assert st.recording_samples(rec).shape == (2000, 4)
+    finally:
+        stop.set()
+        go.set()
+        busy.join(5)
+        st.close()
+
+
 def test_recordings_samples_and_gaps(db):
     st = Storage(db, flush_s=0.05)
     try:
@@ -86,7 +124,7 @@ def test_recordings_samples_and_gaps(db):
         st.put_samples("s1", rows)
         st.mark_gap("s1", 1.05, 1.06)
         st.stop_recording("rec1", 1.1)
-        st.flush()
+        assert st.settle(5.0)
         rec = st.recording("rec1")
         assert rec is not None and rec["complete"] and rec["controller"] == {"type": "regulate"}
         assert rec["gaps"] == [[pytest.approx(0.05, abs=1e-12), pytest.approx(0.06, abs=1e-12)]]

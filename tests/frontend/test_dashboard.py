@@ -179,8 +179,10 @@ def test_recording_downloads_as_csv(page, shots):
     page.fill("#rec-length", "2")
     page.click("#record")
     page.wait_for_function("document.getElementById('rec-status').innerText.includes('stopped')", timeout=10_000)
-    page.wait_for_timeout(1200)  # the writer commits at least every 0.5 s
-    page.wait_for_selector("#rec-table a:has-text('CSV')")
+    # the list the page loads as the recording stops has its end (the server waits for its writer, however
+    # loaded: before, a list loaded a moment too early said "recording…" until the next reload)
+    page.wait_for_function("(document.querySelector('#rec-table tbody tr td:nth-child(3)') || {}).textContent "
+                           "=== '2.0'", timeout=10_000)
     assert page.inner_text("#rec-table tbody tr td:nth-child(2)") == "browser <i>run</i>"
     with page.expect_download() as dl:
         page.click("#rec-table a:has-text('CSV')")
