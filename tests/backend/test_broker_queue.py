@@ -151,7 +151,7 @@ def test_a_booking_of_an_agents_rig_comes_before_its_queue_on_every_replica(qlab
     assert until(lambda: ticket(b, str(th["ticket"]), hal)["state"] == "granted", 20, step_s=0.1)
     assert ticket(a, str(tj["ticket"]), jo)["state"] == "waiting"
     assert httpx.delete(b + f"/api/tickets/{th['ticket']}", headers=hal, timeout=70).status_code == 200
-    time.sleep(1.5)
+    time.sleep(1.0)  # two of the clerk's half-second ticks
     assert ticket(a, str(tj["ticket"]), jo)["state"] == "waiting"  # the booking still runs
     assert httpx.delete(a + f"/api/bookings/{booked.json()['id']}", headers=hal, timeout=10).status_code == 200
     assert until(lambda: ticket(b, str(tj["ticket"]), jo)["state"] == "granted", 20, step_s=0.1)

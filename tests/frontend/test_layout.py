@@ -186,7 +186,7 @@ def test_live_strip_decimation_is_numpys_min_and_max_per_pixel_column(page):
 def test_the_live_view_draws_by_columns_and_the_rig_only_when_it_moves(page):
     ensure_session(page)
     view = "window.gantry.view"
-    page.wait_for_timeout(1500)
+    page.wait_for_timeout(1000)
     rig0 = page.evaluate(f"{view}.rig.draws")
     page.wait_for_timeout(1000)
     assert page.evaluate(f"{view}.rig.draws") - rig0 <= 2  # a still rig is not redrawn
