@@ -88,6 +88,7 @@ class Storage:
         # all the time never has an empty one
         self._settled = threading.Condition(lock)
         self._queued = self._finished = 0
+        self._failing = False  # the writer's last try failed (a database that does not answer): nobody waits
         self._closing = False
         self.dropped_chunks = 0
         with self.db.connect() as db:  # (the file's WAL mode is set by its first connect)
@@ -159,6 +160,7 @@ class Storage:
                         log.warning("storage has its database again: writing what it kept")
                     backoff_s = 0.25
                 except DbError as exc:
+                    self._fail()
                     if backoff_s == 0.25:
                         log.warning("storage cannot open its database (%s): trying again", exc)
                     if self._closing and not self._ops:
@@ -179,8 +181,10 @@ class Storage:
             if (ops or chunks) and self._write(db, _coalesce(ops), chunks):
                 with self._cv:
                     self._finished += len(ops) + len(chunks)
+                    self._failing = False
                     self._settled.notify_all()
             elif ops or chunks:
+                self._fail()
                 if broken(db):  # the server went away (restarted): a new connection, not this dead one again
                     log.warning("storage lost its database connection: reconnecting")
                     with contextlib.suppress(*DbError):
@@ -220,7 +224,15 @@ class Storage:
         not happen within ``timeout_s`` (a database that does not answer: the read then says so itself)."""
         with self._cv:
             mark = self._queued
-            return self._settled.wait_for(lambda: self._finished >= mark, timeout_s)
+            self._settled.wait_for(lambda: self._finished >= mark or self._failing, timeout_s)
+            return self._finished >= mark
+
+    def _fail(self) -> None:
+        """The writer could not write: a settle() waiting returns now (its read will meet the same database, and
+        answer 503 as every route does, not 2 s later)."""
+        with self._cv:
+            self._failing = True
+            self._settled.notify_all()
 
     def close(self) -> None:
         with self._cv:

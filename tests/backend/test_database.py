@@ -107,6 +107,11 @@ def test_settle_waits_for_what_was_handed_to_the_writer_before_it_not_for_an_emp
         rec = st.recording("rec1")
         assert rec is not None and rec["complete"]
         assert st.recording_samples(rec).shape == (2000, 4)
+        # a database that refuses the writer: settle returns at once, not after its time (the read then says 503)
+        st._write = lambda *a: time.sleep(0.05) or False  # type: ignore[method-assign]
+        st.put_samples("s1", rows)
+        t0 = time.monotonic()
+        assert st.settle(30.0) is False and time.monotonic() - t0 < 10.0
     finally:
         stop.set()
         go.set()
