@@ -47,6 +47,10 @@ class RunManager:
         self.unsaved: dict[str, tuple[int, dict[str, Any]]] = {}
         self._seq = 0
         self._ending: set[str] = set()  # runs whose end has begun: an abort then waits for it, never cuts it short
+        # one write of a run at a time, in the order asked, each of the run as it is then: a sweep's save after
+        # its last point (progress 100 %, "running") raced the run's final write in the thread pool, and when
+        # it landed second the stored run stayed "running" for good (CI saw it twice)
+        self._writing: dict[str, asyncio.Lock] = {}
         n = store.interrupt_unfinished("the server stopped while the run was in progress")
         if n:
             log.warning("%d run(s) left unfinished by an earlier server marked interrupted", n)
@@ -58,18 +62,20 @@ class RunManager:
     async def _save(self, run: dict[str, Any], must: bool = False) -> None:
         """The run stored; a database that does not answer now raises only if ``must`` (the run's first write:
         the request is then a 503); otherwise the copy is kept and retried, with backoff, until it is taken."""
-        # a deep copy, made here in the event loop: the run goes on filling its result while the copy is written
-        snapshot = copy.deepcopy(run)
-        self._seq += 1
-        seq = self._seq
-        try:
-            await asyncio.to_thread(self.store.save, snapshot)
-        except DbError as exc:
-            if must:
-                raise
-            log.warning("run %s could not be stored now (%s): kept, and tried again", run["id"], exc)
-            self._keep(run["id"], seq, snapshot)
-            return
+        async with self._writing.setdefault(run["id"], asyncio.Lock()):
+            # a deep copy, made here in the event loop once it is this write's turn: the run goes on filling its
+            # result while the copy is written, and a later write never carries an older state
+            snapshot = copy.deepcopy(run)
+            self._seq += 1
+            seq = self._seq
+            try:
+                await asyncio.to_thread(self.store.save, snapshot)
+            except DbError as exc:
+                if must:
+                    raise
+                log.warning("run %s could not be stored now (%s): kept, and tried again", run["id"], exc)
+                self._keep(run["id"], seq, snapshot)
+                return
         pending = self.unsaved.get(run["id"])
         if pending is not None and pending[0] < seq:  # an older copy waiting: this newer one is stored
             self.unsaved.pop(run["id"], None)
@@ -100,13 +106,16 @@ class RunManager:
             if pending is None:
                 return
             try:
-                await asyncio.to_thread(self.store.save, pending[1])
+                async with self._writing.setdefault(rid, asyncio.Lock()):  # after any write still going
+                    await asyncio.to_thread(self.store.save, pending[1])
             except DbError:
                 delay_s = min(5.0, delay_s * 2)
                 continue
             if self.unsaved.get(rid) is pending:  # not replaced by a newer copy meanwhile
                 self.unsaved.pop(rid, None)
                 log.info("run %s stored after all", rid)
+        if self.session_of(rid) is None:  # over, every write of it done (a live run's later writes keep the lock)
+            self._writing.pop(rid, None)
 
     def _tell(self, session: Session, run: dict[str, Any]) -> None:
         session.hub.publish_threadsafe({"type": "run", "id": run["id"], "state": run["state"],
@@ -227,6 +236,8 @@ class RunManager:
                 self._keep(run["id"], self._seq, copy.deepcopy(run))  # readers get this copy meanwhile
             self.active.pop(session.id, None)
             self._ending.discard(run["id"])
+            if run["id"] not in self.unsaved:  # every write of it done (the last waited for those before it)
+                self._writing.pop(run["id"], None)
             self._tell(session, run)
 
     @staticmethod

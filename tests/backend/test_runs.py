@@ -326,6 +326,35 @@ def test_a_run_that_overruns_its_time_fails_naming_its_step(op, monkeypatch):
     assert s["mode"] == "off" and s["state"] == "idle"
 
 
+def test_a_sweeps_save_after_its_last_point_never_lands_after_its_final_write(op, monkeypatch):
+    """A sweep stores itself after each point; the save after the last one (100 %, still "running") went to the
+    thread pool just before the run's final write, and when it landed second the stored run stayed "running"
+    for good (CI saw a sweep "running at 100 %" twice). Here that save is held 1 s in its thread: the final
+    write waits for it, and the stored run is the finished one."""
+    import threading
+
+    from backend.runs.store import RunStore
+
+    save, late = RunStore.save, threading.Event()
+
+    def slow_after_a_point(self, run):  # type: ignore[no-untyped-def]
+        points = (run.get("result") or {}).get("points") if run["plan"] == "bode_sweep" else None
+        if run["state"] == "running" and points and len(points) == 2:
+            time.sleep(1.0)
+            save(self, run)
+            late.set()
+            return
+        save(self, run)
+
+    monkeypatch.setattr(RunStore, "save", slow_after_a_point)
+    rid = op.run({"plan": "bode_sweep", "omegas_rad_s": [12.0, 14.0], "amplitude_v": 2.0}).json()["id"]
+    run = op.finish(rid, timeout_s=120)
+    assert run["state"] == "done", run["reason"]
+    assert late.wait(30), "the save after the last point was made"
+    stored = op.c.get(f"/api/runs/{rid}").json()  # from the database now: the run is over
+    assert (stored["state"], len(stored["result"]["points"])) == ("done", 2), (stored["state"], stored["progress"])
+
+
 def test_a_run_whose_last_write_hangs_still_ends_for_its_readers(op, monkeypatch):
     """The end of a run is bounded step by step (backend.runs.manager: FINAL_STEP_S, STORE_WAIT_S): a store that does not answer
     the run's final write does not leave it "running" (CI once saw a run at 100 % for minutes); its end is told
