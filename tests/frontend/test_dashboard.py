@@ -199,6 +199,8 @@ def test_keyboard_only_and_escape_interrupts_a_sine_run_which_is_not_measured(pa
     page.keyboard.press("Enter")
     assert page.is_visible("#part2") and not page.is_visible("#part3")
     rows = "document.querySelectorAll('#table4 tbody tr').length"
+    # the notebook as the server has it now: an earlier test's sine test (done) may not have reached the table yet
+    page.evaluate("() => window.gantry.notebook.refresh()")
     before = page.evaluate(rows)
     page.fill("#sine-amp", "0.5")
     page.fill("#sine-omega", "3")

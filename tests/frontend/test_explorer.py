@@ -8,10 +8,15 @@ from .conftest import tab
 
 pytestmark = pytest.mark.browser
 
+# every value the bar was given: a callback comes once for all the changes of a task (chunks that arrive in one
+# read are drawn in one), so each change's value is read from the records (the next one's old value), not the bar
 WATCH_PROGRESS = """() => {
   const p = document.getElementById('ex-progress');
   window.__progress = [];
-  new MutationObserver(() => window.__progress.push(p.value)).observe(p, { attributes: true });
+  new MutationObserver((records) => {
+    for (const r of records.slice(1)) window.__progress.push(Number(r.oldValue));
+    window.__progress.push(p.value);
+  }).observe(p, { attributes: true, attributeFilter: ['value'], attributeOldValue: true });
 }"""
 
 
