@@ -154,7 +154,11 @@ class RunManager:
             "created_at": time.time(), "backend": session.backend, "rig_params": dataclasses.asdict(session.params),
             "step": "queued",
         }
-        await self._save(run, must=True)
+        try:
+            await self._save(run, must=True)
+        except BaseException:
+            self._writing.pop(run["id"], None)  # never started: nothing of it to keep in order
+            raise
         task = asyncio.create_task(self._execute(session, plan, run), name=f"run-{run['id']}")
         self.active[session.id] = (run, task)
         return self._public(run)
