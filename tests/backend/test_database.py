@@ -4,6 +4,7 @@ replicas sharing one PostgreSQL: a student who joined on one is known on the oth
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
 
 import httpx
 import numpy as np
@@ -18,10 +19,12 @@ from tests.conftest import INSTRUCTOR, new_database, running_server, warm
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])
-def db(request, tmp_path) -> Database:
-    if request.param == "sqlite":
-        return Database(tmp_path / "g.sqlite3")
-    return Database(new_database(request.getfixturevalue("postgres")))
+def db(request, tmp_path) -> Iterator[Database]:
+    d = Database(tmp_path / "g.sqlite3") if request.param == "sqlite" else \
+        Database(new_database(request.getfixturevalue("postgres")))
+    yield d
+    d.close()  # its pool closed here: one left to the collector can be collected on its own worker thread, whose
+    #            __del__ then cannot join itself (an unraisable error blamed on whichever test is running)
 
 
 def test_sqlite_statements_become_postgresql_ones():
@@ -174,19 +177,24 @@ def test_two_replicas_starting_at_once_on_one_postgresql_make_one_instructor_key
 
     url = new_database(postgres)
     start, made = threading.Barrier(3), []
+    dbs = [Database(url) for _ in range(4)]  # each replica's, and one to check with: closed after (see db above)
 
-    def replica_starts() -> None:
+    def replica_starts(d: Database) -> None:
         start.wait()
-        made.append(People(Database(url)).new_key)
+        made.append(People(d).new_key)
 
-    threads = [threading.Thread(target=replica_starts) for _ in range(3)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join(30)
-    keys = [k for k in made if k is not None]
-    assert len(made) == 3 and len(keys) == 1, made  # one key made, printed once, by one replica
-    assert People(Database(url)).is_instructor(keys[0])
+    threads = [threading.Thread(target=replica_starts, args=(d,)) for d in dbs[:3]]
+    try:
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(30)
+        keys = [k for k in made if k is not None]
+        assert len(made) == 3 and len(keys) == 1, made  # one key made, printed once, by one replica
+        assert People(dbs[3]).is_instructor(keys[0])
+    finally:
+        for d in dbs:
+            d.close()
 
 
 @pytest.mark.realtime
