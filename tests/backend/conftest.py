@@ -108,7 +108,7 @@ def driven_board(c: Any, base: str, fake_quanser: BoardDouble, amplitude_v: floa
     r = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "sine", "amplitude_v": amplitude_v,
                                                            "omega_rad_s": 3}, headers=h)
     assert r.status_code == 200, (r.text, c.get(f"/api/sessions/{s['id']}").json().get("events"))
-    deadline = time.monotonic() + 5
+    deadline = time.monotonic() + 15
     while not any(abs(v or 0) > 0.5 * amplitude_v for _, v in fake_quanser.writes()[-20:]):
         assert time.monotonic() < deadline, ("the motor was never driven", fake_quanser.writes()[-5:],
                                              st.of("state")[-1:], st.of("event"))

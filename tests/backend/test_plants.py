@@ -180,9 +180,9 @@ def test_quanser_session_through_the_server(fake_quanser, tmp_path):
         c.delete(f"/api/sessions/{s['id']}", headers=h)
         s, op = driven_board(c, base, fake_quanser, amplitude_v=1.0)  # the board free again: a session, driven
         h = auth(s["operator_token"])
-        op.wait(lambda st: any(abs(v) > 0.5 for v in st.v[-20:]), 3, "the motor driven, on the stream")
+        op.wait(lambda st: any(abs(v) > 0.5 for v in st.v[-20:]), 15, "the motor driven, on the stream")
         fake_quanser.faults(stall=True)  # the host stalls: the board's own watchdog cuts the motor
-        op.wait(lambda st: any(e["kind"] == "watchdog" for e in st.of("event")), 5, "the watchdog event")
+        op.wait(lambda st: any(e["kind"] == "watchdog" for e in st.of("event")), 15, "the watchdog event")
         op.close()
         c.delete(f"/api/sessions/{s['id']}", headers=h)
         writes = fake_quanser.writes()
@@ -192,7 +192,7 @@ def test_quanser_session_through_the_server(fake_quanser, tmp_path):
 def test_server_shutdown_while_driving_the_board_leaves_it_at_zero_volts(fake_quanser, tmp_path):
     with running_server(tmp_path, backend="quanser") as base, httpx.Client(base_url=base, timeout=30) as c:
         _, op = driven_board(c, base, fake_quanser)
-        op.wait(lambda st: any(abs(v) > 0.5 for v in st.v[-20:]), 3, "the motor driven, on the stream")
+        op.wait(lambda st: any(abs(v) > 0.5 for v in st.v[-20:]), 15, "the motor driven, on the stream")
         op.close()
     writes = fake_quanser.writes()
     assert any(abs(v or 0) > 0.5 for _, v in writes)

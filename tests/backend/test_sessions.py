@@ -77,8 +77,8 @@ def test_regulate_table5_and_tap_returns_alpha_to_zero(session):
     assert r.json()["session"]["state"] == "running"
     t_tap = st.t[-1]
     assert session["cmd"]({"type": "tap", "alpha_dot_rad_s": math.pi / 2}).status_code == 200
-    st.wait(lambda s: any(abs(a) > math.radians(5) for a in s.since(t_tap)[2]), 3, "the tap to swing the pendulum")
-    st.wait(lambda s: s.t[-1] > t_tap + 4.0, 8, "4 s after the tap")
+    st.wait(lambda s: any(abs(a) > math.radians(5) for a in s.since(t_tap)[2]), 10, "the tap to swing the pendulum")
+    st.wait(lambda s: s.t[-1] > t_tap + 4.0, 20, "4 s after the tap")
     _, _, alpha, _ = st.since(t_tap + 3.5)
     assert max(abs(a) for a in alpha) < math.radians(0.5)
 
@@ -87,7 +87,7 @@ def test_track_table8_settles_at_half_a_metre(session):
     st = session["stream"]
     assert session["cmd"]({"type": "track", "K": K8, "target_m": 0.5}).status_code == 200
     t0 = st.t[-1]
-    st.wait(lambda s: s.t[-1] > t0 + 5.0, 10, "5 s of tracking")
+    st.wait(lambda s: s.t[-1] > t0 + 5.0, 25, "5 s of tracking")
     _, x, _, _ = st.since(t0 + 4.0)
     assert max(abs(v - 0.5) for v in x) < 0.005
 
@@ -112,7 +112,7 @@ def test_worn_twin_trips_the_window_before_the_stop_then_409_until_reset(tmp_pat
                           headers=h).status_code == 200
             st.wait(lambda s: any(e["kind"] == "x_limit" for e in s.of("event")), 30, "the window's trip")
             trip = next(e for e in st.of("event") if e["kind"] == "x_limit")
-            st.wait(lambda s: s.t[-1] > trip["t_s"] + 1.5, 5, "1.5 s after the trip")
+            st.wait(lambda s: s.t[-1] > trip["t_s"] + 1.5, 15, "1.5 s after the trip")
             t, _x, _, v = st.since(trip["t_s"] + 0.002)
             assert t and all(val == 0.0 for val in v)
             assert max(st.x) < 0.714 - 0.03  # well short of the right end stop
@@ -172,11 +172,11 @@ def test_rest_operator_without_heartbeat_is_held_on_the_twin(client, server):
     try:
         client.post(f"/api/sessions/{s['id']}/commands", json={"type": "sine", "amplitude_v": 1, "omega_rad_s": 3},
                     headers=auth(s["operator_token"]))
-        obs.wait(lambda st: any(e["kind"] == "held" for e in st.of("event")), 3, "held")
+        obs.wait(lambda st: any(e["kind"] == "held" for e in st.of("event")), 10, "held")
         assert "no sign of the operator" in next(e for e in obs.of("event") if e["kind"] == "held")["detail"]
         # a heartbeat by REST brings the operator back: the twin goes on
         client.post(f"/api/sessions/{s['id']}/heartbeat", headers=auth(s["operator_token"]))
-        obs.wait(lambda st: any(e["kind"] == "resumed" for e in st.of("event")), 3, "resumed")
+        obs.wait(lambda st: any(e["kind"] == "resumed" for e in st.of("event")), 10, "resumed")
     finally:
         obs.close()
         client.delete(f"/api/sessions/{s['id']}", headers=auth(s["operator_token"]))

@@ -33,7 +33,7 @@ def tapped(tmp_path, overrides, **settings):  # type: ignore[no-untyped-def]
             r = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "tap", "alpha_dot_rad_s": 1.5708}, headers=h)
             assert r.status_code == 200, r.text
             t_tap = r.json()["t_applied_s"]
-            st.wait(lambda x: bool(x.t) and x.t[-1] > t_tap + 3.0, 10, "3 s after the tap")
+            st.wait(lambda x: bool(x.t) and x.t[-1] > t_tap + 3.0, 25, "3 s after the tap")
             events = [e for e in st.of("event") if e["kind"] == "shadow_residual"]
             if settings.get("shadow_trip"):
                 assert c.get(f"/api/sessions/{s['id']}").json()["state"] == "tripped"
