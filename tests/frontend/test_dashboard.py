@@ -254,8 +254,27 @@ def test_a_reload_brings_back_the_notebook_and_the_operator(page, base, shots):
     assert page.errors == []
 
 
+# what calms a pendulum that an earlier test (in a random order) left swinging: the rig check's first check is that
+# it hangs still, and the twin's own damping takes minutes (run 5 of stop 34: FAILED, a swing left by a tap)
+CALM = """async () => {
+  const live = window.gantry.live, wait = (ms) => new Promise((r) => setTimeout(r, ms));
+  for (let i = 0; ; i++) {  // the rig refuses to move the cart under a large swing: again, as a run's move does
+    try { await live.command({type: 'centre'}); break; } catch (e) { if (i >= 60) throw e; await wait(500); }
+  }
+  const centred = () => live.session.mode === 'off' && Math.abs(live.x[live.x.length - 1] - 0.275) < 0.01;
+  for (let i = 0; i < 300 && !centred(); i++) await wait(100);
+  await live.command({type: 'regulate', K: [40.13189, -63.95054, 19.30092, 2.16577]});
+  const still = () => { const a = live.alpha.slice(-1000); return a.length === 1000 &&
+    Math.max(...a) - Math.min(...a) < 0.005; };  // rad: under the rest check's 0.4 deg (0.007 rad)
+  for (let i = 0; i < 300 && !still(); i++) await wait(100);
+  await live.command({type: 'stop'});
+  return still();
+}"""
+
+
 def test_the_rig_check_runs_on_the_twin_and_shows_each_check(page, shots):
     ensure_session(page)
+    assert page.evaluate(CALM), "the regulator did not calm the pendulum within 30 s"
     tab(page, "commission")
     page.wait_for_function("document.getElementById('rc-status').innerText.includes('digital twin')")
     page.fill("#rc-volts", "2")  # over the 1.5 V a pulse may have: refused next to the field, nothing sent
@@ -266,7 +285,7 @@ def test_the_rig_check_runs_on_the_twin_and_shows_each_check(page, shots):
     page.wait_for_function("document.querySelectorAll('#rc-table tbody tr').length === 7", timeout=90_000)
     results = page.evaluate("Array.from(document.querySelectorAll('#rc-table tbody tr')).map(r => r.cells[1].innerText)")
     # the twin has no board watchdog, and its physics waits for its loop: the loop's timing is shown, not judged
-    assert results == ["passed"] * 5 + ["n/a", "n/a"]
+    assert results == ["passed"] * 5 + ["n/a", "n/a"], page.inner_text("#rc-table")
     assert "positive volts move the cart towards +x" in page.inner_text("#rc-table")
     page.screenshot(path=str(shots / "rig-check.png"), full_page=True)
 
