@@ -258,11 +258,8 @@ def test_a_reload_brings_back_the_notebook_and_the_operator(page, base, shots):
 # it hangs still, and the twin's own damping takes minutes (run 5 of stop 34: FAILED, a swing left by a tap)
 CALM = """async () => {
   const live = window.gantry.live, wait = (ms) => new Promise((r) => setTimeout(r, ms));
-  for (let i = 0; ; i++) {  // the rig refuses to move the cart under a large swing: again, as a run's move does
-    try { await live.command({type: 'centre'}); break; } catch (e) { if (i >= 60) throw e; await wait(500); }
-  }
-  const centred = () => live.session.mode === 'off' && Math.abs(live.x[live.x.length - 1] - 0.275) < 0.01;
-  for (let i = 0; i < 300 && !centred(); i++) await wait(100);
+  // the centre plan: the run's own move waits for a swing the rig will not move the cart under, and for rest
+  await window.gantry.notebook.run({plan: 'centre'});  // rejects unless the run is done
   await live.command({type: 'regulate', K: [40.13189, -63.95054, 19.30092, 2.16577]});
   const still = () => { const a = live.alpha.slice(-1000); return a.length === 1000 &&
     Math.max(...a) - Math.min(...a) < 0.005; };  // rad: under the rest check's 0.4 deg (0.007 rad)
