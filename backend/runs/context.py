@@ -195,7 +195,10 @@ class RunContext:
         return await asyncio.to_thread(fn, *args)
 
     async def motor_off(self) -> None:
+        """Stop, whatever the session last said its mode was: a command cut off in flight (the run's budget, an
+        abort) reached the rig, but neither its reply nor the rig's next state has reached us yet, so "off" may
+        be stale (CI saw a run fail on its budget and leave the rig regulating). A stop when off is harmless."""
         self.driving = None
-        if self.s.state not in (State.CLOSED,) and self.s.describe()["mode"] != "off":
+        if self.s.state is not State.CLOSED:
             with contextlib.suppress(HTTPException, SessionStateError):
                 await self.s.command({"type": "stop"})
