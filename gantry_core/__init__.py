@@ -31,6 +31,7 @@ from .metrics import (
 )
 from .model import STATE_NAMES, STATE_UNITS, LinearModel, dynamics, motor_force, output_matrices, state_matrices
 from .params import DERIVED_INFO, PARAMETER_INFO, GantryParams
+from .shaping import Shaper, design_shaper, residual_vibration
 
 # The model's analysis and the controller design need python-control (with scipy.signal, about 1.8 s of CPU to
 # import): they are imported when first asked for (PEP 562), so that a process that only steps the twin (a rig
@@ -105,11 +106,13 @@ __all__ = [
     "ParameterError",
     "PoleSpec",
     "ResponseMetrics",
+    "Shaper",
     "SineFit",
     "bode",
     "closed_loop_poles",
     "coupled_mode",
     "design_matrices",
+    "design_shaper",
     "dynamics",
     "eigenvalues",
     "free_swing",
@@ -122,6 +125,7 @@ __all__ = [
     "pendulum_frequency",
     "place_gains",
     "poles_from_spec",
+    "residual_vibration",
     "response_metrics",
     "settling_time_disturbance",
     "settling_time_initial_final",

@@ -11,6 +11,7 @@ from .config import (
     ZeroVoltage,
 )
 from .limits import check_gains, gain_bounds
+from .moves import MoveResult, crane_mode, simulate_move
 from .simulate import DesignResult, Event, SimulationResult, simulate, simulate_batch
 from .stepper import DigitalController, Twin, TwinPlantCore
 
@@ -21,6 +22,7 @@ __all__ = [
     "DigitalController",
     "Event",
     "IntegralTracker",
+    "MoveResult",
     "Regulator",
     "RigConfig",
     "Scenario",
@@ -30,7 +32,9 @@ __all__ = [
     "TwinPlantCore",
     "ZeroVoltage",
     "check_gains",
+    "crane_mode",
     "gain_bounds",
     "simulate",
     "simulate_batch",
+    "simulate_move",
 ]
