@@ -22,6 +22,7 @@ from gantry_core.twin import (
     check_gains,
     simulate,
 )
+from gantry_core.twin.moves import cart_law, simulate_steps
 from gantry_core.twin.simulate import window_text
 
 from .errors import Refused, unprocessable
@@ -129,6 +130,26 @@ def vet_sine(amplitude_v: float, omega_rad_s: float, t0_s: float, x0: tuple[floa
         raise unprocessable("amplitude_v", f"refused: {travel} and leave {window_text(rig)} at {bad[0].t_s:.2f} s; "
                                            f"lower the amplitude, raise the frequency, or {WAY_OUT}")
     return SineVoltage(amplitude_v, omega_rad_s, t0_s), []
+
+
+def vet_move(cart_gains: list[float], steps: list[tuple[float, float]], x0: tuple[float, float, float, float],
+             params: GantryParams, rig: RigConfig) -> tuple[list[tuple[float, Regulator]], list[str]]:
+    """The crane's move, simulated whole from the present state: refused if its target lies outside the window
+    or the twin predicts it leaves; else each step's law at its time from the start, and the warnings."""
+    lo, hi = rig.window_m
+    target = x0[0] + steps[-1][1]
+    if not lo < target < hi:
+        raise unprocessable("steps", f"the move would end at {target:+.3f} m, outside {window_text(rig)}; "
+                                     f"move less, or {WAY_OUT}")
+    r = simulate_steps(steps, cart_gains, params, rig, x0)
+    bad = [e for e in r.events if e.kind in ("x_limit", "end_stop", "bad_command")]
+    if bad:
+        raise unprocessable("steps", "refused: the twin predicts that this move, from the present state (x_c "
+                                     f"{x0[0]:+.3f} m), gives {bad[0].kind.replace('_', ' ')} at {bad[0].t_s:.2f} s "
+                                     f"({bad[0].detail}); move less, soften the cart loop, or {WAY_OUT}")
+    warn = [f"the twin predicts voltage saturation from {e.t_s:.2f} s ({e.detail})"
+            for e in r.events if e.kind == "voltage_saturation"]
+    return [(t, cart_law(cart_gains, x_ref)) for t, x_ref in r.reference], warn
 
 
 def centre_target(rig: RigConfig) -> float:

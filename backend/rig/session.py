@@ -62,7 +62,7 @@ TRANSITIONS: dict[State, frozenset[State]] = {
     State.TRIPPED: frozenset({State.IDLE, State.CLOSED}),
     State.CLOSED: frozenset(),
 }
-DRIVE = frozenset({"free_swing", "release", "sine", "regulate", "track", "tap", "centre", "pulse"})
+DRIVE = frozenset({"free_swing", "release", "sine", "regulate", "track", "move", "tap", "centre", "pulse"})
 ALLOWED: dict[State, frozenset[str]] = {
     State.IDLE: DRIVE | {"stop", "reset", "record", "record_stop", "watchdog_test", "commissioned"},
     State.RUNNING: DRIVE | {"stop", "reset", "record", "record_stop", "commissioned"},
@@ -179,6 +179,9 @@ class RigSession:
         self.commissioned = plant.kind != "quanser"
         self._pulse_end: float | None = None
         self._then: IntegralTracker | None = None  # the centring that follows a slow move back into the window
+        # a crane move's later steps: (sample time s, the cart loop to that reference), applied to the sample while
+        # the mode is "move" (every other mode, a trip or a stop leaves them inert, and the next drive drops them)
+        self._steps: deque[tuple[float, Regulator]] = deque()
         self.n_late = 0  # samples handled more than LATE_S after their due time, since the session began
         # while a law runs: the model fed with the same volts beside the rig (its residual on the stream)
         self.shadow = ShadowTwin(params, rig)
@@ -312,6 +315,10 @@ class RigSession:
             if room < env.TAP_STEPS_RAD_S[0]:
                 warnings.append(f"from here the travel window leaves room for taps up to +/-{room:.3g} rad/s")
             self._apply(lambda: self._drive(kind, spec, tap_limit=room), deadline)
+        elif kind == "move":
+            laws, warnings = env.vet_move(list(cmd["cart_gains"]), [(float(t), float(d)) for t, d in cmd["steps"]],
+                                          x0, self.params, self.rig)
+            self._apply(lambda: self._drive("move", laws[0][1], steps=laws[1:]), deadline)
         elif kind == "sine":
             env.vet_sine(cmd["amplitude_v"], cmd["omega_rad_s"], 0.0, x0, self.params, self.rig,
                          float(cmd.get("horizon_s") or env.SINE_HORIZON_S))
@@ -416,8 +423,10 @@ class RigSession:
     # ---- applied in the loop thread ----------------------------------------------------------
 
     def _drive(self, mode: str, spec: ControllerSpec, driven: bool = True, tap_limit: float = 0.0,
-               window_guard: bool = True, then: IntegralTracker | None = None) -> None:
+               window_guard: bool = True, then: IntegralTracker | None = None,
+               steps: list[tuple[float, Regulator]] | None = None) -> None:
         self._still = 0
+        self._steps = deque((self.t_s + t, law) for t, law in steps or ())  # from this sample
         if hasattr(self.plant, "hold_cart"):
             self.plant.hold_cart(False)
         # a latch set while the motor was off (the cart coasting out) says nothing of this law, vetted from now
@@ -512,6 +521,8 @@ class RigSession:
                 self.t_s = s.t_s
                 while not self._commands.empty():
                     self._commands.get_nowait()()
+                if self._steps and self.mode == "move" and s.t_s >= self._steps[0][0] - 1e-9:
+                    ctrl.set_controller(self._steps.popleft()[1])  # the move's next reference, to the sample
                 if self.mode == "pulse" and self._pulse_end is not None and s.t_s >= self._pulse_end:
                     self._pulse_end = None
                     self._motor_off()  # the rig ends its own pulses, to the sample

@@ -24,7 +24,8 @@ from ..errors import SessionStateError
 from ..session import Session, State
 
 POLL_S = 0.02
-DRIVES = {"sine": "sine", "regulate": "regulate", "track": "track", "release": "free_swing", "free_swing": "free_swing"}
+DRIVES = {"sine": "sine", "regulate": "regulate", "track": "track", "move": "move", "release": "free_swing",
+          "free_swing": "free_swing"}
 REST_WAIT_S = 90.0  # how long a move waits for a swinging pendulum to calm (the coupled mode: tau ~6 s)
 CLOCK_STALL_S = 10.0  # wall seconds without a new sample from the rig: its stream has stopped, the run fails
 

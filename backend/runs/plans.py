@@ -30,12 +30,14 @@ from ..schemas.runs import (
     CentrePlan,
     CommissionPlan,
     FreeSwingPlan,
+    ShapedMovePlan,
     SineTestPlan,
     StepResponsePlan,
     TapResponsePlan,
 )
 from .commission import COMMISSION_LENGTH_S, commission
 from .context import RunContext, RunFailedError
+from .crane import move_length_s, shaped_move
 
 MOVE_ALLOWANCE_S = 25.0  # how long a re-centring may take, for the recording's length
 
@@ -67,6 +69,8 @@ def expected_length_s(plan: Any, model: LinearModel) -> float:
         return plan.duration_s + 2 * MOVE_ALLOWANCE_S
     if isinstance(plan, CommissionPlan):
         return COMMISSION_LENGTH_S
+    if isinstance(plan, ShapedMovePlan):
+        return move_length_s(plan, model) + 2 * MOVE_ALLOWANCE_S
     return MOVE_ALLOWANCE_S
 
 
@@ -83,6 +87,8 @@ async def run_plan(ctx: RunContext, plan: Any, run: dict[str, Any]) -> None:
         await _tap(ctx, plan, run)
     elif isinstance(plan, StepResponsePlan):
         await _step(ctx, plan, run)
+    elif isinstance(plan, ShapedMovePlan):
+        await shaped_move(ctx, plan, run)
     elif isinstance(plan, CommissionPlan):
         await commission(ctx, plan, run)
     elif isinstance(plan, CentrePlan):

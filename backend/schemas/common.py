@@ -38,10 +38,20 @@ RegulatorGains = Annotated[list[Number], Field(
     description="v = -K x: gains on x_c (V/m), alpha (V/rad), xdot_c (V s/m), alphadot (V s/rad)")]
 IntegralGains = Annotated[list[Number], Field(
     min_length=5, max_length=5, description="the regulator's four gains, then the gain on x_5 = integral of (u - x_c)")]
+CartGains = Annotated[list[Number], Field(
+    min_length=2, max_length=2,
+    description="the crane's cart loop v = -(kp (x_c - x_ref) + kd xdot_c): kp (V/m, > 0), kd (V s/m, >= 0)")]
 # a pole: a number, an [re, im] pair or a string such as "-1.82+1.91j" (parsed by gantry_core)
 PoleIn = Number | Annotated[list[Number], Field(min_length=2, max_length=2)] | Annotated[str, Field(max_length=64)]
 # a complex number on the wire: [re, im] (an array of two, which every OpenAPI tool reads)
 Complex = Annotated[list[float], Field(min_length=2, max_length=2)]
+
+
+def check_cart_gains(gains: list[float]) -> None:
+    """The cart loop's bounds (a ValueError, which pydantic names with the field)."""
+    kp, kd = gains
+    if not 0 < kp <= 200 or not 0 <= kd <= 50:
+        raise ValueError(f"cart_gains: kp must be in (0, 200] V/m and kd in [0, 50] V s/m, got {kp:g}, {kd:g}")
 
 
 def pair(z: complex) -> Complex:

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import itertools
 from typing import Annotated, Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from ..rig.envelope import PULSE_MAX_S, PULSE_MAX_V
-from .common import IntegralGains, ModelSelector, RegulatorGains, Strict
+from .common import CartGains, IntegralGains, ModelSelector, Number, RegulatorGains, Strict, check_cart_gains
 
 
 class SessionIn(Strict):
@@ -46,6 +47,27 @@ class TrackCmd(Strict):
     target_m: float = Field(0.5, ge=-0.6, le=0.6)
 
 
+class MoveCmd(Strict):
+    """The crane's move: the cart loop (no pendulum gains) engaged where the cart is, its reference stepped to
+    each offset at its time from the sample the rig engages it (an input shaper's steps, or one)."""
+
+    type: Literal["move"]
+    cart_gains: CartGains
+    steps: list[Annotated[list[Number], Field(min_length=2, max_length=2)]] = Field(
+        min_length=1, max_length=10, description="[t s from the start, offset m from where the cart is]; the first "
+                                                 "at 0 s, times increasing, within 30 s")
+
+    @model_validator(mode="after")
+    def _steps(self) -> MoveCmd:
+        check_cart_gains(self.cart_gains)
+        times = [t for t, _ in self.steps]
+        if times[0] != 0 or any(b <= a for a, b in itertools.pairwise(times)) or times[-1] > 30:
+            raise ValueError(f"steps: the first at 0 s, times increasing, the last within 30 s; got times {times}")
+        if any(not -1.0 <= d <= 1.0 for _, d in self.steps):
+            raise ValueError("steps: each offset must be within +/-1 m of where the cart is")
+        return self
+
+
 class TapCmd(Strict):
     type: Literal["tap"]
     alpha_dot_rad_s: float = Field(ge=-5, le=5)
@@ -77,8 +99,8 @@ class RecordCmd(Strict):
     pre_s: float = Field(0.0, ge=0, le=60, description="also keep this much of what came before (the last 60 s are held)")
 
 
-Command = Annotated[FreeSwingCmd | ReleaseCmd | SineCmd | RegulateCmd | TrackCmd | TapCmd | PulseCmd | SimpleCmd
-                    | CentreCmd | RecordCmd, Field(discriminator="type")]
+Command = Annotated[FreeSwingCmd | ReleaseCmd | SineCmd | RegulateCmd | TrackCmd | MoveCmd | TapCmd | PulseCmd
+                    | SimpleCmd | CentreCmd | RecordCmd, Field(discriminator="type")]
 
 
 class CommandIn(Strict):

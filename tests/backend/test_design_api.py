@@ -255,6 +255,14 @@ BAD = [
     ("/api/simulate/batch", {"designs": [{"type": "regulator", "K": TABLE5["K"]}] * 10_001}, "at most 10000"),
     ("/api/simulate/batch", {"designs": [{"type": "regulator", "K": TABLE5["K"]}] * 5000, "duration_s": 60},
      "over the limit"),
+    ("/api/shaper", {"kind": "pulse"}, "body.kind: Input should be 'zv', 'zvd' or 'ei'"),
+    ("/api/shaper", {"kind": "zv", "omega_rad_s": 4.7}, "give both omega_rad_s and zeta"),
+    ("/api/shaper", {"kind": "zv", "cart_gains": [-30, 8]}, "cart_gains: kp must be in (0, 200] V/m"),
+    ("/api/shaper", {"kind": "zv", "distance_m": -0.3}, "body.distance_m: the move must end inside the travel window"),
+    ("/api/shaper", {"kind": "zv", "distance_m": 0.001}, "a move of under 1 cm"),
+    ("/api/shaper", {"kind": "zv", "model": {"A": [[0, 1], [-4, 0]], "B": [0, 1]}},
+     "body.model: the crane's swing needs the four-state model"),
+    ("/api/shaper", {"kind": "zv", "actual": {"A": [[0, 1], [-4, 0]], "B": [0, 1]}}, "actual: the twin needs a rig"),
 ]
 
 
@@ -291,3 +299,45 @@ def test_analysis_of_recorded_data(api):
     assert bad.status_code == 422 and "as many samples" in bad.text
     flat = api.post("/api/analysis/free-swing", json={"t_s": t.tolist(), "alpha_rad": [0.0] * t.size})
     assert flat.status_code == 422 and "no swing" in flat.text
+
+
+def test_a_zv_shaper_for_the_labs_half_metre_leaves_under_a_tenth_of_a_steps_sway_on_the_twin(api):
+    """Crane anti-sway: the shaper from the model's swing under the cart loop (python-control's poles of
+    A - B K, independently), Singer and Seering's ZV, and the twin's 0.5 m move with and without it."""
+    import control as ct
+
+    r = api.post("/api/shaper", json={"kind": "zv"})
+    assert r.status_code == 200, r.text
+    out = r.json()
+    m = api.get("/api/model").json()
+    poles = ct.poles(ct.ss(np.array(m["A"]) - np.array(m["B"]) @ np.array([[30.0, 0, 8.0, 0]]),
+                           np.array(m["B"]), np.eye(4), 0))
+    swing = max((p for p in poles if p.imag > 0), key=lambda p: abs(p.imag))
+    omega, zeta = abs(swing), -swing.real / abs(swing)
+    assert out["designed_from"] == "model" and out["omega_rad_s"] == pytest.approx(omega, rel=1e-6)
+    assert out["zeta"] == pytest.approx(zeta, rel=1e-6) and omega == pytest.approx(4.738, abs=0.002)
+    K = math.exp(-zeta * math.pi / math.sqrt(1 - zeta**2))
+    assert_allclose(out["amplitudes"], [1 / (1 + K), K / (1 + K)], rtol=1e-9)
+    assert_allclose(out["times_s"], [0.0, math.pi / (omega * math.sqrt(1 - zeta**2))], rtol=1e-9)
+    curve = dict(zip(out["sensitivity"]["ratio"], out["sensitivity"]["residual"], strict=True))
+    assert curve[1.0] == pytest.approx(0.0, abs=1e-9) and curve[0.5] == pytest.approx(0.7, abs=0.02)
+    assert out["unshaped"]["residual_sway_deg"] == pytest.approx(21.0, abs=1.5)
+    assert out["residual_ratio"] <= 0.1 and out["shaped"]["peak_voltage_v"] < 10 and not out["shaped"]["events"]
+    assert out["shaped"]["reference"] == [[0.0, pytest.approx(0.5 / (1 + K))], [out["times_s"][1], 0.5]]
+    assert out["shaped"]["x_m"][-1] == pytest.approx(0.5, abs=0.002) and len(out["shaped"]["t_s"]) < 500
+
+
+def test_shaped_for_the_long_pendulum_the_medium_one_sways_as_eq_3_predicts(api):
+    out = api.post("/api/shaper", json={"kind": "zvd", "actual": {"pendulum": "medium"}}).json()
+    assert out["actual_omega_rad_s"] == pytest.approx(6.51, abs=0.01) and out["omega_rad_s"] < 4.8
+    assert out["residual_ratio"] == pytest.approx(out["predicted_residual"], abs=0.05)
+    assert 0.15 < out["residual_ratio"] < 0.35  # ZVD 37 % off its frequency: far from nothing, but a quarter
+
+
+def test_a_shaper_from_a_measured_free_swing(api):
+    """A student's part (i) numbers design the shaper: omega_p and the log decrement's damping."""
+    out = api.post("/api/shaper", json={"kind": "ei", "omega_rad_s": 4.75, "zeta": 0.02}).json()
+    assert out["designed_from"] == "given" and out["omega_rad_s"] == 4.75 and len(out["amplitudes"]) == 3
+    assert sum(out["amplitudes"]) == pytest.approx(1.0, abs=1e-12) and out["times_s"][2] == pytest.approx(
+        2 * math.pi / (4.75 * math.sqrt(1 - 0.02**2)), rel=0.02)
+    assert out["residual_ratio"] <= 0.1

@@ -390,3 +390,53 @@ def test_a_run_whose_last_write_hangs_still_ends_for_its_readers(op, monkeypatch
         assert op.finish(again, timeout_s=60)["state"] == "done"
     finally:
         release.set()
+
+
+def test_a_zv_shaped_move_leaves_under_a_tenth_of_an_unshaped_steps_sway_measured_as_predicted(op):
+    """Crane anti-sway on the live twin: the rig steps the cart loop's reference at the shaper's impulses, to the
+    sample; the sway left after 0.5 m, unshaped and ZV-shaped, each beside the twin's prediction from its start."""
+    from gantry_core import GantryParams, LinearModel
+    from gantry_core.twin.moves import crane_mode
+
+    step = op.finish(op.run({"plan": "shaped_move", "shaper": "none"}).json()["id"])
+    shaped = op.finish(op.run({"plan": "shaped_move", "shaper": "zv"}).json()["id"])
+    assert step["state"] == "done" and shaped["state"] == "done", (step["reason"], shaped["reason"])
+    sway = {name: r["result"]["metrics"]["residual_sway_deg"] for name, r in (("step", step), ("zv", shaped))}
+    assert sway["step"]["measured"] == pytest.approx(21.0, abs=2.0)
+    assert sway["step"]["measured"] == pytest.approx(sway["step"]["predicted"], rel=0.05)
+    assert sway["zv"]["measured"] <= sway["step"]["measured"] / 10
+    assert sway["zv"]["measured"] == pytest.approx(sway["zv"]["predicted"], abs=0.3)  # encoder counts are 0.09 deg
+    omega, zeta = crane_mode(LinearModel.from_params(GantryParams(**shaped["rig_params"])))
+    s = shaped["result"]["shaper"]
+    assert s["kind"] == "zv" and s["times_s"][1] == pytest.approx(math.pi / (omega * math.sqrt(1 - zeta**2)), rel=1e-9)
+    x0 = shaped["prediction"]["start_state"][0]
+    assert shaped["result"]["reference"][-1][1] == pytest.approx(x0 + 0.5, abs=1e-9)
+    assert shaped["result"]["series"]["x_m"][-1] == pytest.approx(x0 + 0.5, abs=0.003)
+    assert shaped["result"]["metrics"]["peak_voltage_v"]["measured"] < 10.0
+    assert op.c.get(f"/api/sessions/{op.id}").json()["mode"] == "off"
+
+
+def test_a_move_that_would_leave_the_travel_window_is_refused_before_a_volt(op):
+    r = op.c.post(f"/api/sessions/{op.id}/commands", headers=auth(op.token),
+                  json={"type": "move", "cart_gains": [30, 8], "steps": [[0, 0.4], [0.66, 0.9]]})
+    assert r.status_code == 422, r.text
+    assert "the move would end at" in r.text and "outside the travel window" in r.text
+    r = op.c.post(f"/api/sessions/{op.id}/commands", headers=auth(op.token),
+                  json={"type": "move", "cart_gains": [30, 8], "steps": [[0.5, 0.1]]})
+    assert r.status_code == 422 and "the first at 0 s" in r.text, r.text
+    assert op.c.get(f"/api/sessions/{op.id}").json()["mode"] == "off"
+
+
+def test_a_move_stopped_halfway_takes_none_of_its_later_steps(op):
+    """The rig's later steps act only while its mode is "move": after a stop, the cart loop never comes back.
+    The later step is 29 s of the twin's time on (1.8 s of the wall at 16x): the stop comes well before it."""
+    r = op.c.post(f"/api/sessions/{op.id}/commands", headers=auth(op.token),
+                  json={"type": "move", "cart_gains": [30, 8], "steps": [[0, 0.02], [29.0, 0.1]]})
+    assert r.status_code == 200, r.text
+    assert r.json()["session"]["mode"] == "move" and r.json()["session"]["controller"]["type"] == "regulate"
+    later = r.json()["t_applied_s"] + 29.0
+    stop = op.c.post(f"/api/sessions/{op.id}/commands", headers=auth(op.token), json={"type": "stop"})
+    assert stop.status_code == 200 and stop.json()["session"]["t_s"] < later, stop.text
+    op.stream.wait(lambda st: st.t[-1] > later + 1.0, 30, "the twin past the later step's time")
+    s = op.c.get(f"/api/sessions/{op.id}").json()
+    assert s["mode"] == "off" and s["controller"]["type"] == "off", s["controller"]

@@ -1,0 +1,70 @@
+"""Crane anti-sway: an input shaper for the cart's move, checked on the twin against an unshaped step."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from fastapi import APIRouter, Request
+
+from gantry_core import GantryParams, LinearModel
+from gantry_core.shaping import design_shaper, residual_vibration, sensitivity
+from gantry_core.twin import RigConfig
+from gantry_core.twin.moves import MoveResult, crane_mode, simulate_move
+
+from ..errors import field_errors, unprocessable
+from ..schemas.design import EventOut
+from ..schemas.shaping import MoveOut, ShaperIn, ShaperOut
+
+router = APIRouter(prefix="/api", tags=["crane"])
+RATIOS = np.linspace(0.5, 1.5, 101)  # the robustness curve: the actual swing over the design's
+EVERY = 20  # the twin's series at 50 Hz: a move's plot, not its samples
+
+
+@router.post("/shaper")
+async def shaper(body: ShaperIn, request: Request) -> ShaperOut:
+    """Singer and Seering's ZV or ZVD, or the EI shaper, for the cart's move; the twin moves with and without it."""
+    return await request.app.state.pool.run(compute_shaper, body)
+
+
+def _move(r: MoveResult) -> MoveOut:
+    pick = slice(None, None, EVERY)
+    return MoveOut(residual_sway_deg=math.degrees(r.residual_sway_rad),
+                   move_time_s=None if math.isnan(r.move_time_s) else r.move_time_s, peak_voltage_v=r.peak_voltage_v,
+                   events=[EventOut(kind=e.kind, t_s=e.t_s, detail=e.detail) for e in r.events],
+                   reference=[[t, x] for t, x in r.reference], t_s=r.t_s[pick].tolist(), x_m=r.x_m[pick].tolist(),
+                   alpha_deg=np.degrees(r.alpha_rad[pick]).tolist(), voltage_v=r.v_applied_v[pick].tolist())
+
+
+def compute_shaper(body: ShaperIn) -> ShaperOut:
+    with field_errors("model"):
+        model = body.model.linear() if body.model else LinearModel.from_params()
+    with field_errors("actual" if body.actual else "model"):
+        rig_of = body.actual or body.model
+        actual = rig_of.params() if rig_of else GantryParams.preset()
+    if model.n_states != 4:
+        raise unprocessable("model", f"the crane's swing needs the four-state model (x_c, alpha and their rates), "
+                                     f"got {model.n_states} states")
+    if actual is None:
+        raise unprocessable("actual", "an explicit model (A and B) designs the shaper, but the twin needs a rig: "
+                                      "give actual (pendulum, cart_weight, overrides)")
+    lo, hi = RigConfig().window_m
+    if not lo < body.distance_m < hi:
+        raise unprocessable("distance_m", f"the move must end inside the travel window {lo:+.3f} to {hi:+.3f} m "
+                                          f"from the start position, got {body.distance_m:g} m")
+    with field_errors("cart_gains"):
+        if body.omega_rad_s is None:
+            omega, zeta = crane_mode(model, body.cart_gains)
+        else:
+            omega, zeta = float(body.omega_rad_s), float(body.zeta or 0.0)
+        actual_omega, actual_zeta = crane_mode(LinearModel.from_params(actual), body.cart_gains)
+    with field_errors("kind"):
+        s = design_shaper(body.kind, omega, zeta, body.insensitivity)
+    shaped = simulate_move(body.distance_m, s, body.cart_gains, actual)
+    unshaped = simulate_move(body.distance_m, None, body.cart_gains, actual)
+    return ShaperOut(kind=s.kind, designed_from="model" if body.omega_rad_s is None else "given", omega_rad_s=omega,
+                     zeta=zeta, times_s=list(s.times_s), amplitudes=list(s.amplitudes), duration_s=s.duration_s,
+                     sensitivity={"ratio": RATIOS.tolist(), "residual": sensitivity(s, list(RATIOS))},
+                     predicted_residual=residual_vibration(s, actual_omega, actual_zeta),
+                     actual_omega_rad_s=actual_omega, shaped=_move(shaped), unshaped=_move(unshaped),
+                     residual_ratio=shaped.residual_sway_rad / max(unshaped.residual_sway_rad, 1e-12))
