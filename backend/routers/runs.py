@@ -31,7 +31,8 @@ def lab_of(request: Request) -> Lab:
 @router.post("/api/sessions/{sid}/runs", status_code=202, response_model=RunCreated)
 async def start_run(sid: Id, request: Request, body: Annotated[RunIn, Body()],
                     authorization: Annotated[str | None, Header()] = None) -> dict[str, Any]:
-    """Start a run from a plan (free_swing, sine_test, bode_sweep, tap_response, step_response, centre, commission).
+    """Start a run from a plan (free_swing, sine_test, bode_sweep, tap_response, step_response, shaped_move, centre,
+    commission).
 
     One run at a time per session: a second is 409, not queued. The stream carries
     ``{"type": "run", "id", "state", "progress", "step"}``; ``GET /api/runs/{id}`` has the result.

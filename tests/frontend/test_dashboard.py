@@ -305,3 +305,39 @@ def test_calibration_fits_the_notebooks_runs_and_shows_the_error_before_and_afte
     assert page.locator("#cal-runs-table tbody tr").count() >= 1
     assert page.is_hidden("#cal-accept")  # nothing to accept on the twin
     page.screenshot(path=str(shots / "calibration.png"), full_page=True)
+
+
+def test_the_crane_tab_previews_a_zv_shaper_on_the_twin_and_runs_the_move(page, shots):
+    """Crane anti-sway from the page: the preview's numbers are gantry_core's own (computed here apart), and a
+    ZV move on the session leaves under a tenth of a step's sway, beside the twin's prediction."""
+    from gantry_core import LinearModel
+    from gantry_core.shaping import zv
+    from gantry_core.twin.moves import crane_mode, simulate_move
+
+    ensure_session(page)
+    tab(page, "crane")
+    page.fill("#cr-distance", "0.7")  # past the travel window: refused next to the field, nothing sent
+    page.click("#cr-preview")
+    assert "between 0.05 and 0.55" in page.inner_text("#cr-distance-error")
+    page.fill("#cr-distance", "0.5")
+    page.click("#cr-preview")
+    page.wait_for_function("document.querySelectorAll('#cr-preview-table tbody tr').length === 2", timeout=30_000)
+    rows = page.evaluate("Array.from(document.querySelectorAll('#cr-preview-table tbody tr')).map(r => "
+                         "Array.from(r.cells).map(c => c.innerText))")
+    s = zv(*crane_mode(LinearModel.from_params()))
+    shaped, step = simulate_move(0.5, s), simulate_move(0.5)
+    assert rows[0][:2] == ["ZV", f"0.000, {s.times_s[1]:.3f}"] and rows[1][:2] == ["a step", "0"]
+    assert float(rows[0][2]) == pytest.approx(math.degrees(shaped.residual_sway_rad), abs=0.006)
+    assert float(rows[1][2]) == pytest.approx(math.degrees(step.residual_sway_rad), abs=0.006)
+    assert float(rows[0][3]) == pytest.approx(shaped.move_time_s, abs=0.006)
+    page.wait_for_function("document.getElementById('cr-chart').data && document.getElementById('cr-chart').data.length === 3")
+    page.click("#cr-run")
+    page.wait_for_function("document.querySelectorAll('#cr-runs tbody tr td').length >= 6", timeout=90_000)
+    run = page.evaluate("Array.from(document.querySelectorAll('#cr-runs tbody tr')).map(r => "
+                        "Array.from(r.cells).map(c => c.innerText))")[-1]
+    assert run[1] == "ZV, 0.50 m", run
+    measured, predicted = float(run[2]), float(run[3])
+    assert measured <= math.degrees(step.residual_sway_rad) / 10
+    assert measured == pytest.approx(predicted, abs=0.3), run  # a perfect twin; its encoder counts are 0.09 deg
+    assert "of sway left (the twin predicted" in page.inner_text("#cr-status")
+    page.screenshot(path=str(shots / "crane.png"), full_page=True)
