@@ -206,8 +206,8 @@ window.gantry.view = view;
 const model = new ModelPart(live, state, notebook);
 new BodePart(live, state, notebook);
 controls = [new ControlPart("part3", live, state, notebook), new ControlPart("part4", live, state, notebook)];
-window.gantry.report = new Report(notebook); // after the parts: each part's discussion goes at its end
 window.gantry.crane = new Crane(live, notebook);
+window.gantry.report = new Report(notebook); // after the parts: each part's discussion goes at its end
 window.gantry.explorer = new Explorer();
 window.gantry.rigcheck = new RigCheck(live, notebook);
 applyLimits(limits);

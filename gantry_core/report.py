@@ -23,11 +23,24 @@ from .params import GantryParams
 
 PARTS = ("i", "ii", "iii", "iv")
 PART_OF_PLAN = {"free_swing": "i", "sine_test": "ii", "bode_sweep": "ii", "tap_response": "iii",
-                "step_response": "iv"}
+                "step_response": "iv", "shaped_move": "crane"}
 PART_TITLES = {"i": "Part (i): the pendulum's natural frequency",
                "ii": "Part (ii): the Bode plot and sine tests",
                "iii": "Part (iii): a regulator that damps a tapped pendulum",
-               "iv": "Part (iv): integral control, the cart moved 0.5 m"}
+               "iv": "Part (iv): integral control, the cart moved 0.5 m",
+               "crane": "Crane anti-sway: the cart moved with an input shaper"}
+SHAPER_NAMES = {"zv": "ZV", "zvd": "ZVD", "ei": "EI", "none": "unshaped step"}
+
+
+def parts_of(kept: list[dict[str, Any]]) -> tuple[str, ...]:
+    """The report's parts: the course's four, and the crane's when it keeps a crane move (else it is as before).
+
+    Examples
+    --------
+    >>> parts_of([]), parts_of([{"plan": "shaped_move"}])[-1]
+    (('i', 'ii', 'iii', 'iv'), 'crane')
+    """
+    return PARTS + (("crane",) if any(r["plan"] == "shaped_move" for r in kept) else ())
 FailedRuns = Literal["appendix", "drop"]
 
 # kind -> (unit as printed, format): "f3" three decimals, "g4" four significant figures
@@ -278,6 +291,24 @@ def report_tables(kept: list[dict[str, Any]], params: GantryParams) -> list[Tabl
         tables.append(Table(_numbered(8, i, len(steps)), f"experiment and twin with integral control (run {r['id']})",
                             ["variable", "twin", "experiment", "units"], rows8, "iv",
                             "The twin starts from the state the rig measured at the step.", r["id"]))
+    moves = [r for r in kept if r["plan"] == "shaped_move"]
+    if moves:
+        rows: list[Row] = []
+        for r in moves:
+            res, p = r["result"], r["params"]
+            shaper = res.get("shaper")
+            what = f"{SHAPER_NAMES.get(p.get('shaper'), p.get('shaper'))}, {fmt(res['distance_m'], 'metre')} m"
+            if shaper:
+                what += f", steps at {', '.join(fmt(t, 'time') for t in shaper['times_s'])} s"
+            rows += [Row(f"residual sway, {what} (run {r['id']})", list(_metric(r, "residual_sway_deg")), "deg"),
+                     Row("move time", list(_metric(r, "move_time_s")), "time"),
+                     Row("peak |V|", list(_metric(r, "peak_voltage_v")), "volt")]
+        tables.append(Table("C", "the crane's moves: the sway left, the move's time and its voltage",
+                            ["variable", "twin", "experiment", "units"], rows, "crane",
+                            "The cart loop v = -(k_p (x_c - x_ref) + k_d ẋ_c) moves the cart, the pendulum free; a "
+                            "shaper steps x_ref at its impulses (Singer and Seering). The residual sway is the peak "
+                            "|α| from 2 s after the last step, for 4 s; the move's time, until the cart stays within "
+                            "5 mm of its target. The twin starts from the state the rig measured at the move."))
     if not taps:
         tables.append(Table("5–6", "state feedback after a tap", ["variable", "value", "units"], [], "iii",
                             "No tap response kept."))

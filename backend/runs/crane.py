@@ -61,7 +61,7 @@ async def shaped_move(ctx: RunContext, plan: ShapedMovePlan, run: dict[str, Any]
                                                "amplitudes": list(shaper.amplitudes), "omega_rad_s": omega,
                                                "zeta": zeta, "designed_from": "model" if plan.omega_rad_s is None
                                                else "given"},
-        "distance_m": plan.distance_m, "cart_gains": list(plan.cart_gains),
+        "distance_m": plan.distance_m, "cart_gains": list(plan.cart_gains), "length_s": length,
         "reference": [list(p) for p in reference],
         "metrics": {k: {"measured": v, "predicted": predicted[k]} for k, v in measured.items()},
         "definitions": {"residual_sway_deg": f"peak |alpha| from {SETTLE_S:g} s after the reference's last step, "

@@ -24,11 +24,12 @@ from gantry_core.notebook import params_of
 from gantry_core.report import (
     PART_OF_PLAN,
     PART_TITLES,
-    PARTS,
+    SHAPER_NAMES,
     FailedRuns,
     Table,
     fmt,
     model_summary,
+    parts_of,
     pole_text,
     report_tables,
     select_runs,
@@ -41,7 +42,7 @@ from .figures import run_figure, svg
 from .jupyter import notebook_json
 
 PLAN_NAMES = {"free_swing": "free swing", "sine_test": "sine test", "bode_sweep": "Bode sweep",
-              "tap_response": "tap response", "step_response": "step response"}
+              "tap_response": "tap response", "step_response": "step response", "shaped_move": "crane move"}
 
 
 def window_of(run: dict[str, Any]) -> tuple[float, float] | None:
@@ -51,7 +52,7 @@ def window_of(run: dict[str, Any]) -> tuple[float, float] | None:
         return None
     if run["plan"] in ("tap_response", "step_response", "free_swing"):
         return t0, float(p["duration_s"])
-    if run["plan"] == "sine_test":
+    if run["plan"] in ("sine_test", "shaped_move"):
         return t0, float(run["result"]["length_s"])
     return None
 
@@ -106,12 +107,14 @@ def run_line(run: dict[str, Any]) -> str:
     bits = []
     names = {"alpha0_deg": ("α(0)", "deg"), "duration_s": ("length", "s"), "amplitude_v": ("amplitude", "V"),
              "omega_rad_s": ("ω", "rad/s"), "alpha_dot_rad_s": ("α̇(0)", "rad/s"), "target_m": ("target", "m"),
-             "start_m": ("start", "m")}
+             "start_m": ("start", "m"), "distance_m": ("move", "m")}
     for k, (label, unit) in names.items():
         if p.get(k) is not None:
             bits.append(f"{label} {p[k]:g} {unit}")
     if p.get("omegas_rad_s"):
         bits.append("ω " + ", ".join(f"{w:g}" for w in p["omegas_rad_s"]) + " rad/s")
+    if p.get("shaper"):
+        bits.append(f"shaper {SHAPER_NAMES.get(p['shaper'], p['shaper'])}")
     if p.get("K"):
         bits.append("K [" + ", ".join(fmt(float(k), "K") for k in p["K"]) + "]")
     return f"{PLAN_NAMES.get(run['plan'], run['plan'])} (run {run['id']}): " + ", ".join(bits)
@@ -133,7 +136,7 @@ def contents(nb: dict[str, Any], runs: list[dict[str, Any]], storage: Storage, a
     tables = report_tables(sel.kept, params)
     discussion = nb.get("discussion") or {}
     parts = []
-    for key in PARTS:
+    for key in parts_of(sel.kept):
         kept = [r for r in sel.kept if PART_OF_PLAN[r["plan"]] == key]
         figures = []
         for r in kept:

@@ -284,3 +284,40 @@ def test_the_exported_report_opens_in_chromium_and_shows_the_names(lab, browser,
     assert "Near ω_n" in report.locator("#discussion-ii").inner_text()
     assert report.locator("#part-iii figure svg text", has_text="V (V)").count() >= 1
     ctx.close()
+
+
+def test_a_notebook_with_crane_moves_reports_them_in_a_crane_part_of_their_own(lab, browser, tmp_path):
+    """The crane's moves (a step and a ZV move) get a part after the course's four: Table C, measured beside the
+    twin, and each move's figure; the four parts are as an empty notebook's."""
+    c, _, _ = lab
+    nid = c.post("/api/notebooks", json={"title": "crane, group 7"}).json()["id"]
+    op = Op(c, c.base, unattended=True)  # type: ignore[attr-defined]
+    op.token = c.headers["authorization"].split()[1]
+    try:
+        moves = [op.finish(op.run({"plan": "shaped_move", "shaper": k, "notebook_id": nid}).json()["id"])
+                 for k in ("none", "zv")]
+    finally:
+        op.close()
+    assert [m["state"] for m in moves] == ["done", "done"], [m["reason"] for m in moves]
+    c.patch(f"/api/notebooks/{nid}", json={"discussion": {"crane": "ZV leaves a hundredth of the sway."}})
+    r = c.get(f"/api/notebooks/{nid}/report", params={"format": "html"})
+    assert r.status_code == 200, r.text[:300]
+    path = tmp_path / "crane.html"
+    path.write_text(r.text)
+    ctx = browser.new_context()
+    page = ctx.new_page()
+    page.goto(path.as_uri())
+    ids = page.eval_on_selector_all("table:not(.matrix)", "ts => ts.map(t => t.id)")
+    assert ids == ["table-1", "table-2", "table-3", "table-4", "table-5-6", "table-7-8", "table-C"]
+    assert page.locator("figure svg").count() == 2  # each move: measured and predicted
+    rows = page.eval_on_selector_all("#table-C tbody tr", "rs => rs.map(r => Array.from(r.cells).map(c => c.innerText))")
+    ctx.close()
+    assert len(rows) == 6 and rows[0][0].startswith("residual sway, unshaped step, 0.500 m")
+    assert rows[3][0].startswith("residual sway, ZV, 0.500 m, steps at 0.000, ")
+    for i, m in ((0, moves[0]), (3, moves[1])):
+        sway = m["result"]["metrics"]["residual_sway_deg"]
+        assert rows[i][1:] == [f"{sway['predicted']:.2f}", f"{sway['measured']:.2f}", "deg"]
+    assert float(rows[3][2]) <= float(rows[0][2]) / 10
+    _, text = pdf_text(c.get(f"/api/notebooks/{nid}/report", params={"format": "pdf"}).content, tmp_path)
+    crane = text[text.index("Crane anti-sway"):]
+    assert "Table C:" in crane and "ZV leaves a hundredth of the sway." in crane and "V (V)" in crane
