@@ -29,6 +29,8 @@ export class Crane {
       <div id="cr-chart" class="chart mid" role="figure" aria-describedby="cr-preview-table"
         aria-label="the twin's pendulum angle during the move, shaped (solid) and unshaped (dashed); the figures are in the table below">
         <p class="placeholder">Preview a shaper to see the twin's move with it and without it.</p></div>
+      <div id="cr-robust" class="chart mid" role="figure" aria-label="the robustness sweep: each shaper's sway left on the twin, as a percentage of a step's, against the pendulum's length error">
+        <p class="placeholder">The preview also sweeps the pendulum's length: how much sway each shaper leaves when the model is wrong.</p></div>
       <table id="cr-preview-table" tabindex="0"><caption>The twin's move, with the shaper and as a plain step</caption>
         <thead><tr><th scope="col">reference</th><th scope="col">steps at (s)</th><th scope="col">residual sway (°)</th>
           <th scope="col">move time (s)</th><th scope="col">peak voltage (V)</th></tr></thead>
@@ -67,6 +69,13 @@ export class Crane {
       ], {
         margin: { l: 56, r: 56, t: 20, b: 36 }, xaxis: { title: { text: "t (s)" } }, yaxis: { title: { text: "α (deg)" } },
         yaxis2: { title: { text: "x_c (m)" }, overlaying: "y", side: "right", showgrid: false, zeroline: false }, legend: { orientation: "h", y: 1.15 },
+      });
+      const rob = s.robustness, pct = (v) => v.map((x) => 100 * x);
+      plot("cr-robust", ["zv", "zvd", "ei"].map((k, i) => ({
+        x: rob.length_error_pct, y: pct(rob[k]), name: NAME[k], mode: "lines+markers",
+        line: { color: [HUE.alpha, HUE.x, HUE.v][i], dash: k === s.kind ? "solid" : "dot" } })), {
+        margin: { l: 56, r: 20, t: 20, b: 36 }, xaxis: { title: { text: "pendulum length error (%)" } },
+        yaxis: { title: { text: "sway left (% of a step's)" }, rangemode: "tozero" }, legend: { orientation: "h", y: 1.15 },
       });
     } catch (err) { showError($("cr-error"), err); $("cr-status").textContent = ""; }
   }

@@ -18,6 +18,7 @@ from ..schemas.shaping import MoveOut, ShaperIn, ShaperOut
 
 router = APIRouter(prefix="/api", tags=["crane"])
 RATIOS = np.linspace(0.5, 1.5, 101)  # the robustness curve: the actual swing over the design's
+LENGTH_ERRORS = (-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3)  # the twin's sweep: the pendulum longer or shorter than designed
 EVERY = 20  # the twin's series at 50 Hz: a move's plot, not its samples
 
 
@@ -62,7 +63,15 @@ def compute_shaper(body: ShaperIn) -> ShaperOut:
         s = design_shaper(body.kind, omega, zeta, body.insensitivity)
     shaped = simulate_move(body.distance_m, s, body.cart_gains, actual)
     unshaped = simulate_move(body.distance_m, None, body.cart_gains, actual)
-    return ShaperOut(kind=s.kind, designed_from="model" if body.omega_rad_s is None else "given", omega_rad_s=omega,
+    robustness: dict[str, list[float]] = {"length_error_pct": [100 * e for e in LENGTH_ERRORS]}
+    shapers = {k: design_shaper(k, omega, zeta, body.insensitivity) for k in ("zv", "zvd", "ei")}
+    for e in LENGTH_ERRORS:  # each shaper on the twin with the pendulum's length off by e, over a step's sway there
+        wrong = actual.with_overrides(l_p=actual.l_p * (1 + e), L_p=actual.L_p * (1 + e))
+        step = max(simulate_move(body.distance_m, None, body.cart_gains, wrong).residual_sway_rad, 1e-12)
+        for k, sk in shapers.items():
+            robustness.setdefault(k, []).append(
+                simulate_move(body.distance_m, sk, body.cart_gains, wrong).residual_sway_rad / step)
+    return ShaperOut(robustness=robustness, kind=s.kind, designed_from="model" if body.omega_rad_s is None else "given", omega_rad_s=omega,
                      zeta=zeta, times_s=list(s.times_s), amplitudes=list(s.amplitudes), duration_s=s.duration_s,
                      sensitivity={"ratio": RATIOS.tolist(), "residual": sensitivity(s, list(RATIOS))},
                      predicted_residual=residual_vibration(s, actual_omega, actual_zeta),

@@ -61,3 +61,6 @@ class ShaperOut(Strict):
     shaped: MoveOut
     unshaped: MoveOut
     residual_ratio: float = Field(description="the twin's shaped residual sway over the unshaped step's")
+    robustness: dict[str, list[float]] = Field(description="each shaper (zv, zvd, ei, designed alike) on the twin "
+                                               "with the pendulum's length off by length_error_pct: its residual "
+                                               "sway over a step's on the same pendulum")

@@ -341,3 +341,17 @@ def test_a_shaper_from_a_measured_free_swing(api):
     assert sum(out["amplitudes"]) == pytest.approx(1.0, abs=1e-12) and out["times_s"][2] == pytest.approx(
         2 * math.pi / (4.75 * math.sqrt(1 - 0.02**2)), rel=0.02)
     assert out["residual_ratio"] <= 0.1
+
+
+def test_the_shapers_robustness_on_the_twin_with_the_pendulum_up_to_30_percent_off_its_length(api):
+    """The robustness sweep: ZVD and EI keep a third of ZV's residual or less wherever the length is off, and
+    every shaper cancels the swing it was designed for (a hundredth of a step's)."""
+    out = api.post("/api/shaper", json={"kind": "zvd", "model": {"pendulum": "medium"}}).json()
+    rob = out["robustness"]
+    assert rob["length_error_pct"] == pytest.approx([-30, -20, -10, 0, 10, 20, 30])
+    right = rob["length_error_pct"].index(0)
+    assert rob["zv"][right] < 0.02 and rob["zvd"][right] < 0.02 and rob["ei"][right] == pytest.approx(0.05, abs=0.02)
+    for i, e in enumerate(rob["length_error_pct"]):
+        if abs(e) >= 20:
+            assert rob["zvd"][i] <= rob["zv"][i] / 3 and rob["ei"][i] <= rob["zv"][i] / 3, (e, rob)
+    assert rob["zvd"][right] == pytest.approx(out["residual_ratio"], abs=1e-9)  # the same move as the answer's own

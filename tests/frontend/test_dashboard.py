@@ -331,6 +331,10 @@ def test_the_crane_tab_previews_a_zv_shaper_on_the_twin_and_runs_the_move(page, 
     assert float(rows[1][2]) == pytest.approx(math.degrees(step.residual_sway_rad), abs=0.006)
     assert float(rows[0][3]) == pytest.approx(shaped.move_time_s, abs=0.006)
     page.wait_for_function("document.getElementById('cr-chart').data && document.getElementById('cr-chart').data.length === 3")
+    page.wait_for_function("document.getElementById('cr-robust').data && document.getElementById('cr-robust').data.length === 3")
+    zv_curve = page.evaluate("document.getElementById('cr-robust').data[0]")
+    assert zv_curve["name"] == "ZV" and zv_curve["x"] == [-30, -20, -10, 0, 10, 20, 30]
+    assert zv_curve["y"][3] == pytest.approx(100 * shaped.residual_sway_rad / step.residual_sway_rad, abs=1e-6)
     page.click("#cr-run")
     page.wait_for_function("document.querySelectorAll('#cr-runs tbody tr td').length >= 6", timeout=90_000)
     run = page.evaluate("Array.from(document.querySelectorAll('#cr-runs tbody tr')).map(r => "
