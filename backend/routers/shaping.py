@@ -71,8 +71,9 @@ def compute_shaper(body: ShaperIn) -> ShaperOut:
         for k, sk in shapers.items():
             robustness.setdefault(k, []).append(
                 simulate_move(body.distance_m, sk, body.cart_gains, wrong).residual_sway_rad / step)
-    return ShaperOut(robustness=robustness, kind=s.kind, designed_from="model" if body.omega_rad_s is None else "given", omega_rad_s=omega,
+    return ShaperOut(kind=s.kind, designed_from="model" if body.omega_rad_s is None else "given", omega_rad_s=omega,
                      zeta=zeta, times_s=list(s.times_s), amplitudes=list(s.amplitudes), duration_s=s.duration_s,
+                     robustness=robustness,
                      sensitivity={"ratio": RATIOS.tolist(), "residual": sensitivity(s, list(RATIOS))},
                      predicted_residual=residual_vibration(s, actual_omega, actual_zeta),
                      actual_omega_rad_s=actual_omega, shaped=_move(shaped), unshaped=_move(unshaped),
