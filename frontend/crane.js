@@ -22,6 +22,7 @@ export class Crane {
         <label>Shaper <select id="cr-kind"><option value="zv">ZV</option><option value="zvd">ZVD</option>
           <option value="ei">EI</option><option value="none">none (a step)</option></select></label>
         <label>Move (m) <input id="cr-distance" type="number" value="0.5" step="0.05" min="0.05" max="0.55"></label>
+        <label id="cr-swing" hidden><input id="cr-from-swing" type="checkbox"> <span id="cr-swing-text"></span></label>
         <button id="cr-preview" type="button">Preview on the twin</button>
         <button id="cr-run" type="button" data-operator>Run the move</button>
         <span id="cr-status" class="muted" aria-live="polite"></span><span class="error" id="cr-error" role="alert"></span>
@@ -46,7 +47,9 @@ export class Crane {
 
   form() {
     const f = nums({ distance_m: "cr-distance" });
-    return f && { ...f, kind: $("cr-kind").value };
+    if (!f) return null;
+    const swing = this.swing && $("cr-from-swing").checked ? this.swing : {}; // part (i)'s ω_p and ζ, if chosen
+    return { ...f, kind: $("cr-kind").value, ...swing };
   }
 
   async preview() {
@@ -55,7 +58,7 @@ export class Crane {
     const kind = f.kind === "none" ? "zv" : f.kind; // a step alone has nothing to preview against: ZV beside it
     $("cr-status").textContent = "moving the twin…";
     try {
-      const s = await post("/api/shaper", { kind, distance_m: f.distance_m });
+      const s = await post("/api/shaper", { kind, distance_m: f.distance_m, omega_rad_s: f.omega_rad_s, zeta: f.zeta });
       const row = (name, m, at) => `<tr><td>${name}</td><td>${at}</td><td>${fmt(m.residual_sway_deg, 2)}</td>` +
         `<td>${fmt(m.move_time_s, 2)}</td><td>${fmt(m.peak_voltage_v, 1)}</td></tr>`;
       $("cr-preview-table").tBodies[0].innerHTML = row(NAME[s.kind], s.shaped, s.times_s.map((t) => fmt(t, 3)).join(", ")) +
@@ -85,13 +88,21 @@ export class Crane {
     const f = this.form(); if (!f) return;
     $("cr-status").textContent = `running: ${NAME[f.kind]}, ${f.distance_m} m…`;
     try {
-      const r = await this.nb.run({ plan: "shaped_move", shaper: f.kind, distance_m: f.distance_m });
+      const r = await this.nb.run({ plan: "shaped_move", shaper: f.kind, distance_m: f.distance_m,
+        omega_rad_s: f.omega_rad_s, zeta: f.zeta });
       const m = r.result.metrics.residual_sway_deg;
       $("cr-status").textContent = `${NAME[f.kind]}: ${fmt(m.measured, 2)}° of sway left (the twin predicted ${fmt(m.predicted, 2)}°)`;
     } catch (err) { showError($("cr-error"), err); $("cr-status").textContent = ""; }
   }
 
   runs(nb) {
+    // the last free swing of part (i) can design the shaper: the frequency the student measured, not the model's
+    const swing = nb.runs.filter((r) => r.plan === "free_swing" && r.state === "done" && r.result).pop();
+    if (swing && swing.result.zeta >= 0 && swing.result.zeta <= 0.5) {
+      this.swing = { omega_rad_s: swing.result.omega_p_rad_s, zeta: swing.result.zeta };
+      $("cr-swing-text").textContent = `design from my free swing (run ${swing.id}: ω_p ${fmt(this.swing.omega_rad_s, 4)} rad/s, ζ ${fmt(this.swing.zeta, 4)})`;
+      $("cr-swing").hidden = false;
+    }
     const moves = nb.runs.filter((r) => r.plan === "shaped_move" && r.state === "done" && r.result);
     if (!moves.length) return;
     $("cr-runs").tBodies[0].innerHTML = moves.map((r) => {

@@ -440,3 +440,14 @@ def test_a_move_stopped_halfway_takes_none_of_its_later_steps(op):
     op.stream.wait(lambda st: st.t[-1] > later + 1.0, 30, "the twin past the later step's time")
     s = op.c.get(f"/api/sessions/{op.id}").json()
     assert s["mode"] == "off" and s["controller"]["type"] == "off", s["controller"]
+
+
+def test_a_shaped_move_designed_from_a_free_swings_numbers(op):
+    """Part (i)'s measured omega_p and zeta design the shaper (the page's "design from my free swing")."""
+    run = op.finish(op.run({"plan": "shaped_move", "shaper": "zvd", "omega_rad_s": 4.75, "zeta": 0.02}).json()["id"])
+    assert run["state"] == "done", run["reason"]
+    s = run["result"]["shaper"]
+    assert s["designed_from"] == "given" and s["omega_rad_s"] == 4.75 and s["zeta"] == 0.02
+    assert s["times_s"][2] == pytest.approx(2 * math.pi / (4.75 * math.sqrt(1 - 0.02**2)), rel=1e-9)
+    # 0.3 % off the swing under the cart loop (4.738 rad/s): ZVD does not mind
+    assert run["result"]["metrics"]["residual_sway_deg"]["measured"] < 0.5
