@@ -59,7 +59,7 @@ def warm_up() -> None:
     simulate_batch([Regulator((1.0, 0.0, 0.0, 0.0)), IntegralTracker((1.0, 0.0, 0.0, 0.0, -1.0))], Scenario(0.01))
     # and the modules whose functions the jobs name: a job unpickles its function by importing its module,
     # which the first request after "warm" would otherwise pay (~0.3 s, seconds on a busy machine)
-    for name in ("design", "explore", "simulate", "calibrate"):
+    for name in ("design", "explore", "shaping", "simulate", "calibrate"):
         importlib.import_module(f"{__package__}.routers.{name}")
 
 

@@ -143,7 +143,10 @@ def browser_page(browser: Any, **context_args: Any) -> Iterator[tuple[Any, list[
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    # warm before the module's first test: its first design request (30 s client timeouts) must not also wait for
+    # the design workers' spawn and imports on a loaded machine (CI once saw a 5 s simulation time out so)
     with running_server(tmp_path_factory.mktemp("data")) as base:
+        warm(base)
         yield base
 
 
