@@ -10,7 +10,7 @@ from fastapi import FastAPI
 
 from . import __version__, errors, static
 from .guard import Guard, implied_hosts
-from .routers import analysis, design, health, model, shaping, simulate
+from .routers import analysis, design, health, labs, model, shaping, simulate
 from .schemas.common import ErrorOut
 from .settings import Settings
 
@@ -51,7 +51,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(Guard, allowed_hosts=implied_hosts(settings.host) | set(settings.allowed_hosts),
                        allowed_origins=set(settings.allowed_origins), max_body_bytes=settings.max_body_bytes,
                        max_inflight=settings.max_inflight)
-    for r in (health.router, model.router, design.router, shaping.router, simulate.router, analysis.router):
+    for r in (health.router, labs.router, model.router, design.router, shaping.router, simulate.router,
+              analysis.router):
         app.include_router(r)
     from .routers import calibrate, explore, notebooks, people, recordings, rigs, runs, sessions
 

@@ -18,17 +18,13 @@ from typing import Any, Literal
 import numpy as np
 
 from .analysis import coupled_mode, eigenvalues, frequency_response, pendulum_frequency, transfer_function
+from .labs import GANTRY, LABS, part_of_plan, part_titles
 from .model import LinearModel
 from .params import GantryParams
 
-PARTS = ("i", "ii", "iii", "iv")
-PART_OF_PLAN = {"free_swing": "i", "sine_test": "ii", "bode_sweep": "ii", "tap_response": "iii",
-                "step_response": "iv", "shaped_move": "crane"}
-PART_TITLES = {"i": "Part (i): the pendulum's natural frequency",
-               "ii": "Part (ii): the Bode plot and sine tests",
-               "iii": "Part (iii): a regulator that damps a tapped pendulum",
-               "iv": "Part (iv): integral control, the cart moved 0.5 m",
-               "crane": "Crane anti-sway: the cart moved with an input shaper"}
+PARTS = tuple(part.key for part in GANTRY.parts)  # the course's four, always in the report
+PART_OF_PLAN = part_of_plan()  # from the labs' definitions (gantry_core.labs)
+PART_TITLES = part_titles()
 SHAPER_NAMES = {"zv": "ZV", "zvd": "ZVD", "ei": "EI", "none": "unshaped step"}
 
 
@@ -40,7 +36,8 @@ def parts_of(kept: list[dict[str, Any]]) -> tuple[str, ...]:
     >>> parts_of([]), parts_of([{"plan": "shaped_move"}])[-1]
     (('i', 'ii', 'iii', 'iv'), 'crane')
     """
-    return PARTS + (("crane",) if any(r["plan"] == "shaped_move" for r in kept) else ())
+    others = {PART_OF_PLAN[r["plan"]] for r in kept if PART_OF_PLAN.get(r["plan"], "i") not in PARTS}
+    return PARTS + tuple(part.key for lab in LABS.values() for part in lab.parts if part.key in others)
 FailedRuns = Literal["appendix", "drop"]
 
 # kind -> (unit as printed, format): "f3" three decimals, "g4" four significant figures

@@ -355,3 +355,27 @@ def test_the_shapers_robustness_on_the_twin_with_the_pendulum_up_to_30_percent_o
         if abs(e) >= 20:
             assert rob["zvd"][i] <= rob["zv"][i] / 3 and rob["ei"][i] <= rob["zv"][i] / 3, (e, rob)
     assert rob["zvd"][right] == pytest.approx(out["residual_ratio"], abs=1e-9)  # the same move as the answer's own
+
+
+def test_the_labs_are_listed_as_data_with_each_runs_inputs_and_bounds(api):
+    """GET /api/labs: the course's gantry lab (its four parts) and the crane's, each run's inputs and bounds
+    from the server's own plan schemas; every plan a student runs belongs to a part (centring and the rig
+    check are the rig's own)."""
+    labs = {lab["key"]: lab for lab in api.get("/api/labs").json()}
+    assert list(labs) == ["gantry", "crane"] and {lab["rig"] for lab in labs.values()} == {"ip02_spg"}
+    assert [p["key"] for p in labs["gantry"]["parts"]] == ["i", "ii", "iii", "iv"]
+    assert [p["tables"] for p in labs["gantry"]["parts"]] == [["1"], ["2", "3", "4"], ["5", "6"], ["7", "8"]]
+    (crane,) = labs["crane"]["parts"]
+    (move,) = crane["runs"]
+    assert move["plan"] == "shaped_move" and move["inputs"]["shaper"]["enum"] == ["zv", "zvd", "ei", "none"]
+    assert move["inputs"]["distance_m"] | {} == {"default": 0.5, "minimum": -0.6, "maximum": 0.6,
+                                              "description": "the move, m, from start_m", "title": "Distance M",
+                                              "type": "number"}
+    swing = labs["gantry"]["parts"][0]["runs"][0]
+    assert swing["plan"] == "free_swing" and swing["inputs"]["alpha0_deg"]["maximum"] == 30
+    assert "notebook_id" not in swing["inputs"] and "plan" not in swing["inputs"]
+    planned = {r["plan"] for lab in labs.values() for p in lab["parts"] for r in p["runs"]}
+    spec = api.get("/openapi.json").json()
+    every = {s["properties"]["plan"]["const"] for name, s in spec["components"]["schemas"].items()
+             if name.endswith("Plan") and "plan" in s.get("properties", {})}
+    assert every - planned == {"centre", "commission"}
