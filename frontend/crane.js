@@ -98,14 +98,12 @@ export class Crane {
   runs(nb) {
     // the last free swing of part (i) can design the shaper: the frequency the student measured, not the model's
     const swing = nb.runs.filter((r) => r.plan === "free_swing" && r.state === "done" && r.result).pop();
-    if (swing && swing.result.zeta >= 0 && swing.result.zeta <= 0.5) {
-      this.swing = { omega_rad_s: swing.result.omega_p_rad_s, zeta: swing.result.zeta };
-      $("cr-swing-text").textContent = `design from my free swing (run ${swing.id}: ω_p ${fmt(this.swing.omega_rad_s, 4)} rad/s, ζ ${fmt(this.swing.zeta, 4)})`;
-      $("cr-swing").hidden = false;
-    }
+    const usable = swing && swing.result.zeta >= 0 && swing.result.zeta <= 0.5;
+    this.swing = usable ? { omega_rad_s: swing.result.omega_p_rad_s, zeta: swing.result.zeta } : null;
+    $("cr-swing").hidden = !usable; // another notebook's swing never designs this one's shaper
+    if (usable) $("cr-swing-text").textContent = `design from my free swing (run ${swing.id}: ω_p ${fmt(this.swing.omega_rad_s, 4)} rad/s, ζ ${fmt(this.swing.zeta, 4)})`;
     const moves = nb.runs.filter((r) => r.plan === "shaped_move" && r.state === "done" && r.result);
-    if (!moves.length) return;
-    $("cr-runs").tBodies[0].innerHTML = moves.map((r) => {
+    $("cr-runs").tBodies[0].innerHTML = !moves.length ? `<tr><td colspan="6" class="muted">no crane moves yet</td></tr>` : moves.map((r) => {
       const m = r.result.metrics;
       return `<tr><td>${esc(r.id)}</td><td>${esc(NAME[r.params.shaper] || r.params.shaper)}, ${fmt(r.params.distance_m, 2)} m</td>` +
         `<td>${fmt(m.residual_sway_deg.measured, 2)}</td><td>${fmt(m.residual_sway_deg.predicted, 2)}</td>` +

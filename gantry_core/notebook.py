@@ -1,4 +1,5 @@
-"""A lab notebook's tables, the report's Tables 1, 2, 4, 5-6 and 7-8, filled from its finished runs.
+"""A lab notebook's tables, the report's Tables 1, 2, 4, 5-6 and 7-8 (and the crane's C), filled from its
+finished runs.
 
 Pure: runs (as the server stores them: plan, params, state, result) in,
 tables out. A table is {"id", "title", "columns", "rows"} with plain numbers
@@ -87,6 +88,17 @@ def notebook_tables(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
                     xs_p, xs_m, _both(r, "x_overshoot_pct")[0], _both(r, "x_final_m")[0],
                     _both(r, "peak_voltage_v")[0], r["id"]])
 
+    tc = []
+    for r in (r for r in done if r["plan"] == "shaped_move"):
+        sw_m, sw_p = _both(r, "residual_sway_deg")
+        mt_m, mt_p = _both(r, "move_time_s")
+        tc.append([r["params"]["shaper"], r["result"]["distance_m"], sw_p, sw_m, mt_p, mt_m,
+                   _both(r, "peak_voltage_v")[0], r["id"]])
+    crane = [{"id": "tableC", "title": "Table C - crane anti-sway: the sway left after the move, twin (predicted) "
+                                       "and experiment", "columns": [
+        "shaper", "move (m)", "residual sway predicted (deg)", "residual sway measured (deg)",
+        "move time predicted (s)", "move time measured (s)", "peak voltage measured (V)", "run"], "rows": tc}]
+
     return [
         {"id": "table1", "title": "Table 1 - part (i): natural frequency of the pendulum, linear approximation and "
                                   "experiment", "columns": ["variable", "value", "units", "run"], "rows": t1},
@@ -109,4 +121,5 @@ def notebook_tables(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "tau_s x_c (2 % of the move) predicted (s)", "tau_s x_c (2 % of the move) measured (s)",
             "overshoot measured (%)", "final x_c measured (m)",
             "peak voltage measured (V)", "run"], "rows": t78},
+        *(crane if tc else []),  # the crane's, when the notebook has crane moves (else as the course's report)
     ]

@@ -28,15 +28,16 @@ PART_TITLES = part_titles()
 SHAPER_NAMES = {"zv": "ZV", "zvd": "ZVD", "ei": "EI", "none": "unshaped step"}
 
 
-def parts_of(kept: list[dict[str, Any]]) -> tuple[str, ...]:
-    """The report's parts: the course's four, and the crane's when it keeps a crane move (else it is as before).
+def parts_of(kept: list[dict[str, Any]], discussed: tuple[str, ...] | list[str] = ()) -> tuple[str, ...]:
+    """The report's parts: the course's four, and another lab's when it keeps one of its runs or the student
+    wrote its discussion (else the report is as the course's).
 
     Examples
     --------
-    >>> parts_of([]), parts_of([{"plan": "shaped_move"}])[-1]
-    (('i', 'ii', 'iii', 'iv'), 'crane')
+    >>> parts_of([]), parts_of([{"plan": "shaped_move"}])[-1], parts_of([], ["iii", "crane"])
+    (('i', 'ii', 'iii', 'iv'), 'crane', ('i', 'ii', 'iii', 'iv', 'crane'))
     """
-    others = {PART_OF_PLAN[r["plan"]] for r in kept if PART_OF_PLAN.get(r["plan"], "i") not in PARTS}
+    others = ({PART_OF_PLAN[r["plan"]] for r in kept if r["plan"] in PART_OF_PLAN} | set(discussed)) - set(PARTS)
     return PARTS + tuple(part.key for lab in LABS.values() for part in lab.parts if part.key in others)
 FailedRuns = Literal["appendix", "drop"]
 

@@ -8,6 +8,7 @@ before it may drive the motor.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 
 from gantry_core import GantryParams
@@ -38,6 +39,7 @@ SINE_HORIZON_S = 30.0  # a sine test settles and measures within this
 # Table 8's gains (report): gentle enough for a 0.3 m move (peak ~2 V, no overshoot to speak of)
 CENTRE_K = (112.42403, -28.21741, 31.30202, 8.97255, -134.13227)
 WAY_OUT = "send 'centre' to bring the cart to mid-track first"
+MOVE_STEPS, MOVE_MAX_S = 10, 30.0  # a crane move: its reference's steps, and how far ahead the last may lie
 BACK_IN_M = 0.02  # a cart outside the window (or too close to its edge to centre) is brought this far inside first
 
 
@@ -136,6 +138,19 @@ def vet_move(cart_gains: list[float], steps: list[tuple[float, float]], x0: tupl
              params: GantryParams, rig: RigConfig) -> tuple[list[tuple[float, Regulator]], list[str]]:
     """The crane's move, simulated whole from the present state: refused if its target lies outside the window
     or the twin predicts it leaves; else each step's law at its time from the start, and the warnings."""
+    # the rig trusts no client: the server's schema checks these too, a rig checks them itself
+    kp, kd = cart_gains
+    if not (math.isfinite(kp) and math.isfinite(kd) and 0 < kp <= 200 and 0 <= kd <= 50):
+        raise unprocessable("cart_gains", f"kp must be in (0, 200] V/m and kd in [0, 50] V s/m, got {kp}, {kd}")
+    times = [t for t, _ in steps]
+    if not 1 <= len(steps) <= MOVE_STEPS or not all(math.isfinite(t) and math.isfinite(d) and abs(d) <= 1.0
+                                                    for t, d in steps) \
+            or times[0] != 0.0 or any(b <= a for a, b in itertools.pairwise(times)) or times[-1] > MOVE_MAX_S:
+        raise unprocessable("steps", f"1 to {MOVE_STEPS} steps of finite [t s, offset m], the first at 0 s, times "
+                                     f"increasing to at most {MOVE_MAX_S:g} s, offsets within 1 m")
+    # each step on the sample it falls on (as the twin's prediction puts it): the loop takes it at that sample
+    dt = 1.0 / rig.sample_rate_hz
+    steps = [(round(t / dt) * dt, d) for t, d in steps]
     lo, hi = rig.window_m
     target = x0[0] + steps[-1][1]
     if not lo < target < hi:

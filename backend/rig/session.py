@@ -338,6 +338,9 @@ class RigSession:
                 if kind == "release":
                     self.plant.release(math.radians(cmd["alpha0_deg"]))  # type: ignore[attr-defined]
             self._apply(swing, deadline)
+        elif kind == "tap" and self.mode == "move":
+            raise unprocessable("alpha_dot_rad_s", "a move is under way: its path was vetted without a tap; tap "
+                                                   "after it, or stop first")
         elif kind == "tap":
             tap = float(cmd["alpha_dot_rad_s"])
             law = self.controller.controller
@@ -433,7 +436,7 @@ class RigSession:
         self.controller.rearm(window_guard)
         self._then = then
         self.controller.set_controller(spec, x_m=self._last[1])  # the last measured position
-        if mode in ("regulate", "track"):
+        if mode in ("regulate", "track", "move"):
             self.shadow.start(self.present_state())
         else:
             self.shadow.stop()

@@ -7,25 +7,29 @@ import math
 import numpy as np
 from fastapi import APIRouter, Request
 
-from gantry_core import GantryParams, LinearModel
-from gantry_core.shaping import design_shaper, residual_vibration, sensitivity
+from gantry_core import GantryError, GantryParams, LinearModel
+from gantry_core.shaping import SHAPER_KINDS, Shaper, design_shaper, residual_vibration, sensitivity
 from gantry_core.twin import RigConfig
-from gantry_core.twin.moves import MoveResult, crane_mode, simulate_move
+from gantry_core.twin.moves import OBSERVE_S, SETTLE_S, MoveResult, crane_mode, simulate_move
 
+from ..convert import refuse_over_budget
+from ..deps import SettingsDep
 from ..errors import field_errors, unprocessable
 from ..schemas.design import EventOut
 from ..schemas.shaping import MoveOut, ShaperIn, ShaperOut
+from ..settings import Settings
 
 router = APIRouter(prefix="/api", tags=["crane"])
 RATIOS = np.linspace(0.5, 1.5, 101)  # the robustness curve: the actual swing over the design's
+SWING_RAD_S = (0.5, 50.0)  # the swings a shaper is designed for (a given omega_rad_s's bounds)
 LENGTH_ERRORS = (-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3)  # the twin's sweep: the pendulum longer or shorter than designed
 EVERY = 20  # the twin's series at 50 Hz: a move's plot, not its samples
 
 
 @router.post("/shaper")
-async def shaper(body: ShaperIn, request: Request) -> ShaperOut:
+async def shaper(body: ShaperIn, settings: SettingsDep, request: Request) -> ShaperOut:
     """Singer and Seering's ZV or ZVD, or the EI shaper, for the cart's move; the twin moves with and without it."""
-    return await request.app.state.pool.run(compute_shaper, body)
+    return await request.app.state.pool.run(compute_shaper, body, settings)
 
 
 def _move(r: MoveResult) -> MoveOut:
@@ -37,7 +41,7 @@ def _move(r: MoveResult) -> MoveOut:
                    alpha_deg=np.degrees(r.alpha_rad[pick]).tolist(), voltage_v=r.v_applied_v[pick].tolist())
 
 
-def compute_shaper(body: ShaperIn) -> ShaperOut:
+def compute_shaper(body: ShaperIn, settings: Settings | None = None) -> ShaperOut:
     with field_errors("model"):
         model = body.model.linear() if body.model else LinearModel.from_params()
     with field_errors("actual" if body.actual else "model"):
@@ -59,18 +63,34 @@ def compute_shaper(body: ShaperIn) -> ShaperOut:
         else:
             omega, zeta = float(body.omega_rad_s), float(body.zeta or 0.0)
         actual_omega, actual_zeta = crane_mode(LinearModel.from_params(actual), body.cart_gains)
+    for where, w, z in (("model", omega, zeta), ("actual", actual_omega, actual_zeta)):
+        if not (SWING_RAD_S[0] <= w <= SWING_RAD_S[1] and z <= 0.5):  # a given omega's bounds, for a derived one
+            raise unprocessable(where, f"this rig's swing under the cart loop ({w:.3g} rad/s, zeta {z:.3g}) is "
+                                       f"outside what a shaper is made for: {SWING_RAD_S[0]:g} to "
+                                       f"{SWING_RAD_S[1]:g} rad/s, zeta up to 0.5")
     with field_errors("kind"):
         s = design_shaper(body.kind, omega, zeta, body.insensitivity)
+    if settings is not None:  # the server's one CPU budget: every move simulated, each the reference's length + 6 s
+        moves = 2 + (len(LENGTH_ERRORS) * (1 + len(SHAPER_KINDS)) if body.robustness else 0)
+        samples = moves * (2 * math.pi / omega + SETTLE_S + OBSERVE_S) * RigConfig().sample_rate_hz
+        refuse_over_budget(samples, settings, "robustness" if body.robustness else "omega_rad_s",
+                           f"{moves} moves of the twin", "leave out the robustness sweep, or shape a faster swing")
     shaped = simulate_move(body.distance_m, s, body.cart_gains, actual)
     unshaped = simulate_move(body.distance_m, None, body.cart_gains, actual)
-    robustness: dict[str, list[float]] = {"length_error_pct": [100 * e for e in LENGTH_ERRORS]}
-    shapers = {k: design_shaper(k, omega, zeta, body.insensitivity) for k in ("zv", "zvd", "ei")}
-    for e in LENGTH_ERRORS:  # each shaper on the twin with the pendulum's length off by e, over a step's sway there
+    robustness: dict[str, list[float | None]] = {"length_error_pct": [100 * e for e in LENGTH_ERRORS]}
+    shapers: dict[str, Shaper | None] = {}
+    for k in SHAPER_KINDS if body.robustness else ():
+        try:
+            shapers[k] = design_shaper(k, omega, zeta, body.insensitivity)
+        except GantryError:  # an EI with no solution at this damping: no curve, not a refusal of the answer
+            shapers[k] = None
+    # each shaper on the twin with the pendulum's length off by e, over a step's sway on that pendulum
+    for e in LENGTH_ERRORS if body.robustness else ():
         wrong = actual.with_overrides(l_p=actual.l_p * (1 + e), L_p=actual.L_p * (1 + e))
         step = max(simulate_move(body.distance_m, None, body.cart_gains, wrong).residual_sway_rad, 1e-12)
-        for k, sk in shapers.items():
-            robustness.setdefault(k, []).append(
-                simulate_move(body.distance_m, sk, body.cart_gains, wrong).residual_sway_rad / step)
+        for name, sk in shapers.items():
+            sway = None if sk is None else simulate_move(body.distance_m, sk, body.cart_gains, wrong).residual_sway_rad
+            robustness.setdefault(name, []).append(None if sway is None else sway / step)
     return ShaperOut(kind=s.kind, designed_from="model" if body.omega_rad_s is None else "given", omega_rad_s=omega,
                      zeta=zeta, times_s=list(s.times_s), amplitudes=list(s.amplitudes), duration_s=s.duration_s,
                      robustness=robustness,

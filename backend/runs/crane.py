@@ -17,7 +17,8 @@ from .context import RunContext, RunFailedError
 
 
 def move_length_s(plan: ShapedMovePlan, model: LinearModel) -> float:
-    """The move's window: the shaper's length (at most a damped period of the slowest swing), then the sway read."""
+    """The move's window: the shaper's length (at most a period of the swing, two half damped periods for ZVD
+    and EI: the undamped period is within 0.1 % of it here), then the sway read."""
     omega = plan.omega_rad_s or crane_mode(model, plan.cart_gains)[0]
     return (0.0 if plan.shaper == "none" else 2 * math.pi / omega) + SETTLE_S + OBSERVE_S
 
@@ -38,6 +39,9 @@ async def shaped_move(ctx: RunContext, plan: ShapedMovePlan, run: dict[str, Any]
         steps = move_steps(plan.distance_m, shaper)
     except GantryError as exc:
         raise RunFailedError(f"no shaper for this move: {exc}") from None
+    if not (0.5 <= omega <= 50.0 and zeta <= 0.5):
+        raise RunFailedError(f"this rig's swing under the cart loop ({omega:.3g} rad/s, zeta {zeta:.3g}) is outside "
+                             "what a shaper is made for (0.5 to 50 rad/s, zeta up to 0.5)")
     if plan.start_m is not None:
         await ctx.move(plan.start_m)
     await ctx.at_rest(within_s=30.0, still_rad=math.radians(0.5))  # a swing left from the centring is no residual
@@ -50,11 +54,13 @@ async def shaped_move(ctx: RunContext, plan: ShapedMovePlan, run: dict[str, Any]
     reference = [(t, x0[0] + d) for t, d in steps]
     residual, move_time = move_metrics(w[:, 0], w[:, 1], w[:, 2], reference)
     measured = _metrics(residual, move_time, float(np.max(np.abs(w[:, 3]))))
-    predicted = _metrics(pred.residual_sway_rad, pred.move_time_s, pred.peak_voltage_v)
+    # predicted as measured: from the twin's encoder readings, not its true state (a count is 0.088 deg)
+    p_sway, p_time = move_metrics(pred.t_s, pred.x_meas_m, pred.alpha_meas_rad, reference)
+    predicted = _metrics(p_sway, p_time, pred.peak_voltage_v)
     every = 10
     run["prediction"] = {"metrics": predicted, "start_state": x0,
-                         "series": {"t_s": pred.t_s[::every].tolist(), "x_m": pred.x_m[::every].tolist(),
-                                    "alpha_rad": pred.alpha_rad[::every].tolist(),
+                         "series": {"t_s": pred.t_s[::every].tolist(), "x_m": pred.x_meas_m[::every].tolist(),
+                                    "alpha_rad": pred.alpha_meas_rad[::every].tolist(),
                                     "voltage_v": pred.v_applied_v[::every].tolist()}}
     run["result"] = {
         "shaper": None if shaper is None else {"kind": shaper.kind, "times_s": list(shaper.times_s),
@@ -62,7 +68,7 @@ async def shaped_move(ctx: RunContext, plan: ShapedMovePlan, run: dict[str, Any]
                                                "zeta": zeta, "designed_from": "model" if plan.omega_rad_s is None
                                                else "given"},
         "distance_m": plan.distance_m, "cart_gains": list(plan.cart_gains), "length_s": length,
-        "reference": [list(p) for p in reference],
+        "reference": [list(p) for p in reference], "steps": [list(p) for p in steps],
         "metrics": {k: {"measured": v, "predicted": predicted[k]} for k, v in measured.items()},
         "definitions": {"residual_sway_deg": f"peak |alpha| from {SETTLE_S:g} s after the reference's last step, "
                                              f"for {OBSERVE_S:g} s",

@@ -19,12 +19,13 @@ rate) and recomputes every measurement and every prediction with `gantry_core`, 
 and checks them against the server's numbers. Run it beside the `data/` folder of the report's zip, or
 anywhere while the server at `{base}` is up."""
 
-SETUP = '''import json, os, re, urllib.request
+SETUP = '''import json, math, os, re, urllib.request
 import numpy as np
 from gantry_core import GantryParams, free_swing
 from gantry_core.notebook import notebook_tables
 from gantry_core.twin import RigConfig
 from gantry_core.twin import runs as measure
+from gantry_core.twin.moves import move_metrics, simulate_steps
 
 BASE = __BASE__
 RUNS = json.loads(__RUNS__)
@@ -75,6 +76,18 @@ def recompute(run):
         m, _ = measure.tap_metrics(w[:, 0], w[:, 1], w[:, 2], w[:, 3])
         r = measure.predict_tap(p["K"], pred["x_ref_m"], pred["start_state"], p["duration_s"], params, rig)
         res["metrics"] = pair(m, measure.tap_metrics(r.t_s, r.x_meas_m, r.alpha_meas_rad, r.v_applied_v)[0])
+    elif plan == "shaped_move":
+        w = measure.cut_window(data, run["t_stimulus_s"], res["length_s"], rate)
+        reference = [tuple(s) for s in res["reference"]]
+        x0 = pred["start_state"]
+        steps = res.get("steps") or [(t, x - x0[0]) for t, x in reference]  # a run stored before "steps"
+        sway, move_time = move_metrics(w[:, 0], w[:, 1], w[:, 2], reference)
+        r = simulate_steps([tuple(s) for s in steps], res["cart_gains"], params, rig, x0)
+        p_sway, p_time = move_metrics(r.t_s, r.x_meas_m, r.alpha_meas_rad, reference)
+        res["metrics"] = pair({"residual_sway_deg": math.degrees(sway), "move_time_s": move_time,
+                               "peak_voltage_v": float(np.max(np.abs(w[:, 3])))},
+                              {"residual_sway_deg": math.degrees(p_sway), "move_time_s": p_time,
+                               "peak_voltage_v": r.peak_voltage_v})
     elif plan == "step_response":
         w = measure.cut_window(data, run["t_stimulus_s"], p["duration_s"], rate)
         m, _ = measure.step_metrics(w[:, 0], w[:, 1], w[:, 2], w[:, 3], p["target_m"])
@@ -134,8 +147,9 @@ def notebook_json(nb: dict[str, Any], runs: list[dict[str, Any]], base_url: str,
     tables = tables if tables is not None else notebook_tables(runs)
     cells = [
         v4.new_markdown_cell(INTRO.format(title=nb["title"], nid=nb["id"], n=len(runs), base=base_url)),
-        *[v4.new_markdown_cell(f"**Discussion of part ({part})**\n\n{text}")
-          for part, text in sorted((nb.get("discussion") or {}).items(), key=lambda kv: ("i", "ii", "iii", "iv").index(kv[0]))
+        *[v4.new_markdown_cell(f"**Discussion of {'the crane moves' if part == 'crane' else f'part ({part})'}**"
+                               f"\n\n{text}")
+          for part, text in sorted((nb.get("discussion") or {}).items(), key=lambda kv: _order(kv[0]))
           if text.strip()],
         v4.new_code_cell(SETUP.replace("__BASE__", repr(base_url)).replace("__RUNS__", repr(json.dumps(slim)))),
         v4.new_markdown_cell("Every run measured again from its recording, and predicted again by the twin from "
@@ -148,6 +162,14 @@ def notebook_json(nb: dict[str, Any], runs: list[dict[str, Any]], base_url: str,
     book = v4.new_notebook(cells=cells, metadata={"kernelspec": {"name": "python3", "display_name": "Python 3",
                                                                  "language": "python"}})
     return nbformat.writes(book)
+
+
+def _order(part: str) -> int:
+    """A part's place in the report (the labs' order: the course's four, then the crane's)."""
+    from gantry_core.report import PART_TITLES
+
+    keys = list(PART_TITLES)
+    return keys.index(part) if part in keys else len(keys)
 
 
 def _slim(part: dict[str, Any] | None) -> dict[str, Any] | None:

@@ -136,7 +136,7 @@ def contents(nb: dict[str, Any], runs: list[dict[str, Any]], storage: Storage, a
     tables = report_tables(sel.kept, params)
     discussion = nb.get("discussion") or {}
     parts = []
-    for key in parts_of(sel.kept):
+    for key in parts_of(sel.kept, [k for k, text in discussion.items() if str(text).strip()]):
         kept = [r for r in sel.kept if PART_OF_PLAN[r["plan"]] == key]
         figures = []
         for r in kept:

@@ -21,6 +21,8 @@ class ShaperIn(Strict):
     model: ModelSelector | None = Field(None, description="the rig the shaper is designed for (default: the lab's)")
     actual: ModelSelector | None = Field(None, description="the rig the twin moves (default: the same): e.g. the "
                                          "medium pendulum under a shaper designed for the long one")
+    robustness: bool = Field(True, description="also sweep the pendulum's length 30 % either side on the twin for "
+                                               "each shaper (28 more moves)")
 
     @model_validator(mode="after")
     def _fields(self) -> ShaperIn:
@@ -61,6 +63,7 @@ class ShaperOut(Strict):
     shaped: MoveOut
     unshaped: MoveOut
     residual_ratio: float = Field(description="the twin's shaped residual sway over the unshaped step's")
-    robustness: dict[str, list[float]] = Field(description="each shaper (zv, zvd, ei, designed alike) on the twin "
-                                               "with the pendulum's length off by length_error_pct: its residual "
-                                               "sway over a step's on the same pendulum")
+    robustness: dict[str, list[float | None]] = Field(
+        description="(when asked) each shaper (zv, zvd, ei, designed alike) on the twin with the pendulum's length "
+                    "off by length_error_pct: its residual sway over a step's on the same pendulum (null: no such "
+                    "shaper at this damping)")

@@ -60,6 +60,8 @@ class MoveResult:
     t_s: NDArray[np.float64]
     x_m: NDArray[np.float64]
     alpha_rad: NDArray[np.float64]
+    x_meas_m: NDArray[np.float64]  # as the encoders read them (quantised): what a rig's run is measured from
+    alpha_meas_rad: NDArray[np.float64]
     v_applied_v: NDArray[np.float64]
     reference: list[tuple[float, float]]  # (t s, x_ref m) at each step
     residual_sway_rad: float  # peak |alpha| from SETTLE_S after the last step, for OBSERVE_S
@@ -135,7 +137,8 @@ def simulate_steps(steps: Sequence[tuple[float, float]], cart_gains: Sequence[fl
     out = np.vstack(rows)
     t, x, alpha, va = out[:, 0], out[:, 1], out[:, 2], out[:, 6]
     residual, move_time = move_metrics(t, x, alpha, reference)
-    return MoveResult(t_s=t, x_m=x, alpha_rad=alpha, v_applied_v=va, reference=reference,
+    return MoveResult(t_s=t, x_m=x, alpha_rad=alpha, x_meas_m=out[:, 3], alpha_meas_rad=out[:, 4], v_applied_v=va,
+                      reference=reference,
                       residual_sway_rad=residual, move_time_s=move_time,
                       peak_voltage_v=float(np.max(np.abs(va))), events=twin.events())
 

@@ -379,3 +379,21 @@ def test_the_labs_are_listed_as_data_with_each_runs_inputs_and_bounds(api):
     every = {s["properties"]["plan"]["const"] for name, s in spec["components"]["schemas"].items()
              if name.endswith("Plan") and "plan" in s.get("properties", {})}
     assert every - planned == {"centre", "commission"}
+
+
+def test_the_shaper_keeps_to_the_servers_cpu_budget_and_its_sweep_can_be_left_out(tmp_path):
+    """30 moves of the twin (the answer's two and the sweep's 28) are ~240k samples: over a budget of 100k it is a
+    422 naming the sweep; without the sweep it fits."""
+    from fastapi import HTTPException
+
+    from backend.routers.shaping import compute_shaper
+    from backend.schemas.shaping import ShaperIn
+
+    small = Settings(data_dir=tmp_path, cpu_budget_steps=100_000)
+    with pytest.raises(HTTPException) as refused:
+        compute_shaper(ShaperIn(kind="zv"), small)
+    assert refused.value.status_code == 422 and "robustness" in str(refused.value.detail)
+    assert "30 moves of the twin" in str(refused.value.detail)
+    out = compute_shaper(ShaperIn(kind="zv", robustness=False), small)
+    assert out.robustness == {"length_error_pct": [-30.0, -20.0, -10.0, 0.0, 10.0, 20.0, 30.0]}
+    assert out.residual_ratio <= 0.1

@@ -286,7 +286,7 @@ def test_the_exported_report_opens_in_chromium_and_shows_the_names(lab, browser,
     ctx.close()
 
 
-def test_a_notebook_with_crane_moves_reports_them_in_a_crane_part_of_their_own(lab, browser, tmp_path):
+def test_a_notebook_with_crane_moves_reports_them_in_a_crane_part_of_their_own(lab, browser, tmp_path, monkeypatch):
     """The crane's moves (a step and a ZV move) get a part after the course's four: Table C, measured beside the
     twin, and each move's figure; the four parts are as an empty notebook's."""
     c, _, _ = lab
@@ -321,3 +321,12 @@ def test_a_notebook_with_crane_moves_reports_them_in_a_crane_part_of_their_own(l
     _, text = pdf_text(c.get(f"/api/notebooks/{nid}/report", params={"format": "pdf"}).content, tmp_path)
     crane = text[text.index("Crane anti-sway"):]
     assert "Table C:" in crane and "ZV leaves a hundredth of the sway." in crane and "V (V)" in crane
+    # the notebook's Table C, and a Jupyter notebook that measures and predicts each move again, to 1e-6
+    tc = next(t for t in c.get(f"/api/notebooks/{nid}").json()["tables"] if t["id"] == "tableC")
+    assert [row[0] for row in tc["rows"]] == ["none", "zv"] and tc["rows"][1][7] == moves[1]["id"]
+    book = c.get(f"/api/notebooks/{nid}/report", params={"format": "ipynb"})
+    assert book.status_code == 200 and "ZV leaves a hundredth of the sway." in book.text
+    monkeypatch.setenv("GANTRY_TOKEN", c.headers["authorization"].split()[1])
+    got = _execute(nbformat.reads(book.text, as_version=4), tmp_path)
+    assert got["worst_relative_difference"]["tableC"] < 1e-6 and max(got["worst_relative_difference"].values()) < 1e-6
+    assert c.get(f"/api/notebooks/{nid}/report", params={"format": "zip"}).status_code == 200

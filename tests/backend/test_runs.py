@@ -405,7 +405,7 @@ def test_a_zv_shaped_move_leaves_under_a_tenth_of_an_unshaped_steps_sway_measure
     assert sway["step"]["measured"] == pytest.approx(21.0, abs=2.0)
     assert sway["step"]["measured"] == pytest.approx(sway["step"]["predicted"], rel=0.05)
     assert sway["zv"]["measured"] <= sway["step"]["measured"] / 10
-    assert sway["zv"]["measured"] == pytest.approx(sway["zv"]["predicted"], abs=0.3)  # encoder counts are 0.09 deg
+    assert sway["zv"]["measured"] == pytest.approx(sway["zv"]["predicted"], abs=0.1)  # an encoder count is 0.088 deg
     omega, zeta = crane_mode(LinearModel.from_params(GantryParams(**shaped["rig_params"])))
     s = shaped["result"]["shaper"]
     assert s["kind"] == "zv" and s["times_s"][1] == pytest.approx(math.pi / (omega * math.sqrt(1 - zeta**2)), rel=1e-9)
@@ -427,19 +427,36 @@ def test_a_move_that_would_leave_the_travel_window_is_refused_before_a_volt(op):
     assert op.c.get(f"/api/sessions/{op.id}").json()["mode"] == "off"
 
 
-def test_a_move_stopped_halfway_takes_none_of_its_later_steps(op):
-    """The rig's later steps act only while its mode is "move": after a stop, the cart loop never comes back.
-    The later step is 29 s of the twin's time on (1.8 s of the wall at 16x): the stop comes well before it."""
+def test_a_move_stopped_halfway_takes_none_of_its_later_steps(client, server):
+    """The rig's later steps act only while its mode is "move": after a stop, the cart loop never comes back,
+    and a tap is refused while a move is under way. On a twin at the wall's pace, the later step 5 s on: the
+    stop, the next request, comes well before it."""
+    o = Op(client, server)
+    try:
+        r = o.c.post(f"/api/sessions/{o.id}/commands", headers=auth(o.token),
+                     json={"type": "move", "cart_gains": [30, 8], "steps": [[0, 0.02], [5.0, 0.1]]})
+        assert r.status_code == 200, r.text
+        assert r.json()["session"]["mode"] == "move" and r.json()["session"]["controller"]["type"] == "regulate"
+        later = r.json()["t_applied_s"] + 5.0
+        tap = o.c.post(f"/api/sessions/{o.id}/commands", headers=auth(o.token),
+                       json={"type": "tap", "alpha_dot_rad_s": 0.5})
+        assert tap.status_code == 422 and "a move is under way" in tap.text, tap.text
+        stop = o.c.post(f"/api/sessions/{o.id}/commands", headers=auth(o.token), json={"type": "stop"})
+        assert stop.status_code == 200 and stop.json()["session"]["t_s"] < later, stop.text
+        o.stream.wait(lambda st: st.t[-1] > later + 0.5, 30, "the twin past the later step's time")
+        s = o.c.get(f"/api/sessions/{o.id}").json()
+        assert s["mode"] == "off" and s["controller"]["type"] == "off", s["controller"]
+    finally:
+        o.close()
+
+
+def test_a_move_whose_path_leaves_the_window_is_refused_though_its_end_lies_inside(op):
+    """The rig vets the whole move on the twin: a stiff loop without damping overshoots 0.55 m past the edge."""
     r = op.c.post(f"/api/sessions/{op.id}/commands", headers=auth(op.token),
-                  json={"type": "move", "cart_gains": [30, 8], "steps": [[0, 0.02], [29.0, 0.1]]})
-    assert r.status_code == 200, r.text
-    assert r.json()["session"]["mode"] == "move" and r.json()["session"]["controller"]["type"] == "regulate"
-    later = r.json()["t_applied_s"] + 29.0
-    stop = op.c.post(f"/api/sessions/{op.id}/commands", headers=auth(op.token), json={"type": "stop"})
-    assert stop.status_code == 200 and stop.json()["session"]["t_s"] < later, stop.text
-    op.stream.wait(lambda st: st.t[-1] > later + 1.0, 30, "the twin past the later step's time")
-    s = op.c.get(f"/api/sessions/{op.id}").json()
-    assert s["mode"] == "off" and s["controller"]["type"] == "off", s["controller"]
+                  json={"type": "move", "cart_gains": [200, 0], "steps": [[0, 0.5]]})
+    assert r.status_code == 422, r.text
+    assert "refused: the twin predicts that this move" in r.text and "x limit" in r.text, r.text
+    assert op.c.get(f"/api/sessions/{op.id}").json()["mode"] == "off"
 
 
 def test_a_shaped_move_designed_from_a_free_swings_numbers(op):

@@ -342,6 +342,6 @@ def test_the_crane_tab_previews_a_zv_shaper_on_the_twin_and_runs_the_move(page, 
     assert run[1] == "ZV, 0.50 m", run
     measured, predicted = float(run[2]), float(run[3])
     assert measured <= math.degrees(step.residual_sway_rad) / 10
-    assert measured == pytest.approx(predicted, abs=0.3), run  # a perfect twin; its encoder counts are 0.09 deg
+    assert measured == pytest.approx(predicted, abs=0.1), run  # a perfect twin, both as its encoders read (0.088 deg)
     assert "of sway left (the twin predicted" in page.inner_text("#cr-status")
     page.screenshot(path=str(shots / "crane.png"), full_page=True)
