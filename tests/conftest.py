@@ -108,6 +108,10 @@ def warm(base: str, timeout_s: float = 90.0) -> dict[str, object]:
 def running_server(data_dir: Path, **settings: object) -> Iterator[str]:
     """The app on a real uvicorn, started exactly as ``gantry-lab serve`` starts it, on a free port."""
     settings.setdefault("instructor_key", INSTRUCTOR_KEY)
+    # this server shares the test process (and its GIL) with pytest, its collector and the tests' own clients: a
+    # stall of that process is not the product's web server going silent (CI saw a sweep's rig cut at 1 s of it).
+    # The rig's 1 s promise is tested on real `gantry-lab serve` processes (test_safety's dead or frozen server).
+    settings.setdefault("server_timeout_s", 5.0)
     server, sock = make_server(create_app(Settings(data_dir=data_dir, **settings)),  # type: ignore[arg-type]
                                "127.0.0.1", 0, log_level="warning")
     port = sock.getsockname()[1]
