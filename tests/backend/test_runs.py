@@ -329,24 +329,28 @@ def test_a_run_that_overruns_its_time_fails_naming_its_step(op, monkeypatch):
 def test_a_sweeps_save_after_its_last_point_never_lands_after_its_final_write(op, monkeypatch):
     """A sweep stores itself after each point; the save after the last one (100 %, still "running") went to the
     thread pool just before the run's final write, and when it landed second the stored run stayed "running"
-    for good (CI saw a sweep "running at 100 %" twice). Here that save is held 1 s in its thread: the final
-    write waits for it, and the stored run is the finished one."""
+    for good (CI saw a sweep "running at 100 %" twice). Here that save is held in its thread until the run's
+    final write has been asked for (readers see it "done"): the final write waits for it, and the stored run is
+    the finished one. On the code before the fix the final write went ahead and this save landed over it."""
     import threading
 
     from backend.runs.store import RunStore
 
     save, late = RunStore.save, threading.Event()
 
-    def slow_after_a_point(self, run):  # type: ignore[no-untyped-def]
+    def held_after_a_point(self, run):  # type: ignore[no-untyped-def]
         points = (run.get("result") or {}).get("points") if run["plan"] == "bode_sweep" else None
         if run["state"] == "running" and points and len(points) == 2:
-            time.sleep(1.0)
+            deadline = time.monotonic() + 60  # a bound on the hold, not a measure: it ends at the final write
+            while httpx.get(f"{op.c.base_url}/api/runs/{run['id']}", timeout=10).json()["state"] == "running":
+                assert time.monotonic() < deadline, "the run's final write was never asked for"
+                time.sleep(0.02)
             save(self, run)
             late.set()
             return
         save(self, run)
 
-    monkeypatch.setattr(RunStore, "save", slow_after_a_point)
+    monkeypatch.setattr(RunStore, "save", held_after_a_point)
     rid = op.run({"plan": "bode_sweep", "omegas_rad_s": [12.0, 14.0], "amplitude_v": 2.0}).json()["id"]
     run = op.finish(rid, timeout_s=120)
     assert run["state"] == "done", run["reason"]
