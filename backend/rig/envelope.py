@@ -40,6 +40,14 @@ SINE_HORIZON_S = 30.0  # a sine test settles and measures within this
 CENTRE_K = (112.42403, -28.21741, 31.30202, 8.97255, -134.13227)
 WAY_OUT = "send 'centre' to bring the cart to mid-track first"
 MOVE_STEPS, MOVE_MAX_S = 10, 30.0  # a crane move: its reference's steps, and how far ahead the last may lie
+CART_KP_MAX, CART_KD_MAX = 200.0, 50.0  # the crane's cart loop: V/m, V s/m
+
+
+def cart_gains_problem(kp: float, kd: float) -> str | None:
+    """Why gains are no cart loop the rig takes (the server's schema asks the same)."""
+    if math.isfinite(kp) and math.isfinite(kd) and 0 < kp <= CART_KP_MAX and 0 <= kd <= CART_KD_MAX:
+        return None
+    return f"kp must be in (0, {CART_KP_MAX:g}] V/m and kd in [0, {CART_KD_MAX:g}] V s/m, got {kp:g}, {kd:g}"
 BACK_IN_M = 0.02  # a cart outside the window (or too close to its edge to centre) is brought this far inside first
 
 
@@ -139,9 +147,9 @@ def vet_move(cart_gains: list[float], steps: list[tuple[float, float]], x0: tupl
     """The crane's move, simulated whole from the present state: refused if its target lies outside the window
     or the twin predicts it leaves; else each step's law at its time from the start, and the warnings."""
     # the rig trusts no client: the server's schema checks these too, a rig checks them itself
-    kp, kd = cart_gains
-    if not (math.isfinite(kp) and math.isfinite(kd) and 0 < kp <= 200 and 0 <= kd <= 50):
-        raise unprocessable("cart_gains", f"kp must be in (0, 200] V/m and kd in [0, 50] V s/m, got {kp}, {kd}")
+    problem = cart_gains_problem(*cart_gains)
+    if problem:
+        raise unprocessable("cart_gains", problem)
     times = [t for t, _ in steps]
     if not 1 <= len(steps) <= MOVE_STEPS or not all(math.isfinite(t) and math.isfinite(d) and abs(d) <= 1.0
                                                     for t, d in steps) \

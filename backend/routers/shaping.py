@@ -16,12 +16,11 @@ from ..convert import refuse_over_budget
 from ..deps import SettingsDep
 from ..errors import field_errors, unprocessable
 from ..schemas.design import EventOut
-from ..schemas.shaping import MoveOut, ShaperIn, ShaperOut
+from ..schemas.shaping import MoveOut, ShaperIn, ShaperOut, swing_problem
 from ..settings import Settings
 
 router = APIRouter(prefix="/api", tags=["crane"])
 RATIOS = np.linspace(0.5, 1.5, 101)  # the robustness curve: the actual swing over the design's
-SWING_RAD_S = (0.5, 50.0)  # the swings a shaper is designed for (a given omega_rad_s's bounds)
 LENGTH_ERRORS = (-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3)  # the twin's sweep: the pendulum longer or shorter than designed
 EVERY = 20  # the twin's series at 50 Hz: a move's plot, not its samples
 
@@ -64,10 +63,9 @@ def compute_shaper(body: ShaperIn, settings: Settings | None = None) -> ShaperOu
             omega, zeta = float(body.omega_rad_s), float(body.zeta or 0.0)
         actual_omega, actual_zeta = crane_mode(LinearModel.from_params(actual), body.cart_gains)
     for where, w, z in (("model", omega, zeta), ("actual", actual_omega, actual_zeta)):
-        if not (SWING_RAD_S[0] <= w <= SWING_RAD_S[1] and z <= 0.5):  # a given omega's bounds, for a derived one
-            raise unprocessable(where, f"this rig's swing under the cart loop ({w:.3g} rad/s, zeta {z:.3g}) is "
-                                       f"outside what a shaper is made for: {SWING_RAD_S[0]:g} to "
-                                       f"{SWING_RAD_S[1]:g} rad/s, zeta up to 0.5")
+        problem = swing_problem(w, z)
+        if problem:
+            raise unprocessable(where, problem)
     with field_errors("kind"):
         s = design_shaper(body.kind, omega, zeta, body.insensitivity)
     if settings is not None:  # the server's one CPU budget: every move simulated, each the reference's length + 6 s
@@ -81,7 +79,7 @@ def compute_shaper(body: ShaperIn, settings: Settings | None = None) -> ShaperOu
     shapers: dict[str, Shaper | None] = {}
     for k in SHAPER_KINDS if body.robustness else ():
         try:
-            shapers[k] = design_shaper(k, omega, zeta, body.insensitivity)
+            shapers[k] = s if k == s.kind else design_shaper(k, omega, zeta, body.insensitivity)
         except GantryError:  # an EI with no solution at this damping: no curve, not a refusal of the answer
             shapers[k] = None
     # each shaper on the twin with the pendulum's length off by e, over a step's sway on that pendulum

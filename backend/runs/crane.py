@@ -13,6 +13,7 @@ from gantry_core.shaping import design_shaper
 from gantry_core.twin.moves import OBSERVE_S, SETTLE_S, MoveResult, crane_mode, move_metrics, move_steps, simulate_steps
 
 from ..schemas.runs import ShapedMovePlan
+from ..schemas.shaping import swing_problem
 from .context import RunContext, RunFailedError
 
 
@@ -39,9 +40,9 @@ async def shaped_move(ctx: RunContext, plan: ShapedMovePlan, run: dict[str, Any]
         steps = move_steps(plan.distance_m, shaper)
     except GantryError as exc:
         raise RunFailedError(f"no shaper for this move: {exc}") from None
-    if not (0.5 <= omega <= 50.0 and zeta <= 0.5):
-        raise RunFailedError(f"this rig's swing under the cart loop ({omega:.3g} rad/s, zeta {zeta:.3g}) is outside "
-                             "what a shaper is made for (0.5 to 50 rad/s, zeta up to 0.5)")
+    problem = swing_problem(omega, zeta)
+    if problem:
+        raise RunFailedError(problem)
     if plan.start_m is not None:
         await ctx.move(plan.start_m)
     await ctx.at_rest(within_s=30.0, still_rad=math.radians(0.5))  # a swing left from the centring is no residual

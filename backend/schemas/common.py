@@ -8,6 +8,8 @@ from pydantic import BaseModel, ConfigDict, Field, StrictFloat, StrictInt, field
 
 from gantry_core import GantryParams, LinearModel
 
+from ..rig.envelope import cart_gains_problem
+
 
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
@@ -48,10 +50,10 @@ Complex = Annotated[list[float], Field(min_length=2, max_length=2)]
 
 
 def check_cart_gains(gains: list[float]) -> None:
-    """The cart loop's bounds (a ValueError, which pydantic names with the field)."""
-    kp, kd = gains
-    if not 0 < kp <= 200 or not 0 <= kd <= 50:
-        raise ValueError(f"cart_gains: kp must be in (0, 200] V/m and kd in [0, 50] V s/m, got {kp:g}, {kd:g}")
+    """The cart loop's bounds, the rig's own (a ValueError, which pydantic names with the field)."""
+    problem = cart_gains_problem(*gains)
+    if problem:
+        raise ValueError(f"cart_gains: {problem}")
 
 
 def pair(z: complex) -> Complex:

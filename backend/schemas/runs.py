@@ -10,7 +10,8 @@ from pydantic import Field, model_validator
 from gantry_core.twin.runs import log_points
 
 from ..rig.envelope import PULSE_MAX_V
-from .common import CartGains, IntegralGains, RegulatorGains, Strict, check_cart_gains
+from .common import IntegralGains, RegulatorGains, Strict
+from .shaping import MoveShaping
 
 NotebookId = Annotated[str | None, Field(None, min_length=1, max_length=40, pattern=r"^[A-Za-z0-9_-]+$",
                                          description="the lab notebook this run belongs to")]
@@ -117,7 +118,7 @@ class StepResponsePlan(_Plan):
     duration_s: float = Field(10.0, ge=2, le=30)
 
 
-class ShapedMovePlan(_Plan):
+class ShapedMovePlan(_Plan, MoveShaping):
     """Crane anti-sway: from start_m, the cart moved distance_m under the cart loop, its reference shaped (ZV,
     ZVD, EI) or a plain step ("none"); the sway left after the move, measured and predicted."""
 
@@ -125,20 +126,6 @@ class ShapedMovePlan(_Plan):
     shaper: Literal["zv", "zvd", "ei", "none"] = "zv"
     distance_m: float = Field(0.5, ge=-0.6, le=0.6, description="the move, m, from start_m")
     start_m: float | None = Field(0.0, ge=-0.6, le=0.6, description="where the move starts (null: where the cart is)")
-    omega_rad_s: float | None = Field(None, ge=0.5, le=50, description="the swing to cancel (e.g. a free swing's), "
-                                      "rad/s; default: the model's under the cart loop")
-    zeta: float | None = Field(None, ge=0, le=0.5, description="its damping ratio; default: the model's")
-    insensitivity: float = Field(0.05, ge=0.01, le=0.3, description="EI only: the residual allowed at omega")
-    cart_gains: CartGains = Field(default_factory=lambda: [30.0, 8.0])
-
-    @model_validator(mode="after")
-    def _fields(self) -> ShapedMovePlan:
-        check_cart_gains(self.cart_gains)
-        if (self.omega_rad_s is None) != (self.zeta is None):
-            raise ValueError("give both omega_rad_s and zeta (a free swing's), or neither (the model's)")
-        if abs(self.distance_m) < 0.01:
-            raise ValueError("distance_m: a move of under 1 cm leaves nothing to shape")
-        return self
 
 
 class CentrePlan(_Plan):

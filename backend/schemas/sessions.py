@@ -7,7 +7,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from ..rig.envelope import PULSE_MAX_S, PULSE_MAX_V
+from ..rig.envelope import MOVE_MAX_S, MOVE_STEPS, PULSE_MAX_S, PULSE_MAX_V
 from .common import CartGains, IntegralGains, ModelSelector, Number, RegulatorGains, Strict, check_cart_gains
 
 
@@ -54,14 +54,14 @@ class MoveCmd(Strict):
     type: Literal["move"]
     cart_gains: CartGains
     steps: list[Annotated[list[Number], Field(min_length=2, max_length=2)]] = Field(
-        min_length=1, max_length=10, description="[t s from the start, offset m from where the cart is]; the first "
-                                                 "at 0 s, times increasing, within 30 s")
+        min_length=1, max_length=MOVE_STEPS, description="[t s from the start, offset m from where the cart is]; "
+                                                         "the first at 0 s, times increasing, within 30 s")
 
     @model_validator(mode="after")
     def _steps(self) -> MoveCmd:
         check_cart_gains(self.cart_gains)
         times = [t for t, _ in self.steps]
-        if times[0] != 0 or any(b <= a for a, b in itertools.pairwise(times)) or times[-1] > 30:
+        if times[0] != 0 or any(b <= a for a, b in itertools.pairwise(times)) or times[-1] > MOVE_MAX_S:
             raise ValueError(f"steps: the first at 0 s, times increasing, the last within 30 s; got times {times}")
         if any(not -1.0 <= d <= 1.0 for _, d in self.steps):
             raise ValueError("steps: each offset must be within +/-1 m of where the cart is")
