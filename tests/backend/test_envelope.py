@@ -6,7 +6,6 @@ loop, its clock as fast as the CPU allows), so seconds of the twin's time pass i
 
 from __future__ import annotations
 
-import contextlib
 import re
 import time
 
@@ -17,7 +16,7 @@ from backend.rig.envelope import vet_centre
 from backend.rig.errors import Refused
 from gantry_core import GantryParams
 
-from .test_safety import LEFT, MID, RIG, RIGHT, FastTwin, events, rig_session, run_until, wait_event
+from .test_safety import LEFT, MID, RIG, RIGHT, FastTwin, events, rig_session, run_to_event, run_until
 
 LO, HI = RIG.window_m
 
@@ -49,7 +48,7 @@ def test_taps_with_the_motor_off_never_reach_a_stop(to_m):
     try:
         run_until(s, 0.05)
         s.command({"type": "centre", "to_m": to_m}, now())
-        wait_event(sent, "centred", timeout_s=60)
+        run_to_event(s, "centred", within_s=30)
         assert s.mode == "off" and s.state.value == "idle"
         for tap in (5.0, -5.0, 5.0):
             try:
@@ -83,7 +82,7 @@ def test_the_tap_limit_reported_is_the_one_enforced_with_the_motor_off():
     try:
         run_until(s, 0.05)
         s.command({"type": "centre", "to_m": -0.04}, now())
-        wait_event(sent, "centred", timeout_s=60)
+        run_to_event(s, "centred", within_s=30)
         with pytest.raises(Refused, match="taps up to"):
             s.command({"type": "tap", "alpha_dot_rad_s": 5.0}, now())
         limit = s.describe()["tap_limit_rad_s"]
@@ -125,8 +124,8 @@ def test_centre_brings_the_cart_back_from_anywhere_on_the_track(x0):
         run_until(s, 0.05)
         reply = s.command({"type": "centre"}, now())
         assert any("back inside" in w for w in reply["warnings"]), reply["warnings"]
-        back = wait_event(sent, "back_in_window", timeout_s=60)
-        done = wait_event(sent, "centred", timeout_s=60)
+        back = run_to_event(s, "back_in_window", within_s=30)
+        done = run_to_event(s, "centred", within_s=30)
         x_end = plant.core.x[0]
     finally:
         s.close()
@@ -154,14 +153,12 @@ def test_centre_near_the_edge_waits_for_a_swinging_pendulum_then_goes():
     plant.core.x[3] = 3.0
     s, sent = rig_session(plant)
     try:
-        run_until(s, 0.05)
-        with contextlib.suppress(Refused):  # the loop runs on while the command is vetted: refused, as above,
-            s.command({"type": "centre"}, now())  # unless the swing has turned by then (then it may trip: x_limit)
+        with pytest.raises(Refused, match="wait for the pendulum to come to rest"):  # at t = 0: vetted from the
+            s.command({"type": "centre"}, now())                                      # state above (in lockstep)
         run_until(s, s.t_s + 10.0)
-        if s.state.value == "tripped":
-            s.command({"type": "reset"}, now())
+        assert s.state.value == "idle" and s.mode == "off"
         s.command({"type": "centre"}, now())
-        wait_event(sent, "centred", timeout_s=60)
+        run_to_event(s, "centred", within_s=30)
         x_end = plant.core.x[0]
     finally:
         s.close()

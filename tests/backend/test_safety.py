@@ -64,14 +64,27 @@ class Sent:
 
 
 class FastTwin(SimPlant):
-    """The twin plant, unpaced (its clock runs 1000x the wall's), recording the true cart position."""
+    """The twin plant in lockstep with its test, recording the true cart position.
+
+    Its loop runs as fast as the CPU allows up to the time ``run_until`` names, and waits there; a command the
+    test sends while it waits is taken at the next sample. So a command is vetted from the state it is applied
+    one sample later, whatever this machine's load (free-running at 1000x, a vetting of 20 ms let seconds of
+    the twin's time pass before its law was applied: CI saw a centring vetted on a swing that had turned)."""
 
     def __init__(self, x0: float) -> None:
-        super().__init__(RIG, GantryParams(), clock=lambda: 1000.0 * time.monotonic())
+        super().__init__(RIG, GantryParams(), clock=lambda: 1e6 * time.monotonic())  # never ahead: never sleeps
         self.core.x[0] = x0
         self.x_min = self.x_max = x0
+        self.until = 0.0  # the loop makes samples up to this time (s), then waits for the test
+        self.session: RigSession | None = None
+
+    def _may_go(self) -> bool:
+        s = self.session
+        return s is not None and (self.core.t_s < self.until - 1e-9 or not s._commands.empty() or s._stop.is_set())
 
     def read(self):  # type: ignore[no-untyped-def]
+        while not self._may_go():
+            time.sleep(0.0002)
         s = super().read()
         self.x_min, self.x_max = min(self.x_min, self.core.x[0]), max(self.x_max, self.core.x[0])
         return s
@@ -101,6 +114,8 @@ def rig_session(plant, liveness_s: float = 1e9, clock: LoopClock | None = None):
                    clock=clock or REAL)
     if clock is not None:
         clock.session = s
+    if isinstance(plant, FastTwin):
+        plant.session = s
     s.commissioned = True  # a board that passed commissioning (test_commissioning.py tests the gate)
     close = s.close
 
@@ -134,10 +149,25 @@ def rig_priority() -> Iterator[None]:
 
 
 def run_until(s: RigSession, t_s: float, timeout_s: float = 60.0) -> None:
+    """The loop's clock at t_s or later (a FastTwin's loop then waits there)."""
+    if isinstance(s.plant, FastTwin):
+        s.plant.until = max(s.plant.until, t_s)
     deadline = time.monotonic() + timeout_s
-    while s.t_s < t_s:
+    while s.t_s < t_s - 1e-9:
         assert time.monotonic() < deadline, f"the loop did not reach t = {t_s} s"
-        time.sleep(0.005)
+        time.sleep(0.001)
+
+
+def run_to_event(s: RigSession, *kinds: str, within_s: float) -> dict:
+    """A FastTwin's loop run, 50 ms of its time at a time, to the first event of one of these kinds the session
+    recorded (in the loop, so the stop is the same on every run), within_s of its time at most."""
+    t_end = s.t_s + within_s
+    while True:
+        found = next((e for e in list(s.events) if e["kind"] in kinds), None)
+        if found is not None:
+            return found
+        assert s.t_s < t_end, (f"no {' or '.join(kinds)} event in {within_s:g} s of the loop", list(s.events))
+        run_until(s, s.t_s + 0.05)
 
 
 def events(sent: Sent) -> list[str]:
@@ -282,8 +312,11 @@ def test_a_command_the_loop_did_not_take_in_time_is_never_run_later():
     gate = threading.Event()
     gate.set()
     read = plant.read
+    stalled = threading.Event()
 
     def stalled_read():  # type: ignore[no-untyped-def]
+        if not gate.is_set():
+            stalled.set()
         gate.wait()
         return read()
 
@@ -291,8 +324,9 @@ def test_a_command_the_loop_did_not_take_in_time_is_never_run_later():
     s, _ = rig_session(plant)
     try:
         run_until(s, 0.05)
-        gate.clear()  # the loop stalls (a stalled disk once did this)
-        time.sleep(0.05)
+        gate.clear()  # the loop stalls (a stalled disk once did this) at its next read
+        plant.until = s.t_s + 0.0005  # one sample more; the loop's next read stalls
+        assert stalled.wait(10)
         with pytest.raises(Refused, match="not run"):
             s.command({"type": "sine", "amplitude_v": 1.0, "omega_rad_s": 3.0}, time.monotonic() + 0.3)
         gate.set()
