@@ -1,6 +1,7 @@
 """The digital twin: a sampled, quantised, filtered, saturated and limited IP02 + SPG."""
 
 from .config import (
+    Balance,
     ConstantVoltage,
     ControllerSpec,
     IntegralTracker,
@@ -16,6 +17,7 @@ from .simulate import DesignResult, Event, SimulationResult, simulate, simulate_
 from .stepper import DigitalController, Twin, TwinPlantCore
 
 __all__ = [
+    "Balance",
     "ConstantVoltage",
     "ControllerSpec",
     "DesignResult",

@@ -14,9 +14,11 @@ Array layouts (float64, all documented here once):
           seed, use_filter, linear, hold_cart, substeps, coast_time_s (0: no coasting guard), window_lo,
           v_absurd, then 16 coasting rows (config.coast_rows: rest, fast, coupled re, coupled im)
 ``filt``  Ad00, Ad01, Ad10, Ad11, Bd0, Bd1, Cd0, Cd1, Dd, ss0, ss1 (steady state per unit input)
-``ctrl``  mode, constant_v, amplitude_v, omega_rad_s, t0_s, target_m, K0..K4
-``cs``    xf0, xf1, af0, af1 (filter states), x5 (integral), tripped (1 position, 2 coasting
-          prediction, 3 a non-finite or absurd command), initialised
+``ctrl``  mode, constant_v, amplitude_v, omega_rad_s, t0_s, target_m, K0..K4; for the balance (mode 5),
+          slots 1 and 2 are its engage and fall angles from upright (rad)
+``cs``    xf0, xf1, af0, af1 (filter states), x5 (integral; the balance: engaged, 0 or 1), tripped (1 position,
+          2 coasting prediction, 3 a non-finite or absurd command, 4 the balanced pendulum fell), initialised,
+          the cart's position where the balance engaged
 ``st``    peak_abs_v, max_abs_x, n_saturated, first_saturation_t, trip_t, end_stop_t, end_stop_side,
           trip_kind
 ``out``   rows of t, x, alpha, x_meas, alpha_meas, v_cmd, v_applied
@@ -29,8 +31,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-MODE_ZERO, MODE_CONSTANT, MODE_SINE, MODE_REGULATOR, MODE_INTEGRAL = 0, 1, 2, 3, 4
-N_CS, N_ST, N_OUT = 7, 8, 7
+MODE_ZERO, MODE_CONSTANT, MODE_SINE, MODE_REGULATOR, MODE_INTEGRAL, MODE_BALANCE = 0, 1, 2, 3, 4, 5
+N_CS, N_ST, N_OUT = 8, 8, 7
 
 
 @njit(cache=True, nogil=True)
@@ -183,6 +185,18 @@ def control(xm, am, xd_true, ad_true, t, ctrl, cs, filt, rig, res):
     elif mode == MODE_INTEGRAL:
         v = -(ctrl[6] * xm + ctrl[7] * am + ctrl[8] * xd_hat + ctrl[9] * ad_hat + ctrl[10] * cs[4])
         cs[4] += rig[0] * (ctrl[5] - xm)  # report eq. (18): x5' = u - x_c (forward Euler)
+    elif mode == MODE_BALANCE:
+        # the inverted pendulum (gantry_core.sip): the angle from upright, wrapped; 0 V until the pendulum is
+        # within the engage angle, then v = -K [x_c - x_engaged, alpha_up, xdot, alphadot]; a fall beyond the
+        # fall angle after that trips (kind 4)
+        e = am - math.pi
+        e -= 2.0 * math.pi * math.floor((e + math.pi) / (2.0 * math.pi))
+        if cs[4] == 0.0 and abs(e) <= ctrl[1]:
+            cs[4], cs[7] = 1.0, xm
+        if cs[4] != 0.0:
+            v = -(ctrl[6] * (xm - cs[7]) + ctrl[7] * e + ctrl[8] * xd_hat + ctrl[9] * ad_hat)
+            if abs(e) > ctrl[2] and cs[5] == 0.0:
+                cs[5] = 4.0
     if cs[5] == 0.0:
         # The travel window [window_lo, window_hi], latched until a reset. At 0 V the cart
         # still coasts (back-EMF braking and B_eq give a time constant of ~0.1 s: from 1 m/s
@@ -191,7 +205,7 @@ def control(xm, am, xd_true, ad_true, t, ctrl, cs, filt, rig, res):
         # the fast mode's way there, plus the envelope of the coupled mode (linear model).
         if xm > rig[4] or xm < rig[15]:
             cs[5] = 1.0
-        elif rig[14] != 0.0:
+        elif rig[14] != 0.0 and mode != MODE_BALANCE:  # its modes are the hanging pendulum's
             r, f, pre, pim = 0.0, 0.0, 0.0, 0.0
             for j in range(4):
                 s_j = xm if j == 0 else (am if j == 1 else (xd_hat if j == 2 else ad_hat))

@@ -289,7 +289,33 @@ class IntegralTracker:
         return -self.K[0] * x_m / self.K[4] if self.K[4] != 0.0 else 0.0
 
 
-ControllerSpec = ZeroVoltage | ConstantVoltage | SineVoltage | Regulator | IntegralTracker
+@dataclass(frozen=True)
+class Balance:
+    """The inverted pendulum's balance (``gantry_core.sip``): ``v = -K [x_c - x_engaged, alpha_up, xdot_c,
+    alphadot]``, the angle from upright, K of 4 gains.
+
+    0 V until the pendulum is within ``engage_deg`` of upright (brought up by hand on a board); it then
+    engages, holding the cart where it was, and trips (motor off, kind "fall") when the pendulum falls beyond
+    ``fall_deg``.
+    """
+
+    K: tuple[float, ...]
+    engage_deg: float = 10.0
+    fall_deg: float = 20.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "K", tuple(float(k) for k in _gains(self.K, 4, "balance")))
+        if not (math.isfinite(self.engage_deg) and math.isfinite(self.fall_deg)
+                and 0.0 < self.engage_deg < self.fall_deg < 90.0):
+            raise ParameterError(f"need 0 < engage_deg < fall_deg < 90, got {self.engage_deg} and {self.fall_deg}")
+
+    def vector(self) -> NDArray[np.float64]:
+        v = _ctrl(kn.MODE_BALANCE, K=self.K)
+        v[1], v[2] = math.radians(self.engage_deg), math.radians(self.fall_deg)
+        return v
+
+
+ControllerSpec = ZeroVoltage | ConstantVoltage | SineVoltage | Regulator | IntegralTracker | Balance
 
 
 def _ctrl(mode: int, constant_v: float = 0.0, amplitude_v: float = 0.0, omega: float = 0.0, t0: float = 0.0,

@@ -17,7 +17,7 @@ from ..metrics import settling_time_disturbance, settling_time_initial_final, se
 from ..model import state_matrices
 from ..params import GantryParams
 from . import _kernel as kn
-from .config import ControllerSpec, IntegralTracker, RigConfig, Scenario, phys_vector
+from .config import Balance, ControllerSpec, IntegralTracker, RigConfig, Scenario, phys_vector
 
 _BATCH_LOCK = threading.Lock()  # numba's default threading layer must not be entered twice at once
 
@@ -68,6 +68,8 @@ def _events(st: NDArray[np.float64], rig: RigConfig) -> list[Event]:
         if st[7] == 3.0:
             ev.append(Event("bad_command", float(st[4]), f"the law asked for a non-finite or absurd voltage "
                                                          f"(beyond {rig.v_absurd:g} V): motor cut to 0 V"))
+        elif st[7] == 4.0:
+            ev.append(Event("fall", float(st[4]), "the pendulum fell beyond the balance's limit: motor cut to 0 V"))
         else:
             why = "left" if st[7] == 1.0 else "would be left by the coasting cart"
             ev.append(Event("x_limit", float(st[4]), f"{window_text(rig)} {why}: motor cut to 0 V"))
@@ -85,6 +87,8 @@ def _metrics(t: NDArray[np.float64], x: NDArray[np.float64], alpha: NDArray[np.f
             reasons[name] = metric[1]
         return float(metric[0])
 
+    if isinstance(controller, Balance):  # the inverted pendulum's angle is measured from upright
+        alpha = np.mod(alpha, 2.0 * np.pi) - np.pi
     alpha_deg = np.degrees(alpha)
     tail = t >= t[-1] - 2.0
     m = {

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from ..params import GantryParams
 from . import _kernel as kn
-from .config import ControllerSpec, IntegralTracker, RigConfig, ZeroVoltage
+from .config import Balance, ControllerSpec, IntegralTracker, RigConfig, ZeroVoltage
 from .simulate import Event, _events, _fresh_stats, _plant_args
 
 
@@ -50,6 +50,8 @@ class DigitalController:
         (:meth:`IntegralTracker.integral_start`)."""
         if isinstance(controller, IntegralTracker) and controller != self.controller:
             self._cs[4] = controller.integral_start(x_m)
+        elif isinstance(controller, Balance):
+            self._cs[4] = 0.0  # armed: it engages when the pendulum is within its window of upright
         self.controller = controller
         self._ctrl = controller.vector()
 
@@ -57,6 +59,11 @@ class DigitalController:
         """Commanded and applied voltage (V) for measured position (m) and angle (rad) at t_s."""
         kn.control(x_m, alpha_rad, 0.0, 0.0, t_s, self._ctrl, self._cs, self._filt, self._rig, self._res)
         return float(self._res[0]), float(self._res[1])
+
+    @property
+    def engaged(self) -> bool:
+        """Whether a balance law has engaged (the pendulum came within its window of upright)."""
+        return isinstance(self.controller, Balance) and bool(self._cs[4])
 
     @property
     def velocity_estimates(self) -> tuple[float, float]:
@@ -70,8 +77,9 @@ class DigitalController:
 
     @property
     def trip_kind(self) -> str:
-        """Why it tripped: "" (not), "x_limit" (window left or about to be), "bad_command"."""
-        return {0.0: "", 1.0: "x_limit", 2.0: "x_limit", 3.0: "bad_command"}[float(self._cs[5])]
+        """Why it tripped: "" (not), "x_limit" (window left or about to be), "bad_command", "fall" (the balanced
+        pendulum fell)."""
+        return {0.0: "", 1.0: "x_limit", 2.0: "x_limit", 3.0: "bad_command", 4.0: "fall"}[float(self._cs[5])]
 
     def reset_trip(self) -> None:
         """Clear the X_MAX latch and restart the filters and integrator."""
@@ -101,6 +109,7 @@ class TwinPlantCore:
         self._stream = stream
         self._meas = np.zeros(2)
         self.last_end_stop = 0
+        self._held_up = False
 
     @property
     def t_s(self) -> float:
@@ -116,6 +125,21 @@ class TwinPlantCore:
         if value:
             self.x[2] = 0.0
 
+    @property
+    def held_up(self) -> bool:
+        """Whether a hand holds the pendulum still (the inverted pendulum before its balance engages)."""
+        return self._held_up
+
+    def hold_up(self, alpha_rad: float | None) -> None:
+        """A hand holds the pendulum still at ``alpha_rad`` (report eq. (1)'s angle: pi is upright), the cart at
+        rest; the state then stays as it is, sample after sample, until ``hold_up(None)`` lets go (a motor at
+        0 V, as it is until a balance engages, keeps the cart still)."""
+        if alpha_rad is None:
+            self._held_up = False
+            return
+        self.x[1], self.x[2], self.x[3] = float(alpha_rad), 0.0, 0.0
+        self._held_up = True
+
     def measure(self) -> tuple[float, float]:
         """Quantised (and, if configured, noisy) cart position (m) and angle (rad) now."""
         kn.measure(self.x, self._rig, self._stream, self.k, self._meas)
@@ -123,6 +147,10 @@ class TwinPlantCore:
 
     def apply(self, v: float) -> int:
         """Hold v (V) for one sample; returns -1/+1 if the cart hit the left/right end stop."""
+        if self._held_up:
+            self.k += 1
+            self.last_end_stop = 0
+            return 0
         hit = int(kn.plant_step(self.x, float(v), self._phys, self._rig, self._A, self._B))
         self.k += 1
         self.last_end_stop = hit
