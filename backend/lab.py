@@ -15,6 +15,7 @@ from typing import Any
 from fastapi import HTTPException
 
 from gantry_core import GantryParams
+from gantry_core.sip import sip_rig
 from gantry_core.twin import RigConfig
 
 from .access import private
@@ -119,10 +120,12 @@ class Lab:
         return [x for x in self.sessions.values() if x.state is not State.CLOSED]
 
     async def create(self, backend: str, pendulum: str, cart_weight: bool, owner: str,
-                     rig: str | None = None, signed_in: bool = True, imperfect: bool = False) -> Session:
+                     rig: str | None = None, signed_in: bool = True, imperfect: bool = False, kind: str = "ip02_spg",
+                     alpha0_deg: float | None = None) -> Session:
         """A session on this server's twin or board, or (``rig``) on a rig agent's rig through the broker: a
         board there is for someone ``signed_in`` (a student or the instructor). ``imperfect``: this server's twin
-        drawn within the rig's tolerances, seeded (gantry_core.twin.imperfect)."""
+        drawn within the rig's tolerances, seeded (gantry_core.twin.imperfect). ``kind`` "ip02_sip": the inverted
+        pendulum (gantry_core.sip), on the twin held up by hand at ``alpha0_deg`` from upright."""
         s = self.settings
         reg = await asyncio.to_thread(self.broker.rig, rig) if rig is not None and self.broker is not None else None
         if reg is not None and reg["kind"] == "quanser" and not signed_in:
@@ -167,13 +170,14 @@ class Lab:
         try:
             seed = secrets.randbelow(2**31) if imperfect and backend == "sim" else None
             reply = await link.request({"op": "open", "sid": sid, "params": rig_params, "plant_params": plant_params,
-                                        "imperfection_seed": seed}, timeout_s=60.0)
+                                        "imperfection_seed": seed, "kind": kind, "alpha0_deg": alpha0_deg},
+                                       timeout_s=60.0)
         except Refused as exc:
             if backend == "quanser":
                 await asyncio.to_thread(self.board_links.pop(sid).close)
             raise_refused(exc)
         session = Session(sid, secrets.token_urlsafe(24), link, Hub(self.loop), self.storage, owner, reply["session"],
-                          params=rig_params or GantryParams(), rig=self.rig(),
+                          params=rig_params or GantryParams(), rig=sip_rig(self.rig()) if kind == "ip02_sip" else self.rig(),
                           speed=s.twin_speed if backend == "sim" else 1.0)
         self.sessions[sid] = session
         self._prune()

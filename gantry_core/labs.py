@@ -67,7 +67,19 @@ CRANE = LabDef(
              "pendulum's length to see each shaper's robustness.", ("shaped_move",), ("C",),
              ("α during the move, shaped and as a step", "the sway left against the length error")),))
 
-LABS: dict[str, LabDef] = {lab.key: lab for lab in (GANTRY, CRANE)}
+INVERTED = LabDef(
+    "inverted", "Balance on the inverted pendulum (SIP)", "ip02_sip",
+    "The same IP02 cart with the long pendulum standing up (Quanser's single inverted pendulum): the model "
+    "linearised about upright, an LQR with the courseware's weights (or pole placement) that balances it, "
+    "engaged within 10 deg of upright, and its recovery from a tap, measured and predicted.",
+    (PartDef("balance", "Balance: the inverted pendulum held upright and tapped",
+             "Linearise the model about upright; design the balance by LQR (setup_ip02_sip.m: Q = diag(35, 350, "
+             "0.1, 0.1), R = 0.02) or pole placement; engage it within 10 deg of upright (the twin starts there; "
+             "on a board bring the pendulum up by hand); tap it and compare the recovery with the twin's. A fall "
+             "beyond 20 deg, or the travel window, stops the motor.", ("balance_tap",), ("S",),
+             ("α from upright, x_c and V after the tap, measured and predicted",)),))
+
+LABS: dict[str, LabDef] = {lab.key: lab for lab in (GANTRY, CRANE, INVERTED)}
 
 
 def part_of_plan() -> dict[str, str]:

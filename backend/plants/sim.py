@@ -72,7 +72,16 @@ class SimPlant:
         self.core.tap(alpha_dot_rad_s)
 
     def release(self, alpha0_rad: float) -> None:
+        self.core.hold_up(None)
         self.core.release(alpha0_rad)
+
+    # the inverted pendulum (a session of kind ip02_sip): the twin's hand holds it up until a balance engages
+    @property
+    def held_up(self) -> bool:
+        return self.core.held_up
+
+    def hold_up(self, alpha_rad: float | None) -> None:
+        self.core.hold_up(alpha_rad)
 
     def hold_cart(self, held: bool) -> None:
         self.core.hold_cart = held

@@ -54,7 +54,7 @@ BACK_IN_M = 0.02  # a cart outside the window (or too close to its edge to centr
 def _crash(spec: ControllerSpec, scen: Scenario, params: GantryParams, rig: RigConfig) -> tuple[str, list[str]]:
     """('' or what goes wrong, saturation warnings) for spec from scen's start state."""
     r = simulate(spec, scen, params, rig, output_rate_hz=50.0)
-    bad = [e for e in r.events if e.kind in ("x_limit", "end_stop", "bad_command")]
+    bad = [e for e in r.events if e.kind in ("x_limit", "end_stop", "bad_command", "fall")]
     what = "; ".join(f"{e.kind.replace('_', ' ')} at {e.t_s:.2f} s ({e.detail})" for e in bad)
     warn = [f"the twin predicts voltage saturation from {e.t_s:.2f} s ({e.detail})"
             for e in r.events if e.kind == "voltage_saturation"]

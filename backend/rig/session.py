@@ -28,6 +28,7 @@ import numpy as np
 from gantry_core import GantryParams
 from gantry_core.commission import LATE_MS
 from gantry_core.twin import (
+    Balance,
     ConstantVoltage,
     ControllerSpec,
     DigitalController,
@@ -41,6 +42,7 @@ from gantry_core.twin.shadow import ShadowTwin
 
 from ..clock import REAL, Clock
 from ..plants import Plant, PlantError
+from . import balance as bal
 from . import envelope as env
 from .errors import Refused, state_error, unprocessable
 from .hold import Holdable, OperatorHold
@@ -62,7 +64,8 @@ TRANSITIONS: dict[State, frozenset[State]] = {
     State.TRIPPED: frozenset({State.IDLE, State.CLOSED}),
     State.CLOSED: frozenset(),
 }
-DRIVE = frozenset({"free_swing", "release", "sine", "regulate", "track", "move", "tap", "centre", "pulse"})
+DRIVE = frozenset({"free_swing", "release", "sine", "regulate", "track", "move", "tap", "centre", "pulse", "balance",
+                   "raise"})
 ALLOWED: dict[State, frozenset[str]] = {
     State.IDLE: DRIVE | {"stop", "reset", "record", "record_stop", "watchdog_test", "commissioned"},
     State.RUNNING: DRIVE | {"stop", "reset", "record", "record_stop", "commissioned"},
@@ -148,7 +151,8 @@ class RigSession:
 
     def __init__(self, sid: str, plant: Plant, rig: RigConfig, params: GantryParams, out: Outbox,
                  server: ServerWatch, stream_rate_hz: float, liveness_timeout_s: float, clock: Clock = REAL,
-                 imperfection: dict[str, Any] | None = None) -> None:
+                 imperfection: dict[str, Any] | None = None, kind: str = "ip02_spg") -> None:
+        self.kind = kind  # the rig's make-up: "ip02_spg" (the gantry's hanging pendulum) or "ip02_sip" (inverted)
         self.clock = clock  # the liveness's (the operator's heartbeats, the server's); the loop is paced by its plant
         self.id, self.plant, self.rig, self.params, self.out, self.server = sid, plant, rig, params, out, server
         self.backend = plant.kind
@@ -233,7 +237,11 @@ class RigSession:
                 "loop": self.loop_stats, "commissioned": self.commissioned,
                 "samples": self._n_late, "samples_late": self.n_late,
                 "lockstep": bool(getattr(self.plant, "lockstep", False)),
-                "hold": self.hold.describe() if self.hold is not None else None, "imperfection": self.imperfection}
+                "hold": self.hold.describe() if self.hold is not None else None, "imperfection": self.imperfection,
+                "kind": self.kind,
+                **(bal.describe_sip(self.present_state()[1], self.controller.engaged_at_m,
+                                    bool(getattr(self.plant, "held_up", False)))
+                   if self.kind == "ip02_sip" else {})}
 
     # ---- liveness (rig process's reader thread) ----------------------------------------------
 
@@ -292,6 +300,9 @@ class RigSession:
         self.operator_beat()
         warnings: list[str] = []
         x0 = self.present_state()
+        bal.refuse_off_kind(kind, self.kind)
+        if getattr(self.plant, "held_up", False):
+            bal.refuse_while_held(kind)
         if kind == "tap" and not hasattr(self.plant, "tap"):
             raise unprocessable("type", "a real pendulum is tapped by hand; 'tap' is for the digital twin")
         if kind == "release" and not hasattr(self.plant, "release"):
@@ -319,6 +330,25 @@ class RigSession:
             laws, warnings = env.vet_move(list(cmd["cart_gains"]), [(float(t), float(d)) for t, d in cmd["steps"]],
                                           x0, self.params, self.rig)
             self._apply(lambda: self._drive("move", laws[0][1], steps=laws[1:]), deadline)
+        elif kind == "balance":
+            balance, warnings = bal.vet_balance(list(cmd["K"]), x0, self.params, self.rig,
+                                                hasattr(self.plant, "hold_up"))
+
+            def engage() -> None:  # the law and the hand's letting go at the same sample (the twin)
+                self._drive("balance", balance)
+                if hasattr(self.plant, "hold_up"):
+                    self.plant.hold_up(None)
+            self._apply(engage, deadline)
+        elif kind == "raise":
+            if not hasattr(self.plant, "hold_up"):
+                raise unprocessable("type", "on the real rig, bring the pendulum up by hand: an armed 'balance' "
+                                            "engages when it is within the window of upright")
+            up = bal.raise_angle(float(cmd["alpha_deg"]), self.mode)
+
+            def hold() -> None:
+                self.plant.hold_up(up)  # type: ignore[attr-defined]
+                self._publish({"type": "state", **self.describe()})
+            self._apply(hold, deadline)
         elif kind == "sine":
             env.vet_sine(cmd["amplitude_v"], cmd["omega_rad_s"], 0.0, x0, self.params, self.rig,
                          float(cmd.get("horizon_s") or env.SINE_HORIZON_S))
@@ -343,7 +373,7 @@ class RigSession:
                                                    "after it, or stop first")
         elif kind == "tap":
             tap = float(cmd["alpha_dot_rad_s"])
-            law = self.controller.controller
+            law = bal.live_law(self.controller.controller, self.controller.engaged_at_m)
             held = self.mode == "free_swing" and hasattr(self.plant, "hold_cart")
             if self.mode not in ("regulate", "track"):
                 # the motor off (the cart coasting, a pendulum swinging it) or an open-loop drive: the room is
@@ -643,6 +673,9 @@ class RigSession:
                     "motor cut to 0 V")
         if why == "bad_command":
             return f"the law asked for {v_cmd} V (non-finite or absurd): motor cut to 0 V"
+        if why == "fall":
+            return (f"the pendulum fell beyond {bal.FALL_DEG:g} deg from upright (cart at {x_m:+.3f} m): "
+                    "motor cut to 0 V")
         if why == "operator_lost":
             return self._operator_lost(self.clock.now()) or "the operator was lost"
         return (self.server.lost(self.clock.now()) or "the web server was lost") + "; motor cut to 0 V"
@@ -713,4 +746,6 @@ def controller_dict(c: ControllerSpec) -> dict[str, Any]:
         return {"type": "track", "K": list(c.K), "target_m": c.target_m}
     if isinstance(c, SineVoltage):
         return {"type": "sine", "amplitude_v": c.amplitude_v, "omega_rad_s": c.omega_rad_s}
+    if isinstance(c, Balance):
+        return {"type": "balance", "K": list(c.K), "engage_deg": c.engage_deg, "fall_deg": c.fall_deg}
     return {"type": "off"}

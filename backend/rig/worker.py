@@ -15,6 +15,7 @@ import contextlib
 import dataclasses
 import gc
 import logging
+import math
 import os
 import sys
 import time
@@ -23,6 +24,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from gantry_core import GantryParams
+from gantry_core.sip import sip_rig
 from gantry_core.twin import RigConfig
 from gantry_core.twin.imperfect import Imperfection
 
@@ -119,16 +121,21 @@ def main(channel: Any, cfg: WorkerConfig) -> None:
         op = msg["op"]
         if op == "open":
             params = msg.get("params") or cfg.params
-            plant_params, plant_cfg, imperfection = msg.get("plant_params") or params, cfg, None
+            kind = msg.get("kind") or "ip02_spg"
+            rig_cfg = sip_rig(cfg.rig) if kind == "ip02_sip" else cfg.rig  # the SIP's cart starts at mid-track
+            plant_params, plant_cfg, imperfection = msg.get("plant_params") or params, dataclasses.replace(
+                cfg, rig=rig_cfg), None
             if msg.get("imperfection_seed") is not None and cfg.kind == "sim":  # a twin as imperfect as a rig
-                plant_params, rig, imperfection = Imperfection(int(msg["imperfection_seed"])).draw(plant_params, cfg.rig)
+                plant_params, rig, imperfection = Imperfection(int(msg["imperfection_seed"])).draw(plant_params, rig_cfg)
                 plant_cfg = dataclasses.replace(cfg, rig=rig)
             try:
                 plant = _plant(plant_cfg, plant_params)
             except PlantError as exc:
                 raise Refused(422, str(exc), "backend") from None
-            s = RigSession(msg["sid"], plant, cfg.rig, params, out, watch, cfg.stream_rate_hz, cfg.liveness_timeout_s,
-                           imperfection=imperfection)
+            if kind == "ip02_sip" and hasattr(plant, "hold_up"):  # the twin's inverted pendulum, held up by hand
+                plant.hold_up(math.pi + math.radians(float(msg.get("alpha0_deg") or 0.0)))
+            s = RigSession(msg["sid"], plant, rig_cfg, params, out, watch, cfg.stream_rate_hz, cfg.liveness_timeout_s,
+                           imperfection=imperfection, kind=kind)
             s.shadow_trip = cfg.shadow_trip
             sessions[s.id] = s
             return {"session": s.describe()}

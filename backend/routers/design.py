@@ -16,8 +16,10 @@ from gantry_core import (
     place_gains,
     poles_from_spec,
 )
+from gantry_core.design import Controller
 from gantry_core.explore import window_centre
-from gantry_core.twin import IntegralTracker, Regulator, RigConfig, Scenario, simulate
+from gantry_core.sip import LQR_Q, LQR_R, sip_params, sip_rig, upright_model
+from gantry_core.twin import Balance, ControllerSpec, IntegralTracker, Regulator, RigConfig, Scenario, simulate
 
 from ..errors import field_errors
 from ..schemas.common import pair, resolve
@@ -38,13 +40,17 @@ def gain_warnings(model_params: GantryParams | None, K: np.ndarray, controller: 
     """What the twin predicts for the report's test of each controller: saturation, travel."""
     if model_params is None:
         return []
-    rig = RigConfig()
+    rig = sip_rig() if controller == "balance" else RigConfig()
     mid = window_centre(rig)  # a tap run starts mid-window, after a centre (the explorer's test too)
-    spec = Regulator(tuple(K), mid) if controller == "regulator" else IntegralTracker(tuple(K), 0.5)
-    scen = (Scenario(8.0, tap_alpha_dot_rad_s=np.pi / 2, initial_state=(mid, 0.0, 0.0, 0.0))
-            if controller == "regulator" else Scenario(8.0))
+    spec: ControllerSpec = (Regulator(tuple(K), mid) if controller == "regulator" else
+                            Balance(tuple(K)) if controller == "balance" else IntegralTracker(tuple(K), 0.5))
+    upright = np.pi if controller == "balance" else 0.0  # the inverted pendulum's tap is from upright
+    scen = (Scenario(8.0, tap_alpha_dot_rad_s=np.pi / 2, tap_at_s=1.0 if upright else 0.0,
+                     initial_state=(mid, upright, 0.0, 0.0))
+            if controller in ("regulator", "balance") else Scenario(8.0))
     r = simulate(spec, scen, params=model_params, rig=rig, output_rate_hz=100.0)
-    what = f"a pi/2 rad/s tap from mid-window ({mid:.3f} m)" if controller == "regulator" else "a 0.5 m step from 0"
+    what = (f"a pi/2 rad/s tap from mid-window ({mid:.3f} m)" + (", balanced upright" if upright else "")
+            if controller != "integral" else "a 0.5 m step from 0")
     out = []
     for e in r.events:
         out.append(f"twin prediction for {what}: {e.kind.replace('_', ' ')} at {e.t_s:.2f} s ({e.detail})")
@@ -63,13 +69,20 @@ async def gains(body: GainsIn, request: Request) -> GainsOut:
 def compute_gains(body: GainsIn) -> GainsOut:
     with field_errors("model"):
         model, params = resolve(body.model)
+    law: Controller = "integral" if body.controller == "integral" else "regulator"  # the balance: 4 states too
+    if body.controller == "balance":  # the inverted pendulum: the model about upright (gantry_core.sip)
+        if params is not None or body.model is None:
+            params = params if body.model is not None else sip_params()
+            model = upright_model(params)
+        if body.method == "lqr" and body.Q is None:
+            body = body.model_copy(update={"Q": np.diag(LQR_Q).tolist(), "R": LQR_R if body.R is None else body.R})
     if body.method == "place":
         with field_errors("poles"):
-            K = place_gains(model, body.poles or [], body.controller)
+            K = place_gains(model, body.poles or [], law)
     else:
         with field_errors("Q"):
-            K = lqr_gains(model, body.Q or [], 0 if body.R is None else body.R, body.controller)
-    cl = closed_loop_poles(model, K, body.controller)
+            K = lqr_gains(model, body.Q or [], 0 if body.R is None else body.R, law)
+    cl = closed_loop_poles(model, K, law)
     return GainsOut(controller=body.controller, K=K.tolist(), closed_loop_poles=[pair(p) for p in cl],
                     warnings=gain_warnings(params, K, body.controller) if model.n_states == 4 else [])
 

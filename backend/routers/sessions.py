@@ -100,7 +100,11 @@ async def create(request: Request, body: Annotated[SessionIn | None, Body()] = N
     backend = body.backend or lab.settings.backend  # on a board's server, {} is the board, not a twin
     who = await person(lab, authorization, request)
     pendulum = (sel.pendulum if sel else None) or "long"
-    cart_weight = True if sel is None or sel.cart_weight is None else sel.cart_weight
+    # the SIP's cart carries no weight (the courseware's NO_LOAD), the gantry's does, unless the model says
+    cart_weight = body.kind != "ip02_sip" if sel is None or sel.cart_weight is None else sel.cart_weight
+    if body.kind == "ip02_sip" and (body.rig is not None or backend == "quanser"):
+        raise unprocessable("kind", "the inverted pendulum (kind 'ip02_sip') runs on this server's twin for now "
+                                    "(backend 'sim'); on a board, and on an agent's rig, it is not offered yet")
     if body.rig is not None:  # an agent's rig (the broker's): anyone on a twin, a student or the instructor on a board
         reg = await asyncio.to_thread(lab.broker.rig, body.rig) if lab.broker is not None else None
         if reg is not None and who.kind == "student":  # a student's turn: the queue's bookkeeping (slot, hand-over)
@@ -127,7 +131,7 @@ async def create(request: Request, body: Annotated[SessionIn | None, Body()] = N
             return created(s) | {"ticket": lab.turns.view(t, who)}
     imperfect = body.imperfect if body.imperfect is not None else who.kind == "student"
     return created(await lab.create(backend, pendulum, cart_weight, who.owner or client_of(request),
-                                    imperfect=imperfect))
+                                    imperfect=imperfect, kind=body.kind, alpha0_deg=body.alpha0_deg))
 
 
 def created(s: Session) -> dict[str, Any]:

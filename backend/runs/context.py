@@ -25,6 +25,7 @@ from ..session import Session, State
 
 POLL_S = 0.02
 DRIVES = {"sine": "sine", "regulate": "regulate", "track": "track", "move": "move", "release": "free_swing",
+          "balance": "balance",
           "free_swing": "free_swing"}
 REST_WAIT_S = 90.0  # how long a move waits for a swinging pendulum to calm (the coupled mode: tau ~6 s)
 CLOCK_STALL_S = 10.0  # wall seconds without a new sample from the rig: its stream has stopped, the run fails

@@ -26,6 +26,7 @@ from gantry_core.explore import window_centre
 from gantry_core.twin import runs as measure
 
 from ..schemas.runs import (
+    BalanceTapPlan,
     BodeSweepPlan,
     CentrePlan,
     CommissionPlan,
@@ -35,6 +36,7 @@ from ..schemas.runs import (
     StepResponsePlan,
     TapResponsePlan,
 )
+from .balance import balance_tap
 from .commission import COMMISSION_LENGTH_S, commission
 from .context import RunContext, RunFailedError
 from .crane import move_length_s, shaped_move
@@ -65,7 +67,7 @@ def expected_length_s(plan: Any, model: LinearModel) -> float:
         settle = plan.settle_s if plan.settle_s is not None else measure.auto_settle_s(model)
         omegas = [plan.omega_rad_s] if isinstance(plan, SineTestPlan) else plan.frequencies(coupled_mode(model)[0])
         return sum(measure.sine_length_s(w, settle, plan.cycles) + MOVE_ALLOWANCE_S for w in omegas)
-    if isinstance(plan, TapResponsePlan | StepResponsePlan):
+    if isinstance(plan, TapResponsePlan | StepResponsePlan | BalanceTapPlan):
         return plan.duration_s + 2 * MOVE_ALLOWANCE_S
     if isinstance(plan, CommissionPlan):
         return COMMISSION_LENGTH_S
@@ -89,6 +91,8 @@ async def run_plan(ctx: RunContext, plan: Any, run: dict[str, Any]) -> None:
         await _step(ctx, plan, run)
     elif isinstance(plan, ShapedMovePlan):
         await shaped_move(ctx, plan, run)
+    elif isinstance(plan, BalanceTapPlan):
+        await balance_tap(ctx, plan, run)
     elif isinstance(plan, CommissionPlan):
         await commission(ctx, plan, run)
     elif isinstance(plan, CentrePlan):

@@ -35,7 +35,9 @@ class SpecOut(Strict):
 
 
 class GainsIn(Strict):
-    controller: Literal["regulator", "integral"]
+    controller: Literal["regulator", "integral", "balance"] = Field(
+        description="balance: the inverted pendulum (SIP), the model about upright; its LQR's Q and R default to "
+                    "the courseware's (diag(35, 350, 0.1, 0.1), 0.02) and its model to the cart without its weight")
     method: Literal["place", "lqr"] = "place"
     poles: list[PoleIn] | None = Field(None, max_length=20)
     Q: list[list[Number]] | None = Field(None, max_length=20)
@@ -46,7 +48,7 @@ class GainsIn(Strict):
     def _method_fields(self) -> GainsIn:
         if self.method == "place" and self.poles is None:
             raise ValueError("poles are required for pole placement (or set method to 'lqr' with Q and R)")
-        if self.method == "lqr" and (self.Q is None or self.R is None):
+        if self.method == "lqr" and (self.Q is None or self.R is None) and self.controller != "balance":
             raise ValueError("method 'lqr' needs Q (n x n) and R (1 x 1)")
         return self
 

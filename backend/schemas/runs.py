@@ -128,6 +128,25 @@ class ShapedMovePlan(_Plan, MoveShaping):
     start_m: float | None = Field(0.0, ge=-0.6, le=0.6, description="where the move starts (null: where the cart is)")
 
 
+class BalanceTapPlan(_Plan):
+    """The inverted pendulum (a session of kind ip02_sip): raise it (the twin's hand), balance it with K, wait for it
+    to rest upright, tap it at an exact sample, record; the recovery measured beside the twin's."""
+
+    plan: Literal["balance_tap"]
+    K: RegulatorGains = Field(description="the balance's 4 gains on x_c, alpha from upright and their rates "
+                                          "(POST /api/gains with controller 'balance')")
+    alpha_dot_rad_s: float = Field(math.pi / 2, ge=-3, le=3, description="the tap, rad/s")
+    start_deg: float = Field(0.0, ge=-10, le=10, description="the twin's hand raises the pendulum to this angle "
+                                                             "from upright, deg (within the balance's window)")
+    duration_s: float = Field(6.0, ge=2, le=30)
+
+    @model_validator(mode="after")
+    def _tap(self) -> BalanceTapPlan:
+        if abs(self.alpha_dot_rad_s) < 0.05:
+            raise ValueError("alpha_dot_rad_s: a tap of under 0.05 rad/s gives nothing to measure")
+        return self
+
+
 class CentrePlan(_Plan):
     """Move the cart gently to mid-track, the pendulum at rest."""
 
@@ -144,7 +163,7 @@ class CommissionPlan(_Plan):
 
 
 RunIn = Annotated[FreeSwingPlan | SineTestPlan | BodeSweepPlan | TapResponsePlan | StepResponsePlan | ShapedMovePlan
-                  | CentrePlan | CommissionPlan, Field(discriminator="plan")]
+                  | BalanceTapPlan | CentrePlan | CommissionPlan, Field(discriminator="plan")]
 RunState = Literal["queued", "running", "done", "interrupted", "failed"]
 
 

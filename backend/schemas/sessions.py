@@ -19,6 +19,19 @@ class SessionIn(Strict):
     imperfect: bool | None = Field(None, description="this server's twin as imperfect as a rig: friction, motor "
                                    "and pendulum drawn within the IP02's tolerances, noisy encoders, seeded (the seed "
                                    "and spread in the session's imperfection); default: on for a student of the class")
+    kind: Literal["ip02_spg", "ip02_sip"] = Field(
+        "ip02_spg", description="the rig's make-up: the gantry's hanging pendulum (SPG), or the single inverted "
+                                "pendulum (SIP: the long pendulum up, the cart without its weight, started at "
+                                "mid-track)")
+    alpha0_deg: float | None = Field(None, ge=-45, le=45, description="kind ip02_sip on the twin: the angle from "
+                                     "upright at which the twin's hand holds the pendulum until a balance engages "
+                                     "(default 0)")
+
+    @model_validator(mode="after")
+    def _sip(self) -> SessionIn:
+        if self.alpha0_deg is not None and self.kind != "ip02_sip":
+            raise ValueError("alpha0_deg is the inverted pendulum's start angle: give it with kind 'ip02_sip'")
+        return self
 
 
 class FreeSwingCmd(Strict):
@@ -68,6 +81,20 @@ class MoveCmd(Strict):
         return self
 
 
+class BalanceCmd(Strict):
+    """The inverted pendulum's balance (kind ip02_sip): v = -K [x_c - x_engaged, alpha_up, xdot_c, alphadot]."""
+
+    type: Literal["balance"]
+    K: RegulatorGains
+
+
+class RaiseCmd(Strict):
+    """The twin's hand holds the inverted pendulum still at alpha_deg from upright (kind ip02_sip, motor off)."""
+
+    type: Literal["raise"]
+    alpha_deg: float = Field(ge=-45, le=45)
+
+
 class TapCmd(Strict):
     type: Literal["tap"]
     alpha_dot_rad_s: float = Field(ge=-5, le=5)
@@ -100,7 +127,7 @@ class RecordCmd(Strict):
 
 
 Command = Annotated[FreeSwingCmd | ReleaseCmd | SineCmd | RegulateCmd | TrackCmd | MoveCmd | TapCmd | PulseCmd
-                    | SimpleCmd | CentreCmd | RecordCmd, Field(discriminator="type")]
+                    | SimpleCmd | CentreCmd | RecordCmd | BalanceCmd | RaiseCmd, Field(discriminator="type")]
 
 
 class CommandIn(Strict):

@@ -15,7 +15,8 @@ Array layouts (float64, all documented here once):
           v_absurd, then 16 coasting rows (config.coast_rows: rest, fast, coupled re, coupled im)
 ``filt``  Ad00, Ad01, Ad10, Ad11, Bd0, Bd1, Cd0, Cd1, Dd, ss0, ss1 (steady state per unit input)
 ``ctrl``  mode, constant_v, amplitude_v, omega_rad_s, t0_s, target_m, K0..K4; for the balance (mode 5),
-          slots 1 and 2 are its engage and fall angles from upright (rad)
+          slots 1 and 2 are its engage and fall angles from upright (rad), slot 5 the cart's reference (NaN:
+          where it engages)
 ``cs``    xf0, xf1, af0, af1 (filter states), x5 (integral; the balance: engaged, 0 or 1), tripped (1 position,
           2 coasting prediction, 3 a non-finite or absurd command, 4 the balanced pendulum fell), initialised,
           the cart's position where the balance engaged
@@ -192,7 +193,7 @@ def control(xm, am, xd_true, ad_true, t, ctrl, cs, filt, rig, res):
         e = am - math.pi
         e -= 2.0 * math.pi * math.floor((e + math.pi) / (2.0 * math.pi))
         if cs[4] == 0.0 and abs(e) <= ctrl[1]:
-            cs[4], cs[7] = 1.0, xm
+            cs[4], cs[7] = 1.0, (xm if math.isnan(ctrl[5]) else ctrl[5])
         if cs[4] != 0.0:
             v = -(ctrl[6] * (xm - cs[7]) + ctrl[7] * e + ctrl[8] * xd_hat + ctrl[9] * ad_hat)
             if abs(e) > ctrl[2] and cs[5] == 0.0:

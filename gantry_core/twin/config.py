@@ -295,22 +295,25 @@ class Balance:
     alphadot]``, the angle from upright, K of 4 gains.
 
     0 V until the pendulum is within ``engage_deg`` of upright (brought up by hand on a board); it then
-    engages, holding the cart where it was, and trips (motor off, kind "fall") when the pendulum falls beyond
-    ``fall_deg``.
+    engages, holding the cart where it was (or at ``x_ref_m``: a prediction of a law engaged earlier), and
+    trips (motor off, kind "fall") when the pendulum falls beyond ``fall_deg``.
     """
 
     K: tuple[float, ...]
     engage_deg: float = 10.0
     fall_deg: float = 20.0
+    x_ref_m: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "K", tuple(float(k) for k in _gains(self.K, 4, "balance")))
         if not (math.isfinite(self.engage_deg) and math.isfinite(self.fall_deg)
                 and 0.0 < self.engage_deg < self.fall_deg < 90.0):
             raise ParameterError(f"need 0 < engage_deg < fall_deg < 90, got {self.engage_deg} and {self.fall_deg}")
+        if self.x_ref_m is not None and not math.isfinite(self.x_ref_m):
+            raise ParameterError(f"x_ref_m must be finite, got {self.x_ref_m}")
 
     def vector(self) -> NDArray[np.float64]:
-        v = _ctrl(kn.MODE_BALANCE, K=self.K)
+        v = _ctrl(kn.MODE_BALANCE, K=self.K, target=math.nan if self.x_ref_m is None else self.x_ref_m)
         v[1], v[2] = math.radians(self.engage_deg), math.radians(self.fall_deg)
         return v
 

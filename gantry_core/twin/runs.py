@@ -25,7 +25,7 @@ from ..metrics import (
 )
 from ..model import LinearModel
 from ..params import GantryParams
-from .config import IntegralTracker, Regulator, RigConfig, Scenario, SineVoltage, ZeroVoltage
+from .config import Balance, IntegralTracker, Regulator, RigConfig, Scenario, SineVoltage, ZeroVoltage
 from .simulate import SimulationResult, simulate
 
 State = Sequence[float]
@@ -228,6 +228,24 @@ def predict_tap(K: Sequence[float], x_ref_m: float, x0: State, duration_s: float
                 rig: RigConfig) -> SimulationResult:
     """The regulator from the state just after the tap (the tap is in x0's alphadot)."""
     return simulate(Regulator(tuple(K), x_ref_m), Scenario(duration_s, initial_state=_state(x0)), params, rig)
+
+
+def predict_balance_tap(K: Sequence[float], x_ref_m: float | None, x0: State, duration_s: float,
+                        params: GantryParams, rig: RigConfig) -> SimulationResult:
+    """The inverted pendulum's balance (gantry_core.sip) from the state just after the tap, holding the cart at
+    x_ref_m (where the live law engaged; None: where the prediction starts)."""
+    return simulate(Balance(tuple(K), x_ref_m=x_ref_m), Scenario(duration_s, initial_state=_state(x0)), params, rig)
+
+
+def from_upright(alpha: ArrayLike) -> NDArray[np.float64]:
+    """Angles from upright (rad, in [-pi, pi)) for eq. (1)'s angles from hanging down, element-wise.
+
+    Examples
+    --------
+    >>> [round(float(a), 3) for a in from_upright([math.pi + 0.1, math.pi - 0.1])]
+    [0.1, -0.1]
+    """
+    return np.asarray(np.mod(np.asarray(alpha, dtype=float), 2.0 * np.pi) - np.pi, dtype=float)
 
 
 def predict_step(K: Sequence[float], target_m: float, x0: State, duration_s: float, params: GantryParams,

@@ -66,6 +66,11 @@ class DigitalController:
         return isinstance(self.controller, Balance) and bool(self._cs[4])
 
     @property
+    def engaged_at_m(self) -> float | None:
+        """Where the cart was (m) when a balance law engaged: the position it holds; None if none has."""
+        return float(self._cs[7]) if self.engaged else None
+
+    @property
     def velocity_estimates(self) -> tuple[float, float]:
         """Last estimates of xdot_c (m/s) and alphadot (rad/s)."""
         return float(self._res[2]), float(self._res[3])

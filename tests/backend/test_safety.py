@@ -71,8 +71,8 @@ class FastTwin(SimPlant):
     one sample later, whatever this machine's load (free-running at 1000x, a vetting of 20 ms let seconds of
     the twin's time pass before its law was applied: CI saw a centring vetted on a swing that had turned)."""
 
-    def __init__(self, x0: float) -> None:
-        super().__init__(RIG, GantryParams(), clock=lambda: 1e6 * time.monotonic())  # never ahead: never sleeps
+    def __init__(self, x0: float, rig: RigConfig = RIG, params: GantryParams | None = None) -> None:
+        super().__init__(rig, params or GantryParams(), clock=lambda: 1e6 * time.monotonic())  # never sleeps
         self.core.x[0] = x0
         self.x_min = self.x_max = x0
         self.until = 0.0  # the loop makes samples up to this time (s), then waits for the test
@@ -107,11 +107,12 @@ class LoopClock:
         raise NotImplementedError("the loop's clock is only read")
 
 
-def rig_session(plant, liveness_s: float = 1e9, clock: LoopClock | None = None):  # type: ignore[no-untyped-def]
+def rig_session(plant, liveness_s: float = 1e9, clock: LoopClock | None = None,  # type: ignore[no-untyped-def]
+                rig: RigConfig = RIG, params: GantryParams | None = None, kind: str = "ip02_spg"):
     sent = Sent()
     out = Outbox(sent)
-    s = RigSession("t", plant, RIG, GantryParams(), out, ServerWatch(1e9, clock=clock or REAL), 25.0, liveness_s,
-                   clock=clock or REAL)
+    s = RigSession("t", plant, rig, params or GantryParams(), out, ServerWatch(1e9, clock=clock or REAL), 25.0,
+                   liveness_s, clock=clock or REAL, kind=kind)
     if clock is not None:
         clock.session = s
     if isinstance(plant, FastTwin):

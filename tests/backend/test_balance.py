@@ -1,0 +1,124 @@
+"""The inverted pendulum on the rig (issue #30, part 3): a session of kind ip02_sip on the twin in lockstep with
+its test (test_safety's FastTwin), its pendulum held up by the twin's hand, balanced by the courseware's LQR.
+
+Each run is the same on every machine: the loop waits at the time the test names, and a command is vetted from
+the state it is applied to, one sample later."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from backend.rig.errors import Refused
+from gantry_core.sip import balance_gains, sip_params, sip_rig
+
+from .test_envelope import rows
+from .test_safety import FastTwin, events, rig_session, run_to_event, run_until
+
+P, RIG = sip_params(), sip_rig()
+K = [float(k) for k in balance_gains(P)]
+
+
+def now() -> float:
+    return time.monotonic() + 30
+
+
+def sip_session(alpha0_deg: float):  # type: ignore[no-untyped-def]
+    plant = FastTwin(0.0, RIG, P)
+    plant.hold_up(math.pi + math.radians(alpha0_deg))  # as the rig process opens a twin of kind ip02_sip
+    s, sent = rig_session(plant, rig=RIG, params=P, kind="ip02_sip")
+    return plant, s, sent
+
+
+def up_deg(r: np.ndarray) -> np.ndarray:
+    return np.degrees(np.mod(r[:, 2], 2 * np.pi) - np.pi)
+
+
+def test_started_5_degrees_from_upright_it_holds_within_2_degrees_and_recovers_a_tap():
+    plant, s, sent = sip_session(5.0)
+    try:
+        run_until(s, 0.5)
+        held = s.describe()
+        assert held["kind"] == "ip02_sip" and held["held_up"] and held["alpha_up_deg"] == pytest.approx(5.0, abs=0.1)
+        assert held["window_m"] == pytest.approx([-0.357, 0.357]) and held["balance_window_deg"] == 10.0
+        assert plant.core.x[1] == pytest.approx(math.pi + math.radians(5.0))  # still: the hand holds it
+        with pytest.raises(Refused, match="holds the pendulum up"):
+            s.command({"type": "regulate", "K": [40.13, -63.95, 19.30, 2.16]}, now())
+        reply = s.command({"type": "balance", "K": K}, now())
+        t0 = reply["t_applied_s"]
+        assert any("saturation" in w for w in reply["warnings"])  # the catch from 5 deg: ~40 ms at the limit
+        run_until(s, t0 + 11.0)
+        engaged = s.describe()
+        assert engaged["mode"] == "balance" and engaged["balance_engaged"] and not engaged["held_up"]
+        reply = s.command({"type": "tap", "alpha_dot_rad_s": math.pi / 2}, now())
+        t_tap = reply["t_applied_s"]
+        run_until(s, t_tap + 6.0)
+        assert s.state.value == "running" and s.mode == "balance"
+    finally:
+        s.close()
+    r = rows(sent)
+    up = up_deg(r)
+    hold = (r[:, 0] >= t0 + 1.0) & (r[:, 0] < t0 + 11.0)
+    assert np.abs(up[hold]).max() < 2.0, np.abs(up[hold]).max()  # measured 0.7 deg
+    after = r[:, 0] >= t_tap
+    assert 8.0 < np.abs(up[after]).max() < 14.0 and np.abs(up[r[:, 0] >= t_tap + 5.0]).max() < 1.5
+    lo, hi = RIG.window_m
+    assert lo < plant.x_min and plant.x_max < hi  # recovered within the window
+    assert not {"fall", "x_limit", "end_stop", "stall"} & set(events(sent)), events(sent)
+
+
+def test_started_25_degrees_from_upright_it_is_refused_before_any_volt():
+    plant, s, sent = sip_session(25.0)
+    try:
+        run_until(s, 0.2)
+        with pytest.raises(Refused, match=r"\+25\.0 deg from upright.*within \+/-10 deg") as refused:
+            s.command({"type": "balance", "K": K}, now())
+        assert refused.value.status == 422
+        run_until(s, s.t_s + 0.5)
+        assert s.mode == "off" and s.describe()["held_up"]
+    finally:
+        s.close()
+    assert not np.any(rows(sent)[:, 3])  # not a volt
+
+
+def test_a_fall_trips_the_motor_off_with_its_event():
+    plant, s, sent = sip_session(0.0)
+    try:
+        run_until(s, 0.1)
+        s.command({"type": "balance", "K": K}, now())
+        run_until(s, s.t_s + 1.0)
+        plant.tap(4.0)  # no volt recovers this (the rig would refuse it as a tap: the twin's own hand here)
+        event = run_to_event(s, "fall", "x_limit", within_s=3.0)
+        assert s.state.value == "tripped" and "motor cut to 0 V" in event["detail"]
+        run_until(s, s.t_s + 0.2)
+    finally:
+        s.close()
+    assert "end_stop" not in events(sent)[: events(sent).index(event["kind"]) + 1]
+
+
+def test_the_gantrys_session_refuses_the_sips_commands_and_the_hand_raises_only_with_the_motor_off():
+    plant = FastTwin(0.3)
+    s, _ = rig_session(plant)
+    try:
+        run_until(s, 0.1)
+        with pytest.raises(Refused, match="kind 'ip02_sip'"):
+            s.command({"type": "balance", "K": K}, now())
+    finally:
+        s.close()
+    plant, s, _ = sip_session(0.0)
+    try:
+        run_until(s, 0.1)
+        s.command({"type": "balance", "K": K}, now())
+        run_until(s, s.t_s + 0.5)
+        with pytest.raises(Refused, match="stop first") as refused:
+            s.command({"type": "raise", "alpha_deg": 3.0}, now())
+        assert refused.value.status == 409
+        s.command({"type": "stop"}, now())
+        s.command({"type": "raise", "alpha_deg": -3.0}, now())
+        run_until(s, s.t_s + 0.5)
+        assert s.describe()["held_up"] and s.describe()["alpha_up_deg"] == pytest.approx(-3.0, abs=0.1)
+    finally:
+        s.close()
