@@ -2,6 +2,7 @@
 import { esc, fmt, get, showError } from "./api.js";
 import { ControlPart } from "./control.js";
 import { Crane } from "./crane.js";
+import { Inverted } from "./inverted.js";
 import { Explorer } from "./explore.js";
 import { num, setBounds } from "./form.js";
 import { Live, LiveView } from "./live.js";
@@ -207,6 +208,7 @@ const model = new ModelPart(live, state, notebook);
 new BodePart(live, state, notebook);
 controls = [new ControlPart("part3", live, state, notebook), new ControlPart("part4", live, state, notebook)];
 window.gantry.crane = new Crane(live, notebook);
+window.gantry.inverted = new Inverted(notebook);
 window.gantry.report = new Report(notebook); // after the parts: each part's discussion goes at its end
 window.gantry.explorer = new Explorer();
 window.gantry.rigcheck = new RigCheck(live, notebook);

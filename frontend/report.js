@@ -4,9 +4,9 @@
 import { api, esc, post, showError } from "./api.js";
 
 const $ = (id) => document.getElementById(id);
-const PARTS = [["i", "part1"], ["ii", "part2"], ["iii", "part3"], ["iv", "part4"], ["crane", "crane"]];
+const PARTS = [["i", "part1"], ["ii", "part2"], ["iii", "part3"], ["iv", "part4"], ["crane", "crane"], ["balance", "inverted"]];
 const PLANS = { free_swing: "free swing", sine_test: "sine test", bode_sweep: "Bode sweep", tap_response: "tap response",
-  step_response: "step response", shaped_move: "crane move" };
+  step_response: "step response", shaped_move: "crane move", balance_tap: "balance tapped" };
 const FORMATS = ["pdf", "html", "ipynb", "zip"];
 
 export class Report {
@@ -35,7 +35,7 @@ export class Report {
     if (!section) return;
     const box = document.createElement("div");
     box.className = "discussion";
-    const what = key === "crane" ? "the crane moves" : `part (${key})`;
+    const what = { crane: "the crane moves", balance: "the balance" }[key] || `part (${key})`;
     box.innerHTML = `<h3><label for="discussion-${key}">Discussion of ${what}, for the report</label></h3>` +
       `<textarea id="discussion-${key}" rows="4" maxlength="20000" placeholder="What the runs show, and why they differ from the twin"></textarea>` +
       `<span id="discussion-${key}-saved" class="muted" aria-live="polite"></span>`;

@@ -94,6 +94,18 @@ def notebook_tables(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
         mt_m, mt_p = _both(r, "move_time_s")
         tc.append([r["params"]["shaper"], r["result"]["distance_m"], sw_p, sw_m, mt_p, mt_m,
                    _both(r, "peak_voltage_v")[0], r["id"]])
+    ts = []
+    for r in (r for r in done if r["plan"] == "balance_tap"):
+        pk_m, pk_p = _both(r, "peak_alpha_deg")
+        st_m, st_p = _both(r, "alpha_settling_time_s")
+        tr_m, tr_p = _both(r, "max_travel_m")
+        ts.append([r["result"]["tap_alpha_dot_rad_s"], ", ".join(f"{k:.1f}" for k in r["result"]["K"]), pk_p, pk_m,
+                   st_p, st_m, tr_p, tr_m, _both(r, "peak_voltage_v")[0], r["id"]])
+    balance = [{"id": "tableS", "title": "Table S - the inverted pendulum balanced and tapped: its recovery, twin "
+                                         "(predicted) and experiment", "columns": [
+        "tap (rad/s)", "K", "peak alpha from upright predicted (deg)", "peak alpha from upright measured (deg)",
+        "tau_s alpha predicted (s)", "tau_s alpha measured (s)", "cart travel predicted (m)",
+        "cart travel measured (m)", "peak voltage measured (V)", "run"], "rows": ts}]
     crane = [{"id": "tableC", "title": "Table C - crane anti-sway: the sway left after the move, twin (predicted) "
                                        "and experiment", "columns": [
         "shaper", "move (m)", "residual sway predicted (deg)", "residual sway measured (deg)",
@@ -122,4 +134,5 @@ def notebook_tables(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "overshoot measured (%)", "final x_c measured (m)",
             "peak voltage measured (V)", "run"], "rows": t78},
         *(crane if tc else []),  # the crane's, when the notebook has crane moves (else as the course's report)
+        *(balance if ts else []),  # the inverted pendulum's, when it has balance runs
     ]

@@ -307,6 +307,21 @@ def report_tables(kept: list[dict[str, Any]], params: GantryParams) -> list[Tabl
                             "shaper steps x_ref at its impulses (Singer and Seering). The residual sway is the peak "
                             "|α| from 2 s after the last step, for 4 s; the move's time, until the cart stays within "
                             "5 mm of its target. The twin starts from the state the rig measured at the move."))
+    balances = [r for r in kept if r["plan"] == "balance_tap"]
+    if balances:
+        rows = []
+        for r in balances:
+            res = r["result"]
+            rows += [Row(f"peak |α| from upright, a {fmt(r['params']['alpha_dot_rad_s'], 'rate')} rad/s tap (run "
+                         f"{r['id']})", list(_metric(r, "peak_alpha_deg")), "deg"),
+                     Row("τ_s (α), 5 % of its peak", list(_metric(r, "alpha_settling_time_s")), "time"),
+                     Row("cart travel", list(_metric(r, "max_travel_m")), "metre"),
+                     Row("peak |V|", list(_metric(r, "peak_voltage_v")), "volt")]
+        tables.append(Table("S", "the inverted pendulum balanced and tapped: its recovery", ["variable", "twin",
+                            "experiment", "units"], rows, "balance",
+                            "The balance v = -K [x_c - x_ref, α, ẋ_c, α̇], α from upright (Quanser's SIP "
+                            "convention), engaged within 10° of upright and holding the cart where it engaged; a fall "
+                            "beyond 20° stops the motor. The twin starts from the state the rig measured at the tap."))
     if not taps:
         tables.append(Table("5–6", "state feedback after a tap", ["variable", "value", "units"], [], "iii",
                             "No tap response kept."))

@@ -80,8 +80,8 @@ class SimPlant:
     def held_up(self) -> bool:
         return self.core.held_up
 
-    def hold_up(self, alpha_rad: float | None) -> None:
-        self.core.hold_up(alpha_rad)
+    def hold_up(self, alpha_rad: float | None, x_m: float | None = None) -> None:
+        self.core.hold_up(alpha_rad, x_m)
 
     def hold_cart(self, held: bool) -> None:
         self.core.hold_cart = held

@@ -47,6 +47,14 @@ def raise_angle(alpha_deg: float, mode: str) -> float:
     return math.pi + math.radians(alpha_deg)
 
 
+def slide_to(at_m: float | None, rig: RigConfig) -> float | None:
+    """Where the twin's hand slides the cart as it raises the pendulum: inside the travel window, or 422."""
+    lo, hi = rig.window_m
+    if at_m is not None and not lo <= at_m <= hi:
+        raise unprocessable("at_m", f"the cart can be slid within {window_text(rig)}, got {at_m:g} m")
+    return at_m
+
+
 def vet_balance(K: list[float], x0: tuple[float, float, float, float], params: GantryParams, rig: RigConfig,
                 twin: bool) -> tuple[Balance, list[str]]:
     """The balance law for K, or Refused before any volt: K beyond the rig's bounds, the pendulum out of the

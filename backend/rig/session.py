@@ -344,9 +344,10 @@ class RigSession:
                 raise unprocessable("type", "on the real rig, bring the pendulum up by hand: an armed 'balance' "
                                             "engages when it is within the window of upright")
             up = bal.raise_angle(float(cmd["alpha_deg"]), self.mode)
+            at = bal.slide_to(cmd.get("at_m"), self.rig)
 
             def hold() -> None:
-                self.plant.hold_up(up)  # type: ignore[attr-defined]
+                self.plant.hold_up(up, at)  # type: ignore[attr-defined]
                 self._publish({"type": "state", **self.describe()})
             self._apply(hold, deadline)
         elif kind == "sine":

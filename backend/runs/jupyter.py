@@ -12,6 +12,8 @@ from typing import Any
 
 from ..errors import finite
 
+DISCUSSED = {"crane": "the crane moves", "balance": "the balance"}  # the other labs' parts, in a heading
+
 INTRO = """# {title}
 
 gantry-lab notebook `{nid}`: {n} run(s). This notebook loads each run's recording (at the full sample
@@ -88,6 +90,15 @@ def recompute(run):
                                "peak_voltage_v": float(np.max(np.abs(w[:, 3])))},
                               {"residual_sway_deg": math.degrees(p_sway), "move_time_s": p_time,
                                "peak_voltage_v": r.peak_voltage_v})
+    elif plan == "balance_tap":  # the inverted pendulum: alpha from upright, the cart's window mid-track
+        from gantry_core.sip import sip_rig
+
+        w = measure.cut_window(data, run["t_stimulus_s"], p["duration_s"], rate)
+        m, _ = measure.tap_metrics(w[:, 0], w[:, 1], measure.from_upright(w[:, 2]), w[:, 3])
+        r = measure.predict_balance_tap(p["K"], pred.get("x_ref_m"), pred["start_state"], p["duration_s"], params,
+                                        sip_rig(rig))
+        res["metrics"] = pair(m, measure.tap_metrics(r.t_s, r.x_meas_m, measure.from_upright(r.alpha_meas_rad),
+                                                     r.v_applied_v)[0])
     elif plan == "step_response":
         w = measure.cut_window(data, run["t_stimulus_s"], p["duration_s"], rate)
         m, _ = measure.step_metrics(w[:, 0], w[:, 1], w[:, 2], w[:, 3], p["target_m"])
@@ -147,7 +158,7 @@ def notebook_json(nb: dict[str, Any], runs: list[dict[str, Any]], base_url: str,
     tables = tables if tables is not None else notebook_tables(runs)
     cells = [
         v4.new_markdown_cell(INTRO.format(title=nb["title"], nid=nb["id"], n=len(runs), base=base_url)),
-        *[v4.new_markdown_cell(f"**Discussion of {'the crane moves' if part == 'crane' else f'part ({part})'}**"
+        *[v4.new_markdown_cell(f"**Discussion of {DISCUSSED.get(part, f'part ({part})')}**"
                                f"\n\n{text}")
           for part, text in sorted((nb.get("discussion") or {}).items(), key=lambda kv: _order(kv[0]))
           if text.strip()],

@@ -42,7 +42,8 @@ from .figures import run_figure, svg
 from .jupyter import notebook_json
 
 PLAN_NAMES = {"free_swing": "free swing", "sine_test": "sine test", "bode_sweep": "Bode sweep",
-              "tap_response": "tap response", "step_response": "step response", "shaped_move": "crane move"}
+              "tap_response": "tap response", "step_response": "step response", "shaped_move": "crane move",
+              "balance_tap": "balance tapped"}
 
 
 def window_of(run: dict[str, Any]) -> tuple[float, float] | None:
@@ -50,7 +51,7 @@ def window_of(run: dict[str, Any]) -> tuple[float, float] | None:
     t0, p = run.get("t_stimulus_s"), run["params"]
     if t0 is None or run["state"] != "done":
         return None
-    if run["plan"] in ("tap_response", "step_response", "free_swing"):
+    if run["plan"] in ("tap_response", "step_response", "free_swing", "balance_tap"):
         return t0, float(p["duration_s"])
     if run["plan"] in ("sine_test", "shaped_move"):
         return t0, float(run["result"]["length_s"])

@@ -198,7 +198,7 @@ class NotebookIn(Strict):
     title: str = Field("gantry lab", min_length=1, max_length=200)
 
 
-Part = Literal["i", "ii", "iii", "iv", "crane"]
+Part = Literal["i", "ii", "iii", "iv", "crane", "balance"]
 
 
 class NotebookPatch(Strict):
@@ -206,7 +206,8 @@ class NotebookPatch(Strict):
     title: str | None = Field(None, min_length=1, max_length=200)
     section: str | None = Field(None, max_length=100, description="the lab section, e.g. 'Tuesday 2 pm, bench 3'")
     discussion: dict[Part, Annotated[str, Field(max_length=20000)]] | None = Field(
-        None, description="each part's discussion ('i' to 'iv', and 'crane'), as the report prints it; a part left out is kept")
+        None, description="each part's discussion ('i' to 'iv', 'crane' and 'balance'), as the report prints it; a "
+                          "part left out is kept")
     failed_runs: Literal["appendix", "drop"] | None = Field(
         None, description="where the report puts failed and interrupted runs: an appendix, or nowhere")
     left_out: list[Annotated[str, Field(min_length=1, max_length=40)]] | None = Field(

@@ -93,6 +93,9 @@ class RaiseCmd(Strict):
 
     type: Literal["raise"]
     alpha_deg: float = Field(ge=-45, le=45)
+    at_m: float | None = Field(None, ge=-1.0, le=1.0, description="the other hand slides the cart here first, the "
+                                                                  "motor off (inside the travel window; default: "
+                                                                  "where it is)")
 
 
 class TapCmd(Strict):

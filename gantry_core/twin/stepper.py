@@ -135,13 +135,16 @@ class TwinPlantCore:
         """Whether a hand holds the pendulum still (the inverted pendulum before its balance engages)."""
         return self._held_up
 
-    def hold_up(self, alpha_rad: float | None) -> None:
+    def hold_up(self, alpha_rad: float | None, x_m: float | None = None) -> None:
         """A hand holds the pendulum still at ``alpha_rad`` (report eq. (1)'s angle: pi is upright), the cart at
-        rest; the state then stays as it is, sample after sample, until ``hold_up(None)`` lets go (a motor at
-        0 V, as it is until a balance engages, keeps the cart still)."""
+        rest (slid by the other hand to ``x_m``, if given); the state then stays as it is, sample after sample,
+        until ``hold_up(None)`` lets go (a motor at 0 V, as it is until a balance engages, keeps the cart
+        still)."""
         if alpha_rad is None:
             self._held_up = False
             return
+        if x_m is not None:
+            self.x[0] = float(x_m)
         self.x[1], self.x[2], self.x[3] = float(alpha_rad), 0.0, 0.0
         self._held_up = True
 

@@ -71,7 +71,7 @@ def test_started_5_degrees_from_upright_it_holds_within_2_degrees_and_recovers_a
 
 
 def test_started_25_degrees_from_upright_it_is_refused_before_any_volt():
-    plant, s, sent = sip_session(25.0)
+    _, s, sent = sip_session(25.0)
     try:
         run_until(s, 0.2)
         with pytest.raises(Refused, match=r"\+25\.0 deg from upright.*within \+/-10 deg") as refused:

@@ -358,11 +358,13 @@ def test_the_shapers_robustness_on_the_twin_with_the_pendulum_up_to_30_percent_o
 
 
 def test_the_labs_are_listed_as_data_with_each_runs_inputs_and_bounds(api):
-    """GET /api/labs: the course's gantry lab (its four parts) and the crane's, each run's inputs and bounds
+    """GET /api/labs: the course's gantry lab (its four parts), the crane's and the inverted pendulum's, each run's
+    inputs and bounds
     from the server's own plan schemas; every plan a student runs belongs to a part (centring and the rig
     check are the rig's own)."""
     labs = {lab["key"]: lab for lab in api.get("/api/labs").json()}
-    assert list(labs) == ["gantry", "crane"] and {lab["rig"] for lab in labs.values()} == {"ip02_spg"}
+    assert list(labs) == ["gantry", "crane", "inverted"]
+    assert [lab["rig"] for lab in labs.values()] == ["ip02_spg", "ip02_spg", "ip02_sip"]
     assert [p["key"] for p in labs["gantry"]["parts"]] == ["i", "ii", "iii", "iv"]
     assert [p["tables"] for p in labs["gantry"]["parts"]] == [["1"], ["2", "3", "4"], ["5", "6"], ["7", "8"]]
     (crane,) = labs["crane"]["parts"]

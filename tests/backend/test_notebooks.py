@@ -330,3 +330,50 @@ def test_a_notebook_with_crane_moves_reports_them_in_a_crane_part_of_their_own(l
     got = _execute(nbformat.reads(book.text, as_version=4), tmp_path)
     assert got["worst_relative_difference"]["tableC"] < 1e-6 and max(got["worst_relative_difference"].values()) < 1e-6
     assert c.get(f"/api/notebooks/{nid}/report", params={"format": "zip"}).status_code == 200
+
+
+def test_a_notebook_with_a_balance_run_reports_the_inverted_pendulum_in_a_part_of_its_own(lab, browser, tmp_path,
+                                                                                           monkeypatch):
+    """The inverted pendulum's balance_tap run (a twin of kind ip02_sip) gets its part after the course's four:
+    Table S, measured beside the twin, in the HTML and the PDF; the Jupyter notebook measures and predicts it
+    again to 1e-6."""
+    from gantry_core.sip import balance_gains
+
+    c, _, _ = lab
+    nid = c.post("/api/notebooks", json={"title": "balance, group 3"}).json()["id"]
+    r = c.post("/api/sessions", json={"backend": "sim", "imperfect": False, "kind": "ip02_sip", "alpha0_deg": 3.0})
+    assert r.status_code == 201, r.text
+    sid, token = r.json()["id"], c.headers["authorization"].split()[1]  # Ada's session: her token operates it
+    try:
+        rid = c.post(f"/api/sessions/{sid}/runs", headers=auth(token),
+                     json={"plan": "balance_tap", "K": [float(k) for k in balance_gains()], "notebook_id": nid,
+                           "unattended": True}).json()["id"]
+        run = Op.finish(type("O", (), {"c": c, "id": sid})(), rid)  # type: ignore[arg-type]
+    finally:
+        c.delete(f"/api/sessions/{sid}", headers=auth(token))
+    assert run["state"] == "done", run["reason"]
+    c.patch(f"/api/notebooks/{nid}", json={"discussion": {"balance": "The cart ran 0.32 m to catch the tap."}})
+    r = c.get(f"/api/notebooks/{nid}/report", params={"format": "html"})
+    assert r.status_code == 200, r.text[:300]
+    path = tmp_path / "balance.html"
+    path.write_text(r.text)
+    ctx = browser.new_context()
+    page = ctx.new_page()
+    page.goto(path.as_uri())
+    ids = page.eval_on_selector_all("table:not(.matrix)", "ts => ts.map(t => t.id)")
+    rows = page.eval_on_selector_all("#table-S tbody tr", "rs => rs.map(r => Array.from(r.cells).map(c => c.innerText))")
+    figures = page.locator("#part-balance figure svg").count()
+    ctx.close()
+    assert ids[-1] == "table-S" and figures == 1
+    peak = run["result"]["metrics"]["peak_alpha_deg"]
+    assert rows[0][0].startswith("peak |α| from upright, a 1.571 rad/s tap")
+    assert rows[0][1:] == [f"{peak['predicted']:.2f}", f"{peak['measured']:.2f}", "deg"]
+    _, text = pdf_text(c.get(f"/api/notebooks/{nid}/report", params={"format": "pdf"}).content, tmp_path)
+    part = text[text.index("Balance: the inverted pendulum"):]
+    assert "Table S:" in part and "The cart ran 0.32 m to catch the tap." in part
+    ts = next(t for t in c.get(f"/api/notebooks/{nid}").json()["tables"] if t["id"] == "tableS")
+    assert ts["rows"][0][-1] == rid and ts["rows"][0][3] == pytest.approx(peak["measured"])
+    book = c.get(f"/api/notebooks/{nid}/report", params={"format": "ipynb"})
+    monkeypatch.setenv("GANTRY_TOKEN", c.headers["authorization"].split()[1])
+    got = _execute(nbformat.reads(book.text, as_version=4), tmp_path)
+    assert got["worst_relative_difference"]["tableS"] < 1e-6 and max(got["worst_relative_difference"].values()) < 1e-6

@@ -345,3 +345,42 @@ def test_the_crane_tab_previews_a_zv_shaper_on_the_twin_and_runs_the_move(page, 
     assert measured == pytest.approx(predicted, abs=0.1), run  # a perfect twin, both as its encoders read (0.088 deg)
     assert "of sway left (the twin predicted" in page.inner_text("#cr-status")
     page.screenshot(path=str(shots / "crane.png"), full_page=True)
+
+
+def test_the_inverted_pendulum_tab_designs_balances_and_runs_the_tap_test(page, shots):
+    """The inverted pendulum from the page, in a twin session of its own (kind ip02_sip): the lab's text from
+    GET /api/labs, the courseware's LQR (gantry_core's own, computed here apart), a balance that holds, and the
+    balance test's row in Table S beside the twin's prediction."""
+    from gantry_core.sip import balance_gains
+
+    tab(page, "inverted")
+    page.wait_for_function("document.getElementById('inv-title').textContent.startsWith('Balance on the inverted')")
+    assert "Quanser's single inverted pendulum" in page.inner_text("#inv-text")
+    page.fill("#inv-start", "25")
+    page.click("#inv-open")
+    page.wait_for_function("window.gantry.inverted.live.session && window.gantry.inverted.live.t.length > 50")
+    page.wait_for_function("document.getElementById('inv-gains').textContent.startsWith('K = [')")
+    K = [float(k) for k in balance_gains()]
+    assert page.evaluate("window.gantry.inverted.K") == pytest.approx(K, rel=1e-9)
+    assert f"{K[1]:.2f}" in page.inner_text("#inv-gains")
+    page.click("#inv-balance")  # 25 deg from upright: refused, next to the buttons, before a volt
+    page.wait_for_function("document.getElementById('inv-error').textContent.includes('deg from upright')")
+    assert "+25.0 deg from upright" in page.inner_text("#inv-error")
+    page.fill("#inv-start", "5")
+    page.click("#inv-raise")
+    page.wait_for_function("window.gantry.inverted.live.session.held_up === true && "
+                           "Math.abs(window.gantry.inverted.live.session.alpha_up_deg - 5) < 0.2")
+    page.click("#inv-balance")
+    page.wait_for_function("window.gantry.inverted.live.session.mode === 'balance'")
+    assert page.inner_text("#inv-error") == ""
+    page.wait_for_function("document.getElementById('inv-chart').data && document.getElementById('inv-chart').data.length === 2")
+    page.click("#inv-run")
+    page.wait_for_function("document.getElementById('inv-status').textContent.startsWith('recovered')", timeout=90_000)
+    rows = page.evaluate("Array.from(document.querySelectorAll('#inv-table tbody tr')).map(r => "
+                         "Array.from(r.cells).map(c => c.innerText))")
+    tap, peak_p, peak_m = float(rows[-1][0]), float(rows[-1][2]), float(rows[-1][3])  # Table S's columns
+    assert tap == pytest.approx(math.pi / 2, abs=0.1) and peak_m == pytest.approx(peak_p, abs=0.3), rows[-1]
+    assert 8.0 < peak_m < 14.0  # the twin's 10.9 deg (tests/core/test_sip.py)
+    page.screenshot(path=str(shots / "inverted.png"), full_page=True)
+    page.click("#inv-close")
+    page.wait_for_function("document.getElementById('inv-open').hidden === false")

@@ -18,7 +18,7 @@ pytestmark = pytest.mark.browser
 
 AXE = Path(__file__).resolve().parents[2] / "node_modules" / "axe-core" / "axe.min.js"
 WIDTHS = {"1440": (1440, 900), "1024": (1024, 768), "390": (390, 844)}
-TABS = ["part1", "part2", "part3", "part4", "crane", "explore", "recordings", "commission"]
+TABS = ["part1", "part2", "part3", "part4", "crane", "inverted", "explore", "recordings", "commission"]
 
 
 def axe_violations(pg) -> list[str]:
@@ -58,7 +58,7 @@ def test_every_tab_at_every_width_by_touch_and_keyboard_with_stop_in_sight_and_a
         # the keyboard: one tab stop for the tab list, arrows, Home and End move and select
         pg.focus("[data-tab=part1]")
         pg.tap("[data-tab=part1]")
-        for expected in ["part2", "part3", "part4", "crane", "explore", "recordings", "commission", "part1"]:
+        for expected in ["part2", "part3", "part4", "crane", "inverted", "explore", "recordings", "commission", "part1"]:
             pg.keyboard.press("ArrowRight")
             assert pg.evaluate("document.activeElement.dataset.tab") == expected
             assert pg.is_visible(f"#{expected}")
