@@ -15,7 +15,7 @@ from typing import Any
 from fastapi import HTTPException
 
 from gantry_core import GantryParams
-from gantry_core.sip import sip_rig
+from gantry_core.sip import sip_params, sip_rig
 from gantry_core.twin import RigConfig
 
 from .access import private
@@ -127,6 +127,8 @@ class Lab:
         drawn within the rig's tolerances, seeded (gantry_core.twin.imperfect). ``kind`` "ip02_sip": the inverted
         pendulum (gantry_core.sip), on the twin held up by hand at ``alpha0_deg`` from upright."""
         s = self.settings
+        if backend == "quanser":
+            kind = s.board_kind  # what is mounted on the board (a queue's turn opens it as it is)
         reg = await asyncio.to_thread(self.broker.rig, rig) if rig is not None and self.broker is not None else None
         if reg is not None and reg["kind"] == "quanser" and not signed_in:
             raise HTTPException(401, detail=f"the rig {rig!r} is a board: it is operated by a student of the class or "
@@ -162,7 +164,7 @@ class Lab:
         if backend == "quanser":  # the board's accepted calibration is its model (for predictions and pre-checks)
             cal = await asyncio.to_thread(self.runs.store.calibration, self.board)
             fitted = {k: v for k, v in (cal or {}).get("fitted", {}).items() if k != "gain"}
-            rig_params = GantryParams(**fitted) if fitted else None
+            rig_params = (sip_params(**fitted) if kind == "ip02_sip" else GantryParams(**fitted) if fitted else None)
             plant_params = None
         else:
             rig_params = GantryParams.preset(pendulum, cart_weight)  # type: ignore[arg-type]

@@ -22,6 +22,10 @@ class Settings(BaseSettings):
     host: str = "127.0.0.1"
     port: int = 8000
     backend: Literal["sim", "quanser"] = "sim"
+    board_kind: Literal["ip02_spg", "ip02_sip"] = Field(
+        "ip02_spg", description="what is mounted on this server's board: the gantry's hanging pendulum (SPG) or the "
+                                "single inverted pendulum (SIP, the cart at mid-track when a session opens); every "
+                                "board session is of this kind")
     data_dir: Path = Path("gantry-data")
     quanser_board: str = "q2_usb"
     quanser_board_id: str = "0"

@@ -56,6 +56,8 @@ FAULTS = {
     "missed_samples": "the chance per sample that the host stalls 10 ms (the loop falls behind the clock)",
     "stall": "true: the host stalls for 3 watchdog timeouts every 50 samples",
     "fail_on": "{call name: error code}: that call raises HILError",
+    "start_from_left_m": "where the cart stands on the track when the board opens, m from the left stop (0.1; "
+                         "mid-track, 0.407, for the inverted pendulum)",
 }
 
 K_EC = 22.75e-6
@@ -166,7 +168,8 @@ class HIL:
         self.faults: dict[str, Any] = {}
         self._poll_control(force=True)
         self.true_params = GantryParams(**self.faults.get("true_params", {}))
-        self.plant = TwinPlantCore(params=self.true_params, rig=RigConfig(K_EC=0.0, K_EP=0.0))
+        self.plant = TwinPlantCore(params=self.true_params, rig=RigConfig(
+            K_EC=0.0, K_EP=0.0, start_from_left_m=float(self.faults.get("start_from_left_m", 0.1))))
         # the physics behind the double is numba code: load (or compile) it now, as the board opens, not in the
         # loop's first sample, where the load (100-300 ms, seconds on a cold cache) would expire the watchdog
         TwinPlantCore(rig=RigConfig(K_EC=0.0, K_EP=0.0)).apply(0.0)

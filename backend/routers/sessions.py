@@ -100,11 +100,17 @@ async def create(request: Request, body: Annotated[SessionIn | None, Body()] = N
     backend = body.backend or lab.settings.backend  # on a board's server, {} is the board, not a twin
     who = await person(lab, authorization, request)
     pendulum = (sel.pendulum if sel else None) or "long"
+    kind = body.kind or (lab.settings.board_kind if backend == "quanser" else "ip02_spg")
     # the SIP's cart carries no weight (the courseware's NO_LOAD), the gantry's does, unless the model says
-    cart_weight = body.kind != "ip02_sip" if sel is None or sel.cart_weight is None else sel.cart_weight
-    if body.kind == "ip02_sip" and (body.rig is not None or backend == "quanser"):
-        raise unprocessable("kind", "the inverted pendulum (kind 'ip02_sip') runs on this server's twin for now "
-                                    "(backend 'sim'); on a board, and on an agent's rig, it is not offered yet")
+    cart_weight = kind != "ip02_sip" if sel is None or sel.cart_weight is None else sel.cart_weight
+    if backend == "quanser" and kind != lab.settings.board_kind:
+        raise unprocessable("kind", f"this server's board carries the {lab.settings.board_kind} (GANTRY_BOARD_KIND), "
+                                    f"not the {kind}: ask for that kind, or a twin (backend 'sim')")
+    if backend == "quanser" and body.alpha0_deg is not None:
+        raise unprocessable("alpha0_deg", "on a board the pendulum is brought up by hand: alpha0_deg is the twin's")
+    if kind == "ip02_sip" and body.rig is not None:
+        raise unprocessable("kind", "the inverted pendulum (kind 'ip02_sip') runs on this server's twin or board; "
+                                    "on an agent's rig it is not offered yet")
     if body.rig is not None:  # an agent's rig (the broker's): anyone on a twin, a student or the instructor on a board
         reg = await asyncio.to_thread(lab.broker.rig, body.rig) if lab.broker is not None else None
         if reg is not None and who.kind == "student":  # a student's turn: the queue's bookkeeping (slot, hand-over)
@@ -131,7 +137,7 @@ async def create(request: Request, body: Annotated[SessionIn | None, Body()] = N
             return created(s) | {"ticket": lab.turns.view(t, who)}
     imperfect = body.imperfect if body.imperfect is not None else who.kind == "student"
     return created(await lab.create(backend, pendulum, cart_weight, who.owner or client_of(request),
-                                    imperfect=imperfect, kind=body.kind, alpha0_deg=body.alpha0_deg))
+                                    imperfect=imperfect, kind=kind, alpha0_deg=body.alpha0_deg))
 
 
 def created(s: Session) -> dict[str, Any]:

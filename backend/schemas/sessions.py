@@ -19,10 +19,10 @@ class SessionIn(Strict):
     imperfect: bool | None = Field(None, description="this server's twin as imperfect as a rig: friction, motor "
                                    "and pendulum drawn within the IP02's tolerances, noisy encoders, seeded (the seed "
                                    "and spread in the session's imperfection); default: on for a student of the class")
-    kind: Literal["ip02_spg", "ip02_sip"] = Field(
-        "ip02_spg", description="the rig's make-up: the gantry's hanging pendulum (SPG), or the single inverted "
-                                "pendulum (SIP: the long pendulum up, the cart without its weight, started at "
-                                "mid-track)")
+    kind: Literal["ip02_spg", "ip02_sip"] | None = Field(
+        None, description="the rig's make-up: the gantry's hanging pendulum (SPG), or the single inverted pendulum "
+                          "(SIP: the long pendulum up, the cart without its weight, started at mid-track); default: "
+                          "the twin's SPG, a board's what is mounted on it (GANTRY_BOARD_KIND)")
     alpha0_deg: float | None = Field(None, ge=-45, le=45, description="kind ip02_sip on the twin: the angle from "
                                      "upright at which the twin's hand holds the pendulum until a balance engages "
                                      "(default 0)")

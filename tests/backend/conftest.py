@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import json
+import os
 import sys
 import time
 from collections.abc import Iterator
@@ -122,3 +125,25 @@ def broker(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     yield url
     proc.terminate()
     proc.wait(10)
+
+
+@pytest.fixture
+def rig_priority() -> Iterator[None]:
+    """This process set up as a rig process sets itself up (backend.rig.worker.main) while a test runs a board
+    session in it: its threads (the board double's too, started from here) at the rig's priority, the GIL handed
+    over every 1 ms, and everything so far out of the collector's sight (a full collection of pytest's millions
+    of objects holds the GIL for tens of ms: on a busy machine, past the board's 100 ms watchdog). Done before
+    the board opens: its watchdog runs from then on."""
+    raised = False
+    with contextlib.suppress(OSError):
+        os.nice(-10)
+        raised = True
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(0.001)
+    gc.collect()
+    gc.freeze()
+    yield
+    gc.unfreeze()
+    sys.setswitchinterval(switch)
+    if raised:
+        os.nice(10)

@@ -122,3 +122,49 @@ def test_the_gantrys_session_refuses_the_sips_commands_and_the_hand_raises_only_
         assert s.describe()["held_up"] and s.describe()["alpha_up_deg"] == pytest.approx(-3.0, abs=0.1)
     finally:
         s.close()
+
+
+def test_on_the_board_the_balance_is_armed_until_the_student_brings_the_pendulum_up(fake_quanser, rig_priority):
+    """The board double in lockstep with the SIP mounted (the cart mid-track, no weight): the balance, sent with
+    the pendulum hanging, is armed (0 V, vetted from both edges of the window); brought within 10 deg of upright
+    by hand it engages and holds; pushed beyond 20 deg it trips 'fall', motor off."""
+    from backend.plants.quanser import QuanserPlant
+
+    fake_quanser.faults(start_from_left_m=0.407, true_params={"M_w": 0.0, "B_eq": 4.3})
+    s, sent = rig_session(QuanserPlant(), rig=RIG, params=P, kind="ip02_sip")
+    board = fake_quanser.board()
+    try:
+        run_until(s, 0.2, 10)
+        assert s.describe()["alpha_up_deg"] == pytest.approx(-180.0, abs=0.5)  # it hangs
+        with pytest.raises(Refused, match="bring the pendulum up by hand"):
+            s.command({"type": "raise", "alpha_deg": 3.0}, now())
+        reply = s.command({"type": "balance", "K": K}, now())
+        assert any(w.startswith("armed: 0 V until you bring the pendulum within +/-10 deg") for w in reply["warnings"])
+        run_until(s, s.t_s + 0.5, 10)
+        assert s.mode == "balance" and not s.describe()["balance_engaged"]
+        assert not any(v for _, v in fake_quanser.writes()[-50:] if v), "a volt while armed"
+        # the student's hand: the pendulum up to 25 deg from upright (outside the window: still 0 V), then on
+        # through the window at 1.7 rad/s (the law engages as it passes 10 deg), let go at 4 deg
+        board.plant.hold_up(math.pi + math.radians(25.0))
+        run_until(s, s.t_s + 0.5, 10)
+        assert not s.describe()["balance_engaged"] and not any(v for _, v in fake_quanser.writes()[-50:] if v)
+        board.plant.hold_up(None)
+        for deg in np.arange(25.0, 3.95, -0.1):  # the hand guides the pendulum (the cart free) and lets go as
+            if s.controller.engaged:             # the balance takes it (holding on, it would fight the law)
+                break
+            board.plant.x[1], board.plant.x[3] = math.pi + math.radians(deg), 0.0
+            run_until(s, s.t_s + 0.001, 10)
+        engaged_at = math.degrees(board.plant.x[1] - math.pi)
+        assert 9.0 < engaged_at <= 10.1, engaged_at
+        assert s.describe()["balance_engaged"], (s._last, board.plant.x, events(sent))
+        t0 = s.t_s
+        run_until(s, t0 + 5.0, 30)
+        r = rows(sent)
+        up = up_deg(r)[r[:, 0] >= t0 + 1.0]
+        assert np.abs(up).max() < 2.0, np.abs(up).max()
+        board.plant.x[3] += 3.0  # a shove no volt recovers
+        event = run_to_event(s, "fall", "x_limit", within_s=3.0)
+        assert s.state.value == "tripped" and "motor cut to 0 V" in event["detail"]
+    finally:
+        s.close()
+    assert board.stop_ticks == 0 and "watchdog" not in events(sent), events(sent)

@@ -127,3 +127,25 @@ def test_the_gantrys_session_refuses_balance_naming_the_kind(fast):
     finally:
         fast.delete(f"/api/sessions/{sid}", headers=auth(token))
     assert math.isfinite(COURSEWARE_K[0])
+
+
+def test_a_board_with_the_sip_mounted_opens_sessions_of_its_kind_only(fake_quanser, tmp_path):
+    """GANTRY_BOARD_KIND=ip02_sip: the board's sessions are the inverted pendulum's (its window mid-track, the
+    cart without its weight); asking it for the gantry's pendulum, or a twin's start angle, is a 422 naming why."""
+    from ..conftest import INSTRUCTOR
+
+    fake_quanser.faults(start_from_left_m=0.407)
+    with running_server(tmp_path, backend="quanser", board_kind="ip02_sip") as base, \
+            httpx.Client(base_url=base, timeout=60, headers=INSTRUCTOR) as c:
+        wrong = c.post("/api/sessions", json={"backend": "quanser", "kind": "ip02_spg"})
+        assert wrong.status_code == 422 and "carries the ip02_sip" in wrong.text, wrong.text
+        angle = c.post("/api/sessions", json={"backend": "quanser", "kind": "ip02_sip", "alpha0_deg": 5.0})
+        assert angle.status_code == 422 and "brought up by hand" in angle.text, angle.text
+        r = c.post("/api/sessions", json={"backend": "quanser"})
+        assert r.status_code == 201, r.text
+        d = r.json()["session"]
+        assert d["kind"] == "ip02_sip" and d["window_m"] == pytest.approx([-0.357, 0.357]) and not d["held_up"]
+        raised = c.post(f"/api/sessions/{r.json()['id']}/commands", json={"type": "raise", "alpha_deg": 2.0},
+                        headers={"Authorization": f"Bearer {r.json()['operator_token']}"})
+        assert raised.status_code == 422 and "by hand" in raised.text, raised.text
+        c.delete(f"/api/sessions/{r.json()['id']}", headers={"Authorization": f"Bearer {r.json()['operator_token']}"})

@@ -6,8 +6,6 @@ allows (the loop is the same code; only the pacing differs) and, in real time, o
 
 from __future__ import annotations
 
-import contextlib
-import gc
 import math
 import os
 import re
@@ -18,7 +16,6 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
@@ -125,28 +122,6 @@ def rig_session(plant, liveness_s: float = 1e9, clock: LoopClock | None = None, 
         out.close()
     s.close = close_all  # type: ignore[method-assign]
     return s, sent
-
-
-@pytest.fixture
-def rig_priority() -> Iterator[None]:
-    """This process set up as a rig process sets itself up (backend.rig.worker.main) while a test runs a board
-    session in it: its threads (the board double's too, started from here) at the rig's priority, the GIL handed
-    over every 1 ms, and everything so far out of the collector's sight (a full collection of pytest's millions
-    of objects holds the GIL for tens of ms: on a busy machine, past the board's 100 ms watchdog). Done before
-    the board opens: its watchdog runs from then on."""
-    raised = False
-    with contextlib.suppress(OSError):
-        os.nice(-10)
-        raised = True
-    switch = sys.getswitchinterval()
-    sys.setswitchinterval(0.001)
-    gc.collect()
-    gc.freeze()
-    yield
-    gc.unfreeze()
-    sys.setswitchinterval(switch)
-    if raised:
-        os.nice(10)
 
 
 def run_until(s: RigSession, t_s: float, timeout_s: float = 60.0) -> None:
