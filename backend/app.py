@@ -54,8 +54,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     for r in (health.router, labs.router, model.router, design.router, shaping.router, simulate.router,
               analysis.router):
         app.include_router(r)
-    from .routers import calibrate, explore, notebooks, people, recordings, rigs, runs, sessions
+    from .routers import calibrate, explore, lab_maps, notebooks, people, recordings, rigs, runs, sessions
 
+    app.include_router(lab_maps.router)  # before explore's: /api/explore/crane and /balance are their own
     app.include_router(explore.router)
     app.include_router(sessions.router)
     app.include_router(runs.router)

@@ -25,6 +25,7 @@ export class Crane {
         <label id="cr-swing" hidden><input id="cr-from-swing" type="checkbox"> <span id="cr-swing-text"></span></label>
         <button id="cr-preview" type="button">Preview on the twin</button>
         <button id="cr-run" type="button" data-operator>Run the move</button>
+        <button id="cr-tune" type="button">Auto-tune: shaper × cart loop</button>
         <span id="cr-status" class="muted" aria-live="polite"></span><span class="error" id="cr-error" role="alert"></span>
       </div>
       <div id="cr-chart" class="chart mid" role="figure" aria-describedby="cr-preview-table"
@@ -42,6 +43,7 @@ export class Crane {
         <tbody><tr><td colspan="6" class="muted">no crane moves yet</td></tr></tbody></table>`;
     $("cr-preview").addEventListener("click", () => this.preview());
     $("cr-run").addEventListener("click", () => this.run());
+    $("cr-tune").addEventListener("click", () => this.tune());
     notebook.on((nb) => this.runs(nb));
   }
 
@@ -49,7 +51,7 @@ export class Crane {
     const f = nums({ distance_m: "cr-distance" });
     if (!f) return null;
     const swing = this.swing && $("cr-from-swing").checked ? this.swing : {}; // part (i)'s ω_p and ζ, if chosen
-    return { ...f, kind: $("cr-kind").value, ...swing };
+    return { ...f, kind: $("cr-kind").value, ...swing, ...(this.gains ? { cart_gains: this.gains } : {}) };
   }
 
   async preview() {
@@ -58,7 +60,8 @@ export class Crane {
     const kind = f.kind === "none" ? "zv" : f.kind; // a step alone has nothing to preview against: ZV beside it
     $("cr-status").textContent = "moving the twin…";
     try {
-      const s = await post("/api/shaper", { kind, distance_m: f.distance_m, omega_rad_s: f.omega_rad_s, zeta: f.zeta });
+      const s = await post("/api/shaper", { kind, distance_m: f.distance_m, omega_rad_s: f.omega_rad_s, zeta: f.zeta,
+        ...(f.cart_gains ? { cart_gains: f.cart_gains } : {}) });
       const row = (name, m, at) => `<tr><td>${name}</td><td>${at}</td><td>${fmt(m.residual_sway_deg, 2)}</td>` +
         `<td>${fmt(m.move_time_s, 2)}</td><td>${fmt(m.peak_voltage_v, 1)}</td></tr>`;
       $("cr-preview-table").tBodies[0].innerHTML = row(NAME[s.kind], s.shaped, s.times_s.map((t) => fmt(t, 3)).join(", ")) +
@@ -89,9 +92,25 @@ export class Crane {
     $("cr-status").textContent = `running: ${NAME[f.kind]}, ${f.distance_m} m…`;
     try {
       const r = await this.nb.run({ plan: "shaped_move", shaper: f.kind, distance_m: f.distance_m,
-        omega_rad_s: f.omega_rad_s, zeta: f.zeta });
+        omega_rad_s: f.omega_rad_s, zeta: f.zeta, ...(f.cart_gains ? { cart_gains: f.cart_gains } : {}) });
       const m = r.result.metrics.residual_sway_deg;
       $("cr-status").textContent = `${NAME[f.kind]}: ${fmt(m.measured, 2)}° of sway left (the twin predicted ${fmt(m.predicted, 2)}°)`;
+    } catch (err) { showError($("cr-error"), err); $("cr-status").textContent = ""; }
+  }
+
+  // the map of shaper kinds by the cart loop's speed (POST /api/explore/crane): the fastest move within 1° of sway
+  async tune() {
+    showError($("cr-error"));
+    const f = nums({ distance_m: "cr-distance" }); if (!f) return;
+    $("cr-status").textContent = "mapping shapers by cart loop on the twin…";
+    try {
+      const m = await post("/api/explore/crane", { distance_m: f.distance_m });
+      if (!m.best) throw new Error(`none of the ${m.cells.length} designs keeps within 1° of sway and 90 % of the voltage`);
+      const b = m.best;
+      this.gains = b.K; $("cr-kind").value = b.inputs.shaper;
+      $("cr-status").textContent = `auto-tuned: ${NAME[b.inputs.shaper]} with the cart loop (${fmt(b.K[0], 1)} V/m, ` +
+        `${fmt(b.K[1], 1)} V·s/m): ${fmt(b.metrics.move_time_s, 2)} s, ${fmt(b.metrics.residual_sway_deg, 2)}° of sway ` +
+        `(${m.feasible} of ${m.cells.length} designs feasible); preview or run it`;
     } catch (err) { showError($("cr-error"), err); $("cr-status").textContent = ""; }
   }
 

@@ -27,6 +27,7 @@ export class Inverted {
         <label>Q diagonal <input id="inv-q" type="text" value="35, 350, 0.1, 0.1" size="16"></label>
         <label>R <input id="inv-r" type="number" value="0.02" step="0.01" min="0.0001"></label>
         <button id="inv-design" type="button">Design the balance (LQR)</button>
+        <button id="inv-tune" type="button">Auto-tune Q and R</button>
         <span id="inv-gains" class="muted" aria-live="polite"></span>
       </div>
       <div class="row">
@@ -42,6 +43,7 @@ export class Inverted {
     $("inv-open").addEventListener("click", () => this.open());
     $("inv-close").addEventListener("click", () => this.close());
     $("inv-design").addEventListener("click", () => this.design());
+    $("inv-tune").addEventListener("click", () => this.tune());
     $("inv-balance").addEventListener("click", () => this.act(() => this.live.command({ type: "balance", K: this.K })));
     $("inv-tap").addEventListener("click", () => this.act(() => this.live.command({ type: "tap", alpha_dot_rad_s: Math.PI / 2 })));
     $("inv-raise").addEventListener("click", () => this.act(async () => {
@@ -102,6 +104,22 @@ export class Inverted {
       $("inv-gains").innerHTML = `K = [${g.K.map((k) => fmt(k, 2)).join(", ")}]; poles ${g.closed_loop_poles.map(cx).join(", ")}` +
         (g.warnings.length ? `<br>${g.warnings.map(esc).join("<br>")}` : "");
       this.enable();
+    } catch (e) { showError($("inv-error"), e); }
+  }
+
+  // the map of the weight on α by R (POST /api/explore/balance): the balance that settles a π/2 tap soonest
+  async tune() {
+    showError($("inv-error"));
+    $("inv-gains").textContent = "mapping Q and R on the twin…";
+    try {
+      const m = await post("/api/explore/balance", {});
+      if (!m.best) throw new Error(`none of the ${m.cells.length} designs recovers the tap with the margins`);
+      const q = $("inv-q").value.split(/[,\s]+/).filter(Boolean).map(Number);
+      q[1] = Number(m.best.inputs.q_alpha.toPrecision(4));
+      $("inv-q").value = q.join(", "); $("inv-r").value = String(Number(m.best.inputs.R.toPrecision(4)));
+      await this.design();
+      $("inv-status").textContent = `auto-tuned (${m.feasible} of ${m.cells.length} designs feasible): the twin settles the tap in ` +
+        `${fmt(m.best.metrics.alpha_settling_time_s, 2)} s, peak ${fmt(m.best.metrics.peak_alpha_deg, 1)}°, the cart ${fmt(m.best.metrics.max_travel_m, 3)} m`;
     } catch (e) { showError($("inv-error"), e); }
   }
 

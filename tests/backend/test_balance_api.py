@@ -149,3 +149,32 @@ def test_a_board_with_the_sip_mounted_opens_sessions_of_its_kind_only(fake_quans
                         headers={"Authorization": f"Bearer {r.json()['operator_token']}"})
         assert raised.status_code == 422 and "by hand" in raised.text, raised.text
         c.delete(f"/api/sessions/{r.json()['id']}", headers={"Authorization": f"Bearer {r.json()['operator_token']}"})
+
+
+def test_the_balance_map_and_its_auto_tune_over_the_api(fast):
+    r = fast.post("/api/explore/balance", json={"q_alpha": {"lo": 30, "hi": 1000, "count": 4},
+                                                "R": {"lo": 0.005, "hi": 2.0, "count": 4}})
+    assert r.status_code == 200, r.text
+    out = r.json()
+    assert len(out["cells"]) == 16 and out["metric"] == "alpha_settling_time_s"
+    assert out["feasible"] == sum(c["feasible"] for c in out["cells"]) and 0 < out["feasible"] < 16
+    feasible = [c for c in out["cells"] if c["feasible"]]
+    assert out["best"]["metrics"]["alpha_settling_time_s"] == min(c["metrics"]["alpha_settling_time_s"]
+                                                                   for c in feasible)
+    assert all(c["broken"] for c in out["cells"] if not c["feasible"])
+    big = fast.post("/api/explore/balance", json={"R": {"lo": 0.01, "hi": 1, "count": 21}})
+    assert big.status_code == 422 and "count" in big.text
+    bad = fast.post("/api/explore/balance", json={"q_alpha": {"lo": 100, "hi": 10, "count": 3}})
+    assert bad.status_code == 422 and "must be below" in bad.text
+
+
+def test_the_crane_map_and_its_auto_tune_over_the_api(fast):
+    r = fast.post("/api/explore/crane", json={"kp": {"lo": 15, "hi": 60, "count": 3}})
+    assert r.status_code == 200, r.text
+    out = r.json()
+    assert len(out["cells"]) == 12 and {c["inputs"]["shaper"] for c in out["cells"]} == {"none", "zv", "zvd", "ei"}
+    tuned = out["best"]
+    assert tuned["inputs"]["shaper"] == "zv" and tuned["metrics"]["residual_sway_deg"] <= 1.0
+    assert tuned["metrics"]["move_time_s"] == min(c["metrics"]["move_time_s"] for c in out["cells"] if c["feasible"])
+    twice = fast.post("/api/explore/crane", json={"shapers": ["zv", "zv"]})
+    assert twice.status_code == 422 and "each kind once" in twice.text

@@ -344,6 +344,9 @@ def test_the_crane_tab_previews_a_zv_shaper_on_the_twin_and_runs_the_move(page, 
     assert measured <= math.degrees(step.residual_sway_rad) / 10
     assert measured == pytest.approx(predicted, abs=0.1), run  # a perfect twin, both as its encoders read (0.088 deg)
     assert "of sway left (the twin predicted" in page.inner_text("#cr-status")
+    page.click("#cr-tune")  # shaper kinds by cart loop: the fastest move within 1 deg of sway, ready to run
+    page.wait_for_function("document.getElementById('cr-status').textContent.startsWith('auto-tuned')", timeout=60_000)
+    assert page.input_value("#cr-kind") == "zv" and "of sway" in page.inner_text("#cr-status")
     page.screenshot(path=str(shots / "crane.png"), full_page=True)
 
 
@@ -381,6 +384,11 @@ def test_the_inverted_pendulum_tab_designs_balances_and_runs_the_tap_test(page, 
     tap, peak_p, peak_m = float(rows[-1][0]), float(rows[-1][2]), float(rows[-1][3])  # Table S's columns
     assert tap == pytest.approx(math.pi / 2, abs=0.1) and peak_m == pytest.approx(peak_p, abs=0.3), rows[-1]
     assert 8.0 < peak_m < 14.0  # the twin's 10.9 deg (tests/core/test_sip.py)
+    page.click("#inv-tune")  # the map of Q and R: its best fills the inputs and designs K with them
+    page.wait_for_function("document.getElementById('inv-status').textContent.startsWith('auto-tuned')", timeout=60_000)
+    q_alpha, r = float(page.input_value("#inv-q").split(",")[1]), float(page.input_value("#inv-r"))
+    assert page.evaluate("window.gantry.inverted.K") == pytest.approx(
+        [float(k) for k in balance_gains(Q=(35.0, q_alpha, 0.1, 0.1), R=r)], rel=1e-6)
     page.screenshot(path=str(shots / "inverted.png"), full_page=True)
     page.click("#inv-close")
     page.wait_for_function("document.getElementById('inv-open').hidden === false")
