@@ -37,7 +37,28 @@ def refuse_off_kind(kind: str, session_kind: str) -> None:
 def refuse_while_held(kind: str) -> None:
     if kind not in WHILE_HELD:
         raise unprocessable("type", f"'{kind}' is refused while the twin's hand holds the pendulum up: 'balance' "
-                                    "engages the balance from there, 'release' lets the pendulum fall")
+                                    "engages the balance from there; 'release' puts it at an angle from hanging "
+                                    "and lets go")
+
+
+GANTRY_LAWS = ("sine", "regulate", "track", "move", "centre", "pulse", "free_swing")
+HANGING_DEG = 30.0  # the gantry's laws and their coasting guard model a pendulum hanging within this of down
+
+
+def refuse_gantry_law(kind: str, mode: str, alpha_rad: float) -> None:
+    """On the inverted pendulum's rig the gantry's laws are for its pendulum hanging (fallen, at rest below the
+    cart): their vetting and the coasting guard model it there. While a balance runs, or with the pendulum up,
+    they are refused."""
+    if kind not in GANTRY_LAWS:
+        return
+    if mode == "balance":
+        raise Refused(409, f"'{kind}' is refused while the balance holds the pendulum up: 'stop' first (the "
+                           "pendulum then falls)")
+    down = abs(math.degrees(from_upright(alpha_rad))) - 180.0
+    if abs(down) > HANGING_DEG:
+        raise Refused(409, f"'{kind}' is for the pendulum hanging below the cart (the gantry's laws model it "
+                           f"there); it is {180.0 - abs(down):.0f} deg from upright: let it come to rest hanging, "
+                           "or 'balance' it")
 
 
 def raise_angle(alpha_deg: float, mode: str) -> float:
@@ -64,7 +85,10 @@ def vet_balance(K: list[float], x0: tuple[float, float, float, float], params: G
         spec = Balance(tuple(K), ENGAGE_DEG, FALL_DEG)
     except ParameterError as exc:
         raise unprocessable("K", str(exc)) from None
-    up = math.degrees(from_upright(x0[1]))
+    # judged on the angle as the encoder reads it, as the law engages on it (10 deg reads 10.02 deg)
+    count = rig.K_EP if rig.K_EP > 0 else 0.0
+    read = round(x0[1] / count) * count if count else x0[1]
+    up = math.degrees(from_upright(read))
     warnings: list[str] = []
     if abs(up) <= ENGAGE_DEG:
         starts = [x0]
@@ -72,13 +96,17 @@ def vet_balance(K: list[float], x0: tuple[float, float, float, float], params: G
         raise unprocessable("type", f"refused: the pendulum is {up:+.1f} deg from upright; the balance engages "
                                     f"within +/-{ENGAGE_DEG:g} deg: raise it there first ('raise' with alpha_deg)")
     else:  # a board: armed, it engages when the student brings the pendulum into the window
-        starts = [(x0[0], math.pi + side * math.radians(ENGAGE_DEG), 0.0, 0.0) for side in (1.0, -1.0)]
+        # where it engages at the latest: the last encoder count inside the window, either side, at rest
+        edge = math.floor(math.radians(ENGAGE_DEG) / count) * count if count else math.radians(ENGAGE_DEG)
+        starts = [(x0[0], math.pi + side * edge, 0.0, 0.0) for side in (1.0, -1.0)]
         warnings.append(f"armed: 0 V until you bring the pendulum within +/-{ENGAGE_DEG:g} deg of upright "
                         f"(it is {up:+.1f} deg from upright now); it then engages and holds the cart there")
     for start in starts:
         r = simulate(spec, Scenario(LAW_HORIZON_S, initial_state=start), params, rig, output_rate_hz=50.0)
         bad = [e for e in r.events if e.kind in ("fall", "x_limit", "end_stop", "bad_command")]
         at = f"{math.degrees(from_upright(start[1])):+.1f} deg from upright"
+        if not bad and r.metrics["peak_voltage_v"] == 0.0:  # a prediction in which the law never took the pendulum
+            raise Refused(409, f"the twin's prediction of the balance engaged {at} never engaged: not sent")
         if bad:
             what = "; ".join(f"{e.kind.replace('_', ' ')} at {e.t_s:.2f} s ({e.detail})" for e in bad)
             raise unprocessable("K", f"refused: the twin predicts that these gains, engaged {at} with the cart at "

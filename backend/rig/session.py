@@ -179,6 +179,7 @@ class RigSession:
         self._snapshots = itertools.count(1)  # each describe() is numbered: the server keeps only the newest
         self._tls = threading.local()
         self._still = 0  # samples the cart has been at its centre target and at rest
+        self._engaged_told = False  # a balance's engagement told (its event and state), once per balance
         # a board takes no law until the server says it passed commissioning (the twin is always ready)
         self.commissioned = plant.kind != "quanser"
         self._pulse_end: float | None = None
@@ -303,6 +304,8 @@ class RigSession:
         bal.refuse_off_kind(kind, self.kind)
         if getattr(self.plant, "held_up", False):
             bal.refuse_while_held(kind)
+        if self.kind == "ip02_sip":
+            bal.refuse_gantry_law(kind, self.mode, x0[1])
         if kind == "tap" and not hasattr(self.plant, "tap"):
             raise unprocessable("type", "a real pendulum is tapped by hand; 'tap' is for the digital twin")
         if kind == "release" and not hasattr(self.plant, "release"):
@@ -335,9 +338,11 @@ class RigSession:
                                                 hasattr(self.plant, "hold_up"))
 
             def engage() -> None:  # the law and the hand's letting go at the same sample (the twin)
+                held = bool(getattr(self.plant, "held_up", False))
                 self._drive("balance", balance)
-                if hasattr(self.plant, "hold_up"):
-                    self.plant.hold_up(None)
+                if held:  # let go at rest: the filters start there (they may still read the hand's move)
+                    self.plant.hold_up(None)  # type: ignore[attr-defined]
+                    self.controller.restart_filters()
             self._apply(engage, deadline)
         elif kind == "raise":
             if not hasattr(self.plant, "hold_up"):
@@ -348,6 +353,7 @@ class RigSession:
 
             def hold() -> None:
                 self.plant.hold_up(up, at)  # type: ignore[attr-defined]
+                self.controller.restart_filters()  # the hand moved the rig in one sample: not a speed
                 self._publish({"type": "state", **self.describe()})
             self._apply(hold, deadline)
         elif kind == "sine":
@@ -460,6 +466,7 @@ class RigSession:
                window_guard: bool = True, then: IntegralTracker | None = None,
                steps: list[tuple[float, Regulator]] | None = None) -> None:
         self._still = 0
+        self._engaged_told = False
         self._steps = deque((self.t_s + t, law) for t, law in steps or ())  # from this sample
         if hasattr(self.plant, "hold_cart"):
             self.plant.hold_cart(False)
@@ -561,6 +568,12 @@ class RigSession:
                     self._pulse_end = None
                     self._motor_off()  # the rig ends its own pulses, to the sample
                 v_cmd, v = ctrl.step(s.x_m, s.alpha_rad, s.t_s)
+                if self.mode == "balance" and not self._engaged_told and ctrl.engaged:
+                    self._engaged_told = True  # the armed balance took the pendulum: told, and the state with it
+                    self._event("balance_engaged", f"within {bal.ENGAGE_DEG:g} deg of upright "
+                                                   f"({math.degrees(bal.from_upright(s.alpha_rad)):+.1f} deg): "
+                                                   f"holding the cart at {ctrl.engaged_at_m:+.3f} m")
+                    self._publish({"type": "state", **self.describe()})
                 if self.state is State.RUNNING:
                     why = self._guard()
                     if why == "operator_lost" and self.hold is not None:
@@ -597,7 +610,8 @@ class RigSession:
                 hit = getattr(plant, "end_stop", 0)
                 if hit:
                     plant.end_stop = 0  # type: ignore[attr-defined]
-                    self._trip("end_stop", "right" if hit > 0 else "left")
+                    if self.state is not State.TRIPPED or self.events[-1]["kind"] != "end_stop":
+                        self._trip("end_stop", "right" if hit > 0 else "left")  # once, not every pinned sample
                 self._last = (s.t_s, s.x_m, s.alpha_rad, v)
                 buf[i] = self._last
                 i += 1

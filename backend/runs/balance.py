@@ -35,11 +35,10 @@ async def balance_tap(ctx: RunContext, plan: BalanceTapPlan, run: dict[str, Any]
         raise RunFailedError("on the rig the pendulum is brought up and tapped by hand: send 'balance' (it engages "
                              "within 10 deg of upright) and record the tap with 'record'")
     params, rig = ctx.s.params, ctx.s.rig
-    if not ctx.s.describe().get("held_up"):
-        await ctx.motor_off()
-        # the twin's hands: the pendulum up and the cart slid back to mid-track, the motor off (a balance engaged
-        # away from it has less room for the tap: from -0.054 m it once had 1 rad/s, not pi/2)
-        await ctx.command(type="raise", alpha_deg=plan.start_deg, at_m=window_centre(ctx.s.rig))
+    await ctx.motor_off()
+    # the twin's hands: the pendulum up at start_deg and the cart slid back to mid-track, the motor off (a balance
+    # engaged away from it has less room for the tap: from -0.054 m it once had 1 rad/s, not pi/2)
+    await ctx.command(type="raise", alpha_deg=plan.start_deg, at_m=window_centre(ctx.s.rig))
     ctx.progress(0.1)
     reply = await ctx.command(type="balance", K=list(plan.K))
     await ctx.until(float(reply["t_applied_s"]) + 1.0)  # the rest is judged on samples after the engagement

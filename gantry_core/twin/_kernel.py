@@ -34,6 +34,9 @@ from numba import njit, prange
 
 MODE_ZERO, MODE_CONSTANT, MODE_SINE, MODE_REGULATOR, MODE_INTEGRAL, MODE_BALANCE = 0, 1, 2, 3, 4, 5
 N_CS, N_ST, N_OUT = 8, 8, 7
+BALANCE_LOOKAHEAD_S = 0.07  # the balance's window trips where the cart would be this far on (s): a cart cut at
+# speed v brakes over about v tau, tau = 1 / |A[2,2]| = 0.063 s on the SIP's cart (back-EMF and B_eq); longer
+# trips a pi/2 rad/s tap that the balance recovers (the cart runs at 1.37 m/s then)
 
 
 @njit(cache=True, nogil=True)
@@ -206,6 +209,11 @@ def control(xm, am, xd_true, ad_true, t, ctrl, cs, filt, rig, res):
         # the fast mode's way there, plus the envelope of the coupled mode (linear model).
         if xm > rig[4] or xm < rig[15]:
             cs[5] = 1.0
+        elif mode == MODE_BALANCE and (xm + BALANCE_LOOKAHEAD_S * xd_hat > rig[4]
+                                       or xm + BALANCE_LOOKAHEAD_S * xd_hat < rig[15]):
+            # the balance has no coasting model (the inverted pendulum's would fall with the motor cut): the
+            # window is judged where the braking cart would stop, so a cart running at its edge stops before it
+            cs[5] = 2.0
         elif rig[14] != 0.0 and mode != MODE_BALANCE:  # its modes are the hanging pendulum's
             r, f, pre, pim = 0.0, 0.0, 0.0, 0.0
             for j in range(4):

@@ -86,6 +86,11 @@ class DigitalController:
         pendulum fell)."""
         return {0.0: "", 1.0: "x_limit", 2.0: "x_limit", 3.0: "bad_command", 4.0: "fall"}[float(self._cs[5])]
 
+    def restart_filters(self) -> None:
+        """Start the velocity filters again at rest on the next measurement: after a hand moved the twin's cart or
+        pendulum in one sample (a jump the filters would read as a speed of metres per second for ~0.1 s)."""
+        self._cs[6] = 0.0
+
     def reset_trip(self) -> None:
         """Clear the X_MAX latch and restart the filters and integrator."""
         self._cs[:] = 0.0

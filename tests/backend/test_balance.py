@@ -7,6 +7,7 @@ the state it is applied to, one sample later."""
 from __future__ import annotations
 
 import math
+import re
 import time
 
 import numpy as np
@@ -108,7 +109,7 @@ def test_the_gantrys_session_refuses_the_sips_commands_and_the_hand_raises_only_
             s.command({"type": "balance", "K": K}, now())
     finally:
         s.close()
-    plant, s, _ = sip_session(0.0)
+    _, s, _ = sip_session(0.0)
     try:
         run_until(s, 0.1)
         s.command({"type": "balance", "K": K}, now())
@@ -154,8 +155,9 @@ def test_on_the_board_the_balance_is_armed_until_the_student_brings_the_pendulum
                 break
             board.plant.x[1], board.plant.x[3] = math.pi + math.radians(deg), 0.0
             run_until(s, s.t_s + 0.001, 10)
-        engaged_at = math.degrees(board.plant.x[1] - math.pi)
-        assert 9.0 < engaged_at <= 10.1, engaged_at
+        told = run_to_event(s, "balance_engaged", within_s=1.0)  # the rig's own word, at the sample it engaged
+        engaged_at = float(re.search(r"\(([+-][\d.]+) deg\)", told["detail"]).group(1))  # type: ignore[union-attr]
+        assert 9.0 < engaged_at <= 10.0, told
         assert s.describe()["balance_engaged"], (s._last, board.plant.x, events(sent))
         t0 = s.t_s
         run_until(s, t0 + 5.0, 30)
@@ -168,3 +170,74 @@ def test_on_the_board_the_balance_is_armed_until_the_student_brings_the_pendulum
     finally:
         s.close()
     assert board.stop_ticks == 0 and "watchdog" not in events(sent), events(sent)
+
+
+def test_the_hands_move_is_not_read_as_a_speed_a_balance_right_after_it_holds_where_it_engaged():
+    """Found by an attack: the hand slid the cart 0.35 m and raised the pendulum in one sample; a balance sent at
+    once read that jump through the velocity filters as metres per second, asked for +392 V and ran the cart
+    into the right stop. The filters now start again at rest after the hand (and as it lets go)."""
+    _, s, sent = sip_session(0.0)
+    try:
+        run_until(s, 0.1)
+        s.command({"type": "raise", "alpha_deg": 0.0, "at_m": 0.3}, now())
+        reply = s.command({"type": "balance", "K": K}, now())
+        t0 = reply["t_applied_s"]
+        run_until(s, t0 + 3.0)
+        assert s.state.value == "running" and s.describe()["balance_x_ref_m"] == pytest.approx(0.3, abs=1e-4)
+    finally:
+        s.close()
+    r = rows(sent)
+    after = r[r[:, 0] >= t0]
+    assert np.abs(after[:, 3]).max() < 1.0  # engaged upright at rest where it is held: next to no volts
+    assert abs(after[-1, 1] - 0.3) < 0.002 and not {"bad_command", "x_limit", "end_stop"} & set(events(sent))
+    assert "balance_engaged" in events(sent)
+
+
+def test_the_window_of_upright_is_judged_as_the_encoder_reads_it():
+    """Found by an attack: 10.000 deg was accepted (the true angle) but reads 10.02 deg, so the law never
+    engaged and the pendulum fell at 0 V in mode 'balance', with no event."""
+    _, s, _ = sip_session(10.0)
+    try:
+        run_until(s, 0.1)
+        with pytest.raises(Refused, match=r"\+10\.0 deg from upright"):
+            s.command({"type": "balance", "K": K}, now())
+        s.command({"type": "raise", "alpha_deg": 9.9}, now())
+        s.command({"type": "balance", "K": K}, now())
+        run_to_event(s, "balance_engaged", within_s=0.1)
+        run_until(s, s.t_s + 2.0)
+        assert s.state.value == "running" and s.describe()["balance_engaged"]
+    finally:
+        s.close()
+
+
+def test_an_armed_balance_on_a_board_is_vetted_where_it_would_engage():
+    """Found by an attack: the board's armed balance was vetted from exactly 10 deg, where the law never engages
+    in the prediction, so any gains passed. Now from the last count inside the window, and a prediction that
+    never engages is refused."""
+    from backend.rig.balance import vet_balance
+
+    hanging = (0.0, 0.0, 0.0, 0.0)
+    law, warnings = vet_balance(K, hanging, P, RIG, twin=False)
+    assert pytest.approx(K) == law.K and warnings[0].startswith("armed")
+    for bad in ([-k for k in K], [1.0, 1.0, 1.0, 1.0]):
+        with pytest.raises(Refused, match="fall"):
+            vet_balance(bad, hanging, P, RIG, twin=False)
+
+
+def test_the_gantrys_laws_wait_for_the_pendulum_to_hang():
+    """On the SIP's rig a sine (or any of the gantry's laws) once replaced a running balance and dropped the
+    pendulum; with the pendulum up, its coasting guard modelled it hanging. Both are refused now."""
+    _, s, _ = sip_session(0.0)
+    try:
+        run_until(s, 0.1)
+        s.command({"type": "balance", "K": K}, now())
+        run_until(s, s.t_s + 0.5)
+        with pytest.raises(Refused, match="while the balance holds the pendulum up") as held:
+            s.command({"type": "sine", "amplitude_v": 0.5, "omega_rad_s": 3.0}, now())
+        assert held.value.status == 409
+        s.command({"type": "stop"}, now())
+        run_until(s, s.t_s + 0.05)
+        with pytest.raises(Refused, match="for the pendulum hanging below the cart"):
+            s.command({"type": "pulse", "voltage_v": 1.0, "duration_s": 0.1}, now())
+    finally:
+        s.close()

@@ -6,12 +6,12 @@ import math
 import numpy as np
 import pytest
 
+from gantry_core import LinearModel
 from gantry_core.lab_maps import balance_map, best, cart_gains_at, crane_map
 from gantry_core.shaping import design_shaper
 from gantry_core.sip import balance_gains, sip_params, sip_rig
 from gantry_core.twin import Balance, Scenario, simulate
 from gantry_core.twin.moves import crane_mode, simulate_move
-from gantry_core import LinearModel
 
 
 def test_a_crane_cell_is_the_move_simulated_apart_and_auto_tune_is_the_fastest_within_the_limits():
@@ -24,7 +24,7 @@ def test_a_crane_cell_is_the_move_simulated_apart_and_auto_tune_is_the_fastest_w
     assert zv30.metrics["move_time_s"] == pytest.approx(move.move_time_s) and zv30.feasible
     for c in cells:
         if c.inputs["shaper"] == "none":  # a step leaves 9-31 deg of sway: never within 1 deg
-            assert not c.feasible and "sway" in c.broken or "V" in c.broken
+            assert not c.feasible and ("sway" in c.broken or "V" in c.broken)
         if c.metrics["peak_voltage_v"] > 9.0:
             assert not c.feasible and "peak |V|" in c.broken
     tuned = best(cells, "move_time_s")
@@ -36,9 +36,9 @@ def test_a_crane_cell_is_the_move_simulated_apart_and_auto_tune_is_the_fastest_w
 
 def test_a_balance_cell_is_the_tap_simulated_apart_and_auto_tune_settles_sooner_than_the_courseware():
     P, RIG = sip_params(), sip_rig()
-    cells = balance_map(list(np.geomspace(30, 1000, 5)) + [350.0], [0.005, 0.02, 0.08, 2.0], P, RIG)
+    cells = balance_map([*np.geomspace(30, 1000, 5).tolist(), 350.0], [0.005, 0.02, 0.08, 2.0], P, RIG)
     course = next(c for c in cells if c.inputs == {"q_alpha": 350.0, "R": 0.02})
-    assert course.K == pytest.approx(list(balance_gains(P)), rel=1e-12)
+    assert pytest.approx(list(balance_gains(P)), rel=1e-12) == course.K
     alone = simulate(Balance(tuple(course.K)), Scenario(8.0, initial_state=(0.0, math.pi, 0.0, 0.0),
                                                         tap_alpha_dot_rad_s=math.pi / 2, tap_at_s=1.0), P, RIG,
                      output_rate_hz=200.0)  # as the batch keeps its series
