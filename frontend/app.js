@@ -3,6 +3,7 @@ import { esc, fmt, get, showError } from "./api.js";
 import { ControlPart } from "./control.js";
 import { Crane } from "./crane.js";
 import { Inverted } from "./inverted.js";
+import { applyLabs } from "./labs.js";
 import { Explorer } from "./explore.js";
 import { num, setBounds } from "./form.js";
 import { Live, LiveView } from "./live.js";
@@ -209,6 +210,7 @@ new BodePart(live, state, notebook);
 controls = [new ControlPart("part3", live, state, notebook), new ControlPart("part4", live, state, notebook)];
 window.gantry.crane = new Crane(live, notebook);
 window.gantry.inverted = new Inverted(notebook);
+applyLabs().catch((e) => showError($("session-error"), e)); // each part's heading and text, from the labs as data
 window.gantry.report = new Report(notebook); // after the parts: each part's discussion goes at its end
 window.gantry.explorer = new Explorer();
 window.gantry.rigcheck = new RigCheck(live, notebook);

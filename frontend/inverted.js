@@ -15,8 +15,7 @@ const SHOW_S = 15;
 export class Inverted {
   constructor(notebook) {
     this.nb = notebook; this.live = new Live(); this.K = null; this.drawn = 0;
-    $("inverted").innerHTML = `<h2 id="inv-title">Balance on the inverted pendulum</h2><p id="inv-text"></p>
-      <p id="inv-part" class="muted"></p>
+    $("inverted").innerHTML = `<h2 id="inv-title">Balance on the inverted pendulum</h2><p id="inv-text" class="muted"></p>
       <div class="row">
         <label>Start, from upright (°) <input id="inv-start" type="number" value="5" step="1" min="-45" max="45"></label>
         <button id="inv-open" type="button">Open the inverted pendulum (twin)</button>
@@ -55,11 +54,9 @@ export class Inverted {
     notebook.on((nb) => renderTable($("inv-table"), nb.tables.find((t) => t.id === "tableS") || {
       id: "tableS", title: "Table S - the balance tapped: the twin (predicted) and the experiment", columns: ["run"], rows: [] }));
     setInterval(() => this.draw(), 300);
-    get("/api/labs").then((labs) => {
+    get("/api/labs").then((labs) => { // the lab's own words (its part's heading and text come from labs.js)
       const lab = labs.find((l) => l.key === "inverted");
-      if (!lab) return;
-      $("inv-title").textContent = lab.title; $("inv-text").textContent = lab.text;
-      $("inv-part").textContent = lab.parts[0].text;
+      if (lab) $("inv-text").textContent = lab.text;
     }).catch((e) => showError($("inv-error"), e));
   }
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import typing
-from typing import Any
+from typing import Any, Literal
 
 from fastapi import APIRouter
 
@@ -27,12 +27,12 @@ def _inputs(model: type) -> dict[str, dict[str, Any]]:
 
 
 @router.get("/labs")
-def labs() -> list[LabOut]:
-    """Each lab: its parts' text, the runs (plans) that measure them with their inputs and bounds, the report's
-    tables they fill and the plots they draw."""
+def labs(rig: Literal["ip02_spg", "ip02_sip"] | None = None) -> list[LabOut]:
+    """Each lab (``rig``: those a rig of that kind can run): its parts' text, the runs (plans) that measure them
+    with their inputs and bounds, the report's tables they fill and the plots they draw."""
     plans = _plans()
     out = []
-    for lab in LABS.values():
+    for lab in (lab for lab in LABS.values() if rig is None or lab.rig == rig):
         d = lab.as_dict()
         for part in d["parts"]:
             part["runs"] = [{"plan": p, "description": (plans[p].__doc__ or "").strip(), "inputs": _inputs(plans[p])}

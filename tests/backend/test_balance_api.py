@@ -45,6 +45,9 @@ def test_the_labs_list_the_inverted_pendulum_with_its_run_and_its_inputs(fast):
     (run,) = part["runs"]
     assert run["plan"] == "balance_tap" and run["inputs"]["alpha_dot_rad_s"]["maximum"] == 3
     assert [p["key"] for p in labs["gantry"]["parts"]] == ["i", "ii", "iii", "iv"]  # the course's lab unchanged
+    assert [lab["key"] for lab in fast.get("/api/labs", params={"rig": "ip02_sip"}).json()] == ["inverted"]
+    assert [lab["key"] for lab in fast.get("/api/labs", params={"rig": "ip02_spg"}).json()] == ["gantry", "crane"]
+    assert fast.get("/api/labs", params={"rig": "ip03"}).status_code == 422
 
 
 def test_the_balance_gains_are_the_courseware_lqr_about_upright(fast):

@@ -357,7 +357,7 @@ def test_the_inverted_pendulum_tab_designs_balances_and_runs_the_tap_test(page, 
     from gantry_core.sip import balance_gains
 
     tab(page, "inverted")
-    page.wait_for_function("document.getElementById('inv-title').textContent.startsWith('Balance on the inverted')")
+    page.wait_for_function("document.getElementById('inv-title').textContent.startsWith('Balance: the inverted')")
     assert "Quanser's single inverted pendulum" in page.inner_text("#inv-text")
     page.fill("#inv-start", "25")
     page.click("#inv-open")
@@ -392,3 +392,20 @@ def test_the_inverted_pendulum_tab_designs_balances_and_runs_the_tap_test(page, 
     page.screenshot(path=str(shots / "inverted.png"), full_page=True)
     page.click("#inv-close")
     page.wait_for_function("document.getElementById('inv-open').hidden === false")
+
+
+def test_each_parts_heading_and_text_on_the_page_are_the_labs_own(page):
+    """The labs as data (GET /api/labs) give every part on the page its heading and its text, as they give the
+    report its parts: the course's four, the crane's and the inverted pendulum's."""
+    labs = page.evaluate("fetch('/api/labs').then(r => r.json())")
+    page.wait_for_function("window.gantry.labs !== undefined")
+    sections = {"i": "part1", "ii": "part2", "iii": "part3", "iv": "part4", "crane": "crane", "balance": "inverted"}
+    seen = []
+    for lab in labs:
+        for part in lab["parts"]:
+            sid = sections[part["key"]]
+            shown = page.evaluate(f"[document.querySelector('#{sid} h2').textContent, "
+                                  f"document.querySelector('#{sid} p.lab-text').textContent]")
+            assert shown == [part["title"], part["text"]], (sid, shown)
+            seen.append(part["key"])
+    assert seen == ["i", "ii", "iii", "iv", "crane", "balance"]
