@@ -62,11 +62,8 @@ async def balance_tap(ctx: RunContext, plan: BalanceTapPlan, run: dict[str, Any]
     poles = closed_loop_poles(upright_model(params), list(plan.K), "regulator")
     run["prediction"] = {"metrics": p, "series": measure.series(pred), "start_state": x0, "events": fell,
                          "x_ref_m": x_ref}
-    pairs: dict[str, Any] = {k: {"measured": m[k], "predicted": p.get(k)} for k in m}
-    reasons = {f"{k} (measured)": v for k, v in why_m.items()} | {f"{k} (predicted)": v for k, v in why_p.items()}
-    if reasons:
-        pairs["reasons"] = reasons
     run["result"] = {"tap_alpha_dot_rad_s": x0[3], "K": list(plan.K),
-                     "poles": [[float(q.real), float(q.imag)] for q in poles], "metrics": pairs,
+                     "poles": [[float(q.real), float(q.imag)] for q in poles],
+                     "metrics": measure.paired(m, p, why_m, why_p),
                      "definitions": measure.definitions(m) | {"peak_alpha_deg": "the largest |alpha| from upright"},
                      "series": measure.window_series(w), "alpha_from": "upright"}

@@ -44,16 +44,6 @@ from .crane import move_length_s, shaped_move
 MOVE_ALLOWANCE_S = 25.0  # how long a re-centring may take, for the recording's length
 
 
-def _pair(measured: dict[str, float], predicted: dict[str, float], why_m: dict[str, str],
-          why_p: dict[str, str]) -> dict[str, Any]:
-    """{name: {"measured", "predicted"}} and the reasons for any NaN, named."""
-    out: dict[str, Any] = {k: {"measured": measured[k], "predicted": predicted.get(k)} for k in measured}
-    reasons = {f"{k} (measured)": v for k, v in why_m.items()} | {f"{k} (predicted)": v for k, v in why_p.items()}
-    if reasons:
-        out["reasons"] = reasons
-    return out
-
-
 def _poles(K: list[float], model: LinearModel, integral: bool) -> list[list[float]]:
     return [[float(p.real), float(p.imag)]
             for p in closed_loop_poles(model, K, "integral" if integral else "regulator")]
@@ -234,7 +224,7 @@ async def _tap(ctx: RunContext, plan: TapResponsePlan, run: dict[str, Any]) -> N
     model = LinearModel.from_params(params)
     run["prediction"] = {"metrics": p, "series": measure.series(pred), "start_state": x0, "x_ref_m": x_ref}
     run["result"] = {"tap_alpha_dot_rad_s": x0[3], "K": list(plan.K), "poles": _poles(list(plan.K), model, False),
-                     "metrics": _pair(m, p, why_m, why_p), "definitions": measure.definitions(m),
+                     "metrics": measure.paired(m, p, why_m, why_p), "definitions": measure.definitions(m),
                      "series": measure.window_series(w)}
 
 
@@ -254,5 +244,5 @@ async def _step(ctx: RunContext, plan: StepResponsePlan, run: dict[str, Any]) ->
     model = LinearModel.from_params(params)
     run["prediction"] = {"metrics": p, "series": measure.series(pred), "start_state": x0}
     run["result"] = {"target_m": plan.target_m, "K": list(plan.K), "poles": _poles(list(plan.K), model, True),
-                     "metrics": _pair(m, p, why_m, why_p), "definitions": measure.definitions(m),
+                     "metrics": measure.paired(m, p, why_m, why_p), "definitions": measure.definitions(m),
                      "series": measure.window_series(w)}

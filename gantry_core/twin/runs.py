@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -53,6 +54,22 @@ SETTLING_TIMES: dict[str, str] = {
     "alpha_settling_time_initial_final_s": "α settling time, initial-to-final rule: within 2 % of |y_final − y(0)|",
     "x_settling_time_s": "x_c settling time: within 2 % of the move",
 }
+
+
+def paired(measured: dict[str, float], predicted: dict[str, float], why_m: dict[str, str],
+           why_p: dict[str, str]) -> dict[str, Any]:
+    """{name: {"measured", "predicted"}} of a run's metrics, and the reasons for any NaN, named.
+
+    Examples
+    --------
+    >>> paired({"a": 1.0}, {"a": 2.0}, {}, {"a": "never settles"})
+    {'a': {'measured': 1.0, 'predicted': 2.0}, 'reasons': {'a (predicted)': 'never settles'}}
+    """
+    out: dict[str, Any] = {k: {"measured": measured[k], "predicted": predicted.get(k)} for k in measured}
+    reasons = {f"{k} (measured)": v for k, v in why_m.items()} | {f"{k} (predicted)": v for k, v in why_p.items()}
+    if reasons:
+        out["reasons"] = reasons
+    return out
 
 
 def definitions(metrics: dict[str, float]) -> dict[str, str]:
