@@ -15,7 +15,10 @@ from .test_layout import axe_violations
 
 
 def test_the_instructor_sees_every_rig_and_stops_and_ends_a_students_session(browser, fake_quanser, tmp_path):  # noqa: F811
-    with running_server(tmp_path, backend="quanser", slot_s=600.0) as base, \
+    # the operator's liveness at 3 s, not 0.5: this test's operator beats from a thread of the process that also
+    # runs the server and drives Chromium through axe, whose stalls are not a frozen operator (CI saw the board
+    # trip there once); the 0.5 s promise is the realtime tier's (test_safety, on real processes)
+    with running_server(tmp_path, backend="quanser", slot_s=600.0, liveness_timeout_s=3.0) as base, \
             httpx.Client(base_url=base, timeout=60) as c:
         code = c.post("/api/classes", headers=INSTRUCTOR).json()["code"]
         ada, bob = ({"Authorization": "Bearer " + c.post("/api/auth/join", json={"code": code, "name": n}).json()["token"]}
@@ -46,7 +49,7 @@ def test_the_instructor_sees_every_rig_and_stops_and_ends_a_students_session(bro
             assert sine.status_code == 200, sine.text
             row = "#rigs tr[data-rig=board]"
             pg.wait_for_function(f"document.querySelector('{row}') && document.querySelector('{row}').innerText.includes('Ada')")
-            assert "in_use" in pg.inner_text(row + " .rig-state")
+            assert "in_use" in pg.inner_text(row + " .rig-state"), op.of("event")  # a trip says which
             # waited for, not read once: a refresh that asked while Ada's own ticket still waited for the board to
             # open (take_now queues, then opens) showed "1. Ada" (seen once on this VM)
             pg.wait_for_function("document.getElementById('queue').textContent === 'waiting for board: 1. Bob'")
