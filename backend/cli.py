@@ -116,7 +116,7 @@ def run_rig(args: argparse.Namespace) -> NoReturn:
     check_broker(s.broker)
     os.environ.setdefault("NUMBA_CACHE_DIR", str((s.data_dir / "numba-cache").resolve()))
 
-    from .rig.agent import serve_rig
+    from .broker.agent import serve_rig
     cfg = s.worker_config(s.backend, server_pid=os.getpid())
     print(f"gantry-lab: rig {args.id} ({args.backend}) on {s.broker}; Ctrl+C stops it (motor off first)", flush=True)
     serve_rig(args.id, args.name or args.id, cfg, s.broker, s.slot_s)  # its queue's slot: this rig's own
@@ -176,8 +176,8 @@ def main(argv: list[str] | None = None) -> None:
     # numba's compile cache beside the data (a Docker volume keeps it), for this process and the ones it spawns
     os.environ.setdefault("NUMBA_CACHE_DIR", str((settings.data_dir / "numba-cache").resolve()))
 
-    from .app import create_app
-    from .serve import make_server
+    from .web.app import create_app
+    from .web.serve import make_server
 
     try:
         server, sock = make_server(create_app(settings), settings.host, settings.port)

@@ -14,7 +14,7 @@ from fastapi.responses import JSONResponse
 
 from gantry_core import GantryError
 
-from .limits import TooManyError
+from .lab.limits import TooManyError
 
 log = logging.getLogger("gantry.errors")
 
@@ -69,7 +69,7 @@ def install(app: FastAPI) -> None:
         return JSONResponse({"detail": [{"loc": ["body"], "msg": f"the numbers given lead out of range ({exc}); "
                                          "use values of a physical size", "type": "value_error"}]}, status_code=422)
 
-    from .db import Unavailable
+    from .store.db import Unavailable
 
     for kind in Unavailable:  # PostgreSQL down or restarting: try again in a moment (never a 500, never a hang)
         @app.exception_handler(kind)

@@ -20,7 +20,7 @@ from _server import server
 from twin import K8 as TWIN_K8
 from twin import TARGET, lean_closed_loop
 
-from backend.routers.design import gain_warnings
+from backend.web.routers.design import gain_warnings
 from gantry_core import GantryParams, LinearModel, frequency_response, place_gains
 from gantry_core.twin import IntegralTracker, Regulator, Scenario, simulate, simulate_batch
 

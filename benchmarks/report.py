@@ -21,7 +21,7 @@ from _server import server
 
 from backend.runs import typeset
 from backend.runs.report import contents, html_report
-from backend.storage import Storage
+from backend.store.recordings import Storage
 
 K5 = [40.13189, -63.95054, 19.30092, 2.16577]
 K8 = [112.42403, -28.21741, 31.30202, 8.97255, -134.13227]

@@ -18,9 +18,9 @@ from typing import Any
 import httpx
 import pytest
 
-from backend.app import create_app
-from backend.serve import make_server
 from backend.settings import Settings
+from backend.web.app import create_app
+from backend.web.serve import make_server
 
 # The installed command keeps numba's compile cache in its data directory, new in every test: the servers the
 # tests start with it share this one instead, so that one compiles and the rest load (a server compiling at

@@ -22,9 +22,9 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any, Protocol
 
+from ..broker.wire import urgent as is_urgent
 from ..children import without_ctrl_c
 from .errors import Refused
-from .wire import urgent as is_urgent
 from .worker import WorkerConfig, main
 
 log = logging.getLogger("gantry.rig.link")

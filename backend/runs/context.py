@@ -21,7 +21,7 @@ from gantry_core.twin.runs import check_window, cut_window
 
 from ..clock import Clock
 from ..errors import SessionStateError
-from ..session import Session, State
+from ..lab.session import Session, State
 
 POLL_S = 0.02
 DRIVES = {"sine": "sine", "regulate": "regulate", "track": "track", "move": "move", "release": "free_swing",

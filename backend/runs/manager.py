@@ -22,12 +22,12 @@ from fastapi import HTTPException
 from gantry_core import LinearModel
 from gantry_core.twin import check_gains
 
-from ..db import Error as DbError
 from ..errors import SessionStateError, unprocessable
-from ..session import Session, State
+from ..lab.session import Session, State
+from ..store.db import Error as DbError
+from ..store.runs import RunStore
 from .context import RunContext, RunFailedError, RunInterruptedError
 from .plans import expected_length_s, run_plan
-from .store import RunStore
 
 log = logging.getLogger("gantry.runs")
 FINAL = ("done", "interrupted", "failed")

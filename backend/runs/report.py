@@ -36,8 +36,8 @@ from gantry_core.report import (
 )
 
 from ..errors import finite
-from ..export import to_csv, to_mat
-from ..storage import Storage
+from ..store.recordings import Storage
+from .export import to_csv, to_mat
 from .figures import run_figure, svg
 from .jupyter import notebook_json
 

@@ -61,7 +61,7 @@ def commissioned(data_dir: Path, board: str = "q2_usb:0") -> None:
     tests of the loop, the watchdog and the safety layer start from there; test_commissioning.py from nothing."""
     import time as _time
 
-    from backend.runs.store import RunStore
+    from backend.store.runs import RunStore
 
     data_dir.mkdir(parents=True, exist_ok=True)
     RunStore(data_dir / "gantry.sqlite3").save({

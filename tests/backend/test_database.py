@@ -10,11 +10,11 @@ import httpx
 import numpy as np
 import pytest
 
-from backend.bookings import Bookings, OverlapError
-from backend.db import Database, translate
-from backend.people import People
-from backend.runs.store import RunStore
-from backend.storage import Storage
+from backend.lab.bookings import Bookings, OverlapError
+from backend.lab.people import People
+from backend.store.db import Database, translate
+from backend.store.recordings import Storage
+from backend.store.runs import RunStore
 from tests.conftest import INSTRUCTOR, new_database, running_server, warm
 
 

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from backend.app import create_app
 from backend.settings import Settings
+from backend.web.app import create_app
 from gantry_core.twin import IntegralTracker, Scenario, simulate
 
 TABLE5 = {"poles": ["-1.8182+1.9067j", "-1.8182-1.9067i", -10, -20], "K": [40.13, -63.95, 19.30, 2.16]}
@@ -388,8 +388,8 @@ def test_the_shaper_keeps_to_the_servers_cpu_budget_and_its_sweep_can_be_left_ou
     422 naming the sweep; without the sweep it fits."""
     from fastapi import HTTPException
 
-    from backend.routers.shaping import compute_shaper
     from backend.schemas.shaping import ShaperIn
+    from backend.web.routers.shaping import compute_shaper
 
     small = Settings(data_dir=tmp_path, cpu_budget_steps=100_000)
     with pytest.raises(HTTPException) as refused:

@@ -15,9 +15,9 @@ import httpx
 import pytest
 import redis
 
-from backend.people import CODE_ALPHABET, People
-from backend.rig_queue import RigQueue
-from backend.turns import Ticket
+from backend.lab.people import CODE_ALPHABET, People
+from backend.lab.queue.agent import RigQueue
+from backend.lab.queue.board import Ticket
 
 from ..conftest import INSTRUCTOR, running_server, warm
 from .lab_procs import start_redis
@@ -82,7 +82,7 @@ def test_key_checks_are_limited_per_source(tmp_path, monkeypatch):
     and a flooding source's unknown bearers are refused without the database (People.screen)."""
     import hashlib
 
-    from backend.limits import SOURCE
+    from backend.lab.limits import SOURCE
 
     people = People(tmp_path / "p.sqlite3", "the-owners-own-key-123")
     checked: list[str] = []
@@ -156,7 +156,7 @@ def test_leaving_while_being_called_ends_the_turn_it_was_given(tmp_path: Path):
 
 
 async def _leave_while_called(r: redis.Redis) -> None:
-    from backend.people import Principal
+    from backend.lab.people import Principal
 
     session = SimpleNamespace(id="s1", mirror=False, state=None)
     broker = SimpleNamespace(r=r, replica_id="A", turns={}, rig=lambda rid: None)

@@ -9,7 +9,7 @@ from typing import Any
 import httpx
 import pytest
 
-from backend.people import People
+from backend.lab.people import People
 
 from ..conftest import INSTRUCTOR, running_server
 from .streams import Stream

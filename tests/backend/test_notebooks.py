@@ -19,7 +19,7 @@ import pytest
 from nbclient import NotebookClient
 from scipy.io import loadmat
 
-from backend.routers.sessions import COOKIE
+from backend.web.routers.sessions import COOKIE
 from gantry_core import LinearModel, frequency_response
 
 from ..conftest import INSTRUCTOR, running_server

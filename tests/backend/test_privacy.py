@@ -11,7 +11,7 @@ from typing import Any
 import httpx
 import pytest
 
-from backend.routers.sessions import OBSERVED
+from backend.web.routers.sessions import OBSERVED
 
 from ..conftest import INSTRUCTOR, running_server, warm
 

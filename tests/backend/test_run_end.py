@@ -6,8 +6,8 @@ import asyncio
 from typing import Any
 
 from backend.clock import VirtualClock
+from backend.lab.session import State
 from backend.runs.context import RunContext
-from backend.session import State
 
 
 class InFlightSession:

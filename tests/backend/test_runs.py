@@ -246,7 +246,7 @@ def test_free_swing_and_step_runs(op):
 
 
 def test_runs_left_running_by_a_stopped_server_are_interrupted(tmp_path: Path):
-    from backend.runs.store import RunStore
+    from backend.store.runs import RunStore
 
     store = RunStore(tmp_path / "g.sqlite3")
     run = {c: None for c in ("t_start_s", "t_stimulus_s", "t_end_s", "prediction", "result", "recording_id", "reason",
@@ -334,7 +334,7 @@ def test_a_sweeps_save_after_its_last_point_never_lands_after_its_final_write(op
     the finished one. On the code before the fix the final write went ahead and this save landed over it."""
     import threading
 
-    from backend.runs.store import RunStore
+    from backend.store.runs import RunStore
 
     save, late = RunStore.save, threading.Event()
 
@@ -366,7 +366,7 @@ def test_a_run_whose_last_write_hangs_still_ends_for_its_readers(op, monkeypatch
     import threading
 
     from backend.runs import manager
-    from backend.runs.store import RunStore
+    from backend.store.runs import RunStore
 
     monkeypatch.setattr(manager, "STORE_WAIT_S", 0.5)  # the store's bound only: the rig's steps keep theirs
     release, blocked = threading.Event(), threading.Event()

@@ -579,7 +579,7 @@ def test_tokens_are_never_in_urls_and_any_text_is_a_clean_403(client, session):
         assert r.status_code in (401, 403), (bad[:20], r.status_code)
     import logging
 
-    from backend.guard import ScrubTokens
+    from backend.web.guard import ScrubTokens
 
     rec = logging.LogRecord("uvicorn.access", logging.INFO, "", 0, '%s - "%s %s HTTP/%s" %d', (
         "127.0.0.1", "GET", "/api/sessions/x/stream?token=s3cret&a=1", "1.1", 101), None)

@@ -291,8 +291,8 @@ def test_an_older_snapshot_of_the_rig_never_undoes_a_newer_one(tmp_path):
     comes). Every describe() of the rig is numbered; the proxy keeps the newest."""
     import asyncio
 
-    from backend.hub import Hub
-    from backend.session import Session
+    from backend.lab.hub import Hub
+    from backend.lab.session import Session
 
     described = {"seq": 5, "id": "s", "backend": "sim", "state": "idle", "mode": "off", "t_s": 1.0,
                  "sample_rate_hz": 1000.0}

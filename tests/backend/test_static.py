@@ -8,7 +8,7 @@ import re
 import httpx
 import pytest
 
-from backend.static import plotly_js, vendor_files
+from backend.web.static import plotly_js, vendor_files
 
 
 def raw(client: httpx.Client, path: str, **headers: str) -> httpx.Response:

@@ -13,9 +13,9 @@ import pytest
 
 from backend.clock import VirtualClock
 from backend.errors import SessionStateError
-from backend.people import Principal
-from backend.session import State
-from backend.turns import Ticket, Turns, turn_over
+from backend.lab.people import Principal
+from backend.lab.queue.board import Ticket, Turns, turn_over
+from backend.lab.session import State
 
 ADA, BOB, CY = (Principal("student", n.lower(), n) for n in ("Ada", "Bob", "Cy"))
 SLOT_S, TIMEOUT_S, GRACE_S = 1200.0, 60.0, 60.0

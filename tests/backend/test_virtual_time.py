@@ -10,12 +10,12 @@ from typing import Any
 
 import pytest
 
-from backend.bookings import Bookings
 from backend.clock import VirtualClock
-from backend.limits import SOURCE
-from backend.people import SCRYPT_PER_SOURCE_S, SCRYPT_SOURCE_BURST, People, Principal
+from backend.lab.bookings import Bookings
+from backend.lab.limits import SOURCE
+from backend.lab.people import SCRYPT_PER_SOURCE_S, SCRYPT_SOURCE_BURST, People, Principal
+from backend.lab.session import State
 from backend.runs.context import CLOCK_STALL_S, RunContext, RunFailedError
-from backend.session import State
 
 KEY = "virtual-time-instructor-key-0123456789"
 
