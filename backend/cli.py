@@ -104,7 +104,7 @@ def check_database(url: str) -> None:
 
 
 def run_rig(args: argparse.Namespace) -> NoReturn:
-    """``gantry-lab rig``: the rig agent (backend/rig/agent.py), until SIGTERM or Ctrl+C (motors off first)."""
+    """``gantry-lab rig``: the rig agent (backend/broker/agent.py), until SIGTERM or Ctrl+C (motors off first)."""
     if not re.fullmatch(r"[A-Za-z0-9_-]{1,40}", args.id):
         fail(f"--id {args.id!r}: use 1 to 40 letters, digits, _ or -")
     overrides: dict[str, object] = {"broker": args.broker, "backend": args.backend}

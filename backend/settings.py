@@ -67,7 +67,7 @@ class Settings(BaseSettings):
     # the twin's clock against the wall's: 10 runs a 4-minute Bode sweep in 24 s (a student at home, the tests)
     twin_speed: float = Field(1.0, ge=1.0, le=20.0)
     cpu_budget_steps: int = Field(30_000_000, ge=1000)
-    # web hardening (see backend/guard.py and backend/serve.py)
+    # web hardening (see backend/web/guard.py and backend/web/serve.py)
     allowed_hosts: list[str] = Field(default_factory=list, description="extra Host names (loopback and --host always)")
     allowed_origins: list[str] = Field(default_factory=list, description="other origins whose pages may drive the rig")
     max_body_bytes: int = Field(8 * 1024 * 1024, ge=1024)

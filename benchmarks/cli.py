@@ -29,7 +29,7 @@ def main() -> None:
     rows = [("gantry-lab --help", [str(COMMAND), "--help"]),
             ("gantry-lab --version", [str(COMMAND), "--version"]),
             ("gantry-lab serve --help", [str(COMMAND), "serve", "--help"]),
-            ("python -c 'import backend.app' (what --help used to pay)", [sys.executable, "-c", "import backend.app"])]
+            ("python -c 'import backend.web.app' (what --help used to pay)", [sys.executable, "-c", "import backend.web.app"])]
     base = None
     print(f"each a fresh process, {n} runs: best / median")
     for name, argv in rows:

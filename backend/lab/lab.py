@@ -259,7 +259,7 @@ class Lab:
         return session
 
     async def _own(self, session: Session) -> None:
-        """Record whose the session's runs and recordings are (backend/access), for a signed-in person only:
+        """Record whose the session's runs and recordings are (backend/lab/access.py), for a signed-in person only:
         anonymous practice is open whatever is recorded, so a twin for anyone opens with the database down (#31:
         what needs no database goes on). A record that cannot be written closes the session again (its client is
         told 503, and no session they were never given keeps a rig)."""

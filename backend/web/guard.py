@@ -109,7 +109,7 @@ class Guard:
         if scope["type"] not in ("http", "websocket"):
             return await self.app(scope, receive, send)
         client = scope.get("client")
-        SOURCE.set(str(client[0]) if client else "")  # limits per source (backend/limits.py) read it
+        SOURCE.set(str(client[0]) if client else "")  # limits per source (backend/lab/limits.py) read it
         headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in scope["headers"]}
         host = _host_of(headers.get("host", ""))
         why = ""

@@ -37,7 +37,7 @@ def test_the_pages_own_files_revalidate_and_unknown_paths_are_404(client):
     assert r.headers["content-type"].startswith("text/javascript")
     assert client.get("/static/app.js", headers={"if-none-match": r.headers["etag"]}).status_code == 304
     assert client.head("/").status_code == 200
-    for path in ("/static/../backend/app.py", "/static/%2e%2e/pyproject.toml", "/static/nope.js", "/vendor/nope.js"):
+    for path in ("/static/../backend/web/app.py", "/static/%2e%2e/pyproject.toml", "/static/nope.js", "/vendor/nope.js"):
         assert client.get(path).status_code == 404, path
 
 

@@ -1,4 +1,4 @@
-"""The board's queue (backend/turns.py) in virtual time: a turn that passes on when its holder is gone, the
+"""The board's queue (backend/lab/queue/board.py) in virtual time: a turn that passes on when its holder is gone, the
 grace that keeps it for a reload, the call that expires, the slot; a lab of stand-ins, no rig process."""
 
 from __future__ import annotations

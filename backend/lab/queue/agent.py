@@ -1,6 +1,6 @@
 """The queue of a rig agent's rig, shared by every web replica through Redis (``--broker``).
 
-The rules are the board's (``turns.py``): a FIFO queue, a slot per turn, a turn that passes on when nobody
+The rules are the board's (``lab/queue/board.py``): a FIFO queue, a slot per turn, a turn that passes on when nobody
 operates it, bookings ahead of the queue, the hand-over between two students, a serious trip flagged for the
 instructor. What changes is where the state lives and who acts on it:
 
@@ -8,10 +8,10 @@ instructor. What changes is where the state lives and who acts on it:
   asked); a ticket is a JSON value any replica reads;
 - the turn is a key that names the ticket holding the rig. A replica claims it (SET NX) before it opens the
   session, so two replicas never call two students; the session's own replica then keeps it alive as it keeps
-  the rig's holder key (``remote.Broker``), so a turn whose web server died lapses with it;
+  the rig's holder key (``broker.replica.Broker``), so a turn whose web server died lapses with it;
 - the session's replica (its "home", where the session really is) ends the turn: the slot, the abandoned
   call, a holder gone past the grace, a booking that begins, the student's leave (asked on any replica), and it
-  runs the hand-over (the rule is ``turns.turn_over``, the board's own);
+  runs the hand-over (the rule is ``board.turn_over``, the board's own);
 - a holder is seen by whichever replica has their operator connection (the session or its mirror): it writes
   when, and the home reads it;
 - one replica at a time (the clerk, a lease) calls the next student, by opening the session itself.

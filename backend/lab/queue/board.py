@@ -58,7 +58,7 @@ class Ticket:
     called_at: float | None = None
     slot_end: float | None = None
     reason: str = ""
-    # a rig agent's queue (backend/rig_queue.py) keeps these instead of the session, which may be another
+    # a rig agent's queue (backend/lab/queue/agent.py) keeps these instead of the session, which may be another
     # replica's; its times are the wall's (the replicas share no monotonic clock)
     session_id: str | None = None
     token: str = ""

@@ -1,6 +1,6 @@
 """Recordings: labelled windows of a session's samples, as JSON, CSV or MATLAB files.
 
-A signed-in student's are theirs and the instructor's (backend/access.py); anonymous practice's are open to
+A signed-in student's are theirs and the instructor's (backend/lab/access.py); anonymous practice's are open to
 whoever holds their ids. A list asked for without a session is one's own."""
 
 from __future__ import annotations

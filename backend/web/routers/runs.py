@@ -1,5 +1,5 @@
 """Runs: experiments the server carries out on a session (operator only), read by whoever may read its session's
-data (backend/access.py)."""
+data (backend/lab/access.py)."""
 
 from __future__ import annotations
 
