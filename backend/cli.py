@@ -104,7 +104,7 @@ def check_database(url: str) -> None:
 
 
 def run_rig(args: argparse.Namespace) -> NoReturn:
-    """``gantry-lab rig``: the rig agent (backend/rig/agent.py), until SIGTERM or Ctrl+C (motors off first)."""
+    """``gantry-lab rig``: the rig agent (backend/broker/agent.py), until SIGTERM or Ctrl+C (motors off first)."""
     if not re.fullmatch(r"[A-Za-z0-9_-]{1,40}", args.id):
         fail(f"--id {args.id!r}: use 1 to 40 letters, digits, _ or -")
     overrides: dict[str, object] = {"broker": args.broker, "backend": args.backend}
@@ -116,7 +116,7 @@ def run_rig(args: argparse.Namespace) -> NoReturn:
     check_broker(s.broker)
     os.environ.setdefault("NUMBA_CACHE_DIR", str((s.data_dir / "numba-cache").resolve()))
 
-    from .rig.agent import serve_rig
+    from .broker.agent import serve_rig
     cfg = s.worker_config(s.backend, server_pid=os.getpid())
     print(f"gantry-lab: rig {args.id} ({args.backend}) on {s.broker}; Ctrl+C stops it (motor off first)", flush=True)
     serve_rig(args.id, args.name or args.id, cfg, s.broker, s.slot_s)  # its queue's slot: this rig's own
@@ -176,8 +176,8 @@ def main(argv: list[str] | None = None) -> None:
     # numba's compile cache beside the data (a Docker volume keeps it), for this process and the ones it spawns
     os.environ.setdefault("NUMBA_CACHE_DIR", str((settings.data_dir / "numba-cache").resolve()))
 
-    from .app import create_app
-    from .serve import make_server
+    from .web.app import create_app
+    from .web.serve import make_server
 
     try:
         server, sock = make_server(create_app(settings), settings.host, settings.port)
