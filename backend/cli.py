@@ -107,7 +107,8 @@ def run_rig(args: argparse.Namespace) -> NoReturn:
     """``gantry-lab rig``: the rig agent (backend/broker/agent.py), until SIGTERM or Ctrl+C (motors off first)."""
     if not re.fullmatch(r"[A-Za-z0-9_-]{1,40}", args.id):
         fail(f"--id {args.id!r}: use 1 to 40 letters, digits, _ or -")
-    overrides: dict[str, object] = {"broker": args.broker, "backend": args.backend}
+    overrides: dict[str, object] = {"broker": args.broker, "backend": "sim" if args.backend == "replay" else args.backend,
+                                    **({"data_dir": args.data_dir} if args.data_dir else {})}
     if args.backend == "quanser-emulated":
         overrides.update(backend="quanser", quanser_sdk="emulated")
     s = settings_or_fail(overrides)
@@ -117,9 +118,14 @@ def run_rig(args: argparse.Namespace) -> NoReturn:
     os.environ.setdefault("NUMBA_CACHE_DIR", str((s.data_dir / "numba-cache").resolve()))
 
     from .broker.agent import serve_rig
+    from .rig.replay import RecordingError, load
+    try:  # a recording's CSV, or a stored recording's id (in --data-dir's SQLite or --database)
+        replay = load(args.recording, s.database or s.db_path) if args.backend == "replay" else None
+    except RecordingError as exc:
+        fail(f"--recording {exc}")
     cfg = s.worker_config(s.backend, server_pid=os.getpid())
     print(f"gantry-lab: rig {args.id} ({args.backend}) on {s.broker}; Ctrl+C stops it (motor off first)", flush=True)
-    serve_rig(args.id, args.name or args.id, cfg, s.broker, s.slot_s)  # its queue's slot: this rig's own
+    serve_rig(args.id, args.name or args.id, cfg, s.broker, s.slot_s, replay)  # its queue's slot: this rig's own
     raise SystemExit(0)
 
 
@@ -155,10 +161,16 @@ def main(argv: list[str] | None = None) -> None:
     agent = sub.add_parser("rig", help="run a rig next to its board (or a twin rig), for servers on a broker")
     agent.add_argument("--id", required=True, help="the rig's id, as GET /api/rigs lists it (letters, digits, _ and -)")
     agent.add_argument("--name", default=None, help="its name for people (default: the id)")
-    agent.add_argument("--backend", choices=["sim", "quanser", "quanser-emulated"], default="sim", metavar="BACKEND",
-                     help="sim (a twin rig, default), quanser (the board on this computer) or quanser-emulated")
+    agent.add_argument("--backend", choices=["sim", "quanser", "quanser-emulated", "replay"], default="sim",
+                       metavar="BACKEND", help="sim (a twin rig, default), quanser (the board on this computer), "
+                       "quanser-emulated, or replay (plays --recording; drives nothing)")
+    agent.add_argument("--recording", default=None, metavar="FILE|ID", help="for --backend replay: a recording's CSV, "
+                       "or its id in --data-dir (GANTRY_DATA_DIR) or GANTRY_DATABASE; it loops")
+    agent.add_argument("--data-dir", type=Path, default=None, help="where --recording's id is stored")
     agent.add_argument("--broker", required=True, metavar="URL", help="redis://HOST:PORT, the servers' broker")
     args = parser.parse_args(argv)
+    if args.command == "rig" and (args.backend == "replay") != (args.recording is not None):
+        parser.error("--backend replay plays --recording FILE|ID (and --recording is for --backend replay only)")
     if args.command == "rig":
         run_rig(args)
     overrides = {k: v for k, v in {"host": args.host, "port": args.port, "backend": args.backend,

@@ -40,11 +40,13 @@ import threading
 import time
 from typing import Any
 
+import numpy as np
 import redis
 from redis.backoff import NoBackoff
 from redis.retry import Retry
 
 from ..rig.link import RigLink
+from ..rig.replay import ReplayLink
 from ..rig.worker import WorkerConfig
 from . import wire
 
@@ -53,7 +55,9 @@ GONE_GRACE_S = 1.0  # a session's web server or holder key missing this long (no
 
 
 class Agent:
-    def __init__(self, rig_id: str, name: str, cfg: WorkerConfig, url: str, slot_s: float = 1200.0) -> None:
+    def __init__(self, rig_id: str, name: str, cfg: WorkerConfig, url: str, slot_s: float = 1200.0,
+                 replay: tuple[np.ndarray, str, float] | None = None) -> None:
+        """``replay``: a recording's rows, label and rate, played instead of a rig process (``replay.py``)."""
         self.id, self.name, self.cfg, self.slot_s = rig_id, name, cfg, slot_s
         # not retried inside a call: the next refresh is the retry, and a restarted Redis is seen at once
         self.r = redis.Redis.from_url(url, socket_timeout=2.0, socket_connect_timeout=1.0, health_check_interval=10,
@@ -71,7 +75,9 @@ class Agent:
         self.stopping = threading.Event()
         self._trouble = wire.Trouble(log, "the rig's own watches stop its motor while no web server is heard")
         self.r.delete(self._in, self._urgent)  # what a dead agent left unread is not for this rig process
-        self.link = RigLink(cfg, self._from_rig, name=f"rig-{rig_id}", relay=True, beat_while=self._served)
+        self.link: RigLink | ReplayLink = (ReplayLink(*replay, self._from_rig) if replay is not None else
+                                           RigLink(cfg, self._from_rig, name=f"rig-{rig_id}", relay=True,
+                                                   beat_while=self._served))
 
     def _served(self) -> bool:
         return time.monotonic() - self._heard < self.cfg.server_timeout_s
@@ -95,9 +101,11 @@ class Agent:
             self._trouble.failed(exc)
 
     def describe(self) -> dict[str, Any]:
-        return {"id": self.id, "name": self.name, "kind": "twin" if self.cfg.kind == "sim" else "quanser",
-                "backend": self.cfg.kind, "host": socket.gethostname(), "pid": os.getpid(),
-                "worker_pid": self.link.process.pid, "ready": self.link.ready, "started": self._started,
+        replay = isinstance(self.link, ReplayLink)
+        return {"id": self.id, "name": self.name, "kind": "replay" if replay else "twin" if self.cfg.kind == "sim"
+                else "quanser", "backend": "replay" if replay else self.cfg.kind, "host": socket.gethostname(),
+                "pid": os.getpid(), "worker_pid": self.link.pid if isinstance(self.link, ReplayLink)
+                else self.link.process.pid, "ready": self.link.ready, "started": self._started,
                 "slot_s": self.slot_s, "rig": dataclasses.asdict(self.cfg.rig)}
 
     def _refresh(self) -> None:
@@ -176,9 +184,10 @@ class Agent:
             pass
 
 
-def serve_rig(rig_id: str, name: str, cfg: WorkerConfig, url: str, slot_s: float) -> None:
+def serve_rig(rig_id: str, name: str, cfg: WorkerConfig, url: str, slot_s: float,
+              replay: tuple[np.ndarray, str, float] | None = None) -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s agent %(levelname)s %(message)s")
-    agent = Agent(rig_id, name, cfg, url, slot_s)
+    agent = Agent(rig_id, name, cfg, url, slot_s, replay)
 
     def stop(*_: Any) -> None:
         agent.stopping.set()
