@@ -76,7 +76,7 @@ def test_a_replay_plays_the_recordings_rows_at_1_khz_and_loops_on_a_virtual_cloc
 
 
 def test_a_stored_recording_is_played_by_its_id(tmp_path: Path) -> None:
-    from backend.storage import Storage
+    from backend.store.recordings import Storage
 
     _, rows = recording(tmp_path)
     store = Storage(tmp_path / "gantry.sqlite3")
