@@ -109,7 +109,7 @@ class Session:
 
     def describe(self) -> dict[str, Any]:
         return {**self._desc, "operator_connected": self.operator_sockets > 0, "observers": self.hub.count,
-                "created_at": self.created_at}
+                "observers_slow": self.hub.slow, "created_at": self.created_at}
 
     # ---- from the rig (the link's reader thread) ---------------------------------------------
 

@@ -9,6 +9,14 @@ uvicorn 0.52.1), then into the hub's bounded queue, which drops its oldest
 frames and tells the client: a stalled browser costs bounded memory and loses
 old frames within seconds, as the sessions contract says.
 
+The websocket protocol is uvicorn's websockets-sansio with one addition
+(``FramedWebSocket``): a stream's frame is encoded once for every watcher
+(``lab/hub.py``) and written as the same bytes to each client's socket, with no
+per-client task, ASGI message or framing; the writer is offered to the app in
+the scope's ``extensions`` (``gantry.frames``). permessage-deflate is off, so
+every client's frames are the same bytes (a lab's floats gain little from it,
+and compressing for each client was the relay's largest cost per client).
+
 The HTTP protocol is uvicorn's own (httptools) with two guards uvicorn does not
 have: a client must finish its request headers within ``header_timeout_s``
 (slowloris), and connections beyond ``max_connections`` are closed at once, so
@@ -25,6 +33,8 @@ from typing import Any
 import uvicorn
 from fastapi import FastAPI
 from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
+from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
+from websockets.http11 import Request
 
 from .guard import ScrubTokens
 
@@ -70,6 +80,27 @@ class GuardedHttp(HttpToolsProtocol):
         super().connection_lost(exc)
 
 
+class FramedWebSocket(WebSocketsSansIOProtocol):
+    """uvicorn's websockets-sansio protocol that also takes whole frames encoded once for many clients."""
+
+    def handle_connect(self, event: Request) -> None:
+        super().handle_connect(event)
+        scope: Any = getattr(self, "scope", None)
+        if scope is not None:  # (the app's task has not started yet: it sees the writer from its first step)
+            scope["extensions"]["gantry.frames"] = self
+
+    def write_frame(self, frame: bytes) -> bool:
+        """A whole websocket frame, as is, after everything sent so far; False once the connection is closing."""
+        if self.disconnected or self.close_sent or not self.handshake_complete or self.transport.is_closing():
+            return False
+        self.transport.write(frame)
+        return True
+
+    def unsent_bytes(self) -> int:
+        """What this client has not taken yet, in this process (the kernel holds at most NOTSENT_LOWAT more)."""
+        return int(self.transport.get_write_buffer_size())
+
+
 def raise_fd_limit() -> None:
     """Let the server hold as many sockets as the OS allows this user (POSIX only)."""
     try:
@@ -101,7 +132,7 @@ def make_server(app: FastAPI, host: str, port: int, log_level: str = "info") -> 
         "header_timeout_s": getattr(settings, "header_timeout_s", GuardedHttp.header_timeout_s),
         "max_connections": getattr(settings, "max_connections", GuardedHttp.max_connections),
     })
-    config = uvicorn.Config(app, host=host, port=sock.getsockname()[1], log_level=log_level, ws="websockets-sansio",
-                            http=http, timeout_keep_alive=5)
+    config = uvicorn.Config(app, host=host, port=sock.getsockname()[1], log_level=log_level, ws=FramedWebSocket,
+                            ws_per_message_deflate=False, http=http, timeout_keep_alive=5)
     logging.getLogger("uvicorn.access").addFilter(ScrubTokens())
     return uvicorn.Server(config), sock

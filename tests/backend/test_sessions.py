@@ -248,9 +248,10 @@ def test_slow_client_loses_old_frames_is_told_and_slows_nobody(session, client, 
     with ws_connect(url, sock=sock, max_queue=1, compression=None, ping_interval=None, open_timeout=10) as slow:
         st = session["stream"]
         n0, t0, lag0 = len(st.of("samples")), time.monotonic(), client.get(f"/api/sessions/{session['id']}").json()
-        # the slow client reads nothing: wait (in the server's own log) for its first lost frame, ~10 s, then 3 s more
+        # the slow client reads nothing: wait (in the server's own log) for it to be dropped to the slow rate, ~10 s,
+        # then 3 s more (past hub.STALLED_BYTES: it gets nothing more until it reads)
         deadline = time.monotonic() + 40
-        while not any("frames dropped" in r.getMessage() for r in caplog.records):
+        while not any("slow stream client" in r.getMessage() for r in caplog.records):
             assert time.monotonic() < deadline, "the server never dropped a frame for the stalled client"
             time.sleep(0.1)
         time.sleep(3.0)
@@ -262,8 +263,8 @@ def test_slow_client_loses_old_frames_is_told_and_slows_nobody(session, client, 
         while dropped is None and time.monotonic() < deadline:
             msg = json.loads(slow.recv(timeout=5))
             if msg["type"] == "dropped":
-                dropped = msg["frames"]
-        assert dropped is not None and dropped >= 50, f"the slow client was told of {dropped} lost frames"
+                dropped = msg["frames"], msg["every"]
+        assert dropped == (4, 5), f"the slow client was told {dropped} (frames lost, one in how many it gets)"
 
 
 def test_idle_session_expires_and_closes(tmp_path):

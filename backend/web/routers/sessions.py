@@ -262,9 +262,12 @@ async def stream(ws: WebSocket, sid: str) -> None:
         await ws.close(code=4404, reason="no such session")
         return
     await ws.accept()
-    sub = s.hub.subscribe()
+    # this server's own protocol takes each frame encoded once for every watcher (lab/hub.py); another's, a queue
+    writer = ws.scope.get("extensions", {}).get("gantry.frames")
+    sub = None if writer is not None else s.hub.subscribe()
     role = {"operator": False}
     await ws.send_json({"type": "hello", "role": "observer", **s.describe()})
+    sub = sub or s.hub.subscribe(writer)  # after the hello: nothing is written to the socket ahead of it
 
     async def send() -> None:
         told = 0
@@ -298,7 +301,7 @@ async def stream(ws: WebSocket, sid: str) -> None:
                 with contextlib.suppress(Exception):
                     await s.command({"type": "stop"})
 
-    tasks = [asyncio.create_task(send()), asyncio.create_task(receive())]
+    tasks = [asyncio.create_task(receive())] + ([asyncio.create_task(send())] if writer is None else [])
     try:
         await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
     except WebSocketDisconnect:
