@@ -1,0 +1,305 @@
+"""The web tier's relay alone: one replica, replay rigs through one real redis-server, observers in other processes.
+
+Run: ``.venv/bin/python benchmarks/relay.py [rigs 10] [observers 200] [seconds 15] [client processes 4]``.
+
+Every rig is a replay agent (``gantry-lab rig --backend replay``: a recording played at 1 kHz, no physics, 40
+rows every 40 ms, as a rig's loop sends them), so the rigs cost next to nothing and the machine is left to the
+relay. The observers (spread evenly over the rigs) run in several client processes (asyncio, ``websockets``),
+so no one client process is the bottleneck it measures. Two relays of the same frames, one after the other in the
+same run, with the same agents, Redis and clients:
+
+- **bare**: the reference, a ``websockets`` server that hears the rigs on Redis (one ``psubscribe``), decodes a
+  chunk, makes the same samples frame as a session does (decimated to 250 Hz, JSON, with the two stamps), and
+  hands it to ``websockets.broadcast()`` for that rig's observers;
+- **replica**: ``gantry-lab serve --broker`` with a session on each rig, the observers on its
+  ``/api/sessions/{id}/stream``.
+
+Printed for each: sample-to-client latency (p50/p99/max), from the rig's stamp when its chunk left (the agent's
+wall clock) to the client reading it (same machine, same clock); the frames delivered; the relay's CPU per
+delivered frame (its process's user+system time over the window, from /proc); and how far behind the newest
+frame each observer was at the end. Then the replica's figures as ratios to the bare relay's, and ``uptime``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+import redis
+
+EXE = Path(sys.executable).parent / "gantry-lab"
+TICK = os.sysconf("SC_CLK_TCK")
+STAMPS = re.compile(r'"wall_time_s": ?([0-9.]+), ?"rig_wall_time_s": ?([0-9.]+)')
+DECIMATE = 4  # 1 kHz to the streams' 250 Hz, as a session does
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def cpu_s(pid: int) -> float:
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / TICK
+
+
+def uptime() -> str:
+    return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+
+
+# ---- the client processes --------------------------------------------------------------------------------
+
+
+async def observe(url: str, t0: float, t1: float, out: dict[str, Any]) -> None:
+    import websockets
+
+    async with websockets.connect(url, max_queue=None, open_timeout=60) as ws:
+        out["connected"] += 1
+        last = 0.0
+        while (now := time.time()) < t1:
+            try:
+                raw = await asyncio.wait_for(ws.recv(), max(0.01, t1 - now))
+            except TimeoutError:
+                break
+            now = time.time()
+            if now < t0 or (m := STAMPS.search(raw)) is None:
+                continue
+            rig = float(m.group(2))
+            out["lat"].append(now - rig)
+            last = max(last, rig)
+        out["behind"].append(t1 - last if last else float("inf"))
+
+
+async def clients(urls: list[str], t0: float, t1: float) -> dict[str, Any]:
+    out: dict[str, Any] = {"lat": [], "behind": [], "connected": 0}
+    await asyncio.gather(*(observe(u, t0, t1, out) for u in urls))
+    return out
+
+
+def client_main(spec: str) -> None:
+    a = json.loads(spec)
+    got = asyncio.run(clients(a["urls"], a["t0"], a["t1"]))
+    print(json.dumps({"lat": got["lat"], "behind": got["behind"], "cpu_s": time.process_time()}))
+
+
+# ---- the bare relay ---------------------------------------------------------------------------------------
+
+
+def bare_main(port: int, url: str) -> None:
+    """websockets' server; ``/{rig}`` watches a rig. One Redis psubscribe, one frame per chunk, broadcast()."""
+    import redis.asyncio as aredis
+    import websockets
+
+    from backend.broker import wire
+
+    watchers: dict[str, set[Any]] = {}
+
+    async def handler(ws: Any) -> None:
+        rig = ws.request.path.strip("/")
+        watchers.setdefault(rig, set()).add(ws)
+        try:
+            await ws.wait_closed()
+        finally:
+            watchers[rig].discard(ws)
+
+    async def relay() -> None:
+        r = aredis.Redis.from_url(url)
+        ps = r.pubsub(ignore_subscribe_messages=True)
+        await ps.psubscribe(f"{wire.PREFIX}rig:*:out")
+        async for m in ps.listen():
+            if m.get("type") != "pmessage":
+                continue
+            rig = m["channel"].decode()[len(f"{wire.PREFIX}rig:"):-len(":out")]
+            msg = wire.decode(m["data"])
+            if msg.get("type") != "rows" or not watchers.get(rig):
+                continue
+            d = np.frombuffer(msg["rows"], dtype=np.float64).reshape(-1, 4)[::DECIMATE]
+            frame = json.dumps({"type": "samples", "t_s": d[:, 0].tolist(), "x_m": d[:, 1].tolist(),
+                                "alpha_rad": d[:, 2].tolist(), "voltage_v": d[:, 3].tolist(),
+                                "wall_time_s": time.time(), "rig_wall_time_s": float(msg.get("wall_s", 0.0))})
+            websockets.broadcast(watchers[rig], frame)
+
+    async def main() -> None:
+        # uncompressed, as the replica sends them (permessage-deflate is off there: the same bytes for everyone)
+        async with websockets.serve(handler, "127.0.0.1", port, max_queue=16, compression=None):
+            print("ready", flush=True)
+            await relay()
+
+    asyncio.run(main())
+
+
+# ---- the run ----------------------------------------------------------------------------------------------
+
+
+def recording(where: Path, seconds: float = 10.0) -> Path:
+    """A 10 s recording at 1 kHz, the recordings API's CSV: a cart's sine and a swinging pendulum."""
+    t = np.arange(int(seconds * 1000)) / 1000.0
+    rows = np.column_stack([t, 0.05 * np.sin(2 * np.pi * 0.8 * t), 0.1 * np.sin(2 * np.pi * 1.1 * t),
+                            np.cos(2 * np.pi * 0.8 * t)])
+    p = where / "recording.csv"
+    with p.open("w") as f:
+        f.write("# gantry-lab recording bench 'bench', sim, 1000 Hz\nt_s,x_m,alpha_rad,v\n")
+        np.savetxt(f, rows, delimiter=",", fmt="%.9g")
+    return p
+
+
+def measure(urls: list[str], pid: int, seconds: float, procs: int) -> dict[str, Any]:
+    """The observers over ``procs`` client processes; ``pid``'s CPU over the measured window."""
+    t0 = time.time() + 3.0 + 0.02 * len(urls)  # everyone connected first
+    t1 = t0 + seconds
+    parts = [urls[k::procs] for k in range(procs)]
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)}
+    ps = [subprocess.Popen([sys.executable, __file__, "--client", json.dumps({"urls": p, "t0": t0, "t1": t1})],
+                           stdout=subprocess.PIPE, text=True, env=env) for p in parts if p]
+    time.sleep(max(0.0, t0 - time.time()))
+    c0 = cpu_s(pid)
+    time.sleep(max(0.0, t1 - time.time()))
+    c1 = cpu_s(pid)
+    lat: list[float] = []
+    behind: list[float] = []
+    client_cpu = 0.0
+    for p in ps:
+        out, _ = p.communicate(timeout=120)
+        got = json.loads(out.strip().splitlines()[-1])
+        lat += got["lat"]
+        behind += got["behind"]
+        client_cpu += got["cpu_s"]
+    return {"lat": np.array(lat), "behind": np.array(behind), "cpu_s": c1 - c0, "frames": len(lat),
+            "seconds": seconds, "client_cpu_s": client_cpu}
+
+
+def report(name: str, m: dict[str, Any]) -> None:
+    a = 1e3 * m["lat"]
+    per = 1e6 * m["cpu_s"] / max(1, m["frames"])
+    print(f"  {name:8s} sample to client p50 {np.percentile(a, 50):6.1f} ms  p99 {np.percentile(a, 99):7.1f} ms  "
+          f"max {a.max():7.1f} ms;  {m['frames']} frames ({m['frames'] / m['seconds']:.0f}/s);  CPU "
+          f"{100 * m['cpu_s'] / m['seconds']:5.1f} % = {per:5.1f} us per delivered frame;  behind at the end: "
+          f"max {1e3 * m['behind'].max():.0f} ms ({int((m['behind'] > 1.0).sum())} observers over 1 s)")
+
+
+def chunk_us() -> float:
+    """What a session does once per chunk before any client: the decimation and the frame's JSON."""
+    rows = np.random.default_rng(1).normal(size=(40, 4))
+    t0 = time.perf_counter()
+    for _ in range(2000):
+        d = rows[::DECIMATE]
+        json.dumps({"type": "samples", "t_s": d[:, 0].tolist(), "x_m": d[:, 1].tolist(), "alpha_rad": d[:, 2].tolist(),
+                    "voltage_v": d[:, 3].tolist(), "wall_time_s": time.time(), "rig_wall_time_s": 0.0})
+    return 1e6 * (time.perf_counter() - t0) / 2000
+
+
+def main(n_rigs: int, observers: int, seconds: float, procs: int) -> None:
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))  # everything it started is stopped (finally, below)
+    where = Path(tempfile.mkdtemp(prefix="gantry-relay-bench-"))
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(Path(tempfile.gettempdir()) / "gantry-tests-numba-cache"),
+           "GANTRY_MAX_SESSIONS": "64", "GANTRY_MAX_SESSIONS_PER_CLIENT": "64"}
+    exe = shutil.which("redis-server")
+    assert exe, "redis-server is not installed (scripts/check installs it)"
+    port = free_port()
+    procs_: list[subprocess.Popen[bytes]] = [subprocess.Popen(
+        [exe, "--port", str(port), "--bind", "127.0.0.1", "--save", "", "--appendonly", "no", "--dir", str(where)],
+        stdout=subprocess.DEVNULL)]
+    url = f"redis://127.0.0.1:{port}/0"
+    r = redis.Redis.from_url(url)
+    while True:
+        try:
+            r.ping()
+            break
+        except redis.ConnectionError:
+            time.sleep(0.05)
+    try:
+        rec = recording(where)
+        ids = [f"p{i:02d}" for i in range(n_rigs)]
+        agents = [subprocess.Popen([str(EXE), "rig", "--id", i, "--backend", "replay", "--recording", str(rec),
+                                    "--broker", url], stdout=(where / f"{i}.log").open("w"),
+                                   stderr=subprocess.STDOUT, env=env) for i in ids]
+        procs_ += agents
+        while sum(bool((raw := r.hget("gantry:rigs", i)) and json.loads(raw)["ready"]) for i in ids) < n_rigs:
+            time.sleep(0.2)
+        print(f"{n_rigs} replay rigs on redis-server, {observers} observers over {procs} client processes, "
+              f"{seconds:.0f} s each relay;  {uptime()}")
+        watch = [ids[k % n_rigs] for k in range(observers)]
+
+        # the bare relay: the agents stream while a session is open, so it opens one on each (no web server)
+        bport = free_port()
+        bare = subprocess.Popen([sys.executable, __file__, "--bare", str(bport), url], stdout=subprocess.PIPE,
+                                text=True, env={**env, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)})
+        procs_.append(bare)  # type: ignore[arg-type]
+        assert bare.stdout is not None and bare.stdout.readline().strip() == "ready"
+        for i in ids:
+            r.rpush(f"gantry:rig:{i}:in", json.dumps({"op": "open", "sid": f"bare-{i}", "re": f"bare-{i}"}))
+        ref = measure([f"ws://127.0.0.1:{bport}/{i}" for i in watch], bare.pid, seconds, procs)
+        for i in ids:
+            r.rpush(f"gantry:rig:{i}:in", json.dumps({"op": "close", "sid": f"bare-{i}", "re": f"bare-c-{i}"}))
+        bare.terminate()
+        report("bare", ref)
+
+        rep = subprocess.Popen([str(EXE), "serve", "--port", "0", "--data-dir", str(where / "A"), "--broker", url],
+                               stdout=(where / "A.log").open("w"), stderr=subprocess.STDOUT, env=env)
+        procs_.append(rep)
+        while not (m := re.search(r"http://127\.0\.0\.1:(\d+)/", (where / "A.log").read_text())):
+            assert rep.poll() is None, (where / "A.log").read_text()
+            time.sleep(0.1)
+        base = f"http://127.0.0.1:{m.group(1)}"
+        while True:
+            try:
+                if httpx.get(base + "/api/health").json()["warm"]:
+                    break
+            except httpx.TransportError:
+                pass
+            time.sleep(0.2)
+        sids = {}
+        for i in ids:
+            resp = httpx.post(base + "/api/sessions", json={"rig": i}, timeout=30)
+            assert resp.status_code == 201, resp.text
+            sids[i] = resp.json()["id"]
+        ws = base.replace("http", "ws", 1)
+        got = measure([f"{ws}/api/sessions/{sids[i]}/stream" for i in watch], rep.pid, seconds, procs)
+        report("replica", got)
+        slow = sum(httpx.get(base + f"/api/sessions/{sid}").json().get("observers_slow", 0) for sid in sids.values())
+        numpat = r.execute_command("PUBSUB", "NUMPAT")
+        pubsubs = sum(1 for c in r.client_list() if int(c.get("psub", 0)) or int(c.get("sub", 0)))
+        print(f"  replica: {slow} observers on the slow rate at the end; Redis: {numpat} pattern subscription(s), "
+              f"{pubsubs} subscribed connection(s) (the replica's reader, for every rig and observer)")
+        print(f"  a session's share per chunk (in this process): decimate + tolist + json.dumps {chunk_us():.1f} us, "
+              f"once per chunk for its {observers // n_rigs} observers")
+        a, b = 1e3 * got["lat"], 1e3 * ref["lat"]
+        per_rep, per_ref = got["cpu_s"] / max(1, got["frames"]), ref["cpu_s"] / max(1, ref["frames"])
+        print(f"  replica / bare: CPU per delivered frame {per_rep / per_ref:.2f} x (bar <= 2 x), latency p50 "
+              f"{np.percentile(a, 50) / np.percentile(b, 50):.2f} x, p99 {np.percentile(a, 99) / np.percentile(b, 99):.2f} x;"
+              f"  replica p99 {np.percentile(a, 99):.1f} ms (bar <= 50 ms);  {uptime()}")
+    finally:
+        for p in reversed(procs_):
+            p.terminate()
+        for p in procs_:
+            try:
+                p.wait(20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        shutil.rmtree(where, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    a = sys.argv[1:]
+    if a and a[0] == "--client":
+        client_main(a[1])
+    elif a and a[0] == "--bare":
+        bare_main(int(a[1]), a[2])
+    else:
+        main(int(a[0]) if a else 10, int(a[1]) if len(a) > 1 else 200, float(a[2]) if len(a) > 2 else 15.0,
+             int(a[3]) if len(a) > 3 else 4)
