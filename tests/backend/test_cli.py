@@ -62,7 +62,9 @@ def test_serve_answers_health_and_the_page_and_stops_on_ctrl_c(tmp_path, numba_c
     assert "Application shutdown complete" in rest and "Traceback" not in rest
 
 
-@pytest.mark.parametrize("argv", [["serve", "--backend", "gpu"], ["serve", "--port", "eighty"], []])
+@pytest.mark.parametrize("argv", [["serve", "--backend", "gpu"], ["serve", "--port", "eighty"], [],
+                                  ["rig", "--id", "r1", "--backend", "replay", "--broker", "redis://h"],  # no recording
+                                  ["rig", "--id", "r1", "--recording", "run.csv", "--broker", "redis://h"]])  # no replay
 def test_bad_arguments_exit_with_a_usage_message(argv, capsys):
     with pytest.raises(SystemExit) as exc:
         main(argv)
