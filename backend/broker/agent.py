@@ -75,7 +75,7 @@ class Agent:
         self.stopping = threading.Event()
         self._trouble = wire.Trouble(log, "the rig's own watches stop its motor while no web server is heard")
         self.r.delete(self._in, self._urgent)  # what a dead agent left unread is not for this rig process
-        self.link: RigLink | ReplayLink = (ReplayLink(*replay, self._from_rig) if replay is not None else
+        self.link: RigLink | ReplayLink = (ReplayLink(*replay, self._from_rig, rig=cfg.rig) if replay is not None else
                                            RigLink(cfg, self._from_rig, name=f"rig-{rig_id}", relay=True,
                                                    beat_while=self._served))
 

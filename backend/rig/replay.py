@@ -33,6 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from gantry_core.twin import RigConfig
+
 from ..clock import REAL, Clock
 from .errors import Refused
 from .session import DRIVE
@@ -87,8 +89,9 @@ class Replay:
     says (rows, states, replies), and each open session plays the recording on ``clock``."""
 
     def __init__(self, rows: np.ndarray, label: str, rate_hz: float, out: Callable[[dict[str, Any]], None],
-                 clock: Clock = REAL) -> None:
+                 clock: Clock = REAL, rig: RigConfig | None = None) -> None:
         self.rows, self.label, self.rate_hz, self.out, self.clock = rows, label, rate_hz, out, clock
+        self.rig = rig or RigConfig()  # the limits the page draws (the rig the recording was made on, as configured)
         self.period_s = len(rows) / rate_hz  # one pass, then again from the start
         self._seq = itertools.count(1)
         self._playing: dict[str, asyncio.Task[None]] = {}
@@ -97,8 +100,9 @@ class Replay:
 
     def describe(self, sid: str) -> dict[str, Any]:
         return {"seq": next(self._seq), "id": sid, "backend": "replay", "state": self._state.get(sid, "closed"),
-                "mode": "off", "t_s": self._t.get(sid, 0.0), "sample_rate_hz": self.rate_hz, "v_max": 0.0,
-                "x_max_m": 0.0, "window_m": [0.0, 0.0], "stops_m": [], "controller": None, "recording": None,
+                "mode": "off", "t_s": self._t.get(sid, 0.0), "sample_rate_hz": self.rate_hz, "v_max": self.rig.v_max,
+                "x_max_m": self.rig.x_max_m, "window_m": list(self.rig.window_m), "stops_m": list(self.rig.stops_m),
+                "controller": {"type": "off"}, "recording": None,
                 "lag_s": 0.0, "loop": {}, "commissioned": False, "samples": 0, "samples_late": 0, "lockstep": False,
                 "hold": None, "imperfection": None, "kind": "ip02_spg",
                 "replay": {"label": self.label, "duration_s": self.period_s, "loops": True}}
@@ -138,6 +142,10 @@ class Replay:
             return {"accepted": kind, "warnings": ["a recording: nothing is driven"], "session": self.describe(sid)}
         raise Refused(422, f"unknown request {op!r}")
 
+    def stop(self) -> None:
+        for task in self._playing.values():
+            task.cancel()
+
     async def _play(self, sid: str) -> None:
         """The recording's rows in chunks, each when its last row is due; the session's time runs on over loops."""
         n, start = len(self.rows), self.clock.now()
@@ -156,12 +164,12 @@ class ReplayLink:
     """A replay rig behind a ``RigLink``'s surface for the agent: ``post`` down, ``on_message`` up."""
 
     def __init__(self, rows: np.ndarray, label: str, rate_hz: float, on_message: Callable[[dict[str, Any]], None],
-                 clock: Clock = REAL) -> None:
+                 clock: Clock = REAL, rig: RigConfig | None = None) -> None:
         self.alive, self.ready, self.closed = True, False, False
         self.max_beat_gap_s = 0.0
         self.pid = os.getpid()  # no process of its own: the agent plays it
         self._loop = asyncio.new_event_loop()
-        self.replay = Replay(rows, label, rate_hz, on_message, clock)
+        self.replay = Replay(rows, label, rate_hz, on_message, clock, rig)
         self._thread = threading.Thread(target=self._run, name="gantry-replay", daemon=True)
         self._thread.start()
         on_message({"type": "ready"})
@@ -179,6 +187,7 @@ class ReplayLink:
         if self.closed:
             return
         self.closed, self.alive = True, False
+        self._loop.call_soon_threadsafe(self.replay.stop)
         self._loop.call_soon_threadsafe(self._loop.stop)
         self._thread.join(timeout_s)
         deadline = time.monotonic() + timeout_s

@@ -14,6 +14,7 @@ from numpy.testing import assert_allclose
 
 from backend.clock import VirtualClock
 from backend.rig.replay import CHUNK_ROWS, RecordingError, Replay, load
+from gantry_core.twin import RigConfig
 from tests.backend.lab_procs import Proc, replica, until
 from tests.backend.streams import Stream
 
@@ -57,6 +58,10 @@ def test_a_replay_plays_the_recordings_rows_at_1_khz_and_loops_on_a_virtual_cloc
     out, when, opened, refused, stopped = asyncio.run(main())
     assert time.monotonic() - t0 < 1.0  # 1.25 s of playing, in no wall time
     assert opened["ok"] and opened["session"]["backend"] == "replay" and opened["session"]["sample_rate_hz"] == 1000.0
+    # the page draws the rig's limits as the agent's rig is configured, and no law
+    rig = RigConfig()
+    assert opened["session"]["controller"] == {"type": "off"} and opened["session"]["mode"] == "off"
+    assert opened["session"]["window_m"] == list(rig.window_m) and opened["session"]["v_max"] == rig.v_max
     chunks = [m for m in out if m.get("type") == "rows"]
     played = np.concatenate([np.frombuffer(m["rows"], dtype=np.float64).reshape(-1, 4) for m in chunks])
     # chunks of 40 (a pass ends with one of 20): by 1.25 s the one that ends at 1.24 s is the last due
