@@ -158,8 +158,8 @@ def recording(where: Path, seconds: float = 10.0) -> Path:
     return p
 
 
-def measure(urls: list[str], pid: int, seconds: float, procs: int) -> dict[str, Any]:
-    """The observers over ``procs`` client processes; ``pid``'s CPU over the measured window."""
+def measure(urls: list[str], pid: int, seconds: float, procs: int, agents: list[int]) -> dict[str, Any]:
+    """The observers over ``procs`` client processes; ``pid``'s CPU (and the agents') over the measured window."""
     t0 = time.time() + 3.0 + 0.02 * len(urls)  # everyone connected first
     t1 = t0 + seconds
     parts = [urls[k::procs] for k in range(procs)]
@@ -167,9 +167,9 @@ def measure(urls: list[str], pid: int, seconds: float, procs: int) -> dict[str, 
     ps = [subprocess.Popen([sys.executable, __file__, "--client", json.dumps({"urls": p, "t0": t0, "t1": t1})],
                            stdout=subprocess.PIPE, text=True, env=env) for p in parts if p]
     time.sleep(max(0.0, t0 - time.time()))
-    c0 = cpu_s(pid)
+    c0, a0 = cpu_s(pid), sum(cpu_s(a) for a in agents)
     time.sleep(max(0.0, t1 - time.time()))
-    c1 = cpu_s(pid)
+    c1, a1 = cpu_s(pid), sum(cpu_s(a) for a in agents)
     lat: list[float] = []
     behind: list[float] = []
     client_cpu = 0.0
@@ -180,7 +180,7 @@ def measure(urls: list[str], pid: int, seconds: float, procs: int) -> dict[str, 
         behind += got["behind"]
         client_cpu += got["cpu_s"]
     return {"lat": np.array(lat), "behind": np.array(behind), "cpu_s": c1 - c0, "frames": len(lat),
-            "seconds": seconds, "client_cpu_s": client_cpu}
+            "seconds": seconds, "client_cpu_s": client_cpu, "agents_cpu_s": a1 - a0}
 
 
 def report(name: str, m: dict[str, Any]) -> None:
@@ -189,7 +189,9 @@ def report(name: str, m: dict[str, Any]) -> None:
     print(f"  {name:8s} sample to client p50 {np.percentile(a, 50):6.1f} ms  p99 {np.percentile(a, 99):7.1f} ms  "
           f"max {a.max():7.1f} ms;  {m['frames']} frames ({m['frames'] / m['seconds']:.0f}/s);  CPU "
           f"{100 * m['cpu_s'] / m['seconds']:5.1f} % = {per:5.1f} us per delivered frame;  behind at the end: "
-          f"max {1e3 * m['behind'].max():.0f} ms ({int((m['behind'] > 1.0).sum())} observers over 1 s)")
+          f"max {1e3 * m['behind'].max():.0f} ms ({int((m['behind'] > 1.0).sum())} observers over 1 s);  the replay "
+          f"agents {100 * m['agents_cpu_s'] / m['seconds']:.1f} % of a core in all, the clients "
+          f"{100 * m['client_cpu_s'] / m['seconds']:.0f} %")
 
 
 def chunk_us() -> float:
@@ -243,7 +245,8 @@ def main(n_rigs: int, observers: int, seconds: float, procs: int) -> None:
         assert bare.stdout is not None and bare.stdout.readline().strip() == "ready"
         for i in ids:
             r.rpush(f"gantry:rig:{i}:in", json.dumps({"op": "open", "sid": f"bare-{i}", "re": f"bare-{i}"}))
-        ref = measure([f"ws://127.0.0.1:{bport}/{i}" for i in watch], bare.pid, seconds, procs)
+        ref = measure([f"ws://127.0.0.1:{bport}/{i}" for i in watch], bare.pid, seconds, procs,
+                      [a.pid for a in agents])
         for i in ids:
             r.rpush(f"gantry:rig:{i}:in", json.dumps({"op": "close", "sid": f"bare-{i}", "re": f"bare-c-{i}"}))
         bare.terminate()
@@ -269,7 +272,8 @@ def main(n_rigs: int, observers: int, seconds: float, procs: int) -> None:
             assert resp.status_code == 201, resp.text
             sids[i] = resp.json()["id"]
         ws = base.replace("http", "ws", 1)
-        got = measure([f"{ws}/api/sessions/{sids[i]}/stream" for i in watch], rep.pid, seconds, procs)
+        got = measure([f"{ws}/api/sessions/{sids[i]}/stream" for i in watch], rep.pid, seconds, procs,
+                      [a.pid for a in agents])
         report("replica", got)
         slow = sum(httpx.get(base + f"/api/sessions/{sid}").json().get("observers_slow", 0) for sid in sids.values())
         numpat = r.execute_command("PUBSUB", "NUMPAT")
