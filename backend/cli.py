@@ -107,8 +107,7 @@ def run_rig(args: argparse.Namespace) -> NoReturn:
     """``gantry-lab rig``: the rig agent (backend/broker/agent.py), until SIGTERM or Ctrl+C (motors off first)."""
     if not re.fullmatch(r"[A-Za-z0-9_-]{1,40}", args.id):
         fail(f"--id {args.id!r}: use 1 to 40 letters, digits, _ or -")
-    overrides: dict[str, object] = {"broker": args.broker, "backend": "sim" if args.backend == "replay" else args.backend,
-                                    **({"data_dir": args.data_dir} if args.data_dir else {})}
+    overrides: dict[str, object] = {"broker": args.broker, "backend": "sim" if args.backend == "replay" else args.backend}
     if args.backend == "quanser-emulated":
         overrides.update(backend="quanser", quanser_sdk="emulated")
     s = settings_or_fail(overrides)
@@ -119,7 +118,7 @@ def run_rig(args: argparse.Namespace) -> NoReturn:
 
     from .broker.agent import serve_rig
     from .rig.replay import RecordingError, load
-    try:  # a recording's CSV, or a stored recording's id (in --data-dir's SQLite or --database)
+    try:  # a recording's CSV, or a stored recording's id (in GANTRY_DATA_DIR's SQLite or GANTRY_DATABASE)
         replay = load(args.recording, s.database or s.db_path) if args.backend == "replay" else None
     except RecordingError as exc:
         fail(f"--recording {exc}")
@@ -165,8 +164,7 @@ def main(argv: list[str] | None = None) -> None:
                        metavar="BACKEND", help="sim (a twin rig, default), quanser (the board on this computer), "
                        "quanser-emulated, or replay (plays --recording; drives nothing)")
     agent.add_argument("--recording", default=None, metavar="FILE|ID", help="for --backend replay: a recording's CSV, "
-                       "or its id in --data-dir (GANTRY_DATA_DIR) or GANTRY_DATABASE; it loops")
-    agent.add_argument("--data-dir", type=Path, default=None, help="where --recording's id is stored")
+                       "or its id in GANTRY_DATA_DIR or GANTRY_DATABASE; it loops")
     agent.add_argument("--broker", required=True, metavar="URL", help="redis://HOST:PORT, the servers' broker")
     args = parser.parse_args(argv)
     if args.command == "rig" and (args.backend == "replay") != (args.recording is not None):

@@ -104,8 +104,8 @@ class Agent:
         replay = isinstance(self.link, ReplayLink)
         return {"id": self.id, "name": self.name, "kind": "replay" if replay else "twin" if self.cfg.kind == "sim"
                 else "quanser", "backend": "replay" if replay else self.cfg.kind, "host": socket.gethostname(),
-                "pid": os.getpid(), "worker_pid": self.link.pid if isinstance(self.link, ReplayLink)
-                else self.link.process.pid, "ready": self.link.ready, "started": self._started,
+                "pid": os.getpid(), "worker_pid": self.link.pid if isinstance(self.link, ReplayLink) else
+                self.link.process.pid, "ready": self.link.ready, "started": self._started,
                 "slot_s": self.slot_s, "rig": dataclasses.asdict(self.cfg.rig)}
 
     def _refresh(self) -> None:

@@ -2,7 +2,7 @@
 
 ``gantry-lab rig --backend replay --recording FILE`` (a recording's CSV, as
 ``GET /api/recordings/{id}?format=csv`` gives it) or ``--recording ID`` (a
-recording stored in ``--data-dir``'s SQLite, or ``--database``) registers a
+recording stored in ``GANTRY_DATA_DIR``'s SQLite, or ``GANTRY_DATABASE``) registers a
 rig that students watch like any other: a session opened on it streams the
 recording's rows, in the rig's own chunks (40 rows every 40 ms), from its
 first sample, and plays it again from the start when it ends (it loops, so a
@@ -59,7 +59,7 @@ def load(spec: str, db: str | Path | None = None) -> tuple[np.ndarray, str, floa
             raise RecordingError(f"{spec}: not a recording's CSV (t_s,x_m,alpha_rad,v): {exc}") from None
         label = path.stem
     elif db is None or (isinstance(db, Path) and not db.is_file()):
-        raise RecordingError(f"{spec}: no such file (or give --data-dir/--database to play a stored recording's id)")
+        raise RecordingError(f"{spec}: no such file (nor a stored recording: GANTRY_DATA_DIR or GANTRY_DATABASE has them)")
     else:
         from ..store.db import database
         from ..store.recordings import Storage
