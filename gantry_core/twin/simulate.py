@@ -17,8 +17,13 @@ from ..metrics import settling_time_disturbance, settling_time_initial_final, se
 from ..model import state_matrices
 from ..params import GantryParams
 from . import _kernel as kn
+from ._batch import batch_metrics, run_lanes
+from ._lanes import lanes_fit
 from .config import Balance, ControllerSpec, IntegralTracker, RigConfig, Scenario, phys_vector
 
+PEAK_ERROR_NOTE = ("the stepinfo rule (the MATLAB call in the report's appendix): a band of 5 % of the peak error "
+                   "around y_final = 0.5 deg, so its lower edge sits near 0 deg and a small negative tail of alpha "
+                   "counts as unsettled; alpha_settling_time_s (within 5 % of the peak) is the report's tau_s")
 _BATCH_LOCK = threading.Lock()  # numba's default threading layer must not be entered twice at once
 
 
@@ -106,10 +111,7 @@ def _metrics(t: NDArray[np.float64], x: NDArray[np.float64], alpha: NDArray[np.f
         "voltage_std_last_2s_v": float(np.std(v[tail])),
         "saturated_samples": float(st[2]),
     }
-    reasons.setdefault("alpha_settling_time_peak_error_s",
-                       "the stepinfo rule (the MATLAB call in the report's appendix): a band of 5 % of the peak error "
-                       "around y_final = 0.5 deg, so its lower edge sits near 0 deg and a small negative tail of alpha "
-                       "counts as unsettled; alpha_settling_time_s (within 5 % of the peak) is the report's tau_s")
+    reasons.setdefault("alpha_settling_time_peak_error_s", PEAK_ERROR_NOTE)
     if isinstance(controller, IntegralTracker):
         target = controller.target_m
         span = target - float(x[0])  # the move, from where the run starts
@@ -208,7 +210,7 @@ def simulate_batch(controllers: Sequence[ControllerSpec], scenario: Scenario | N
                    params: GantryParams | None = None, rig: RigConfig | None = None,
                    output_rate_hz: float = 200.0, settling_band: float = 0.05,
                    chunk: int = 512) -> list[DesignResult]:
-    """Many designs on the same scenario, simulated together (one design per core at a time).
+    """Many designs on the same scenario, simulated together (across SIMD lanes and cores where they fit).
 
     Series are kept only at ``output_rate_hz`` and in chunks of ``chunk``
     designs, so memory stays bounded for 10,000 designs.
@@ -232,11 +234,21 @@ def simulate_batch(controllers: Sequence[ControllerSpec], scenario: Scenario | N
                 CS[d, 4] = c.integral_start(float(X[d, 0]))
         CTRL = np.stack([c.vector() for c in part])
         OUT = np.zeros((N, (n + every - 1) // every, kn.N_OUT))
-        with _BATCH_LOCK:
-            kn.advance_batch(n, X, CS, ST, CTRL, phys, rv, fv, A, B, k_tap, scenario.tap_alpha_dot_rad_s, every, OUT)
+        if lanes_fit(CTRL, rv):  # the designs across SIMD lanes, on every core (most maps and batches)
+            run_lanes(n, X, CS, ST, CTRL, (phys, rv, fv), k_tap, scenario.tap_alpha_dot_rad_s, every, OUT)
+        else:
+            with _BATCH_LOCK:
+                kn.advance_batch(n, X, CS, ST, CTRL, phys, rv, fv, A, B, k_tap, scenario.tap_alpha_dot_rad_s, every,
+                                 OUT)
+        fast = batch_metrics(OUT, ST, part, settling_band)
         for d, c in enumerate(part):
-            o = OUT[d]
-            metrics, reasons = _metrics(o[:, 0], o[:, 1], o[:, 2], o[:, 6], ST[d], c, settling_band)
+            got = fast[d]
+            if got is not None:
+                metrics, reasons = got
+                reasons.setdefault("alpha_settling_time_peak_error_s", PEAK_ERROR_NOTE)
+            else:
+                o = OUT[d]
+                metrics, reasons = _metrics(o[:, 0], o[:, 1], o[:, 2], o[:, 6], ST[d], c, settling_band)
             events = _events(ST[d], rig)
             results.append(DesignResult(metrics, events, not events, reasons))
     return results
