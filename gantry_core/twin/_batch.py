@@ -97,6 +97,7 @@ def batch_metrics(OUT: NDArray[np.float64], ST: NDArray[np.float64], controllers
         return [None] * N
     t = OUT[0, :, 0]
     x, alpha, v = OUT[:, :, 1], OUT[:, :, 2], OUT[:, :, 6]
+    integral = np.array([isinstance(c, IntegralTracker) for c in controllers])
     with np.errstate(invalid="ignore", divide="ignore"):
         ok = np.isfinite(x).all(axis=1) & np.isfinite(alpha).all(axis=1) & bool(np.all(np.isfinite(t)))
         ok &= np.array([not isinstance(c, Balance) for c in controllers])
@@ -104,48 +105,51 @@ def batch_metrics(OUT: NDArray[np.float64], ST: NDArray[np.float64], controllers
         peak = dev.max(axis=1)
         alpha_settle = _settled_after(t, dev, band * peak)
         err = np.abs(np.degrees(alpha) - 0.5)  # the stepinfo rule: y_final 0.5 deg, 5 % of the peak error
-        alpha_pe = _settled_after(t, err, 0.05 * err.max(axis=1))
+        peak_err = err.max(axis=1)
+        alpha_pe = _settled_after(t, err, 0.05 * peak_err)
         tail = t >= t[-1] - 2.0
-        v_std = np.std(v[:, tail], axis=1)
-        x_min, x_max = x.min(axis=1), x.max(axis=1)
-        integral = np.array([isinstance(c, IntegralTracker) for c in controllers])
+        cols = [alpha_settle, alpha_pe, peak, ST[:, 0], ST[:, 1], x.min(axis=1), x.max(axis=1), x[:, -1],
+                np.std(v[:, tail], axis=1), ST[:, 2]]
+        # where a settling time is NaN, or its band degenerate (a zero peak, no step), the library says why
+        redo = [np.isnan(alpha_settle) | (peak == 0.0), np.isnan(alpha_pe) | (peak_err == 0.0)]
+        target = np.array([c.target_m if isinstance(c, IntegralTracker) else 0.0 for c in controllers])
         if integral.any():
-            target = np.array([c.target_m if isinstance(c, IntegralTracker) else 0.0 for c in controllers])
             x0 = x[:, 0]
             span = target - x0
-            over = np.maximum(0.0, np.max((x - target[:, None]) / np.where(span == 0, 1.0, span)[:, None], axis=1)
-                              * 100.0)
-            x_settle = _settled_after(t, np.abs(x - target[:, None]), 0.02 * np.abs(span))
-            ok &= ~integral | (np.abs(span) >= 1e-3)
+            cols.append(np.maximum(0.0, np.max((x - target[:, None]) / np.where(span == 0, 1.0, span)[:, None],
+                                               axis=1) * 100.0))
+            step = np.abs(span)
+            x_settle = _settled_after(t, np.abs(x - target[:, None]), 0.02 * step)
+            cols.append(x_settle)
+            no_step = (step == 0.0) | (step <= 1e-6 * np.max(np.abs(x - x0[:, None]), axis=1))  # metrics._no_step
+            redo.append(integral & (np.isnan(x_settle) | no_step))
+            ok &= ~integral | (step >= 1e-3)  # (overshoot has no scale: the one-run path says so)
+    rows = np.stack(cols, axis=1).tolist()
+    again = np.stack(redo, axis=1).tolist()
     out: list[tuple[dict[str, float], dict[str, str]] | None] = []
     for d in range(N):
         if not ok[d]:
             out.append(None)
             continue
-        st, reasons = ST[d], dict[str, str]()
-        m = {"alpha_settling_time_s": float(alpha_settle[d]), "alpha_settling_time_peak_error_s": float(alpha_pe[d]),
-             "peak_alpha_rad": float(peak[d]), "peak_voltage_v": float(st[0]), "max_abs_x_m": float(st[1]),
-             "x_min_m": float(x_min[d]), "x_max_m": float(x_max[d]), "x_final_m": float(x[d, -1]),
-             "voltage_std_last_2s_v": float(v_std[d]), "saturated_samples": float(st[2])}
-        if integral[d]:
-            m["x_overshoot_pct"] = float(over[d])
-            m["x_settling_time_s"] = float(x_settle[d])
-        # where a settling time is NaN, or the band degenerate (a zero peak, no step), the library says why
-        if math.isnan(m["alpha_settling_time_s"]) or peak[d] == 0.0:
-            m["alpha_settling_time_s"] = _why(reasons, "alpha_settling_time_s",
-                                              settling_time_disturbance(t, alpha[d], band))
-        if math.isnan(m["alpha_settling_time_peak_error_s"]) or err[d].max() == 0.0:
-            m["alpha_settling_time_peak_error_s"] = _why(reasons, "alpha_settling_time_peak_error_s",
-                                                         settling_time_peak_error(t, np.degrees(alpha[d]), 0.5, 0.05))
-        if integral[d] and (math.isnan(m["x_settling_time_s"]) or _no_step(abs(span[d]), x[d], x0[d])):
-            m["x_settling_time_s"] = _why(reasons, "x_settling_time_s",
-                                          settling_time_initial_final(t, x[d], target[d], 0.02))
+        m = dict(zip(_KEYS_INTEGRAL if integral[d] else _KEYS, rows[d], strict=False))
+        reasons: dict[str, str] = {}
+        if any(again[d]):
+            if again[d][0]:
+                m["alpha_settling_time_s"] = _why(reasons, "alpha_settling_time_s",
+                                                  settling_time_disturbance(t, alpha[d], band))
+            if again[d][1]:
+                m["alpha_settling_time_peak_error_s"] = _why(
+                    reasons, "alpha_settling_time_peak_error_s", settling_time_peak_error(t, np.degrees(alpha[d]), 0.5, 0.05))
+            if len(again[d]) > 2 and again[d][2]:
+                m["x_settling_time_s"] = _why(reasons, "x_settling_time_s",
+                                              settling_time_initial_final(t, x[d], float(target[d]), 0.02))
         out.append((m, reasons))
     return out
 
 
-def _no_step(span: float, y: NDArray[np.float64], y0: float) -> bool:
-    return span == 0.0 or abs(span) <= 1e-6 * float(np.max(np.abs(y - y0)))  # metrics._no_step
+_KEYS = ("alpha_settling_time_s", "alpha_settling_time_peak_error_s", "peak_alpha_rad", "peak_voltage_v",
+         "max_abs_x_m", "x_min_m", "x_max_m", "x_final_m", "voltage_std_last_2s_v", "saturated_samples")
+_KEYS_INTEGRAL = (*_KEYS, "x_overshoot_pct", "x_settling_time_s")
 
 
 def _why(reasons: dict[str, str], name: str, metric: Metric) -> float:

@@ -97,7 +97,9 @@ X0, X1, X2, X3, FX0, FX1, FA0, FA1, X5, TRIP, STARTED = range(11)  # plant, filt
 K0, K1, K2, K3, K4, REF, TARGET, INTEG = range(11, 19)  # the law (see _control)
 XM, AM, V, VA = range(19, 23)  # this sample's readings and voltages
 PEAK, MAXX, NSAT, TSAT, TTRIP, TSTOP, SIDE, KIND = range(23, 31)  # kn's st
-ROWS = 31
+DA2, DA3, DB2, DB3, DC2, DC3 = range(31, 37)  # the RK4 stages' accelerations (see _rk4)
+XD, AD = 37, 38  # the velocity estimates
+ROWS = 39
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -130,6 +132,9 @@ def _control(S, t, dt, res_x, res_a, hi, lo, vmax, v_absurd, coast, filt, cr):
         S[FA1, d] = n1 if abs(n1) > 1e-200 else 0.0
         v = -(S[K0, d] * (xm - S[REF, d]) + S[K1, d] * am + S[K2, d] * xd + S[K3, d] * ad + S[K4, d] * S[X5, d])
         S[X5, d] += S[INTEG, d] * (dt * (S[TARGET, d] - xm))  # report eq. (18), forward Euler
+        S[XM, d], S[AM, d], S[XD, d], S[AD, d], S[V, d] = xm, am, xd, ad, v
+    for d in range(S.shape[1]):  # a second loop: see _rk4
+        xm, am, xd, ad, v = S[XM, d], S[AM, d], S[XD, d], S[AD, d], S[V, d]
         # the travel window and the coasting cart's prediction, latched (kn.control)
         rr = c0 * xm + c1 * am + c2 * xd + c3 * ad
         ff = c4 * xm + c5 * am + c6 * xd + c7 * ad
@@ -142,7 +147,7 @@ def _control(S, t, dt, res_x, res_a, hi, lo, vmax, v_absurd, coast, filt, cr):
         tr = S[TRIP, d] if S[TRIP, d] != 0.0 else new
         S[TRIP, d] = tr
         va = 0.0 if ((tr != 0.0) | bad) else min(vmax, max(-vmax, v))
-        S[XM, d], S[AM, d], S[V, d], S[VA, d] = xm, am, v, va
+        S[VA, d] = va
         # the statistics (kn.advance)
         S[PEAK, d] = abs(va) if abs(va) > S[PEAK, d] else S[PEAK, d]
         sat = abs(v) > vmax
@@ -155,18 +160,33 @@ def _control(S, t, dt, res_x, res_a, hi, lo, vmax, v_absurd, coast, filt, cr):
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _rk4(S, h, phys):
-    """One RK4 step of h with each design's voltage held (kn.plant_step's stages, the same operations)."""
+    """One RK4 step of h with each design's voltage held (kn.plant_step's stages, the same operations).
+
+    A loop a stage, its derivatives kept in rows of S: one design's four stages are a chain of ~400 cycles
+    (each waits for the last's sin, cos and division), and a loop of one stage leaves the CPU the next
+    designs' stages to run meanwhile (twice as fast as the four stages in one loop, the same numbers).
+    """
     M, m, l, I, B_eq, B_p, g, a, b = phys[0], phys[1], phys[2], phys[3], phys[4], phys[5], phys[6], phys[7], phys[8]
-    for d in range(S.shape[1]):
-        y1, y2, y3, u = S[X1, d], S[X2, d], S[X3, d], S[VA, d]
+    nb = S.shape[1]
+    for d in range(nb):
+        S[DA2, d], S[DA3, d] = _d(S[X1, d], S[X2, d], S[X3, d], S[VA, d], M, m, l, I, B_eq, B_p, g, a, b)
+    for d in range(nb):
+        y1, y2, y3 = S[X1, d], S[X2, d], S[X3, d]
+        b0, b1 = y2 + 0.5 * h * S[DA2, d], y3 + 0.5 * h * S[DA3, d]
+        S[DB2, d], S[DB3, d] = _d(y1 + 0.5 * h * y3, b0, b1, S[VA, d], M, m, l, I, B_eq, B_p, g, a, b)
+    for d in range(nb):
+        y1, y2, y3 = S[X1, d], S[X2, d], S[X3, d]
+        b1 = y3 + 0.5 * h * S[DA3, d]
+        c0, c1 = y2 + 0.5 * h * S[DB2, d], y3 + 0.5 * h * S[DB3, d]
+        S[DC2, d], S[DC3, d] = _d(y1 + 0.5 * h * b1, c0, c1, S[VA, d], M, m, l, I, B_eq, B_p, g, a, b)
+    for d in range(nb):
+        y1, y2, y3 = S[X1, d], S[X2, d], S[X3, d]
+        a2, a3, b2, b3, c2, c3 = S[DA2, d], S[DA3, d], S[DB2, d], S[DB3, d], S[DC2, d], S[DC3, d]
         a0, a1 = y2, y3
-        a2, a3 = _d(y1, y2, y3, u, M, m, l, I, B_eq, B_p, g, a, b)
         b0, b1 = y2 + 0.5 * h * a2, y3 + 0.5 * h * a3
-        b2, b3 = _d(y1 + 0.5 * h * a1, b0, b1, u, M, m, l, I, B_eq, B_p, g, a, b)
         c0, c1 = y2 + 0.5 * h * b2, y3 + 0.5 * h * b3
-        c2, c3 = _d(y1 + 0.5 * h * b1, c0, c1, u, M, m, l, I, B_eq, B_p, g, a, b)
         e0, e1 = y2 + h * c2, y3 + h * c3
-        e2, e3 = _d(y1 + h * c1, e0, e1, u, M, m, l, I, B_eq, B_p, g, a, b)
+        e2, e3 = _d(y1 + h * c1, e0, e1, S[VA, d], M, m, l, I, B_eq, B_p, g, a, b)
         S[X0, d] += h / 6.0 * (a0 + 2.0 * b0 + 2.0 * c0 + e0)
         S[X1, d] = y1 + h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + e1)
         S[X2, d] = y2 + h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + e2)

@@ -76,7 +76,8 @@ def evaluate_chunk(controller: str, designs: list[Design], cons: Constraints) ->
     cells = []
     for e in evaluate(designs, controller, cons=cons):  # type: ignore[arg-type]
         cells.append({"m": {k: (None if not math.isfinite(v) else round(v, 4)) for k, v in e.metrics.items()},
-                      "b": e.broken, "p": [[round(p.real, 4), round(p.imag, 4)] for p in e.design.poles()]})
+                      "b": e.broken,  # (Python complexes: round() of numpy's floats cost 10 times more)
+                      "p": [[round(p.real, 4), round(p.imag, 4)] for p in e.design.poles().tolist()]})
     return cells
 
 
