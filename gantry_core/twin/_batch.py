@@ -14,10 +14,9 @@ on each row; a NaN (with its reason) comes from :mod:`gantry_core.metrics` itsel
 
 from __future__ import annotations
 
-import math
 import os
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 
 import numba
@@ -33,8 +32,12 @@ LANE_BLOCK = 32  # designs a kernel call: 8 AVX2 steps of 4, its state (31 rows)
 
 def run_lanes(n: int, X: NDArray[np.float64], CS: NDArray[np.float64], ST: NDArray[np.float64],
               CTRL: NDArray[np.float64], plant: tuple[NDArray[np.float64], ...], k_tap: int, tap: float,
-              every: int, OUT: NDArray[np.float64]) -> None:
-    """advance_lanes over all rows, blocks handed to one thread a core as each finishes its last."""
+              every: int, OUT: NDArray[np.float64], after: Callable[[int, int], None] | None = None) -> None:
+    """advance_lanes over all rows, blocks handed to one thread a core as each finishes its last.
+
+    ``after(lo, hi)`` runs in the same thread once rows lo:hi are done (the block's metrics): its Python holds
+    the GIL while the other threads' kernels, which do not need it, run on.
+    """
     phys, rv, fv = plant[0], plant[1], plant[2]
     N = X.shape[0]
     blocks = iter([(lo, min(N, lo + LANE_BLOCK)) for lo in range(0, N, LANE_BLOCK)])
@@ -47,6 +50,8 @@ def run_lanes(n: int, X: NDArray[np.float64], CS: NDArray[np.float64], ST: NDArr
             if block is None:
                 return
             _lanes.advance_lanes(n, X, CS, ST, CTRL, phys, rv, fv, k_tap, tap, every, OUT, *block)
+            if after is not None:
+                after(*block)
 
     threads = min(numba.get_num_threads(), -(-N // LANE_BLOCK))
     if threads <= 1:

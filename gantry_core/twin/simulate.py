@@ -7,6 +7,7 @@ import math
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from typing import NamedTuple
 
 import numpy as np
@@ -234,21 +235,30 @@ def simulate_batch(controllers: Sequence[ControllerSpec], scenario: Scenario | N
                 CS[d, 4] = c.integral_start(float(X[d, 0]))
         CTRL = np.stack([c.vector() for c in part])
         OUT = np.zeros((N, (n + every - 1) // every, kn.N_OUT))
+        done: list[DesignResult | None] = [None] * N
+        finish = partial(_finish, done, OUT, ST, part, rig, settling_band)
         if lanes_fit(CTRL, rv):  # the designs across SIMD lanes, on every core (most maps and batches)
-            run_lanes(n, X, CS, ST, CTRL, (phys, rv, fv), k_tap, scenario.tap_alpha_dot_rad_s, every, OUT)
+            run_lanes(n, X, CS, ST, CTRL, (phys, rv, fv), k_tap, scenario.tap_alpha_dot_rad_s, every, OUT, finish)
         else:
             with _BATCH_LOCK:
                 kn.advance_batch(n, X, CS, ST, CTRL, phys, rv, fv, A, B, k_tap, scenario.tap_alpha_dot_rad_s, every,
                                  OUT)
-        fast = batch_metrics(OUT, ST, part, settling_band)
-        for d, c in enumerate(part):
-            got = fast[d]
-            if got is not None:
-                metrics, reasons = got
-                reasons.setdefault("alpha_settling_time_peak_error_s", PEAK_ERROR_NOTE)
-            else:
-                o = OUT[d]
-                metrics, reasons = _metrics(o[:, 0], o[:, 1], o[:, 2], o[:, 6], ST[d], c, settling_band)
-            events = _events(ST[d], rig)
-            results.append(DesignResult(metrics, events, not events, reasons))
+            finish(0, N)
+        results.extend(r for r in done if r is not None)  # (every row is done: a failure raised above)
     return results
+
+
+def _finish(done: list[DesignResult | None], OUT: NDArray[np.float64], ST: NDArray[np.float64],
+            part: Sequence[ControllerSpec], rig: RigConfig, band: float, a: int, b: int) -> None:
+    """The results of rows a:b of a batch, once run (by the thread that ran them, see ``_batch.run_lanes``)."""
+    fast = batch_metrics(OUT[a:b], ST[a:b], part[a:b], band)
+    for d in range(a, b):
+        got = fast[d - a]
+        if got is not None:
+            metrics, reasons = got
+            reasons.setdefault("alpha_settling_time_peak_error_s", PEAK_ERROR_NOTE)
+        else:
+            o = OUT[d]
+            metrics, reasons = _metrics(o[:, 0], o[:, 1], o[:, 2], o[:, 6], ST[d], part[d], band)
+        events = _events(ST[d], rig)
+        done[d] = DesignResult(metrics, events, not events, reasons)
