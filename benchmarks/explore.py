@@ -3,12 +3,18 @@
 Run: ``.venv/bin/python benchmarks/explore.py`` (``--quick`` for a smaller map).
 
 1. Designs per second for the lab's 8 s tap test (part iii, regulator): the
-   explorer's batch (gains by batch Ackermann, the batch twin, the verdicts),
-   one ``simulate`` call per design, and python-control per design
-   (``input_output_response`` on the nonlinear loop with eq. (1) inlined, its
-   best case, continuous feedback and no sensors), side by side in one process.
+   explorer's batch (gains by batch Ackermann, the batch twin across SIMD lanes
+   and both cores, the verdicts), the same batch on the one-design kernel
+   (``advance_batch``, the path before the lanes), one ``simulate`` call per
+   design, and python-control per design (``input_output_response`` on the
+   nonlinear loop with eq. (1) inlined, its best case, continuous feedback and
+   no sensors), side by side in one process: each as a ratio to python-control.
 2. A 50 x 50 map of 8 s runs: in-process, and through ``POST /api/explore`` on
-   a real server (the time to the first cells and to the last).
+   a real server (the time to the first cells and to the last), and the ratio
+   of the two in the same run.
+
+Every figure is printed with the machine's load average beside it (the machine
+is shared: compare the ratios, not the seconds, across runs).
 3. Auto-tune for parts (iii) and (iv): twin runs used and wall time.
 """
 
@@ -17,6 +23,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import sys
 import time
 
 import control as ct
@@ -57,6 +65,10 @@ def lean_loop(K: np.ndarray, x_ref: float) -> ct.NonlinearIOSystem:
     return ct.nlsys(rhs, lambda t, z, u, params: z[:2], inputs=1, outputs=2, states=4, name="lean")
 
 
+def load() -> str:
+    return "load " + " ".join(f"{v:.1f}" for v in os.getloadavg())
+
+
 def per_second(n: int) -> None:
     designs = grid_designs(BASE5, GridAxis("zeta", 0.5, 0.9, int(math.sqrt(n))),
                            GridAxis("omega_n_rad_s", 2.0, 5.0, int(math.sqrt(n))))
@@ -64,6 +76,18 @@ def per_second(n: int) -> None:
     t0 = time.perf_counter()
     evaluate(designs, "regulator")
     t_batch = (time.perf_counter() - t0) / len(designs)
+
+    simulate_module = sys.modules["gantry_core.twin.simulate"]  # (gantry_core.twin.simulate is the function)
+    fits = simulate_module.lanes_fit
+    simulate_module.lanes_fit = lambda *a: False  # the one-design kernel, as before the lanes
+    try:
+        evaluate(designs[:2], "regulator")  # its kernel loaded outside the timing too
+        part = designs[:: max(1, len(designs) // 500)]
+        t0 = time.perf_counter()
+        evaluate(part, "regulator")
+        t_kernel = (time.perf_counter() - t0) / len(part)
+    finally:
+        simulate_module.lanes_fit = fits
 
     scen, mid = scenario("regulator", RIG)
     some = designs[:: max(1, len(designs) // 40)]
@@ -79,12 +103,15 @@ def per_second(n: int) -> None:
         K = place_gains(MODEL, d.poles())
         ct.input_output_response(lean_loop(K, mid), t, 0 * t, [mid, 0.0, 0.0, math.pi / 2])  # just after the tap
     t_pc = (time.perf_counter() - t0) / len(few)
-    print(f"1. designs per second, the lab's 8 s tap test ({len(designs)} designs in the batch)")
-    print(f"   explorer batch (batch gains + batch twin + verdicts) {1 / t_batch:9.0f} designs/s")
+    print(f"1. designs per second, the lab's 8 s tap test ({len(designs)} designs in the batch; {load()})")
+    print(f"   explorer batch (batch gains + lanes twin + verdicts)   {1 / t_batch:9.0f} designs/s"
+          f"   {t_pc / t_batch:6.0f}x python-control")
+    print(f"   the same on the one-design kernel (advance_batch)      {1 / t_kernel:9.0f} designs/s"
+          f"   {t_pc / t_kernel:6.0f}x python-control   (the lanes: {t_kernel / t_batch:4.1f}x)")
     print(f"   one simulate() per design                            {1 / t_one:9.0f} designs/s"
-          f"   batch is {t_one / t_batch:5.1f}x faster")
+          f"   {t_pc / t_one:6.0f}x python-control")
     print(f"   python-control input_output_response per design     {1 / t_pc:9.1f} designs/s"
-          f"   batch is {t_pc / t_batch:5.0f}x faster")
+          f"        1x")
     return None
 
 
@@ -98,7 +125,7 @@ def big_map(n: int) -> None:
         best = min(best, time.perf_counter() - t0)
     ok = sum(c.feasible for c in cells)
     print(f"2. a {n} x {n} map of 8 s runs (regulator, zeta x omega_n): {len(cells)} designs, {ok} feasible")
-    print(f"   in-process (best of 3)               {best:6.2f} s   {len(cells) / best:6.0f} designs/s")
+    print(f"   in-process (best of 3)               {best:6.2f} s   {len(cells) / best:6.0f} designs/s   ({load()})")
     body = {"controller": "regulator", "x": {"param": "zeta", "lo": 0.4, "hi": 1.0, "count": n},
             "y": {"param": "omega_n_rad_s", "lo": 1.0, "hi": 8.0, "count": n}}
     with server() as (base, _), httpx.Client(base_url=base, timeout=120) as c:
@@ -116,11 +143,11 @@ def big_map(n: int) -> None:
             walls.append((time.perf_counter() - t0, first, size))
         wall, first, size = min(walls)
     print(f"   through POST /api/explore (best of 3) {wall:6.2f} s   first cells after {first:5.2f} s;"
-          f" {size / 1024:6.0f} KiB streamed")
+          f" {size / 1024:6.0f} KiB streamed; {wall / best:4.2f}x in-process   ({load()})")
 
 
 def tune() -> None:
-    print("3. auto-tune (coarse 6 x 12 x 6 grid, then two local 5 x 5 x 5 grids)")
+    print(f"3. auto-tune (coarse 6 x 12 x 6 grid, then two local 5 x 5 x 5 grids; {load()})")
     for controller, name in (("regulator", "table 5"), ("integral", "table 8")):
         t0 = time.perf_counter()
         r = autotune(controller, design_of(REPORT_DESIGNS[name][1]))

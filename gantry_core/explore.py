@@ -35,7 +35,7 @@ from .twin.config import ControllerSpec
 ArrayLikePoles = NDArray[np.complex128] | Sequence[Sequence[complex]]
 Axis = Literal["zeta", "omega_n_rad_s", "extra_scale"]
 AXES: tuple[Axis, ...] = ("zeta", "omega_n_rad_s", "extra_scale")
-MAX_CELLS = 2500  # a 50 x 50 map: ~3 s on 2 cores
+MAX_CELLS = 2500  # a 50 x 50 map: 1-2 s on 2 cores (benchmarks/explore.py)
 TAP_RAD_S = math.pi / 2  # the lab's tap (report part iii)
 TARGET_M = 0.5  # the lab's move (report part iv)
 DURATION_S = 8.0
