@@ -53,7 +53,7 @@ def run_lanes(n: int, X: NDArray[np.float64], CS: NDArray[np.float64], ST: NDArr
             if after is not None:
                 after(*block)
 
-    threads = min(numba.get_num_threads(), -(-N // LANE_BLOCK))
+    threads = min(_threads(), -(-N // LANE_BLOCK))
     if threads <= 1:
         work()
         return
@@ -65,13 +65,22 @@ def run_lanes(n: int, X: NDArray[np.float64], CS: NDArray[np.float64], ST: NDArr
 
 _POOL: list[ThreadPoolExecutor] = []
 _POOL_LOCK = threading.Lock()
+if hasattr(os, "register_at_fork"):  # a forked child has none of the parent's threads: it starts its own
+    os.register_at_fork(after_in_child=_POOL.clear)
+
+
+def _threads() -> int:
+    """numba's thread count (NUMBA_NUM_THREADS, else the cores), read without starting its threading layer
+    (numba.get_num_threads() starts it: threads the lanes never use)."""
+    value = vars(numba.config).get("NUMBA_NUM_THREADS")  # (set at import from the environment; mypy sees no attribute)
+    return max(1, int(value) if value else os.cpu_count() or 1)
 
 
 def _executor() -> ThreadPoolExecutor:
     """The helper threads, started once (starting threads for every batch cost ~10 ms on a busy machine)."""
     with _POOL_LOCK:
         if not _POOL:
-            _POOL.append(ThreadPoolExecutor(max(1, (os.cpu_count() or 1) - 1), thread_name_prefix="twin-lanes"))
+            _POOL.append(ThreadPoolExecutor(max(1, _threads() - 1), thread_name_prefix="twin-lanes"))
         return _POOL[0]
 
 

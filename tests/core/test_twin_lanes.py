@@ -176,3 +176,20 @@ def test_a_batch_is_each_designs_simulate():
         assert r.events == one.events
         for k, v in r.metrics.items():
             assert v == pytest.approx(one.metrics[k], rel=1e-9, abs=1e-12, nan_ok=True), k
+
+
+@pytest.mark.filterwarnings("ignore:This process .* is multi-threaded:DeprecationWarning")  # Python 3.12+
+def test_a_forked_child_runs_its_batches_on_threads_of_its_own():
+    """The helper threads are the process's: a child forked after a batch ran starts its own (the parent's
+    do not exist in it, and a batch handed to them would wait for ever)."""
+    import multiprocessing as mp
+
+    specs = [Regulator(tuple(K5))] * (3 * LANE_BLOCK)
+    here = simulate_batch(specs, Scenario(0.5, tap_alpha_dot_rad_s=1.0))
+    with mp.get_context("fork").Pool(1) as pool:
+        there = pool.apply_async(_peak_voltages, (specs,)).get(timeout=20)
+    assert there == [r.metrics["peak_voltage_v"] for r in here]
+
+
+def _peak_voltages(specs):
+    return [r.metrics["peak_voltage_v"] for r in simulate_batch(specs, Scenario(0.5, tap_alpha_dot_rad_s=1.0))]
