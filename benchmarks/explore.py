@@ -26,6 +26,7 @@ import math
 import os
 import sys
 import time
+from collections.abc import Callable
 
 import control as ct
 import httpx
@@ -69,13 +70,20 @@ def load() -> str:
     return "load " + " ".join(f"{v:.1f}" for v in os.getloadavg())
 
 
+def best_of(fn: Callable[[], object], repeat: int) -> float:
+    best = math.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
 def per_second(n: int) -> None:
     designs = grid_designs(BASE5, GridAxis("zeta", 0.5, 0.9, int(math.sqrt(n))),
                            GridAxis("omega_n_rad_s", 2.0, 5.0, int(math.sqrt(n))))
     evaluate(designs[:4], "regulator")  # load the kernels outside the timing
-    t0 = time.perf_counter()
-    evaluate(designs, "regulator")
-    t_batch = (time.perf_counter() - t0) / len(designs)
+    t_batch = best_of(lambda: evaluate(designs, "regulator"), 3) / len(designs)
 
     simulate_module = sys.modules["gantry_core.twin.simulate"]  # (gantry_core.twin.simulate is the function)
     fits = simulate_module.lanes_fit
@@ -83,9 +91,7 @@ def per_second(n: int) -> None:
     try:
         evaluate(designs[:2], "regulator")  # its kernel loaded outside the timing too
         part = designs[:: max(1, len(designs) // 500)]
-        t0 = time.perf_counter()
-        evaluate(part, "regulator")
-        t_kernel = (time.perf_counter() - t0) / len(part)
+        t_kernel = best_of(lambda: evaluate(part, "regulator"), 2) / len(part)
     finally:
         simulate_module.lanes_fit = fits
 
@@ -103,7 +109,7 @@ def per_second(n: int) -> None:
         K = place_gains(MODEL, d.poles())
         ct.input_output_response(lean_loop(K, mid), t, 0 * t, [mid, 0.0, 0.0, math.pi / 2])  # just after the tap
     t_pc = (time.perf_counter() - t0) / len(few)
-    print(f"1. designs per second, the lab's 8 s tap test ({len(designs)} designs in the batch; {load()})")
+    print(f"1. designs per second, the lab's 8 s tap test ({len(designs)} designs in the batch, best of 3; {load()})")
     print(f"   explorer batch (batch gains + lanes twin + verdicts)   {1 / t_batch:9.0f} designs/s"
           f"   {t_pc / t_batch:6.0f}x python-control")
     print(f"   the same on the one-design kernel (advance_batch)      {1 / t_kernel:9.0f} designs/s"
