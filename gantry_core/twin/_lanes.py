@@ -3,11 +3,11 @@
 
 Why a second kernel: ``advance_batch`` runs one design's 8,000 samples after another, scalar code full of
 branches, and about half of each sample went to the C library's ``sin`` and ``cos`` (four calls each per
-RK4 step). Here a block's state lives in arrays of one component each (``x0[d]``, ``x1[d]``, ...), the
-branches are selects, and ``sin``/``cos`` are a polynomial (:func:`_sincos`), so LLVM turns the loop over
-designs into AVX2 code, four designs per instruction. It covers what the design maps run (the regulator and
-the integral controller, noiseless encoders, the cart free); :func:`lanes_fit` says when, and
-``simulate_batch`` uses ``advance_batch`` otherwise. Checked against ``advance`` in
+RK4 step). Here a block's state is one array, a row a quantity and a column a design (``S[X0, d]``,
+``S[X1, d]``, ...), the branches are selects, and ``sin``/``cos`` are a polynomial (:func:`_sincos`), so LLVM
+turns each loop over the designs into AVX2 code, four designs per instruction. It covers what the design
+maps run (the regulator and the integral controller, noiseless encoders, the cart free); :func:`lanes_fit`
+says when, and ``simulate_batch`` uses ``advance_batch`` otherwise. Checked against ``advance`` in
 ``tests/core/test_twin_lanes.py`` (the same metrics and events on designs that trip, saturate and hit a stop).
 
 The arrays are ``_kernel``'s, one row a design (``X`` (N, 4), ``CS`` (N, 8), ``ST`` (N, 8), ``CTRL``
@@ -27,9 +27,9 @@ from . import _kernel as kn
 
 # Every quantity of a block is a row of one array, and LLVM cannot tell that two rows never overlap: it
 # vectorises a loop only behind a run-time check of each pair of rows it reads and writes, and by default gives
-# up past 8 such checks (the control step has ~300). The checks cost a few compares per block and sample; a
-# scalar loop costs 3 times as much. (llvmlite's documented way to set an LLVM option; it holds for the
-# process, and only lets more loops vectorise.)
+# up past 8 such checks (the control step has ~300). The checks cost a few compares per block and sample; the
+# scalar loop cost 2.5 times as much (148 against 60 ns a design and sample, one thread). (llvmlite's
+# documented way to set an LLVM option; it holds for the process, and only lets more loops vectorise.)
 llvm.set_option("", "-runtime-memory-check-threshold=1024")
 llvm.set_option("", "-vectorize-memory-check-threshold=1024")
 
