@@ -14,7 +14,6 @@ import errno
 import os
 import re
 import socket
-import sqlite3
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, NoReturn
@@ -65,12 +64,10 @@ def check_data_dir(path: Path) -> None:
         except OSError as exc:
             fail(f"--data-dir {path}: cannot be created ({exc.strerror}); {hint}")
     db = path / "gantry.sqlite3"
-    try:
-        with sqlite3.connect(db, timeout=2.0) as con:
-            con.execute("CREATE TABLE IF NOT EXISTS _probe (x)")
-            con.execute("DROP TABLE _probe")
-    except sqlite3.Error as exc:
-        fail(f"--data-dir {path}: its database {db.name} cannot be opened for writing ({exc}); {hint}")
+    from .store.probe import unwritable
+
+    if (why := unwritable(db)) is not None:
+        fail(f"--data-dir {path}: its database {db.name} cannot be opened for writing ({why}); {hint}")
 
 
 def check_backend(backend: str, sdk: str = "installed") -> None:
@@ -93,12 +90,9 @@ def check_broker(url: str) -> None:
 
 
 def check_database(url: str) -> None:
-    import psycopg
+    from .store.probe import unreachable
 
-    try:
-        psycopg.connect(url, connect_timeout=3).close()
-    except psycopg.Error as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    if (first := unreachable(url)) is not None:
         fail(f"--database: PostgreSQL at {re.sub(r'//[^@/]*@', '//…@', url)} cannot be reached ({first}); start it, "
              "or leave --database out for SQLite in --data-dir")
 

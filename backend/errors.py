@@ -1,37 +1,71 @@
-"""How errors reach the user: domain errors as 422 naming the field, state errors as 409."""
+"""The domain's refusals: each kind of error the lab, its queues and its runs raise, with no HTTP in them.
 
+``backend/web/errors.py`` maps each kind to its status code, in one table (``STATUS``); ``detail`` is what
+the answer's body says, in FastAPI's shape (a 422's is a list of {loc, msg, type} naming the field).
+"""
+
+# ruff: noqa: N818 - refusals are named for what they say (the house's NotYours, Refused), not "...Error"
 from __future__ import annotations
 
-import logging
 import math
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from fastapi import FastAPI, HTTPException, Request
-from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
-
 from gantry_core import GantryError
 
-from .lab.limits import TooManyError
-
-log = logging.getLogger("gantry.errors")
-
-
-class SessionStateError(Exception):
-    """A command that the session's current state does not allow (HTTP 409)."""
+__all__ = ["Forbidden", "Invalid", "LabError", "NotFound", "NotSignedIn", "SessionStateError", "Unreachable",
+           "field_errors", "finite", "unprocessable"]
 
 
-def unprocessable(field: str, message: str) -> HTTPException:
-    """A 422 in FastAPI's own shape: ``detail`` is a list of {loc, msg, type}."""
-    loc: list[str] = ["body", *field.split(".")] if field else ["body"]
-    return HTTPException(422, detail=[{"loc": loc, "msg": message, "type": "value_error"}])
+class LabError(Exception):
+    """A refusal of the domain: ``detail`` for the answer's body, ``headers`` for the answer's headers."""
+
+    def __init__(self, detail: Any, headers: dict[str, str] | None = None) -> None:
+        super().__init__(detail)
+        self.detail, self.headers = detail, headers
+
+    def __str__(self) -> str:
+        return self.detail if isinstance(self.detail, str) else str(self.detail)
+
+
+class SessionStateError(LabError):
+    """A command that the session's (or the queue's) current state does not allow (HTTP 409)."""
+
+
+class Invalid(LabError):
+    """Input the lab will not take, naming its field (HTTP 422)."""
+
+    def __init__(self, field: str, message: str) -> None:
+        loc: list[str] = ["body", *field.split(".")] if field else ["body"]
+        super().__init__([{"loc": loc, "msg": message, "type": "value_error"}])
+        self.field, self.message = field, message
+
+
+class NotFound(LabError):
+    """No such session, run or ticket (HTTP 404)."""
+
+
+class NotSignedIn(LabError):
+    """This needs a signed-in person (HTTP 401)."""
+
+
+class Forbidden(LabError):
+    """Signed in, but not theirs to do (HTTP 403)."""
+
+
+class Unreachable(LabError):
+    """A part of the lab that does not answer just now: the broker, a rig offline (HTTP 503)."""
+
+
+def unprocessable(field: str, message: str) -> Invalid:
+    """The refusal of a field's value (a 422 in FastAPI's own shape)."""
+    return Invalid(field, message)
 
 
 @contextmanager
 def field_errors(field: str) -> Iterator[None]:
-    """Turn a gantry_core error into a 422 that names the request field it came from."""
+    """Turn a gantry_core error into a refusal that names the request field it came from."""
     try:
         yield
     except GantryError as exc:
@@ -47,43 +81,3 @@ def finite(value: Any) -> Any:
     if isinstance(value, list | tuple):
         return [finite(v) for v in value]
     return value
-
-
-def install(app: FastAPI) -> None:
-    @app.exception_handler(RequestValidationError)
-    async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:
-        # FastAPI's own shape, less the echoed input: a NaN or infinity there has no JSON form
-        # and would turn a 422 into a 500.
-        detail = [{"loc": list(e.get("loc", ())), "msg": e.get("msg", ""), "type": e.get("type", "")}
-                  for e in exc.errors()]
-        return JSONResponse({"detail": detail}, status_code=422)
-
-    @app.exception_handler(GantryError)
-    async def _gantry(_: Request, exc: GantryError) -> JSONResponse:
-        return JSONResponse({"detail": [{"loc": ["body"], "msg": str(exc), "type": "value_error"}]}, status_code=422)
-
-    @app.exception_handler(ArithmeticError)
-    async def _numbers(_: Request, exc: ArithmeticError) -> JSONResponse:
-        # a safety net: inputs at the edge of the float range (5e-324, 1e308) that a bound let through
-        log.warning("arithmetic error on a request: %r", exc)
-        return JSONResponse({"detail": [{"loc": ["body"], "msg": f"the numbers given lead out of range ({exc}); "
-                                         "use values of a physical size", "type": "value_error"}]}, status_code=422)
-
-    from .store.db import Unavailable
-
-    for kind in Unavailable:  # PostgreSQL down or restarting: try again in a moment (never a 500, never a hang)
-        @app.exception_handler(kind)
-        async def _unavailable(_: Request, exc: Exception) -> JSONResponse:
-            log.warning("the database does not answer: %s", exc)
-            return JSONResponse({"detail": "the lab's database does not answer just now: try again in a moment "
-                                           "(what needs no database, the twin and the streams, goes on)"},
-                                status_code=503, headers={"Retry-After": "1"})
-
-    @app.exception_handler(TooManyError)
-    async def _too_many(_: Request, exc: TooManyError) -> JSONResponse:
-        return JSONResponse({"detail": str(exc)}, status_code=429,
-                            headers={"Retry-After": str(max(1, math.ceil(exc.retry_after_s)))})
-
-    @app.exception_handler(SessionStateError)
-    async def _state(_: Request, exc: SessionStateError) -> JSONResponse:
-        return JSONResponse({"detail": str(exc)}, status_code=409)

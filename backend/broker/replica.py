@@ -27,10 +27,10 @@ from collections.abc import Callable
 from typing import Any
 
 import redis
-from fastapi import HTTPException
 from redis.backoff import NoBackoff
 from redis.retry import Retry
 
+from ..errors import Unreachable
 from ..rig.errors import Refused
 from ..rig.link import REPLY_TIMEOUT_S, Pending, ask, fail_pending, resolve_reply
 from . import wire
@@ -44,12 +44,11 @@ HEALED_GRACE_S = 2.0  # after Redis answers again, this long for the agents to r
 TOMBSTONES_EVERY = 5  # beats: which of our sessions a rig closed while we could not hear it, every 0.5 s
 
 
-def down(exc: Exception) -> HTTPException:
+def down(exc: Exception) -> Unreachable:
     """What a request that needs the broker says when Redis does not answer (a 503, never a 500)."""
     log.warning("broker: %s", exc)
-    return HTTPException(503, detail="the lab's broker (Redis) does not answer: the rigs on other machines and the "
-                                     "other replicas' sessions are out of reach until it is back",
-                         headers={"Retry-After": "1"})
+    return Unreachable("the lab's broker (Redis) does not answer: the rigs on other machines and the "
+                       "other replicas' sessions are out of reach until it is back", headers={"Retry-After": "1"})
 
 
 class RemoteLink:

@@ -47,6 +47,8 @@ import numpy as np
 
 from gantry_core import GantryParams
 
+from ..rig.messages import urgent as urgent  # the rig's rule, said where the broker sorts its lists
+
 PREFIX = "gantry:"
 ALIVE_TTL_S = 1.5  # an agent refreshes every 0.25 s: a dead one shows offline within 1.75 s
 REFRESH_S = 0.25
@@ -70,16 +72,6 @@ def replica_key(replica_id: str) -> str:
 
 def session_key(sid: str) -> str:
     return f"{PREFIX}session:{sid}"
-
-
-def urgent(msg: dict[str, Any]) -> bool:
-    """A message that goes ahead of every request on its way to the rig: a heartbeat (the server's or an
-    operator's), an operator gone, a STOP."""
-    op = msg.get("op")
-    if op in ("hb", "operator", "operator_gone"):
-        return True
-    cmd = msg.get("cmd")
-    return op == "command" and isinstance(cmd, dict) and cmd.get("type") == "stop"
 
 
 def queue_key(rig_id: str, what: str = "") -> str:

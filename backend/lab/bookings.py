@@ -7,12 +7,11 @@ may not overlap another, lie in the past, start more than ``TERM_S`` ahead, or b
 from __future__ import annotations
 
 import secrets
-import threading
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 from ..clock import REAL, Clock
+from ..store.bookings import BookingRecords, Row
 from ..store.db import Database, database
 from .people import Principal
 
@@ -44,47 +43,30 @@ class Bookings:
     def __init__(self, db_path: Path | Database, clock: Clock = REAL) -> None:
         self.clock = clock  # "now" (the wall's: the replicas share it) when a caller names no time
         self.db = database(db_path)
-        self._lock = threading.Lock()
-        with self._connect() as db:  # "end" quoted: a word of PostgreSQL's own
-            self.db.lock(db, "schema")
-            db.execute('CREATE TABLE IF NOT EXISTS bookings (id TEXT PRIMARY KEY, rig TEXT, kind TEXT, owner_id TEXT, '
-                       'name TEXT, start REAL, "end" REAL)')
-
-    def _connect(self) -> Any:
-        return self.db.connect()
+        self.records = BookingRecords(self.db)
 
     @staticmethod
-    def _row(r: tuple[str, str, str, str, str, float, float]) -> Booking:
+    def _row(r: Row) -> Booking:
         return Booking(r[0], r[1], Principal(r[2], r[3], r[4]), r[5], r[6])  # type: ignore[arg-type]
 
     def add(self, rig: str, who: Principal, start: float, end: float) -> Booking:
         """A new booking; OverlapError if another one of the rig's shares any of its time."""
-        with self._lock, self._connect() as db:
-            self.db.lock(db, f"bookings:{rig}")  # no two replicas book the same slot at once
-            other = db.execute('SELECT * FROM bookings WHERE rig = ? AND start < ? AND "end" > ? ORDER BY start LIMIT 1',
-                               (rig, end, start)).fetchone()
-            if other is not None:
-                raise OverlapError(self._row(other))
-            b = Booking(secrets.token_urlsafe(12), rig, who, start, end)
-            db.execute("INSERT INTO bookings VALUES (?, ?, ?, ?, ?, ?, ?)",
-                       (b.id, rig, who.kind, who.id, who.name, start, end))
+        b = Booking(secrets.token_urlsafe(12), rig, who, start, end)
+        other = self.records.add((b.id, rig, who.kind, who.id, who.name, start, end))
+        if other is not None:
+            raise OverlapError(self._row(other))
         return b
 
     def list(self, rig: str | None = None, since: float | None = None) -> list[Booking]:
         since = self.clock.wall() if since is None else since
-        with self._connect() as db:
-            rows = db.execute('SELECT * FROM bookings WHERE "end" > ?' + (" AND rig = ?" if rig else "") + " ORDER BY start",
-                              (since, rig) if rig else (since,)).fetchall()
-        return [self._row(r) for r in rows]
+        return [self._row(r) for r in self.records.since(since, rig)]
 
     def get(self, bid: str) -> Booking | None:
-        with self._connect() as db:
-            r = db.execute("SELECT * FROM bookings WHERE id = ?", (bid,)).fetchone()
+        r = self.records.get(bid)
         return self._row(r) if r else None
 
     def cancel(self, bid: str) -> None:
-        with self._lock, self._connect() as db:
-            db.execute("DELETE FROM bookings WHERE id = ?", (bid,))
+        self.records.delete(bid)
 
     def now(self, rig: str, at: float | None = None) -> Booking | None:
         """The booking that holds the rig at this moment, if any."""

@@ -12,14 +12,12 @@ import time
 import uuid
 from typing import Any
 
-from fastapi import HTTPException
-
 from gantry_core import GantryParams
 from gantry_core.sip import sip_params, sip_rig
 from gantry_core.twin import RigConfig
 
 from ..broker.replica import Broker
-from ..errors import SessionStateError, unprocessable
+from ..errors import LabError, NotFound, NotSignedIn, SessionStateError, unprocessable
 from ..rig.errors import Refused
 from ..rig.link import RigLink
 from ..runs.manager import RunManager
@@ -131,9 +129,9 @@ class Lab:
             kind = s.board_kind  # what is mounted on the board (a queue's turn opens it as it is)
         reg = await asyncio.to_thread(self.broker.rig, rig) if rig is not None and self.broker is not None else None
         if reg is not None and reg["kind"] == "quanser" and not signed_in:
-            raise HTTPException(401, detail=f"the rig {rig!r} is a board: it is operated by a student of the class or "
-                                            "the instructor (POST /api/auth/join {code, name}, then Authorization: "
-                                            "Bearer <token>)", headers={"WWW-Authenticate": "Bearer"})
+            raise NotSignedIn(f"the rig {rig!r} is a board: it is operated by a student of the class or the "
+                              "instructor (POST /api/auth/join {code, name}, then Authorization: Bearer <token>)",
+                              headers={"WWW-Authenticate": "Bearer"})
         live = [x for x in self.live() if not x.mirror]  # another replica's sessions count there
         if len(live) >= s.max_sessions:
             raise SessionStateError(f"this server runs at most {s.max_sessions} sessions; close one first")
@@ -185,7 +183,7 @@ class Lab:
         self._prune()
         await self._own(session)
         if backend == "quanser":  # a rig that cannot be told keeps its gate shut: no law (safe), and no dead session
-            with contextlib.suppress(HTTPException, SessionStateError):
+            with contextlib.suppress(LabError):
                 await self.commissioned(session)
         return session
 
@@ -228,7 +226,7 @@ class Lab:
                                     live=lambda: session.state is not State.CLOSED)
         self._prune()
         if session.board_key:  # an agent's board: its own commissioning record opens its gate (or keeps it shut)
-            with contextlib.suppress(HTTPException, SessionStateError):
+            with contextlib.suppress(LabError):
                 await self.commissioned(session)
         return session
 
@@ -250,12 +248,10 @@ class Lab:
         return session
 
     def get(self, sid: str) -> Session:
-        from fastapi import HTTPException
-
         session = self.find(sid)
         if session is None:
             why = self.broker.closed_why(sid) if self.broker is not None else ""
-            raise HTTPException(404, detail=f"no session {sid!r}" + (f": it was closed ({why})" if why else ""))
+            raise NotFound(f"no session {sid!r}" + (f": it was closed ({why})" if why else ""))
         return session
 
     async def _own(self, session: Session) -> None:
@@ -279,7 +275,7 @@ class Lab:
             return
         if ticketed and session.rig_id is not None and self.broker is not None:  # a turn of an agent's rig's queue
             q = self.queue(session.rig_id)
-            with contextlib.suppress(HTTPException):
+            with contextlib.suppress(LabError):
                 h = q.holder
                 if h is not None and h.session_id == session.id:
                     await q.leave(h)
@@ -329,7 +325,7 @@ class Lab:
                 await asyncio.to_thread(self.broker.commissioning, [str(r) for r in commissioning])
             try:  # in a thread: the loop never waits on Redis
                 regs = await asyncio.to_thread(self.broker.rigs)
-            except HTTPException:
+            except LabError:
                 continue  # Redis does not answer: the log says so once
             for reg in regs:
                 busy = running.get(reg["id"])

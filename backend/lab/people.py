@@ -18,10 +18,11 @@ import threading
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 from ..clock import REAL, Clock
 from ..store.db import Database, database
+from ..store.people import PeopleRecords
 from .limits import SOURCE, Buckets, TooManyError
 
 SCRYPT = {"n": 2**14, "r": 8, "p": 1, "dklen": 32}  # OpenSSL's scrypt, about 50 ms a check: once per key (cached)
@@ -68,7 +69,6 @@ class People:
     def __init__(self, db_path: Path | Database, instructor_key: str | None = None, clock: Clock = REAL) -> None:
         self.clock = clock
         self.db = database(db_path)
-        self._lock = threading.Lock()
         self._scrypt = threading.Lock()
         self._per_source = Buckets(SCRYPT_PER_SOURCE_S, SCRYPT_SOURCE_BURST, clock)
         self._all = Buckets(SCRYPT_PER_S, SCRYPT_PER_S, clock)
@@ -76,38 +76,30 @@ class People:
         self._wrong: dict[str, None] = {}  # the latest wrong guesses (insertion-ordered): not checked again
         self._known_keys: set[str] = set()  # SHA-256 of keys that passed scrypt once: no 50 ms per request
         self._students: dict[str, Principal] = {}  # SHA-256 of students' tokens seen: no query per request
-        with self._connect() as db:
-            self.db.lock(db, "schema")
-            db.execute("CREATE TABLE IF NOT EXISTS instructor (salt BLOB, hash BLOB, created_at REAL)")
-            db.execute("CREATE TABLE IF NOT EXISTS classes (code TEXT PRIMARY KEY, created_at REAL)")
-            db.execute("CREATE TABLE IF NOT EXISTS students (id TEXT PRIMARY KEY, name TEXT, class_code TEXT, "
-                       "token_sha TEXT UNIQUE, created_at REAL)")
+        self.records = PeopleRecords(self.db)
         self.new_key = self._ensure_instructor(instructor_key)
-
-    def _connect(self) -> Any:
-        return self.db.connect()
 
     def _ensure_instructor(self, key: str | None) -> str | None:
         """The owner's key replaces any stored one; with none, a key is made once and returned (to print)."""
-        with self._lock, self._connect() as db:
-            self.db.lock(db, "instructor")  # two replicas starting at once on one PostgreSQL make one key, not two
-            stored = db.execute("SELECT salt FROM instructor").fetchone()
-            if key is None and stored is not None:
+        made: list[str] = []
+
+        def salted(stored: bool) -> tuple[bytes, bytes] | None:
+            if key is None and stored:
                 return None
-            made = key is None
-            key = key or secrets.token_urlsafe(24)
+            new = key or secrets.token_urlsafe(24)
+            if key is None:
+                made.append(new)
             salt = secrets.token_bytes(16)
-            db.execute("DELETE FROM instructor")
-            db.execute("INSERT INTO instructor VALUES (?, ?, ?)", (salt, hashlib.scrypt(key.encode(), salt=salt, **SCRYPT),
-                                                                    self.clock.wall()))
-            return key if made else None
+            return salt, hashlib.scrypt(new.encode(), salt=salt, **SCRYPT)
+
+        self.records.replace_instructor(salted, self.clock.wall())
+        return made[0] if made else None
 
     def is_instructor(self, token: str) -> bool:
         sha = _sha(token)
         if sha in self._known_keys:
             return True
-        with self._connect() as db:
-            row = db.execute("SELECT salt, hash FROM instructor").fetchone()
+        row = self.records.instructor()
         if row is None or len(token) > 512 or sha in self._wrong:
             return False
         source = SOURCE.get()
@@ -128,13 +120,11 @@ class People:
     def new_class(self) -> str:
         """A class code: CODE_LENGTH symbols (60 bits; joining is rate-limited per source), in groups of four."""
         code = "".join(secrets.choice(CODE_ALPHABET) for _ in range(CODE_LENGTH))
-        with self._lock, self._connect() as db:
-            db.execute("INSERT INTO classes VALUES (?, ?)", (code, self.clock.wall()))
+        self.records.add_class(code, self.clock.wall())
         return grouped(code)
 
     def classes(self) -> list[str]:
-        with self._connect() as db:
-            return [grouped(r[0]) for r in db.execute("SELECT code FROM classes ORDER BY created_at")]
+        return [grouped(c) for c in self.records.classes()]
 
     def join(self, code: str, name: str) -> tuple[str, str] | None:
         """A new student of the class: (token, student_id), or None if there is no such class. A source that
@@ -144,21 +134,17 @@ class People:
         if wait:
             raise TooManyError(f"too many wrong class codes from here: try again in {wait:.0f} s (check the code with "
                           "your instructor)", wait)
-        with self._lock, self._connect() as db:
-            if db.execute("SELECT 1 FROM classes WHERE code = ?", (code,)).fetchone() is None:
-                self._misses.take(source)
-                return None
-            token, sid = secrets.token_urlsafe(24), uuid.uuid4().hex[:12]
-            db.execute("INSERT INTO students VALUES (?, ?, ?, ?, ?)",
-                       (sid, name.strip(), code, _sha(token), self.clock.wall()))
+        token, sid = secrets.token_urlsafe(24), uuid.uuid4().hex[:12]
+        if self.records.add_student(code, lambda: (sid, name.strip(), _sha(token)), self.clock.wall()) is None:
+            self._misses.take(source)
+            return None
         return token, sid
 
     def student(self, token: str) -> Principal | None:
         sha = _sha(token)
         if sha in self._students:
             return self._students[sha]
-        with self._connect() as db:
-            row = db.execute("SELECT id, name FROM students WHERE token_sha = ?", (sha,)).fetchone()
+        row = self.records.student(sha)
         if row is None:
             return None
         who = self._students[sha] = Principal("student", row[0], row[1])
@@ -189,9 +175,8 @@ class People:
             return "instructor"
         if kind != "student":
             return ""
-        with self._connect() as db:
-            row = db.execute("SELECT name FROM students WHERE id = ?", (sid,)).fetchone()
-        return str(row[0]) if row else sid
+        name = self.records.name(sid)
+        return name if name is not None else sid
 
     def classmates(self, owner: str, name: str) -> list[tuple[str, str]]:
         """(id, name) of each student of the owner's class who joined with this name (case aside), the owner
@@ -199,13 +184,7 @@ class People:
         kind, _, sid = owner.partition(":")
         if kind != "student":
             return []
-        with self._connect() as db:
-            row = db.execute("SELECT class_code FROM students WHERE id = ?", (sid,)).fetchone()
-            if row is None:
-                return []
-            rows = db.execute("SELECT id, name FROM students WHERE class_code = ? AND id <> ? AND lower(name) = ? "
-                              "ORDER BY created_at", (row[0], sid, name.strip().lower())).fetchall()
-        return [(str(r[0]), str(r[1])) for r in rows]
+        return self.records.classmates(sid, name.strip().lower())
 
     def principal(self, authorization: str | None) -> Principal | None:
         """The bearer's identity; ANYONE without a header; None for a token nobody issued. Blocking (a first

@@ -21,7 +21,7 @@ from gantry_core import GantryParams
 from gantry_core.twin import RigConfig
 
 from ..clock import REAL, Clock
-from ..errors import SessionStateError, unprocessable
+from ..errors import LabError, NotFound, SessionStateError, Unreachable, unprocessable
 from ..rig.errors import Refused
 from ..rig.link import Link
 from ..rig.session import COMMAND_DEADLINE_S, State
@@ -40,9 +40,7 @@ def raise_refused(exc: Refused) -> None:
         raise unprocessable(exc.field, exc.message) from None
     if exc.status == 409:
         raise SessionStateError(exc.message) from None
-    from fastapi import HTTPException
-
-    raise HTTPException(exc.status, detail=exc.message) from None
+    raise {404: NotFound, 503: Unreachable}.get(exc.status, LabError)(exc.message) from None
 
 
 class Session:

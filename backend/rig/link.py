@@ -5,7 +5,7 @@ This is the one small interface between the web tier and a rig
 ``multiprocessing`` pipe today; a message broker can carry the same dicts
 later. The event loop never blocks on the pipe: one sender thread writes, one
 reader thread reads and hands replies to the waiting coroutines. Heartbeats
-and STOP (``wire.urgent``) go out ahead of everything queued.
+and STOP (``messages.urgent``) go out ahead of everything queued.
 """
 
 from __future__ import annotations
@@ -22,9 +22,9 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any, Protocol
 
-from ..broker.wire import urgent as is_urgent
 from ..children import without_ctrl_c
 from .errors import Refused
+from .messages import urgent as is_urgent
 from .worker import WorkerConfig, main
 
 log = logging.getLogger("gantry.rig.link")
@@ -79,7 +79,7 @@ class RigLink:
 
     def post(self, msg: dict[str, Any], urgent: bool | None = None) -> None:
         """Fire and forget (operator heartbeats); returns at once. ``urgent`` (a heartbeat, STOP: by default as
-        ``wire.urgent`` says) goes ahead of everything queued."""
+        ``messages.urgent`` says) goes ahead of everything queued."""
         with self._cv:
             (self._urgent if (is_urgent(msg) if urgent is None else urgent) else self._queue).append(msg)
             self._cv.notify()

@@ -14,14 +14,13 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from fastapi import HTTPException
 
 from gantry_core import GantryError
 from gantry_core.twin.runs import check_window, cut_window
 
 from ..clock import Clock
-from ..errors import SessionStateError
-from ..lab.session import Session, State
+from ..errors import LabError, SessionStateError
+from .port import RunSession, State
 
 POLL_S = 0.02
 DRIVES = {"sine": "sine", "regulate": "regulate", "track": "track", "move": "move", "release": "free_swing",
@@ -39,7 +38,7 @@ class RunFailedError(Exception):
     """The rig refused a step, or the data cannot give a measurement; the reason says which."""
 
 
-def _reason(exc: HTTPException) -> str:
+def _reason(exc: LabError) -> str:
     d = exc.detail
     if isinstance(d, list) and d and isinstance(d[0], dict):
         return str(d[0].get("msg", d))
@@ -47,7 +46,7 @@ def _reason(exc: HTTPException) -> str:
 
 
 class RunContext:
-    def __init__(self, session: Session, on_progress: Callable[[float], None], on_save: Callable[[], None],
+    def __init__(self, session: RunSession, on_progress: Callable[[float], None], on_save: Callable[[], None],
                  on_step: Callable[[str], None] = lambda _: None, clock: Clock | None = None) -> None:
         self.s = session
         self.clock = clock or session.clock  # the polls' and the stalled-stream check's (the waits are in samples)
@@ -110,11 +109,11 @@ class RunContext:
             if cmd["type"] in DRIVES:
                 self.driving = DRIVES[cmd["type"]]
             return reply
-        except HTTPException as exc:
-            raise RunFailedError(f"the rig refused '{cmd['type']}': {_reason(exc)}") from None
         except SessionStateError as exc:
             self.check()
             raise RunFailedError(f"the rig refused '{cmd['type']}': {exc}") from None
+        except LabError as exc:
+            raise RunFailedError(f"the rig refused '{cmd['type']}': {_reason(exc)}") from None
 
     async def until(self, t_s: float) -> None:
         """Until the session's samples reach t_s (they are then all in the rolling window)."""
@@ -177,7 +176,7 @@ class RunContext:
                 if "cannot be moved from here" not in str(exc) or self.t_s > end:
                     self.check()
                     raise RunFailedError(f"the rig refused 'centre': {exc}") from None
-            except HTTPException as exc:
+            except LabError as exc:
                 raise RunFailedError(f"the rig refused 'centre': {_reason(exc)}") from None
             await self.until(self.t_s + 1.0)
         await self.wait_for(lambda: self.s.describe()["mode"] == "off", 60.0, "the cart coming to rest")
@@ -202,5 +201,5 @@ class RunContext:
         be stale (CI saw a run fail on its budget and leave the rig regulating). A stop when off is harmless."""
         self.driving = None
         if self.s.state is not State.CLOSED:
-            with contextlib.suppress(HTTPException, SessionStateError):
+            with contextlib.suppress(LabError):
                 await self.s.command({"type": "stop"})

@@ -17,17 +17,15 @@ import uuid
 from collections.abc import Awaitable
 from typing import Any
 
-from fastapi import HTTPException
-
 from gantry_core import LinearModel
 from gantry_core.twin import check_gains
 
-from ..errors import SessionStateError, unprocessable
-from ..lab.session import Session, State
+from ..errors import LabError, NotFound, SessionStateError, unprocessable
 from ..store.db import Error as DbError
 from ..store.runs import RunStore
 from .context import RunContext, RunFailedError, RunInterruptedError
 from .plans import expected_length_s, run_plan
+from .port import RunSession, State
 
 log = logging.getLogger("gantry.runs")
 FINAL = ("done", "interrupted", "failed")
@@ -117,12 +115,12 @@ class RunManager:
         if self.session_of(rid) is None:  # over, every write of it done (a live run's later writes keep the lock)
             self._writing.pop(rid, None)
 
-    def _tell(self, session: Session, run: dict[str, Any]) -> None:
+    def _tell(self, session: RunSession, run: dict[str, Any]) -> None:
         session.hub.publish_threadsafe({"type": "run", "id": run["id"], "state": run["state"],
                                         "progress": run["progress"], "plan": run["plan"],
                                         "notebook_id": run["notebook_id"], "step": run.get("step")})
 
-    async def start(self, session: Session, plan: Any) -> dict[str, Any]:
+    async def start(self, session: RunSession, plan: Any) -> dict[str, Any]:
         if session.id in self.active and self.active[session.id][0]["state"] in FINAL:
             # told "done" a moment ago, its last write still going: that run is over, wait for it (not a 409)
             with contextlib.suppress(Exception):
@@ -163,7 +161,7 @@ class RunManager:
         self.active[session.id] = (run, task)
         return self._public(run)
 
-    async def _execute(self, session: Session, plan: Any, run: dict[str, Any]) -> None:
+    async def _execute(self, session: RunSession, plan: Any, run: dict[str, Any]) -> None:
         told = {"p": -1.0}
 
         def progress(p: float) -> None:
@@ -229,7 +227,7 @@ class RunManager:
             await self._bounded(run, "turning the motor off", ctx.motor_off(), FINAL_STEP_S)
             if session.state is not State.CLOSED and session.recording and \
                     session.recording.get("id") == run["recording_id"]:
-                with contextlib.suppress(HTTPException, SessionStateError):
+                with contextlib.suppress(LabError):
                     await self._bounded(run, "stopping its recording", session.command({"type": "record_stop"}),
                                         FINAL_STEP_S)
             run["t_end_s"] = ctx.t_s
@@ -245,7 +243,7 @@ class RunManager:
             self._tell(session, run)
 
     @staticmethod
-    async def _keep_alive(session: Session) -> None:
+    async def _keep_alive(session: RunSession) -> None:
         """An unattended run on the twin: the server stands in for the operator while the run lasts. Each beat
         is a 2 s lease, so a loaded server's late beat does not stop the twin (the rig honours leases only on
         the twin); the lease lapses 2 s after the run."""
@@ -270,7 +268,7 @@ class RunManager:
             return self._public(self.unsaved[rid][1])
         found = await asyncio.to_thread(self.store.run, rid)
         if found is None:
-            raise HTTPException(404, detail=f"no run {rid!r}")
+            raise NotFound(f"no run {rid!r}")
         return self._public(found)
 
     async def list(self, session_id: str | None, notebook_id: str | None) -> list[dict[str, Any]]:

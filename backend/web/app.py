@@ -8,10 +8,10 @@ from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
 
-from .. import __version__, errors
+from .. import __version__
 from ..schemas.common import ErrorOut
 from ..settings import Settings
-from . import static
+from . import errors, static
 from .guard import Guard, implied_hosts
 from .routers import analysis, design, health, labs, model, shaping, simulate
 

@@ -6,9 +6,9 @@ import math
 
 from gantry_core.twin import ControllerSpec, IntegralTracker, Regulator, RigConfig, Scenario, SineVoltage, ZeroVoltage
 
-from ..errors import field_errors, unprocessable
 from ..schemas.design import ControllerIn, FreeSwingIn, IntegralIn, RegulatorIn, ScenarioFields, SineIn
 from ..settings import Settings
+from .errors import field_errors, unprocessable
 
 
 def controller_spec(c: ControllerIn, field: str = "controller", x_start_m: float = 0.0) -> tuple[ControllerSpec, float, bool]:

@@ -26,6 +26,8 @@ from fastapi import HTTPException
 from gantry_core import GantryError
 
 from ..children import without_ctrl_c
+from ..errors import LabError
+from .errors import status_of
 
 log = logging.getLogger("gantry.pool")
 T = TypeVar("T")
@@ -69,6 +71,8 @@ def _call(fn: Callable[..., Any], args: tuple[Any, ...]) -> tuple[str, Any]:
         return "ok", fn(*args)
     except HTTPException as exc:
         return "http", (exc.status_code, exc.detail)
+    except LabError as exc:
+        return "http", (status_of(exc), exc.detail)
     except GantryError as exc:
         return "http", (422, [{"loc": ["body"], "msg": str(exc), "type": "value_error"}])
 

@@ -31,12 +31,11 @@ from collections.abc import Iterator
 from typing import TYPE_CHECKING, Any
 
 import redis
-from fastapi import HTTPException
 
 from ...broker import wire
 from ...broker.replica import down
 from ...clock import REAL, Clock
-from ...errors import SessionStateError
+from ...errors import LabError, SessionStateError
 from ..bookings import Booking
 from ..people import ANYONE, Principal
 from ..session import Session, State
@@ -342,7 +341,7 @@ class RigQueue:
             await self._grant(first, booked, queued=True)
         except SessionStateError:
             return  # not now (the rig taken meanwhile, the server full): called again at the next tick
-        except HTTPException as exc:
+        except LabError as exc:
             with self._redis():
                 taken = self.r.get(wire.rig_key(self.rig_id, "holder")) or self.r.get(self._turn)
             if taken:

@@ -28,10 +28,9 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from fastapi import HTTPException
 
 from ...clock import REAL, Clock
-from ...errors import SessionStateError
+from ...errors import LabError, SessionStateError
 from ..bookings import Booking, Bookings
 from ..people import Principal
 from ..session import Session, State
@@ -254,7 +253,7 @@ class Turns:
                     return
                 try:
                     session = await self.lab.create("quanser", "long", True, t.owner.owner)
-                except (HTTPException, SessionStateError) as exc:  # not opened again every half second:
+                except LabError as exc:  # not opened again every half second:
                     t.reason = str(getattr(exc, "detail", exc))  # the instructor looks first
                     self.flag = f"the board could not be opened: {t.reason}"
                     return
@@ -349,7 +348,7 @@ async def hand_over(s: Session, clock: Clock = REAL) -> None:
             if len(rows) > 10 and float(np.ptp(rows[:, 2])) < REST_RANGE_RAD:
                 break
             await clock.sleep(0.2)
-    except (HTTPException, SessionStateError) as exc:
+    except LabError as exc:
         log.warning("hand-over of session %s: %s", s.id, getattr(exc, "detail", exc))
 
 

@@ -17,8 +17,9 @@ from gantry_core import (
     sine_response,
 )
 
-from ...errors import field_errors, finite
+from ...errors import finite
 from ...schemas.analysis import FreeSwingIn, MetricsIn, SineTestIn
+from ..errors import field_errors
 
 router = APIRouter(prefix="/api/analysis", tags=["analysis"])
 

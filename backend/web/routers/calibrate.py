@@ -21,9 +21,10 @@ from gantry_core.params import GantryParams
 from gantry_core.twin import RigConfig
 from gantry_core.twin.runs import cut_window
 
-from ...errors import SessionStateError, finite, unprocessable
+from ...errors import SessionStateError, finite
 from ...runs.report import recording_data, window_of
 from ...schemas.common import ErrorOut, Strict
+from ..errors import unprocessable
 from .sessions import operator
 
 router = APIRouter(tags=["calibration"], responses={422: {"model": ErrorOut, "description": "bad runs or names"}})

@@ -21,9 +21,9 @@ from gantry_core.explore import window_centre
 from gantry_core.sip import LQR_Q, LQR_R, sip_params, sip_rig, upright_model
 from gantry_core.twin import Balance, ControllerSpec, IntegralTracker, Regulator, RigConfig, Scenario, simulate
 
-from ...errors import field_errors
 from ...schemas.common import pair, resolve
 from ...schemas.design import BodeIn, BodeOut, GainsIn, GainsOut, SpecIn, SpecOut
+from ..errors import field_errors
 
 router = APIRouter(prefix="/api", tags=["design"])
 

@@ -35,10 +35,11 @@ from gantry_core.explore import (
 )
 from gantry_core.twin import RigConfig
 
-from ...errors import field_errors, finite
+from ...errors import finite
 from ...schemas.common import pair
 from ...schemas.explore import BaseDesignIn, ConstraintsIn, EvaluatedOut, ExploreIn, TuneIn, TuneOut
 from ..convert import refuse_over_budget
+from ..errors import field_errors
 
 router = APIRouter(prefix="/api", tags=["design"])
 DEFAULT_BASE = {"regulator": "table 5", "integral": "table 8"}

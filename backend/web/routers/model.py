@@ -15,9 +15,9 @@ from gantry_core import (
     transfer_function,
 )
 
-from ...errors import field_errors
 from ...schemas.common import ModelSelector, pair, resolve
 from ...schemas.design import ModelOut
+from ..errors import field_errors
 
 router = APIRouter(prefix="/api/model", tags=["model"])
 

@@ -11,13 +11,14 @@ from fastapi.responses import HTMLResponse, Response
 
 from gantry_core.notebook import notebook_tables
 
-from ...errors import finite, unprocessable
+from ...errors import finite
 from ...lab.lab import Lab
 from ...runs import typeset
 from ...runs.jupyter import notebook_json
 from ...runs.report import contents, html_report, zip_report
 from ...schemas.common import ErrorOut
 from ...schemas.runs import NotebookIn, NotebookPatch, PartnerIn
+from ..errors import unprocessable
 from .sessions import person
 
 router = APIRouter(prefix="/api/notebooks", tags=["notebooks"], responses={

@@ -10,7 +10,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Header, HTTPException, Path, Query, Request, WebSocket, WebSocketDisconnect
 
-from ...errors import SessionStateError, unprocessable
+from ...errors import LabError, SessionStateError
 from ...lab.bookings import MAX_AHEAD, MAX_S, TERM_S, OverlapError
 from ...lab.lab import Lab
 from ...lab.people import ANYONE, Principal
@@ -19,6 +19,7 @@ from ...lab.queue.board import Ticket, Turns
 from ...lab.session import Session, State
 from ...schemas.common import ErrorOut
 from ...schemas.people import AnyRigIn, BookingIn
+from ..errors import unprocessable
 from .people import instructor
 from .sessions import person, tell
 
@@ -85,7 +86,7 @@ def _remote(lab: Lab) -> list[dict[str, Any]]:
         return []
     try:
         registered = lab.broker.rigs()
-    except HTTPException:  # Redis does not answer: this server's own rigs still list (and the log says why)
+    except LabError:  # Redis does not answer: this server's own rigs still list (and the log says why)
         return []
     out = []
     for r in registered:
@@ -209,7 +210,7 @@ async def ticket_stream(ws: WebSocket, tid: str) -> None:
     lab: Lab = ws.app.state.lab
     try:
         got = _find_ticket(lab, tid)
-    except HTTPException:  # the broker does not answer
+    except LabError:  # the broker does not answer
         got = None
     if got is None:
         await ws.close(code=4404, reason="no such ticket")
@@ -269,7 +270,7 @@ async def stop(rig_id: RigId, request: Request, authorization: Annotated[str | N
         targets = [x for x in lab.live() if x.on_board]
     stopped = []
     for s in targets:
-        with contextlib.suppress(HTTPException, SessionStateError):
+        with contextlib.suppress(HTTPException, LabError):
             await s.command({"type": "stop"})
             stopped.append(s.id)
             tell(s, f"the instructor stopped every session on {'the twin' if rig_id == 'twin' else 'this rig'}")

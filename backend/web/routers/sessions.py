@@ -11,12 +11,13 @@ from fastapi import APIRouter, Body, Header, HTTPException, Request, WebSocket, 
 from starlette.websockets import WebSocketState
 
 from ...clock import REAL
-from ...errors import SessionStateError, field_errors, unprocessable
+from ...errors import LabError, SessionStateError
 from ...lab.lab import Lab
 from ...lab.people import ANYONE, Principal
 from ...lab.session import Session
 from ...schemas.common import ErrorOut, resolve
 from ...schemas.sessions import Command, SessionIn
+from ..errors import field_errors, unprocessable
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"], responses={
     401: {"model": ErrorOut, "description": "no operator token"},
@@ -255,7 +256,7 @@ async def stream(ws: WebSocket, sid: str) -> None:
     lab: Lab = ws.app.state.lab
     try:
         s = lab.find(sid)
-    except HTTPException as exc:  # another replica's session, and the broker does not answer
+    except LabError as exc:  # another replica's session, and the broker does not answer
         await ws.close(code=1013, reason=str(exc.detail)[:120])
         return
     if s is None:

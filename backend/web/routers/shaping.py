@@ -12,12 +12,12 @@ from gantry_core.shaping import SHAPER_KINDS, Shaper, design_shaper, residual_vi
 from gantry_core.twin import RigConfig
 from gantry_core.twin.moves import OBSERVE_S, SETTLE_S, MoveResult, crane_mode, simulate_move
 
-from ...errors import field_errors, unprocessable
 from ...schemas.design import EventOut
 from ...schemas.shaping import MoveOut, ShaperIn, ShaperOut, swing_problem
 from ...settings import Settings
 from ..convert import refuse_over_budget
 from ..deps import SettingsDep
+from ..errors import field_errors, unprocessable
 
 router = APIRouter(prefix="/api", tags=["crane"])
 RATIOS = np.linspace(0.5, 1.5, 101)  # the robustness curve: the actual swing over the design's

@@ -12,12 +12,13 @@ from gantry_core import GantryParams
 from gantry_core.twin import Event, simulate, simulate_batch
 from gantry_core.twin.runs import definitions
 
-from ...errors import field_errors, finite, unprocessable
+from ...errors import finite
 from ...schemas.common import resolve
 from ...schemas.design import BatchIn, BatchOut, DesignOut, EventOut, SimulateIn, SimulateOut
 from ...settings import Settings
 from ..convert import check_budget, controller_spec, rig_config, scenario, start_x_m
 from ..deps import SettingsDep
+from ..errors import field_errors, unprocessable
 
 router = APIRouter(prefix="/api/simulate", tags=["simulate"])
 
