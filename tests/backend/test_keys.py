@@ -17,7 +17,7 @@ import redis
 
 from backend.lab.people import CODE_ALPHABET, People
 from backend.lab.queue.agent import RigQueue
-from backend.lab.queue.board import Ticket
+from backend.lab.queue.rules import AgentTicket
 
 from ..conftest import INSTRUCTOR, running_server, warm
 from .lab_procs import start_redis
@@ -170,7 +170,7 @@ async def _leave_while_called(r: redis.Redis) -> None:
         q._save(t, state, reason)
 
     q._end = end  # type: ignore[method-assign]
-    t = Ticket("t1", Principal("student", "ada", "Ada"), time.time())
+    t = AgentTicket("t1", Principal("student", "ada", "Ada"), created_wall_s=time.time())
     q._save(t, "waiting")
     r.rpush(q._q, t.id)
     r.lrem(q._q, 1, t.id)  # the clerk's call has begun (_grant): off the queue, the turn claimed
@@ -178,11 +178,11 @@ async def _leave_while_called(r: redis.Redis) -> None:
 
     async def granted_later() -> None:
         await asyncio.sleep(0.5)  # the session opening
-        t.session_id, t.token, t.called_at = "s1", "tok", time.time()
+        t.session_id, t.token, t.called_wall_s = "s1", "tok", time.time()
         q._save(t, "granted", "")
 
     call = asyncio.create_task(granted_later())
-    await asyncio.wait_for(q.leave(Ticket("t1", t.owner, t.created_at)), 10)
+    await asyncio.wait_for(q.leave(AgentTicket("t1", t.owner, created_wall_s=t.created_wall_s)), 10)
     await call
     final = q.ticket("t1")
     assert final is not None and final.state == "done" and ended == [("t1", "done")], (final, ended)

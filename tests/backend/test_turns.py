@@ -14,7 +14,8 @@ import pytest
 from backend.clock import VirtualClock
 from backend.errors import SessionStateError
 from backend.lab.people import Principal
-from backend.lab.queue.board import Ticket, Turns, turn_over
+from backend.lab.queue.board import Turns
+from backend.lab.queue.rules import AgentTicket, BoardTicket, turn_over
 from backend.lab.session import State
 
 ADA, BOB, CY = (Principal("student", n.lower(), n) for n in ("Ada", "Bob", "Cy"))
@@ -174,6 +175,7 @@ def test_a_present_holders_slot_ends_on_time_and_the_queue_moves_on() -> None:
     asyncio.run(go())
 
 
+@pytest.mark.parametrize("clock", ["mono", "wall"], ids=["board's ticket", "agent's ticket"])
 @pytest.mark.parametrize(("operated", "seen_ago_s", "called_ago_s", "slot_left_s", "want"), [
     (True, 59.0, 500.0, 10.0, None),
     (True, 61.0, 500.0, 10.0, "expired"),
@@ -182,9 +184,12 @@ def test_a_present_holders_slot_ends_on_time_and_the_queue_moves_on() -> None:
     (True, 1.0, 500.0, 0.0, "done"),
 ], ids=["present-within-grace", "gone-past-grace", "called-not-yet-late", "called-never-came", "slot-over"])
 def test_the_one_rule_of_both_queues(operated: bool, seen_ago_s: float | None, called_ago_s: float,
-                                     slot_left_s: float, want: str | None) -> None:
+                                     slot_left_s: float, want: str | None, clock: str) -> None:
     now = 1000.0
-    t = Ticket("t", ADA, 0.0, "granted", called_at=now - called_ago_s, slot_end=now + slot_left_s,
-               seen_at=None if seen_ago_s is None else now - seen_ago_s)
+    seen = None if seen_ago_s is None else now - seen_ago_s
+    t = (BoardTicket("t", ADA, "granted", created_mono_s=0.0, called_mono_s=now - called_ago_s,
+                     slot_end_mono_s=now + slot_left_s, seen_mono_s=seen) if clock == "mono" else
+         AgentTicket("t", ADA, "granted", created_wall_s=0.0, called_wall_s=now - called_ago_s,
+                     slot_end_wall_s=now + slot_left_s, seen_wall_s=seen))
     got = turn_over(t, now, None, operated, TIMEOUT_S, GRACE_S)
     assert (got[0] if got else None) == want

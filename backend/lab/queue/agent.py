@@ -1,6 +1,6 @@
 """The queue of a rig agent's rig, shared by every web replica through Redis (``--broker``).
 
-The rules are the board's (``lab/queue/board.py``): a FIFO queue, a slot per turn, a turn that passes on when nobody
+The rules are ``rules.py``'s, the board's own: a FIFO queue, a slot per turn, a turn that passes on when nobody
 operates it, bookings ahead of the queue, the hand-over between two students, a serious trip flagged for the
 instructor. What changes is where the state lives and who acts on it:
 
@@ -11,13 +11,13 @@ instructor. What changes is where the state lives and who acts on it:
   the rig's holder key (``broker.replica.Broker``), so a turn whose web server died lapses with it;
 - the session's replica (its "home", where the session really is) ends the turn: the slot, the abandoned
   call, a holder gone past the grace, a booking that begins, the student's leave (asked on any replica), and it
-  runs the hand-over (the rule is ``board.turn_over``, the board's own);
+  runs the hand-over (the rule is ``rules.turn_over``);
 - a holder is seen by whichever replica has their operator connection (the session or its mirror): it writes
   when, and the home reads it;
 - one replica at a time (the clerk, a lease) calls the next student, by opening the session itself.
 
-Slot ends and calls are wall-clock seconds: the replicas share no monotonic clock (a lab's machines keep
-their clocks by NTP, well within the half second the queue's clock ticks at).
+Slot ends and calls are wall-clock seconds (``AgentTicket.slot_end_wall_s``): the replicas share no monotonic
+clock (a lab's machines keep their clocks by NTP, well within the half second the queue's clock ticks at).
 """
 
 from __future__ import annotations
@@ -28,21 +28,35 @@ import json
 import logging
 import secrets
 from collections.abc import Iterator
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import redis
 
 from ...broker import wire
-from ...broker.replica import down
+from ...broker.replica import Broker, down
 from ...clock import REAL, Clock
 from ...errors import LabError, SessionStateError
 from ..bookings import Booking
 from ..people import ANYONE, Principal
 from ..session import Session, State
-from .board import Presence, Ticket, hand_over, refuse_now, serious, slot_length, turn_over
-
-if TYPE_CHECKING:
-    from ..lab import Lab
+from .rules import (
+    SESSION_ENDED,
+    STUDENT_ENDED,
+    AgentTicket,
+    Presence,
+    QueueLab,
+    Ticket,
+    could_not_open,
+    hand_over,
+    in_use,
+    over_cap,
+    refuse_extend,
+    refuse_now,
+    serious,
+    slot_length,
+    turn_over,
+)
+from .rules import view as ticket_view
 
 log = logging.getLogger("gantry.queue")
 CLAIM_TTL_S = 60.0  # a turn claimed while its session opens (a board's rig process takes seconds to start)
@@ -50,8 +64,15 @@ LEAVE_WAIT_S = 60.0  # a leave asked on another replica waits this long for the 
 CALL_WAIT_S = 15.0  # a leave while its ticket is being called waits this long for the call (a rig opens in 10 s)
 
 
+class BrokerLab(QueueLab, Protocol):
+    """The lab's port, with the broker that reaches the agents' rigs."""
+
+    @property
+    def broker(self) -> Broker | None: ...
+
+
 class RigQueue:
-    def __init__(self, lab: Lab, rig_id: str, clock: Clock = REAL) -> None:
+    def __init__(self, lab: BrokerLab, rig_id: str, clock: Clock = REAL) -> None:
         assert lab.broker is not None
         self.lab, self.rig_id, self.broker, self.clock = lab, rig_id, lab.broker, clock
         self.r = lab.broker.r
@@ -81,12 +102,12 @@ class RigQueue:
 
     # ---- tickets in Redis ---------------------------------------------------------------------
 
-    def ticket(self, tid: str) -> Ticket | None:
+    def ticket(self, tid: str) -> AgentTicket | None:
         with self._redis():
             raw = self.r.get(wire.ticket_key(tid))
         return self._fresh(_parse(raw)) if raw is not None else None
 
-    def _fresh(self, t: Ticket, turn: Any = False) -> Ticket:
+    def _fresh(self, t: AgentTicket, turn: Any = False) -> AgentTicket:
         """The ticket, done if its turn lapsed (``turn``: the turn's key as read with it, if it was)."""
         if t.state == "granted" and t.id not in self._ending:
             with self._redis():  # read again after the turn: a turn that ended saved its ticket before letting go
@@ -97,13 +118,13 @@ class RigQueue:
                                       "the session closed")  # stopped the motor
         return t
 
-    def _save(self, t: Ticket, state: str | None = None, reason: str | None = None) -> None:
+    def _save(self, t: AgentTicket, state: str | None = None, reason: str | None = None) -> None:
         if state is not None:
             t.state = state
         if reason is not None:
             t.reason = reason
-        d = {"id": t.id, "owner": [t.owner.kind, t.owner.id, t.owner.name], "created": t.created_at,
-             "state": t.state, "called": t.called_at, "slot_end": t.slot_end, "reason": t.reason,
+        d = {"id": t.id, "owner": [t.owner.kind, t.owner.id, t.owner.name], "created": t.created_wall_s,
+             "state": t.state, "called": t.called_wall_s, "slot_end": t.slot_end_wall_s, "reason": t.reason,
              "sid": t.session_id, "token": t.token, "rig": self.rig_id}
         over = t.state in ("done", "expired")
         with self._redis():  # kept while it waits or holds the rig (a long queue waits for hours), then an hour or two
@@ -117,7 +138,7 @@ class RigQueue:
     def _seen(self, tid: str) -> str:
         return wire.queue_key(self.rig_id, f"seen:{tid}")
 
-    def mine(self, who: Principal) -> Ticket | None:
+    def mine(self, who: Principal) -> AgentTicket | None:
         """The principal's ticket that waits or holds the rig (a reload or a new tab finds its turn again)."""
         with self._redis():
             tid = self.r.get(self._mine(who))
@@ -127,13 +148,13 @@ class RigQueue:
     # ---- what the page and the registry read --------------------------------------------------
 
     @property
-    def waiting(self) -> list[Ticket]:
+    def waiting(self) -> list[AgentTicket]:
         with self._redis():
             ids = [_text(x) for x in self.r.lrange(self._q, 0, -1)]
         return [t for t in (self.ticket(i) for i in ids) if t is not None]
 
     @property
-    def holder(self) -> Ticket | None:
+    def holder(self) -> AgentTicket | None:
         with self._redis():
             tid = self.r.get(self._turn)
         t = self.ticket(_text(tid)) if tid else None
@@ -161,34 +182,21 @@ class RigQueue:
             pipe.exists(self._readying)
             pipe.get(self._turn)
             raw, at, readying, turn = pipe.execute()
-            t = self._fresh(_parse(raw), turn) if raw is not None else t
-            ahead = _parse(h) if t.state == "waiting" and turn and (h := self.r.get(wire.ticket_key(_text(turn)))) \
-                else None
-        mine = me == t.owner or me.kind == "instructor"
+            t = self._fresh(_parse(raw), turn) if raw is not None else _agent(t)
+            held = self.r.get(wire.ticket_key(_text(turn))) if t.state == "waiting" and turn else None
+            ahead = _parse(held) if held else None
         pos = int(at) + 1 if t.state == "waiting" and isinstance(at, int) else 0
-        out: dict[str, Any] = {"ticket": t.id, "rig": self.rig_id, "state": t.state, "position": pos,
-                               "reason": t.reason, "session_id": t.session_id, "operator_token": None,
-                               "slot_left_s": None, "wait_s": None, "readying": pos == 1 and bool(readying)}
-        if t.state == "waiting":  # the holder's slot left, then a whole slot per ticket ahead
-            held = ahead is not None and ahead.state == "granted"
-            left = max(0.0, (ahead.slot_end or 0.0) - self.clock.wall()) if ahead is not None and held else 0.0
-            out["wait_s"] = round(left + (pos - 1) * self.slot_s, 1)
-            out["watch_session_id"] = ahead.session_id if ahead is not None and held else None
-        if t.state == "granted" and t.slot_end is not None:
-            out["slot_left_s"] = round(max(0.0, t.slot_end - self.clock.wall()), 1)
-            if mine:
-                out["operator_token"] = t.token
-        return out
+        return ticket_view(t, me, self.rig_id, pos, bool(readying), ahead, self.clock.wall(), self.slot_s)
 
     # ---- asking and leaving -------------------------------------------------------------------
 
-    async def join(self, who: Principal) -> Ticket:
+    async def join(self, who: Principal) -> AgentTicket:
         """The principal's ticket: a new one at the back, or the one they hold."""
         with self._redis():
             tid = self.r.get(self._mine(who))
         t = self.ticket(_text(tid)) if tid else None
         if t is None or t.state not in ("waiting", "granted"):
-            t = Ticket(secrets.token_urlsafe(16), who, self.clock.wall(), rig=self.rig_id)
+            t = AgentTicket(secrets.token_urlsafe(16), who, rig=self.rig_id, created_wall_s=self.clock.wall())
             self._save(t)
             with self._redis():
                 self.r.set(self._mine(who), t.id)  # until the ticket is over
@@ -196,7 +204,7 @@ class RigQueue:
         await self.poke()
         return t
 
-    async def take_now(self, who: Principal) -> tuple[Ticket, Session]:
+    async def take_now(self, who: Principal) -> tuple[AgentTicket, Session]:
         """A turn at once, if the rig is free and nobody waits (its ticket, granted, and its session); else 409
         and the way to the queue."""
         booked = self._booked()
@@ -207,9 +215,8 @@ class RigQueue:
         if have is not None and have.state in ("waiting", "granted"):
             raise SessionStateError(f"you have a ticket for this rig already ({have.state}): GET /api/tickets/{have.id}")
         if n and booked is None:
-            raise SessionStateError(f"the rig is in use ({n} waiting): join the queue with "
-                                    f"POST /api/rigs/{self.rig_id}/queue")
-        t = Ticket(secrets.token_urlsafe(16), who, self.clock.wall(), rig=self.rig_id)
+            raise in_use(self.rig_id, n)
+        t = AgentTicket(secrets.token_urlsafe(16), who, rig=self.rig_id, created_wall_s=self.clock.wall())
         session = await self._grant(t, booked, queued=False)
         if session is None:
             raise SessionStateError(f"the rig {self.rig_id!r} is in use: join the queue with "
@@ -222,7 +229,7 @@ class RigQueue:
 
     async def leave(self, t: Ticket) -> None:
         """The student is done, or gives up their place; a turn is ended by its session's replica."""
-        t = self.ticket(t.id) or t
+        t = self.ticket(t.id) or _agent(t)
         if t.state == "waiting":
             leave_key = wire.queue_key(self.rig_id, f"leave:{t.id}")
             deadline = self.clock.now() + CALL_WAIT_S
@@ -247,7 +254,7 @@ class RigQueue:
         if s is not None and not s.mirror:
             async with self._lock:  # not beside the clock's own end of the turn
                 if (self.ticket(t.id) or t).state == "granted":
-                    await self._end(t, s, "done", "the student ended the turn")
+                    await self._end(t, s, "done", STUDENT_ENDED)
             return
         mirror = self.lab.find(t.session_id)  # the session's replica makes the rig ready: asked through the rig
         with self._redis():
@@ -259,14 +266,13 @@ class RigQueue:
             await mirror.close()
 
     async def extend(self, t: Ticket) -> None:
-        t = self.ticket(t.id) or t
+        t = self.ticket(t.id) or _agent(t)
         if t.state != "granted":
-            raise SessionStateError("only a turn that holds the rig can be extended")
+            refuse_extend(t, 0)
         with self._redis():
             n = self.r.llen(self._q)
-        if n:
-            raise SessionStateError(f"{n} student(s) wait for this rig: the turn cannot be extended")
-        t.slot_end = self.clock.wall() + self.slot_s
+        refuse_extend(t, n)
+        t.slot_end_wall_s = self.clock.wall() + self.slot_s
         self._save(t)
 
     def clear(self) -> None:
@@ -298,18 +304,18 @@ class RigQueue:
             if h is None and self._clerk_lease():
                 await self._call(reg)
 
-    async def _home(self, h: Ticket, s: Session) -> None:
+    async def _home(self, h: AgentTicket, s: Session) -> None:
         """The turn's own replica: is it over?"""
         now, booked = self.clock.wall(), self._booked()
         with self._redis():
             leaving = self.r.delete(wire.queue_key(self.rig_id, f"leave:{h.id}"))
             operated = s.operated or bool(self.r.exists(wire.session_key(s.id) + ":operated"))
             seen = self.r.get(self._seen(h.id))
-        h.seen_at = float(seen) if seen else None
+        h.seen_wall_s = float(seen) if seen else None
         if s.state is State.CLOSED:
-            self._closed(h, s, "done", "the session ended")
+            self._closed(h, s, "done", SESSION_ENDED)
         elif leaving:
-            await self._end(h, s, "done", "the student ended the turn")
+            await self._end(h, s, "done", STUDENT_ENDED)
         elif (why := turn_over(h, now, booked, operated, self.turn_timeout_s, self.grace_s)) is not None:
             await self._end(h, s, *why)
 
@@ -329,13 +335,12 @@ class RigQueue:
                       and (booked is None or w.owner == booked.owner)), None)
         if first is None:
             return
-        cap = self.lab.settings.max_sessions_per_client
         held = [x for x in self.lab.live() if not x.mirror and x.owner == first.owner.owner]
-        if len(held) >= cap:  # theirs to close, not the instructor's to clear: the turn passes on
+        why = over_cap(len(held), self.lab.settings.max_sessions_per_client)
+        if why is not None:
             with self._redis():
                 self.r.lrem(self._q, 1, first.id)
-            self._save(first, "expired", f"you already had {len(held)} open session(s) (at most {cap}) when "
-                                         "your turn came: it passed to the next student")
+            self._save(first, "expired", why)
             return
         try:
             await self._grant(first, booked, queued=True)
@@ -349,9 +354,9 @@ class RigQueue:
             first.reason = str(getattr(exc, "detail", exc))
             self._save(first)
             with self._redis():  # not opened again every half second: the instructor looks first
-                self.r.set(self._flag, f"the rig could not be opened: {first.reason}")
+                self.r.set(self._flag, could_not_open("rig", first.reason))
 
-    async def _grant(self, t: Ticket, booked: Booking | None, queued: bool) -> Session | None:
+    async def _grant(self, t: AgentTicket, booked: Booking | None, queued: bool) -> Session | None:
         """Claim the turn, open the session here, and give the ticket its token (None: the turn is taken)."""
         with self._redis():
             if not self.r.set(self._turn, t.id, nx=True, px=int(CLAIM_TTL_S * 1000)):
@@ -369,16 +374,16 @@ class RigQueue:
                     self.r.lpush(self._q, t.id)  # its place kept
                 wire.release(self.r, self._turn, t.id)
             raise
-        t.session_id, t.token, t.called_at = s.id, s.token, self.clock.wall()
-        t.slot_end = t.called_at + slot_length(self.lab.bookings, self.rig_id, t.owner, self.slot_s, booked,
-                                               t.called_at)
+        t.session_id, t.token, t.called_wall_s = s.id, s.token, self.clock.wall()
+        t.slot_end_wall_s = t.called_wall_s + slot_length(self.lab.bookings, self.rig_id, t.owner, self.slot_s,
+                                                          booked, t.called_wall_s)
         self._save(t, "granted", "")
         with self._redis():
             self.r.pexpire(self._turn, int(wire.HOLD_TTL_S * 1000))  # from now kept by the session's beat
         self.broker.turns[s.id] = self._turn
         return s
 
-    async def _end(self, t: Ticket, s: Session, state: str, reason: str) -> None:
+    async def _end(self, t: AgentTicket, s: Session, state: str, reason: str) -> None:
         """Make the rig ready (the hand-over), close the session, and say how the turn ended."""
         self._ending.add(t.id)
         try:
@@ -395,7 +400,7 @@ class RigQueue:
         finally:
             self._ending.discard(t.id)
 
-    def _closed(self, t: Ticket, s: Session, state: str, reason: str) -> None:
+    def _closed(self, t: AgentTicket, s: Session, state: str, reason: str) -> None:
         self._save(t, state, reason)  # first: the turn's key gone before would read as a lost web server
         self.broker.turns.pop(s.id, None)
         self.presence.forget(t.id)
@@ -410,11 +415,17 @@ class RigQueue:
         return self.lab.bookings.now(self.rig_id, self.clock.wall())
 
 
-def _parse(raw: Any) -> Ticket:
+def _parse(raw: Any) -> AgentTicket:
     d = json.loads(raw)
-    return Ticket(d["id"], Principal(*d["owner"]), d["created"], d["state"], None, d["called"], d["slot_end"],
-                  d["reason"], session_id=d["sid"], token=d["token"], rig=d["rig"])
+    return AgentTicket(d["id"], Principal(*d["owner"]), d["state"], d["reason"], session_id=d["sid"], token=d["token"],
+                  rig=d["rig"], created_wall_s=d["created"], called_wall_s=d["called"], slot_end_wall_s=d["slot_end"])
 
 
 def _text(raw: Any) -> str:
     return raw.decode() if isinstance(raw, bytes) else str(raw)
+
+
+def _agent(t: Ticket) -> AgentTicket:
+    if not isinstance(t, AgentTicket):
+        raise TypeError(f"ticket {t.id} is not a rig agent's")
+    return t

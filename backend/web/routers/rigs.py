@@ -15,7 +15,8 @@ from ...lab.bookings import MAX_AHEAD, MAX_S, TERM_S, OverlapError
 from ...lab.lab import Lab
 from ...lab.people import ANYONE, Principal
 from ...lab.queue.agent import RigQueue
-from ...lab.queue.board import Ticket, Turns
+from ...lab.queue.board import Turns
+from ...lab.queue.rules import Ticket
 from ...lab.session import Session, State
 from ...schemas.common import ErrorOut
 from ...schemas.people import AnyRigIn, BookingIn

@@ -134,8 +134,8 @@ async def create(request: Request, body: Annotated[SessionIn | None, Body()] = N
                                             "Bearer <token> (anyone may practise on the twin: backend 'sim')",
                                 headers={"WWW-Authenticate": "Bearer"})
         if who.kind == "student":  # a student's turn: the queue's bookkeeping (slot, hand-over), and its ticket
-            t, s = await lab.turns.take_now(who)
-            return created(s) | {"ticket": lab.turns.view(t, who)}
+            held, s = await lab.turns.take_now(who)
+            return created(s) | {"ticket": lab.turns.view(held, who)}
     imperfect = body.imperfect if body.imperfect is not None else who.kind == "student"
     return created(await lab.create(backend, pendulum, cart_weight, who.owner or client_of(request),
                                     imperfect=imperfect, kind=kind, alpha0_deg=body.alpha0_deg))
