@@ -53,7 +53,7 @@ sys.setswitchinterval(0.001)
 import numpy as np
 from backend.plants.quanser import QuanserPlant
 from backend.rig.outbox import Outbox
-from backend.rig.session import RigSession, ServerWatch
+from backend.rig.loop import RigSession, ServerWatch
 from gantry_core import GantryParams
 from gantry_core.twin import RigConfig
 gc.collect(); gc.freeze()
@@ -67,7 +67,7 @@ while time.monotonic() < end:
     t0 = time.monotonic()
     while time.monotonic() - t0 < 5 and s._thread.is_alive():
         time.sleep(0.01)
-    late.append(s._late[: min(s._n_late, len(s._late))].copy())
+    late.append(s.telemetry.late[: min(s.telemetry.samples, len(s.telemetry.late))].copy())
     trips += not s._thread.is_alive()
     sessions += 1
     s.close(); out.close()

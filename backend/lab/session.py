@@ -24,7 +24,7 @@ from ..clock import REAL, Clock
 from ..errors import LabError, NotFound, SessionStateError, Unreachable, unprocessable
 from ..rig.errors import Refused
 from ..rig.link import Link
-from ..rig.session import COMMAND_DEADLINE_S, State
+from ..rig.loop import COMMAND_DEADLINE_S, State
 from ..store.recordings import Storage
 from .hub import Hub
 

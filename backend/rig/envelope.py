@@ -248,3 +248,22 @@ def vet_pulse(v: float, duration_s: float, x_m: float, rig: RigConfig) -> None:
         raise unprocessable("voltage_v", f"from x_c {x_m:+.3f} m a {v:+.2g} V pulse for {duration_s:g} s could leave "
                                          f"{window_text(rig)}; move the cart towards the middle by hand (motor off) "
                                          "first")
+
+
+class RestWatch:
+    """At the target and at rest for 0.25 s: one encoder count of alpha read through the velocity filter is a
+    spike of ~0.1 rad/s, so a single sample's estimate can flicker for a long time."""
+
+    def __init__(self, sample_rate_hz: float) -> None:
+        self.need, self.still = 0.25 * sample_rate_hz, 0
+
+    def reset(self) -> None:
+        self.still = 0
+
+    def update(self, off_m: float, x_dot_m_s: float, alpha_dot_rad_s: float) -> bool:
+        """One sample, off_m from the target: at rest there for long enough yet?"""
+        if abs(off_m) < 0.003 and abs(x_dot_m_s) < 0.005 and abs(alpha_dot_rad_s) < 0.15:
+            self.still += 1
+        else:
+            self.still = 0
+        return self.still >= self.need

@@ -11,10 +11,15 @@ the grace the twin trips as a board does (operator_lost, motor off). A board nev
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 from ..clock import REAL, Clock
+from ..plants import Plant
+from .mailbox import Mailbox
+from .states import State
+from .watch import Liveness, ServerWatch
 
 HOLD_GRACE_S = 60.0  # how long a twin waits for its operator before it trips as a board does
 
@@ -69,3 +74,55 @@ class OperatorHold:
     def begin_text(self) -> str:
         return (f"{self.why}: the twin holds (its clock stopped, nothing measured) and resumes when the operator is "
                 f"back, within {self.grace_s:g} s")
+
+
+class HeldLoop(Protocol):
+    """What a hold reads and does of the loop it stops (``loop.RigSession``)."""
+
+    hold: OperatorHold | None
+    plant: Plant
+    live: Liveness
+    server: ServerWatch
+    clock: Clock
+    state: State
+    t_s: float
+    _commands: Mailbox
+
+    def _event(self, kind: str, detail: str = "", **extra: Any) -> None: ...
+    def _trip(self, kind: str, detail: str) -> None: ...
+    def publish(self, msg: dict[str, Any]) -> None: ...
+    def describe(self) -> dict[str, Any]: ...
+
+
+def begin_hold(s: HeldLoop) -> None:
+    """The twin's operator is lost: its clock stops after this sample (the loop holds until they are back)."""
+    assert s.hold is not None
+    s.hold.begin(s.live.lost(s.clock.now()), s.t_s)
+    s.plant.hold()  # type: ignore[attr-defined]
+    s._event("held", s.hold.begin_text())
+    s.publish({"type": "state", **s.describe()})
+
+
+def holding(s: HeldLoop) -> float:
+    """One turn of the loop while the twin holds: commands, then resume, trip or wait 5 ms. The hold's
+    length (wall seconds) when it ends, else 0."""
+    assert s.hold is not None
+    s._commands.run_pending()
+    now = s.clock.now()
+    lost, gone = s.live.lost(now), s.server.lost(now)
+    if s.state is State.RUNNING and lost and not gone and not s.hold.expired():
+        time.sleep(0.005)
+        return 0.0
+    held_s = s.hold.end()
+    s.plant.resume()  # type: ignore[attr-defined]
+    if s.state is not State.RUNNING:  # stopped, reset or closed meanwhile: nothing to hold for
+        s._event("resumed", f"the motor was stopped after {held_s:.1f} s held; the twin's clock goes on")
+    elif gone:
+        s._trip("server_lost", f"{gone} while the twin held; motor cut to 0 V")
+    elif lost:
+        s._trip("operator_lost", f"{lost}; the twin held {held_s:.0f} s for its operator, who did not "
+                                    "come back: motor cut to 0 V")
+    else:
+        s._event("resumed", f"the operator is back after {held_s:.1f} s: the twin goes on where it held")
+    s.publish({"type": "state", **s.describe()})
+    return held_s

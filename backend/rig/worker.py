@@ -30,8 +30,8 @@ from gantry_core.twin.imperfect import Imperfection
 
 from ..plants import Plant, PlantError
 from .errors import Refused
+from .loop import RigSession, ServerWatch
 from .outbox import Outbox
-from .session import RigSession, ServerWatch
 
 log = logging.getLogger("gantry.rig.worker")
 

@@ -4,7 +4,7 @@ With the motor off, the pendulum must hang at 0 deg; then a small open-loop puls
 the cart moves about 2 cm, so even a motor wired backwards stays inside the travel window) and its coast,
 compared with the twin driven by the very volts the rig applied; a pulse back; the loop's timing over all of
 it (at least 10 s); last, on a board, the watchdog (the loop stops reloading it for 0.3 s). The rig ends its
-pulses itself and takes no law, no centring and no sine until this passes (backend/rig/session.py); the
+pulses itself and takes no law, no centring and no sine until this passes (backend/rig/vetting.py); the
 result is stored with the run, and the server tells the rig at every new session (Lab.create).
 """
 

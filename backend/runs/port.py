@@ -12,7 +12,7 @@ from gantry_core import GantryParams
 from gantry_core.twin import RigConfig
 
 from ..clock import Clock
-from ..rig.session import State
+from ..rig.states import State
 
 __all__ = ["RunSession", "State"]
 

@@ -27,8 +27,8 @@ from websockets.sync.client import connect as ws_connect
 from backend.clock import REAL
 from backend.plants.sim import SimPlant
 from backend.rig.errors import Refused
+from backend.rig.loop import RigSession, ServerWatch
 from backend.rig.outbox import Outbox
-from backend.rig.session import RigSession, ServerWatch
 from gantry_core import GantryParams
 from gantry_core.twin import DigitalController, Regulator, RigConfig
 
