@@ -24,8 +24,8 @@ from gantry_core.twin.runs import cut_window
 from ...errors import SessionStateError, finite
 from ...runs.report import recording_data, window_of
 from ...schemas.common import ErrorOut, Strict
+from ..auth import operator
 from ..errors import unprocessable
-from .sessions import operator
 
 router = APIRouter(tags=["calibration"], responses={422: {"model": ErrorOut, "description": "bad runs or names"}})
 FITTABLE = Literal["B_eq", "B_p", "gain", "M_p", "l_p", "J_m", "K_g", "eta_g", "eta_m", "M_w"]

@@ -12,24 +12,19 @@ from fastapi.responses import HTMLResponse, Response
 from gantry_core.notebook import notebook_tables
 
 from ...errors import finite
-from ...lab.lab import Lab
 from ...runs import typeset
 from ...runs.jupyter import notebook_json
 from ...runs.report import contents, html_report, zip_report
 from ...schemas.common import ErrorOut
 from ...schemas.runs import NotebookIn, NotebookPatch, PartnerIn
+from ..auth import lab_of, person
 from ..errors import unprocessable
-from .sessions import person
 
 router = APIRouter(prefix="/api/notebooks", tags=["notebooks"], responses={
     401: {"model": ErrorOut, "description": "a student's notebook, asked without signing in"},
     403: {"model": ErrorOut, "description": "another student's notebook (or, for the list, not the instructor)"},
     404: {"model": ErrorOut, "description": "no such notebook"}})
 Id = Annotated[str, Path(min_length=1, max_length=40)]
-
-
-def lab_of(request: Request) -> Lab:
-    return request.app.state.lab
 
 
 @router.post("", status_code=201)
@@ -46,7 +41,7 @@ async def create(request: Request, body: Annotated[NotebookIn | None, Body()] = 
 @router.get("")
 async def every(request: Request, authorization: Annotated[str | None, Header()] = None) -> list[dict[str, Any]]:
     """Every notebook of the lab, with its owner (instructor)."""
-    from .people import instructor
+    from ..auth import instructor
 
     lab = lab_of(request)
     await instructor(lab, authorization)

@@ -7,11 +7,9 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Header, HTTPException, Request, Response
 
-from ...lab.lab import Lab
-from ...lab.people import Principal
 from ...schemas.common import ErrorOut
 from ...schemas.people import JoinIn
-from .sessions import COOKIE, person
+from ..auth import COOKIE, instructor, lab_of, person
 
 router = APIRouter(prefix="/api", tags=["people"], responses={
     401: {"model": ErrorOut, "description": "no token, or one nobody issued"},
@@ -19,17 +17,6 @@ router = APIRouter(prefix="/api", tags=["people"], responses={
     404: {"model": ErrorOut, "description": "no class with that code"},
     429: {"model": ErrorOut, "description": "too many wrong class codes from this address lately (Retry-After)"},
 })
-
-
-def lab_of(request: Request) -> Lab:
-    return request.app.state.lab
-
-
-async def instructor(lab: Lab, authorization: str | None) -> Principal:
-    who = await person(lab, authorization)
-    if who.kind != "instructor":
-        raise HTTPException(403, detail="only the instructor may do this (Authorization: Bearer <instructor key>)")
-    return who
 
 
 @router.post("/classes", status_code=201)

@@ -13,19 +13,14 @@ from fastapi import APIRouter, Header, HTTPException, Path, Query, Request
 from fastapi.responses import Response
 
 from ...lab.access import Viewer
-from ...lab.lab import Lab
 from ...runs.export import file_name, to_csv, to_mat
 from ...schemas.common import ErrorOut
-from .sessions import person
+from ..auth import lab_of, person
 
 router = APIRouter(prefix="/api/recordings", tags=["recordings"], responses={
     401: {"model": ErrorOut, "description": "a signed-in student's, asked without signing in"},
     403: {"model": ErrorOut, "description": "another student's"},
     404: {"model": ErrorOut, "description": "no such recording"}})
-
-
-def lab_of(request: Request) -> Lab:
-    return request.app.state.lab
 
 
 async def viewer(request: Request, authorization: str | None) -> Viewer:

@@ -20,9 +20,9 @@ from ...lab.queue.rules import Ticket
 from ...lab.session import Session, State
 from ...schemas.common import ErrorOut
 from ...schemas.people import AnyRigIn, BookingIn
+from ..auth import instructor, lab_of, person
 from ..errors import unprocessable
-from .people import instructor
-from .sessions import person, tell
+from .sessions import tell
 
 router = APIRouter(prefix="/api", tags=["rigs"], responses={
     401: {"model": ErrorOut, "description": "no token, or one nobody issued"},
@@ -32,10 +32,6 @@ router = APIRouter(prefix="/api", tags=["rigs"], responses={
 })
 RigId = Annotated[str, Path(min_length=1, max_length=40)]
 TicketId = Annotated[str, Path(min_length=1, max_length=40)]
-
-
-def lab_of(request: Request) -> Lab:
-    return request.app.state.lab
 
 
 def signed_in(who: Principal) -> None:

@@ -8,11 +8,10 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Header, HTTPException, Path, Query, Request
 
-from ...lab.lab import Lab
 from ...schemas.common import ErrorOut
 from ...schemas.runs import RunCreated, RunIn, RunOut
+from ..auth import lab_of, operator
 from .recordings import may_read_session, owners, refuse, viewer
-from .sessions import operator
 
 router = APIRouter(tags=["runs"], responses={
     401: {"model": ErrorOut, "description": "no operator token (or, to read, a signed-in student's run asked without "
@@ -22,10 +21,6 @@ router = APIRouter(tags=["runs"], responses={
     409: {"model": ErrorOut, "description": "a run is in progress on the session, or the session cannot run one"},
 })
 Id = Annotated[str, Path(min_length=1, max_length=40)]
-
-
-def lab_of(request: Request) -> Lab:
-    return request.app.state.lab
 
 
 @router.post("/api/sessions/{sid}/runs", status_code=202, response_model=RunCreated)
