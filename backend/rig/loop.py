@@ -32,7 +32,7 @@ from gantry_core.twin import (
 from gantry_core.twin.shadow import ShadowTwin
 
 from ..clock import REAL, Clock
-from ..plants import Plant, PlantError
+from ..plants import Capabilities, Plant, PlantError
 from . import balance as bal
 from . import envelope as env
 from .errors import Refused, state_error
@@ -60,6 +60,7 @@ class RigSession:
         self.clock = clock  # the liveness's (the operator's heartbeats, the server's); the loop is paced by its plant
         self.id, self.plant, self.rig, self.params, self.out, self.server = sid, plant, rig, params, out, server
         self.backend = plant.kind
+        self.caps = Capabilities.of(plant)  # what this plant can do beyond the protocol, checked once
         self.controller = DigitalController(rig, ZeroVoltage(), params)
         self.mode = "off"
         self.state = State.IDLE
@@ -139,7 +140,7 @@ class RigSession:
                 "hold": self.hold.describe() if self.hold is not None else None, "imperfection": self.imperfection,
                 "kind": self.kind,
                 **(bal.describe_sip(self.present_state()[1], self.controller.engaged_at_m,
-                                    bool(getattr(self.plant, "held_up", False)))
+                                    self.caps.held_up)
                    if self.kind == "ip02_sip" else {})}
 
     # ---- liveness (rig process's reader thread) ----------------------------------------------
@@ -156,8 +157,8 @@ class RigSession:
     # ---- commands (worker threads) -----------------------------------------------------------
 
     def present_state(self) -> tuple[float, float, float, float]:
-        if hasattr(self.plant, "state"):
-            return self.plant.state()
+        if self.caps.state is not None:
+            return self.caps.state.state()
         xd, ad = self.controller.velocity_estimates
         return (self._last[1], self._last[2], xd, ad)
 
@@ -193,8 +194,8 @@ class RigSession:
         self.rest.reset()
         self._engaged_told = False
         self._steps = deque((self.t_s + t, law) for t, law in steps or ())  # from this sample
-        if hasattr(self.plant, "hold_cart"):
-            self.plant.hold_cart(False)
+        if self.caps.hold_cart is not None:
+            self.caps.hold_cart.hold_cart(False)
         # a latch set while the motor was off (the cart coasting out) says nothing of this law, vetted from now
         self.controller.rearm(window_guard)
         self._then = then
@@ -209,8 +210,8 @@ class RigSession:
         self.publish({"type": "state", **self.describe()})
 
     def motor_off(self) -> None:
-        if self.mode == "free_swing" and hasattr(self.plant, "hold_cart"):
-            self.plant.hold_cart(False)  # the free swing is over: let go of the cart
+        if self.mode == "free_swing" and self.caps.hold_cart is not None:
+            self.caps.hold_cart.hold_cart(False)  # the free swing is over: let go of the cart
         self.controller.set_controller(ZeroVoltage())
         self.mode = "off"
         self._then = None
@@ -224,8 +225,8 @@ class RigSession:
         self.controller.rearm()
         self._then = None
         self.tap_limit_rad_s = 0.0
-        if hasattr(self.plant, "hold_cart"):
-            self.plant.hold_cart(False)
+        if self.caps.hold_cart is not None:
+            self.caps.hold_cart.hold_cart(False)
         self.controller.set_controller(ZeroVoltage())
         self.mode = "off"
         self._to(State.IDLE)
@@ -269,7 +270,7 @@ class RigSession:
         i = 0
         plant, ctrl, vmax = self.plant, self.controller, self.rig.v_max
         tel, t_wall0 = self.telemetry, 0.0
-        speed = float(getattr(plant, "speed", 1.0))
+        speed, stops = float(getattr(plant, "speed", 1.0)), self.caps.end_stops  # the twin's pace; its stops
         try:
             while not self._stop.is_set():
                 if self.hold is not None and self.hold.held:
@@ -328,9 +329,9 @@ class RigSession:
                     else:
                         self.shadow.stop()
                 plant.write(v)
-                hit = getattr(plant, "end_stop", 0)
+                hit = stops.end_stop if stops is not None else 0
                 if hit:
-                    plant.end_stop = 0  # type: ignore[attr-defined]
+                    stops.end_stop = 0  # type: ignore[union-attr]
                     if self.state is not State.TRIPPED or self.events[-1]["kind"] != "end_stop":
                         self._trip("end_stop", "right" if hit > 0 else "left")  # once, not every pinned sample
                 self._last = (s.t_s, s.x_m, s.alpha_rad, v)

@@ -29,7 +29,7 @@ from gantry_core.twin import (
 )
 from gantry_core.twin.shadow import ShadowTwin
 
-from ..plants import Plant
+from ..plants import Capabilities, Plant
 from . import balance as bal
 from . import envelope as env
 from .errors import state_error, unprocessable
@@ -43,6 +43,7 @@ class Loop(Protocol):
     """What vetting reads of its session and schedules in its loop (``loop.RigSession`` is one)."""
 
     plant: Plant
+    caps: Capabilities
     rig: RigConfig
     params: GantryParams
     kind: str
@@ -107,7 +108,7 @@ def vet(s: Loop, cmd: dict[str, Any]) -> Vetted:
     s.operator_beat()
     x0 = s.present_state()
     bal.refuse_off_kind(kind, s.kind)
-    if getattr(s.plant, "held_up", False):
+    if s.caps.held_up:
         bal.refuse_while_held(kind)
     if s.kind == "ip02_sip":
         bal.refuse_gantry_law(kind, s.mode, x0[1])
@@ -145,27 +146,29 @@ def _move(c: Command) -> Vetted:
 
 def _balance(c: Command) -> Vetted:
     s = c.s
-    balance, warnings = bal.vet_balance(list(c.cmd["K"]), c.x0, s.params, s.rig, hasattr(s.plant, "hold_up"))
+    hand = s.caps.hand
+    balance, warnings = bal.vet_balance(list(c.cmd["K"]), c.x0, s.params, s.rig, hand is not None)
 
     def engage() -> None:  # the law and the hand's letting go at the same sample (the twin)
-        held = bool(getattr(s.plant, "held_up", False))
+        held = hand is not None and hand.held_up
         s.drive("balance", balance)
-        if held:  # let go at rest: the filters start there (they may still read the hand's move)
-            s.plant.hold_up(None)  # type: ignore[attr-defined]
+        if hand is not None and held:  # let go at rest: the filters start there (they may still read the hand's move)
+            hand.hold_up(None)
             s.controller.restart_filters()
     return Vetted(engage, warnings)
 
 
 def _raise(c: Command) -> Vetted:
     s, cmd = c.s, c.cmd
-    if not hasattr(s.plant, "hold_up"):
+    hand = s.caps.hand
+    if hand is None:
         raise unprocessable("type", "on the real rig, bring the pendulum up by hand: an armed 'balance' "
                                     "engages when it is within the window of upright")
     up = bal.raise_angle(float(cmd["alpha_deg"]), s.mode)
     at = bal.slide_to(cmd.get("at_m"), s.rig)
 
     def hold() -> None:
-        s.plant.hold_up(up, at)  # type: ignore[attr-defined]
+        hand.hold_up(up, at)
         s.controller.restart_filters()  # the hand moved the rig in one sample: not a speed
         s.publish({"type": "state", **s.describe()})
     return Vetted(hold)
@@ -190,28 +193,30 @@ def _centre(c: Command) -> Vetted:
 
 def _swing(c: Command) -> Vetted:
     s, cmd, kind = c.s, c.cmd, c.cmd["type"]
-    if kind == "release" and not hasattr(s.plant, "release"):
+    hand, cart = s.caps.release, s.caps.hold_cart
+    if kind == "release" and hand is None:
         raise unprocessable("type", "on the real rig, hold the pendulum at an angle and let go ('free_swing')")
 
     def swing() -> None:
         s.drive("free_swing", ZeroVoltage(), driven=False)
-        if hasattr(s.plant, "hold_cart"):
-            s.plant.hold_cart(True)
-        if kind == "release":
-            s.plant.release(math.radians(cmd["alpha0_deg"]))  # type: ignore[attr-defined]
+        if cart is not None:
+            cart.hold_cart(True)
+        if kind == "release" and hand is not None:
+            hand.release(math.radians(cmd["alpha0_deg"]))
     return Vetted(swing)
 
 
 def _tap(c: Command) -> Vetted:
     s, x0 = c.s, c.x0
-    if not hasattr(s.plant, "tap"):
+    finger = s.caps.tap
+    if finger is None:
         raise unprocessable("type", "a real pendulum is tapped by hand; 'tap' is for the digital twin")
     if s.mode == "move":
         raise unprocessable("alpha_dot_rad_s", "a move is under way: its path was vetted without a tap; tap "
                                                "after it, or stop first")
     tap = float(c.cmd["alpha_dot_rad_s"])
     law = bal.live_law(s.controller.controller, s.controller.engaged_at_m)
-    held = s.mode == "free_swing" and hasattr(s.plant, "hold_cart")
+    held = s.mode == "free_swing" and s.caps.hold_cart is not None
     if s.mode not in ("regulate", "track"):
         # the motor off (the cart coasting, a pendulum swinging it) or an open-loop drive: the room is
         # the cart's predicted path from now, and the limit reported is this one
@@ -224,7 +229,7 @@ def _tap(c: Command) -> Vetted:
     env.vet_tap(law, tap, x0, s.params, s.rig, held)
 
     def tapped() -> None:
-        s.plant.tap(tap)  # type: ignore[attr-defined]
+        finger.tap(tap)
         s.shadow.tap(tap)  # the twin's own tap is known: the shadow gets it too
     return Vetted(tapped)
 
@@ -241,11 +246,11 @@ def _pulse(c: Command) -> Vetted:
 
 
 def _watchdog_test(c: Command) -> Vetted:
-    test = getattr(c.s.plant, "watchdog_test", None)
-    if test is None:
+    board = c.s.caps.watchdog
+    if board is None:
         raise unprocessable("type", "the digital twin has no board watchdog to test")
     found: dict[str, Any] = {}
-    return Vetted(lambda: found.update(test()), extra_s=1.0, reply={"watchdog": found})
+    return Vetted(lambda: found.update(board.watchdog_test()), extra_s=1.0, reply={"watchdog": found})
 
 
 def _record(c: Command) -> Vetted:
