@@ -149,3 +149,15 @@ def test_the_layer_check_finds_what_it_looks_for(tmp_path):
     assert found["sql"] == ["app.lab.people:2 executes SQL", "app.runs.plan imports psycopg"]
     assert found["module cycles"] == ["app.lab.queue <-> app.lab.rules", "app.runs.plan <-> app.store.db"]
     assert found["package cycles"] == ["app.runs <-> app.store"]
+
+
+@pytest.mark.parametrize("package", ["backend.lab", "backend.store", "backend.broker", "backend.web", "backend.plants"])
+def test_each_layers_public_names_are_its_inits_and_resolve(package):
+    import importlib
+
+    mod = importlib.import_module(package)
+    assert mod.__all__ == sorted(mod.__all__, key=lambda n: (0 if n.isupper() else 1 if n[0].isupper() else 2, n))
+    for name in mod.__all__:
+        assert getattr(mod, name).__module__.startswith(package + "."), name
+    with pytest.raises(AttributeError, match="no attribute 'nothing'"):
+        _ = mod.nothing
