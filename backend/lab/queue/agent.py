@@ -28,47 +28,24 @@ import json
 import logging
 import secrets
 from collections.abc import Iterator
-from typing import Any, Protocol
+from typing import Any
 
 import redis
 
 from ...broker import wire
-from ...broker.replica import Broker, down
+from ...broker.replica import down
 from ...clock import REAL, Clock
 from ...errors import LabError, SessionStateError
 from ..bookings import Booking
 from ..people import ANYONE, Principal
 from ..session import Session, State
-from .rules import (
-    SESSION_ENDED,
-    STUDENT_ENDED,
-    AgentTicket,
-    Presence,
-    QueueLab,
-    Ticket,
-    could_not_open,
-    hand_over,
-    in_use,
-    over_cap,
-    refuse_extend,
-    refuse_now,
-    serious,
-    slot_length,
-    turn_over,
-)
-from .rules import view as ticket_view
+from . import rules
+from .rules import AgentTicket, BrokerLab, Presence, Ticket
 
 log = logging.getLogger("gantry.queue")
 CLAIM_TTL_S = 60.0  # a turn claimed while its session opens (a board's rig process takes seconds to start)
 LEAVE_WAIT_S = 60.0  # a leave asked on another replica waits this long for the hand-over there
 CALL_WAIT_S = 15.0  # a leave while its ticket is being called waits this long for the call (a rig opens in 10 s)
-
-
-class BrokerLab(QueueLab, Protocol):
-    """The lab's port, with the broker that reaches the agents' rigs."""
-
-    @property
-    def broker(self) -> Broker | None: ...
 
 
 class RigQueue:
@@ -105,7 +82,7 @@ class RigQueue:
     def ticket(self, tid: str) -> AgentTicket | None:
         with self._redis():
             raw = self.r.get(wire.ticket_key(tid))
-        return self._fresh(_parse(raw)) if raw is not None else None
+        return self._fresh(AgentTicket.parse(raw)) if raw is not None else None
 
     def _fresh(self, t: AgentTicket, turn: Any = False) -> AgentTicket:
         """The ticket, done if its turn lapsed (``turn``: the turn's key as read with it, if it was)."""
@@ -123,12 +100,9 @@ class RigQueue:
             t.state = state
         if reason is not None:
             t.reason = reason
-        d = {"id": t.id, "owner": [t.owner.kind, t.owner.id, t.owner.name], "created": t.created_wall_s,
-             "state": t.state, "called": t.called_wall_s, "slot_end": t.slot_end_wall_s, "reason": t.reason,
-             "sid": t.session_id, "token": t.token, "rig": self.rig_id}
         over = t.state in ("done", "expired")
         with self._redis():  # kept while it waits or holds the rig (a long queue waits for hours), then an hour or two
-            self.r.set(wire.ticket_key(t.id), json.dumps(d), px=int(wire.TICKET_KEEP_S * 1000) if over else None)
+            self.r.set(wire.ticket_key(t.id), t.stored(self.rig_id), px=int(wire.TICKET_KEEP_S * 1000) if over else None)
             if over:
                 wire.release(self.r, self._mine(t.owner), t.id)
 
@@ -182,11 +156,11 @@ class RigQueue:
             pipe.exists(self._readying)
             pipe.get(self._turn)
             raw, at, readying, turn = pipe.execute()
-            t = self._fresh(_parse(raw), turn) if raw is not None else _agent(t)
+            t = self._fresh(AgentTicket.parse(raw), turn) if raw is not None else AgentTicket.of(t)
             held = self.r.get(wire.ticket_key(_text(turn))) if t.state == "waiting" and turn else None
-            ahead = _parse(held) if held else None
+            ahead = AgentTicket.parse(held) if held else None
         pos = int(at) + 1 if t.state == "waiting" and isinstance(at, int) else 0
-        return ticket_view(t, me, self.rig_id, pos, bool(readying), ahead, self.clock.wall(), self.slot_s)
+        return rules.view(t, me, self.rig_id, pos, bool(readying), ahead, self.clock.wall(), self.slot_s)
 
     # ---- asking and leaving -------------------------------------------------------------------
 
@@ -208,14 +182,14 @@ class RigQueue:
         """A turn at once, if the rig is free and nobody waits (its ticket, granted, and its session); else 409
         and the way to the queue."""
         booked = self._booked()
-        refuse_now(self.rig_id, self.flag, booked, who)
+        rules.refuse_now(self.rig_id, self.flag, booked, who)
         with self._redis():
             n, held = self.r.llen(self._q), self.r.get(self._mine(who))
         have = self.ticket(_text(held)) if held else None
         if have is not None and have.state in ("waiting", "granted"):
             raise SessionStateError(f"you have a ticket for this rig already ({have.state}): GET /api/tickets/{have.id}")
         if n and booked is None:
-            raise in_use(self.rig_id, n)
+            raise rules.in_use(self.rig_id, n)
         t = AgentTicket(secrets.token_urlsafe(16), who, rig=self.rig_id, created_wall_s=self.clock.wall())
         session = await self._grant(t, booked, queued=False)
         if session is None:
@@ -229,7 +203,7 @@ class RigQueue:
 
     async def leave(self, t: Ticket) -> None:
         """The student is done, or gives up their place; a turn is ended by its session's replica."""
-        t = self.ticket(t.id) or _agent(t)
+        t = self.ticket(t.id) or AgentTicket.of(t)
         if t.state == "waiting":
             leave_key = wire.queue_key(self.rig_id, f"leave:{t.id}")
             deadline = self.clock.now() + CALL_WAIT_S
@@ -254,7 +228,7 @@ class RigQueue:
         if s is not None and not s.mirror:
             async with self._lock:  # not beside the clock's own end of the turn
                 if (self.ticket(t.id) or t).state == "granted":
-                    await self._end(t, s, "done", STUDENT_ENDED)
+                    await self._end(t, s, "done", rules.STUDENT_ENDED)
             return
         mirror = self.lab.find(t.session_id)  # the session's replica makes the rig ready: asked through the rig
         with self._redis():
@@ -266,12 +240,12 @@ class RigQueue:
             await mirror.close()
 
     async def extend(self, t: Ticket) -> None:
-        t = self.ticket(t.id) or _agent(t)
+        t = self.ticket(t.id) or AgentTicket.of(t)
         if t.state != "granted":
-            refuse_extend(t, 0)
+            rules.refuse_extend(t, 0)
         with self._redis():
             n = self.r.llen(self._q)
-        refuse_extend(t, n)
+        rules.refuse_extend(t, n)
         t.slot_end_wall_s = self.clock.wall() + self.slot_s
         self._save(t)
 
@@ -313,10 +287,10 @@ class RigQueue:
             seen = self.r.get(self._seen(h.id))
         h.seen_wall_s = float(seen) if seen else None
         if s.state is State.CLOSED:
-            self._closed(h, s, "done", SESSION_ENDED)
+            self._closed(h, s, "done", rules.SESSION_ENDED)
         elif leaving:
-            await self._end(h, s, "done", STUDENT_ENDED)
-        elif (why := turn_over(h, now, booked, operated, self.turn_timeout_s, self.grace_s)) is not None:
+            await self._end(h, s, "done", rules.STUDENT_ENDED)
+        elif (why := rules.turn_over(h, now, booked, operated, self.turn_timeout_s, self.grace_s)) is not None:
             await self._end(h, s, *why)
 
     def _clerk_lease(self) -> bool:
@@ -336,7 +310,7 @@ class RigQueue:
         if first is None:
             return
         held = [x for x in self.lab.live() if not x.mirror and x.owner == first.owner.owner]
-        why = over_cap(len(held), self.lab.settings.max_sessions_per_client)
+        why = rules.over_cap(len(held), self.lab.settings.max_sessions_per_client)
         if why is not None:
             with self._redis():
                 self.r.lrem(self._q, 1, first.id)
@@ -354,7 +328,7 @@ class RigQueue:
             first.reason = str(getattr(exc, "detail", exc))
             self._save(first)
             with self._redis():  # not opened again every half second: the instructor looks first
-                self.r.set(self._flag, could_not_open("rig", first.reason))
+                self.r.set(self._flag, rules.could_not_open("rig", first.reason))
 
     async def _grant(self, t: AgentTicket, booked: Booking | None, queued: bool) -> Session | None:
         """Claim the turn, open the session here, and give the ticket its token (None: the turn is taken)."""
@@ -375,7 +349,7 @@ class RigQueue:
                 wire.release(self.r, self._turn, t.id)
             raise
         t.session_id, t.token, t.called_wall_s = s.id, s.token, self.clock.wall()
-        t.slot_end_wall_s = t.called_wall_s + slot_length(self.lab.bookings, self.rig_id, t.owner, self.slot_s,
+        t.slot_end_wall_s = t.called_wall_s + rules.slot_length(self.lab.bookings, self.rig_id, t.owner, self.slot_s,
                                                           booked, t.called_wall_s)
         self._save(t, "granted", "")
         with self._redis():
@@ -391,7 +365,7 @@ class RigQueue:
                 with self._redis():
                     self.r.set(self._readying, "1", px=60_000)
                 try:
-                    await hand_over(s, self.clock)
+                    await rules.hand_over(s, self.clock)
                 finally:
                     with contextlib.suppress(redis.RedisError):
                         self.r.delete(self._readying)
@@ -404,7 +378,7 @@ class RigQueue:
         self._save(t, state, reason)  # first: the turn's key gone before would read as a lost web server
         self.broker.turns.pop(s.id, None)
         self.presence.forget(t.id)
-        why = serious(s)
+        why = rules.serious(s)
         with self._redis():
             wire.release(self.r, self._turn, t.id)
             self.r.delete(self._seen(t.id))
@@ -415,17 +389,5 @@ class RigQueue:
         return self.lab.bookings.now(self.rig_id, self.clock.wall())
 
 
-def _parse(raw: Any) -> AgentTicket:
-    d = json.loads(raw)
-    return AgentTicket(d["id"], Principal(*d["owner"]), d["state"], d["reason"], session_id=d["sid"], token=d["token"],
-                  rig=d["rig"], created_wall_s=d["created"], called_wall_s=d["called"], slot_end_wall_s=d["slot_end"])
-
-
 def _text(raw: Any) -> str:
     return raw.decode() if isinstance(raw, bytes) else str(raw)
-
-
-def _agent(t: Ticket) -> AgentTicket:
-    if not isinstance(t, AgentTicket):
-        raise TypeError(f"ticket {t.id} is not a rig agent's")
-    return t

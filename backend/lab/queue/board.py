@@ -15,24 +15,8 @@ from ...errors import LabError, SessionStateError
 from ..bookings import Booking, Bookings
 from ..people import Principal
 from ..session import Session, State
-from .rules import (
-    SESSION_ENDED,
-    STUDENT_ENDED,
-    BoardTicket,
-    Presence,
-    QueueLab,
-    Ticket,
-    could_not_open,
-    hand_over,
-    in_use,
-    over_cap,
-    refuse_extend,
-    refuse_now,
-    serious,
-    slot_length,
-    turn_over,
-)
-from .rules import view as ticket_view
+from . import rules
+from .rules import BoardTicket, Presence, QueueLab, Ticket
 
 
 class Turns:
@@ -60,7 +44,7 @@ class Turns:
         return float(self.view(t, t.owner)["wait_s"] or 0.0)
 
     def view(self, t: Ticket, me: Principal) -> dict[str, Any]:
-        return ticket_view(t, me, self.rig_id, self.position(t), self.readying, self.holder, self.clock.now(), self.slot_s)
+        return rules.view(t, me, self.rig_id, self.position(t), self.readying, self.holder, self.clock.now(), self.slot_s)
 
     def state(self) -> str:
         """The board's state: its holder's session, or the instructor's own (not a ticket), decides it."""
@@ -107,9 +91,9 @@ class Turns:
         """A turn at once, if the rig is free and nobody waits (its ticket, granted, and its session); else 409
         and the way to the queue."""
         booked = self._booked()
-        refuse_now(self.rig_id, self.flag, booked, who)
+        rules.refuse_now(self.rig_id, self.flag, booked, who)
         if self.holder is not None or (self.waiting and booked is None):
-            raise in_use(self.rig_id, len(self.waiting))
+            raise rules.in_use(self.rig_id, len(self.waiting))
         t = await self.join(who, wait=True)
         if t.state != "granted" or t.session is None:
             await self.leave(t)
@@ -118,7 +102,7 @@ class Turns:
         t.seen_mono_s = self.clock.now()
         return t, t.session
 
-    async def leave(self, t: Ticket, reason: str = STUDENT_ENDED) -> None:
+    async def leave(self, t: Ticket, reason: str = rules.STUDENT_ENDED) -> None:
         """The student is done (or gives up their place), or the instructor ends the turn (``reason`` says so)."""
         if t.state == "waiting":
             with contextlib.suppress(ValueError):
@@ -129,7 +113,7 @@ class Turns:
         await self.poke()
 
     async def extend(self, t: Ticket) -> None:
-        refuse_extend(t, len(self.waiting))
+        rules.refuse_extend(t, len(self.waiting))
         _board(t).slot_end_mono_s = self.clock.now() + self.slot_s
 
     def clear(self) -> None:
@@ -149,11 +133,11 @@ class Turns:
             if h is not None and h.session is not None:
                 s = h.session
                 if s.state is State.CLOSED:
-                    self._closed(h, "done", SESSION_ENDED)
+                    self._closed(h, "done", rules.SESSION_ENDED)
                 else:
                     if self.presence.look(h.id, s):
                         h.seen_mono_s = now
-                    why = turn_over(h, now, booked, s.operated, self.turn_timeout_s, self.grace_s)
+                    why = rules.turn_over(h, now, booked, s.operated, self.turn_timeout_s, self.grace_s)
                     if why is not None:
                         await self._end(h, *why, locked=True)
             others = any(x.on_board for x in self.lab.live())  # the instructor's own session
@@ -162,7 +146,7 @@ class Turns:
             if self.holder is None and first is not None and not self.flag and not others:
                 t = first
                 held = [x for x in self.lab.live() if x.owner == t.owner.owner]
-                capped = over_cap(len(held), self.lab.settings.max_sessions_per_client)
+                capped = rules.over_cap(len(held), self.lab.settings.max_sessions_per_client)
                 if capped is not None:
                     self.waiting.remove(t)
                     t.state, t.reason = "expired", capped
@@ -171,7 +155,7 @@ class Turns:
                     session = await self.lab.create("quanser", "long", True, t.owner.owner)
                 except LabError as exc:  # not opened again every half second:
                     t.reason = str(getattr(exc, "detail", exc))  # the instructor looks first
-                    self.flag = could_not_open("board", t.reason)
+                    self.flag = rules.could_not_open("board", t.reason)
                     return
                 self.waiting.remove(t)
                 t.session, t.state, t.called_mono_s = session, "granted", self.clock.now()
@@ -184,7 +168,7 @@ class Turns:
         return self.bookings.now(self.rig_id, self.clock.wall()) if self.bookings is not None else None
 
     def _slot_end(self, t: BoardTicket, booked: Booking | None) -> float:
-        return self.clock.now() + slot_length(self.bookings, self.rig_id, t.owner, self.slot_s, booked,
+        return self.clock.now() + rules.slot_length(self.bookings, self.rig_id, t.owner, self.slot_s, booked,
                                               self.clock.wall())
 
     async def _end(self, t: BoardTicket, state: str, reason: str, locked: bool = False) -> None:
@@ -202,14 +186,14 @@ class Turns:
         self.presence.forget(t.id)
         if self.holder is t:
             self.holder = None
-        why = serious(t.session)
+        why = rules.serious(t.session)
         if why and not self.flag:
             self.flag = why
 
     async def _ready(self, s: Session) -> None:
         self.readying = True
         try:
-            await hand_over(s, self.clock)
+            await rules.hand_over(s, self.clock)
         finally:
             self.readying = False
 
@@ -220,4 +204,4 @@ def _board(t: Ticket) -> BoardTicket:
     return t
 
 
-__all__ = ["BoardTicket", "Presence", "Turns", "hand_over", "refuse_now", "serious", "slot_length", "turn_over"]
+__all__ = ["BoardTicket", "Turns"]

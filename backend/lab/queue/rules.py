@@ -25,6 +25,7 @@ lab implements: no queue imports the lab.
 
 from __future__ import annotations
 
+import json
 import logging
 import time
 from dataclasses import dataclass
@@ -32,6 +33,7 @@ from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
+from ...broker.replica import Broker
 from ...clock import REAL, Clock
 from ...errors import LabError, SessionStateError
 from ...settings import Settings
@@ -74,6 +76,13 @@ class QueueLab(Protocol):
     async def create(self, backend: str, pendulum: str, cart_weight: bool, owner: str, *,
                      rig: str | None = None) -> Session: ...
     async def close(self, session: Session, ticketed: bool = True) -> None: ...  # ticketed=False: not through a queue
+
+
+class BrokerLab(QueueLab, Protocol):
+    """The port with the broker that reaches the agents' rigs (a rig agent's queue's)."""
+
+    @property
+    def broker(self) -> Broker | None: ...
 
 
 class Times(NamedTuple):
@@ -123,6 +132,25 @@ class AgentTicket(Ticket):
 
     def times(self) -> Times:
         return Times(self.called_wall_s, self.slot_end_wall_s, self.seen_wall_s)
+
+    def stored(self, rig_id: str) -> str:
+        """The ticket as the replicas keep it in Redis (JSON: every replica reads the others' tickets)."""
+        return json.dumps({"id": self.id, "owner": [self.owner.kind, self.owner.id, self.owner.name],
+                           "created": self.created_wall_s, "state": self.state, "called": self.called_wall_s,
+                           "slot_end": self.slot_end_wall_s, "reason": self.reason, "sid": self.session_id,
+                           "token": self.token, "rig": rig_id})
+
+    @classmethod
+    def parse(cls, raw: str | bytes) -> AgentTicket:
+        d = json.loads(raw)
+        return cls(d["id"], Principal(*d["owner"]), d["state"], d["reason"], session_id=d["sid"], token=d["token"],
+                   rig=d["rig"], created_wall_s=d["created"], called_wall_s=d["called"], slot_end_wall_s=d["slot_end"])
+
+    @classmethod
+    def of(cls, t: Ticket) -> AgentTicket:
+        if not isinstance(t, cls):
+            raise TypeError(f"ticket {t.id} is not a rig agent's")
+        return t
 
 
 class Presence:
