@@ -1,9 +1,10 @@
-"""One session on one rig, inside the rig process: the 1 kHz loop, the state machine as data, the envelope.
+"""One session on one rig, inside the rig process: the 1 kHz loop and what it applies between two samples.
 
-The loop takes commands between two samples. A command that the loop has not
-taken by its deadline is cancelled, never run later: the answer the server
-gives is the truth. The loop never touches storage or a socket: samples go to
-the outbox, which drops (and the loop marks a gap) rather than wait.
+The loop takes commands between two samples (``mailbox``), each vetted first (``vetting``: the table of
+commands, against the state machine of ``states`` and the envelope). A command that the loop has not taken
+by its deadline is cancelled, never run later: the answer the server gives is the truth. The loop never
+touches storage or a socket: samples go to the outbox, which drops (and the loop marks a gap) rather than
+wait. ``watch`` says whether the server and the operator are there; ``hold`` lets the twin wait for them.
 """
 
 from __future__ import annotations
