@@ -37,7 +37,7 @@ from gantry_core.twin import RigConfig
 
 from ..clock import REAL, Clock
 from .errors import Refused
-from .session import DRIVE
+from .states import DRIVE
 
 log = logging.getLogger("gantry.rig.replay")
 CHUNK_ROWS = 40  # as a rig's loop sends them: 25 chunks a second at 1 kHz
