@@ -15,6 +15,9 @@ import os
 import re
 import socket
 import sys
+import tempfile
+from collections.abc import Mapping
+from importlib.util import find_spec
 from pathlib import Path
 from typing import TYPE_CHECKING, NoReturn
 
@@ -70,6 +73,29 @@ def check_data_dir(path: Path) -> None:
         fail(f"--data-dir {path}: its database {db.name} cannot be opened for writing ({why}); {hint}")
 
 
+def numba_cache_dir(env: Mapping[str, str], kernels: Path) -> Path | None:
+    """Where the twin's compiled kernels are kept, once per user and machine (not per data directory): an explicit
+    ``NUMBA_CACHE_DIR``; else None, numba's own default for ``cache=True`` (``__pycache__`` beside the kernels'
+    source, ``kernels``) when it can be written there; else the user's cache directory."""
+    if env.get("NUMBA_CACHE_DIR"):
+        return Path(env["NUMBA_CACHE_DIR"])
+    try:  # numba's own test (numba.core.caching._CacheLocator.ensure_cache_path)
+        (kernels / "__pycache__").mkdir(exist_ok=True)
+        tempfile.TemporaryFile(dir=kernels / "__pycache__").close()
+        return None
+    except OSError:
+        return Path(env.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "gantry-lab" / "numba"
+
+
+def use_numba_cache() -> None:
+    """For this process and the ones it spawns (rig processes, design workers: they inherit the environment)."""
+    spec = find_spec("gantry_core")  # the package's location, without importing it (nor numba)
+    assert spec is not None and spec.origin is not None
+    where = numba_cache_dir(os.environ, Path(spec.origin).parent / "twin")
+    if where is not None:
+        os.environ["NUMBA_CACHE_DIR"] = str(where.resolve())
+
+
 def check_backend(backend: str, sdk: str = "installed") -> None:
     if backend != "quanser" or sdk == "emulated":
         return
@@ -108,7 +134,7 @@ def run_rig(args: argparse.Namespace) -> NoReturn:
     check_backend(s.backend, s.quanser_sdk)
     assert s.broker is not None
     check_broker(s.broker)
-    os.environ.setdefault("NUMBA_CACHE_DIR", str((s.data_dir / "numba-cache").resolve()))
+    use_numba_cache()
 
     from .broker.agent import serve_rig
     from .rig.replay import RecordingError, load
@@ -165,6 +191,15 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("--backend replay plays --recording FILE|ID (and --recording is for --backend replay only)")
     if args.command == "rig":
         run_rig(args)
+    # a Ctrl+C before uvicorn listens for it (while the server's parts import) is a normal end as well; uvicorn
+    # re-raises the one it caught after its clean shutdown
+    with contextlib.suppress(KeyboardInterrupt):
+        run_serve(args)
+    raise SystemExit(0)
+
+
+def run_serve(args: argparse.Namespace) -> None:
+    """``gantry-lab serve``, until Ctrl+C or SIGTERM."""
     overrides = {k: v for k, v in {"host": args.host, "port": args.port, "backend": args.backend,
                                    "data_dir": args.data_dir, "broker": args.broker,
                                    "database": args.database}.items() if v is not None}
@@ -177,8 +212,7 @@ def main(argv: list[str] | None = None) -> None:
         check_broker(settings.broker)
     if settings.database:
         check_database(settings.database)
-    # numba's compile cache beside the data (a Docker volume keeps it), for this process and the ones it spawns
-    os.environ.setdefault("NUMBA_CACHE_DIR", str((settings.data_dir / "numba-cache").resolve()))
+    use_numba_cache()
 
     from .web.app import create_app
     from .web.serve import make_server
@@ -196,9 +230,23 @@ def main(argv: list[str] | None = None) -> None:
     rig = "emulated Quanser" if settings.backend == "quanser" and settings.quanser_sdk == "emulated" else settings.backend
     print(f"gantry-lab: the dashboard is on http://{host}:{sock.getsockname()[1]}/ ({rig} rig, "
           f"data in {settings.data_dir.resolve()}); Ctrl+C stops it", flush=True)
-    with contextlib.suppress(KeyboardInterrupt):  # uvicorn re-raises Ctrl+C after its clean shutdown: a normal end
+    with contextlib.suppress(KeyboardInterrupt):  # uvicorn re-raises the Ctrl+C it caught, after its clean shutdown
         server.run(sockets=[sock])
-    raise SystemExit(0)
+    exit_now()
+
+
+def exit_now() -> NoReturn:
+    """Exit 0 after the server's clean shutdown (every motor off, every child process gone, the database closed),
+    without the interpreter's own teardown of numpy, numba, scipy and python-control's modules: it took 4-7 s
+    on this 2-core machine under load (0.1 s with it skipped), and Ctrl+C is to be done within 2 s."""
+    import atexit
+    import logging
+
+    atexit._run_exitfuncs()  # what the interpreter would run at exit (multiprocessing's finalizers, logging's)
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 if __name__ == "__main__":

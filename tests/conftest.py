@@ -22,10 +22,10 @@ from backend.settings import Settings
 from backend.web.app import create_app
 from backend.web.serve import make_server
 
-# The installed command keeps numba's compile cache in its data directory, new in every test: the servers the
-# tests start with it share this one instead, so that one compiles and the rest load (a server compiling at
-# start also loads the machine while a board session's loop starts).
-CLI_NUMBA_CACHE = Path(tempfile.gettempdir()) / "gantry-tests-numba-cache"
+# numba's compile cache is the package's (gantry_core/twin/__pycache__, backend.cli.numba_cache_dir), whatever
+# the data directory: every server the tests start, in-process or with the installed command, and every rig
+# process they spawn share it, so one compiles and the rest load (a server compiling at start also loads the
+# machine while a board session's loop starts). A test that wants a fresh compile gives NUMBA_CACHE_DIR itself.
 
 
 _STARTED = time.monotonic()  # as the tests' collection begins (pytest imports this file first)
@@ -74,7 +74,7 @@ INSTRUCTOR = {"Authorization": f"Bearer {INSTRUCTOR_KEY}"}
 
 
 def cli_env(**extra: str) -> dict[str, str]:
-    return {**os.environ, "NUMBA_CACHE_DIR": str(CLI_NUMBA_CACHE), "GANTRY_INSTRUCTOR_KEY": INSTRUCTOR_KEY, **extra}
+    return {**os.environ, "GANTRY_INSTRUCTOR_KEY": INSTRUCTOR_KEY, **extra}
 
 
 def ended(proc: subprocess.Popen[str], timeout_s: float = 20.0) -> str:

@@ -338,6 +338,13 @@ class Lab:
         except Exception:  # the queue's clock must keep going
             log.exception("the queue of rig %s could not advance", reg["id"])
 
+    def stopping(self) -> None:
+        """The server was asked to stop: a request still waiting for a rig process (one warming up answers only
+        once warm) is answered 503 now, so that it does not hold up the server's exit."""
+        for link in [*self.board_links.values(), *([self.twin_link] if self.twin_link else [])]:
+            if not link.ready:  # a rig that is warm answers within its reply timeout: as it always does
+                link.interrupt("the server is stopping")
+
     async def shutdown(self) -> None:
         await self.runs.shutdown()  # each run turns its motor off as it ends
         for task in (self._reaper, self._turns_task, self._queues_task):

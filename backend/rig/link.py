@@ -60,6 +60,9 @@ class RigLink:
         self._conn = ours
         self._on_message = on_message
         self._relay, self._beat_while = relay, beat_while
+        self._kind = cfg.kind
+        self._asked = False  # anything posted to it yet (a request, an operator's beat)
+        self._stopping = ""  # why the server is stopping (interrupt): a rig still warming up is asked nothing more
         self._ids = itertools.count(1)
         self._pending: Pending = {}
         self._queue: deque[dict[str, Any]] = deque()
@@ -81,6 +84,7 @@ class RigLink:
         """Fire and forget (operator heartbeats); returns at once. ``urgent`` (a heartbeat, STOP: by default as
         ``messages.urgent`` says) goes ahead of everything queued."""
         with self._cv:
+            self._asked = True
             (self._urgent if (is_urgent(msg) if urgent is None else urgent) else self._queue).append(msg)
             self._cv.notify()
 
@@ -88,6 +92,8 @@ class RigLink:
         """The rig's answer, or Refused: 409 when it does not answer in time (and then it has not acted)."""
         if not self.alive:
             raise Refused(503, "the rig process is not running")
+        if self._stopping and not self.ready:
+            raise Refused(503, self._stopping)
         return await ask(self._pending, next(self._ids), self.post, msg, timeout_s)
 
     def _send(self) -> None:
@@ -156,12 +162,23 @@ class RigLink:
             with contextlib.suppress(Exception):
                 self._on_message({"type": "rig_lost"})
 
+    def interrupt(self, why: str) -> None:
+        """Every request still waiting for this rig, and any made before it is warm, is answered 503 now (the
+        server is stopping)."""
+        self._stopping = why
+        fail_pending(self._pending, why)
+
     def close(self, timeout_s: float = 5.0) -> None:
         """Ask the rig to stop (motors off, plants closed), then make sure the process is gone."""
         if self.closed:
             return
         self.closed = True
-        self.post({"op": "shutdown"})
+        if not self.ready and (self._kind == "sim" or not self._asked):
+            # still importing or loading its kernels (seconds, tens on a cold cache), it reads its channel only
+            # once warm: a twin, or a rig that has been asked nothing (no plant opened, no motor), is stopped now
+            self.process.terminate()
+        else:
+            self.post({"op": "shutdown"})
         self.process.join(timeout_s)
         with self._cv:
             self._cv.notify_all()

@@ -38,6 +38,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.pool = DesignPool(settings.design_workers, settings.design_queue)
         app.state.pool.warm()
         await lab.start()
+        loop = asyncio.get_running_loop()
+
+        def stopping() -> None:  # from uvicorn's signal handler: into the loop
+            loop.call_soon_threadsafe(lab.stopping)
+            loop.call_soon_threadsafe(app.state.pool.stopping)
+
+        app.state.stopping = stopping
         try:
             yield
         finally:

@@ -84,6 +84,7 @@ class DesignPool:
         self.inflight = 0
         self.refused = 0
         self._warming: list[Any] = []
+        self._stopping: asyncio.Future[None] | None = None  # set when the server is asked to stop
 
     def warm(self) -> None:
         """Start the workers now, in the background: each warms up (:func:`warm_up`) before its first job."""
@@ -91,9 +92,14 @@ class DesignPool:
             self._warming = [self._pool.submit(int) for _ in range(self.workers)]
 
     @property
+    def warmed(self) -> int:
+        """How many workers have warmed up."""
+        return sum(f.done() for f in self._warming)
+
+    @property
     def ready(self) -> bool:
         """Every worker has warmed up: the first design request is as fast as any other."""
-        return bool(self._warming) and all(f.done() for f in self._warming)
+        return bool(self._warming) and self.warmed == len(self._warming)
 
     @property
     def full(self) -> bool:
@@ -105,8 +111,16 @@ class DesignPool:
             raise HTTPException(503, detail=f"the design workers are busy ({self.inflight} requests in hand): "
                                             "try again in a second", headers={"Retry-After": "1"})
         self.inflight += 1
+        loop = asyncio.get_running_loop()
+        if self._stopping is None:
+            self._stopping = loop.create_future()
         try:
-            kind, value = await asyncio.get_running_loop().run_in_executor(self._pool, _call, fn, args)
+            job = loop.run_in_executor(self._pool, _call, fn, args)
+            await asyncio.wait((job, self._stopping), return_when=asyncio.FIRST_COMPLETED)
+            if not job.done():  # a worker still warming up would hold the server's exit up for seconds
+                job.cancel()
+                raise HTTPException(503, detail="the server is stopping")
+            kind, value = job.result()
         finally:
             self.inflight -= 1
         if kind == "http":
@@ -114,12 +128,22 @@ class DesignPool:
             raise HTTPException(status, detail=detail)
         return value
 
+    def stopping(self) -> None:
+        """The server was asked to stop: every request waiting for a worker is answered 503 now."""
+        if self._stopping is None:
+            self._stopping = asyncio.get_running_loop().create_future()
+        if not self._stopping.done():
+            self._stopping.set_result(None)
+
     def close(self) -> None:
         """Stop the workers now: they hold nothing worth waiting for, and one still warming up (tens of seconds
         at its low priority on a busy machine) would hold up the server's exit."""
+        # the executor has no public way to stop them, and forgets them in shutdown(): taken first (else the
+        # interpreter's exit joins its thread, which waits for every worker to finish warming up)
+        procs = list((self._pool._processes or {}).values())
         self._pool.shutdown(wait=False, cancel_futures=True)
-        for proc in list((self._pool._processes or {}).values()):  # the executor has no public way to stop them
+        for proc in procs:
             with contextlib.suppress(OSError):
                 proc.terminate()
-        for proc in list((self._pool._processes or {}).values()):
+        for proc in procs:
             proc.join(5)

@@ -101,6 +101,19 @@ class FramedWebSocket(WebSocketsSansIOProtocol):
         return int(self.transport.get_write_buffer_size())
 
 
+class Server(uvicorn.Server):
+    """uvicorn's, telling the app the moment it is asked to stop (Ctrl+C, SIGTERM): uvicorn waits for every
+    request in hand before the app's shutdown, and a request waiting for a rig process or a design worker that
+    is still warming up (seconds; tens on a cold cache) would hold the exit up that long. ``app.state.stopping``
+    (set by the lifespan) answers them 503 at once."""
+
+    def handle_exit(self, sig: int, frame: Any) -> None:
+        super().handle_exit(sig, frame)
+        stopping = getattr(getattr(self.config.app, "state", None), "stopping", None)
+        if stopping is not None:
+            stopping()
+
+
 def raise_fd_limit() -> None:
     """Let the server hold as many sockets as the OS allows this user (POSIX only)."""
     try:
@@ -123,7 +136,7 @@ def listening_socket(host: str, port: int) -> socket.socket:
     return sock
 
 
-def make_server(app: FastAPI, host: str, port: int, log_level: str = "info") -> tuple[uvicorn.Server, socket.socket]:
+def make_server(app: FastAPI, host: str, port: int, log_level: str = "info") -> tuple[Server, socket.socket]:
     """A uvicorn server for app and its socket; run it with ``server.run(sockets=[sock])``."""
     settings: Any = getattr(app.state, "settings", None)
     raise_fd_limit()
@@ -135,4 +148,4 @@ def make_server(app: FastAPI, host: str, port: int, log_level: str = "info") -> 
     config = uvicorn.Config(app, host=host, port=sock.getsockname()[1], log_level=log_level, ws=FramedWebSocket,
                             ws_per_message_deflate=False, http=http, timeout_keep_alive=5)
     logging.getLogger("uvicorn.access").addFilter(ScrubTokens())
-    return uvicorn.Server(config), sock
+    return Server(config), sock

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import importlib.metadata
 import os
 import pty
@@ -10,22 +11,24 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import httpx
 import pytest
 
-from backend.cli import main
+from backend.cli import main, numba_cache_dir
 
 from ..conftest import INSTRUCTOR, cli_env, ended, warm
 
 COMMAND = Path(sys.executable).with_name("gantry-lab")  # the installed console script, beside this interpreter
+TABLE5_POLES = ["-1.8182+1.9067j", "-1.8182-1.9067j", -10, -20]
 
 
 @pytest.fixture(scope="module")
 def numba_cache() -> dict[str, str]:
-    """The tests' one compile cache for servers they start (the first compiles, the rest load)."""
+    """The environment of the servers these tests start (numba's cache the package's: the first compiles, the rest load)."""
     return cli_env()
 
 
@@ -60,6 +63,35 @@ def test_serve_answers_health_and_the_page_and_stops_on_ctrl_c(tmp_path, numba_c
     # uvicorn shuts down gracefully (lifespan: every session's motor off); Ctrl+C is a normal end
     assert proc.returncode == 0, rest
     assert "Application shutdown complete" in rest and "Traceback" not in rest
+
+
+def test_the_kernels_are_cached_once_per_user_and_machine_not_per_data_directory(tmp_path):
+    kernels = tmp_path / "site-packages" / "gantry_core" / "twin"
+    kernels.mkdir(parents=True)
+    home = {"HOME": str(tmp_path / "home"), "XDG_CACHE_HOME": str(tmp_path / "xdg")}
+    # beside the installed package when it can be written there: numba's own default (None: left to numba)
+    assert numba_cache_dir(home, kernels) is None and (kernels / "__pycache__").is_dir()
+    # an explicit NUMBA_CACHE_DIR wins, writable or not
+    assert numba_cache_dir({**home, "NUMBA_CACHE_DIR": "/elsewhere"}, kernels) == Path("/elsewhere")
+    # a package the user cannot write to (here its __pycache__ is a file, which even root cannot write into):
+    # the user's cache directory, $XDG_CACHE_HOME's or ~/.cache's
+    (kernels / "__pycache__").rmdir()
+    (kernels / "__pycache__").write_text("not a directory")
+    assert numba_cache_dir(home, kernels) == tmp_path / "xdg" / "gantry-lab" / "numba"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("HOME", str(tmp_path / "home"))
+        assert numba_cache_dir({}, kernels) == tmp_path / "home" / ".cache" / "gantry-lab" / "numba"
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into a read-only directory")
+def test_a_read_only_package_caches_in_the_users_directory(tmp_path):
+    kernels = tmp_path / "twin"
+    kernels.mkdir()
+    kernels.chmod(0o555)
+    try:
+        assert numba_cache_dir({"XDG_CACHE_HOME": str(tmp_path / "xdg")}, kernels) == tmp_path / "xdg" / "gantry-lab" / "numba"
+    finally:
+        kernels.chmod(0o755)
 
 
 @pytest.mark.parametrize("argv", [["serve", "--backend", "gpu"], ["serve", "--port", "eighty"], [],
@@ -177,6 +209,64 @@ def test_ctrl_c_in_a_terminal_exits_0_without_a_traceback(tmp_path, numba_cache)
     text = out.decode(errors="replace")
     assert os.waitstatus_to_exitcode(status) == 0, text
     assert "Traceback" not in text and "KeyboardInterrupt" not in text
+
+
+def children_of(pid: int) -> set[int]:
+    """A process's children (Linux /proc): a server's rig process and design workers."""
+    out: set[int] = set()
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        with contextlib.suppress(OSError):
+            out |= {int(c) for c in (task / "children").read_text().split()}
+    return out
+
+
+def running(pid: int) -> bool:
+    """The process exists and has not exited (a zombie, ended but not yet reaped by whoever adopted it, has)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.realtime  # a wall-clock promise (and a fresh numba compile of every kernel)
+def test_ctrl_c_during_the_warm_up_exits_within_2_s_and_answers_what_waits_503(tmp_path):
+    """A fresh compile cache: the rig process and the design worker are compiling (tens of seconds here) when
+    Ctrl+C comes, a session and a design request waiting for them. The server is gone within 2 s, with its
+    children, and both requests are told why."""
+    proc = subprocess.Popen([str(COMMAND), "serve", "--port", "0", "--data-dir", str(tmp_path / "data")],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=cli_env(NUMBA_CACHE_DIR=str(tmp_path / "numba-cache")))
+    answers: list[tuple[str, int, str]] = []
+
+    def ask(path: str, body: dict[str, object]) -> None:
+        r = httpx.post(base + path, json=body, timeout=60)
+        answers.append((path, r.status_code, r.text))
+
+    try:
+        base, health = answering(proc, "sim")
+        assert health.json()["warm"] is False, health.json()
+        askers = [threading.Thread(target=ask, args=("/api/sessions", {"backend": "sim"})),
+                  threading.Thread(target=ask, args=("/api/gains", {"controller": "regulator", "poles": TABLE5_POLES}))]
+        for t in askers:
+            t.start()
+        time.sleep(1.0)  # both in hand, waiting
+        assert httpx.get(base + "/api/health", timeout=5).json()["warm"] is False  # still warming up
+        # the rig process and the design worker (multiprocessing's resource tracker, also a child, goes after them)
+        kids = {k for k in children_of(proc.pid) if b"spawn_main" in Path(f"/proc/{k}/cmdline").read_bytes()}
+        assert len(kids) == 2, kids
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        proc.wait(30)
+        took = time.monotonic() - t0
+        for t in askers:
+            t.join(10)
+    finally:
+        rest = ended(proc)
+    assert proc.returncode == 0 and "Traceback" not in rest, rest
+    assert took <= 2.0, f"Ctrl+C took {took:.2f} s to exit"
+    assert sorted(answers) == [("/api/gains", 503, '{"detail":"the server is stopping"}'),
+                               ("/api/sessions", 503, '{"detail":"the server is stopping"}')], answers
+    assert not [k for k in kids if running(k)], "its rig process or design worker outlived the server"
 
 
 @pytest.mark.realtime  # a wall-clock promise (and a fresh numba compile of every kernel)

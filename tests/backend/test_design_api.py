@@ -61,6 +61,9 @@ def gains_ok(K, expected):
 def test_health(api):
     r = api.get("/api/health")
     assert r.status_code == 200 and r.json()["status"] == "ok" and r.json()["version"]
+    # the warm-up's progress: the one design worker (the default) and the twin's rig process
+    w = r.json()["warm_up"]
+    assert w["total"] == 2 and 0 <= w["ready"] <= 2 and r.json()["warm"] == (w["ready"] == 2), r.json()
 
 
 def test_model_default_and_selected(api):
