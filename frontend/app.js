@@ -218,7 +218,16 @@ applyLimits(limits);
 sessionBar();
 const turn = new Turn(live);
 window.gantry.turn = turn;
-get("/api/health").then((h) => { $("start-hw").hidden = h.backend !== "quanser"; return turn.show(h.backend); })
+// a server's first start compiles the twin's kernels in its processes (later starts load them in a second or
+// two): until all have, the page says how far it is instead of a silent wait (/api/health's warm_up)
+function warmUp(h) {
+  const w = $("warm-up");
+  w.hidden = h.warm;
+  if (h.warm) return;
+  w.textContent = `warming up (first start only): kernels ready ${h.warm_up.ready} of ${h.warm_up.total}`;
+  setTimeout(() => get("/api/health").then(warmUp).catch(() => { w.hidden = true; }), 1000);
+}
+get("/api/health").then((h) => { $("start-hw").hidden = h.backend !== "quanser"; warmUp(h); return turn.show(h.backend); })
   .catch((e) => showError($("session-error"), e));
 labRigs().catch((e) => showError($("session-error"), e));
 setInterval(() => { if (!$("lab-rigs").hidden) labRigs().catch(() => {}); }, 5000); // states and queues change
