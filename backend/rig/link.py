@@ -173,9 +173,9 @@ class RigLink:
         if self.closed:
             return
         self.closed = True
-        if not self.ready and (self._kind == "sim" or not self._asked):
+        if not self.ready and (self._kind != "quanser" or not self._asked):
             # still importing or loading its kernels (seconds, tens on a cold cache), it reads its channel only
-            # once warm: a twin, or a rig that has been asked nothing (no plant opened, no motor), is stopped now
+            # once warm: a twin, or a board's rig asked nothing yet (no plant opened, no motor), is stopped now
             self.process.terminate()
         else:
             self.post({"op": "shutdown"})
