@@ -22,6 +22,9 @@ class PartDef:
     plans: tuple[str, ...]
     tables: tuple[str, ...]  # the report's table numbers
     plots: tuple[str, ...]
+    # what to do next on the page, step by step: the page's guide for the part and the student's guide
+    # (docs/student.md) both show these; **bold** names a control on the page
+    steps: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -43,18 +46,38 @@ GANTRY = LabDef(
     "0.5 m.",
     (PartDef("i", "Part (i): the pendulum's natural frequency",
              "The equations of motion and the state space; the pendulum's natural frequency in theory (eq. 11) "
-             "and from a free swing.", ("free_swing",), ("1",), ("α, x_c and V of the swing",)),
+             "and from a free swing.", ("free_swing",), ("1",), ("α, x_c and V of the swing",),
+             ("Choose the pendulum and press **Update model**: A, B and eq. (11)'s ω_p are shown for it.",
+              "Start a session: **Start twin session**, or **Start hardware session** on the board.",
+              "Set the release angle and the length, then **Run free swing** (on a board, swing the pendulum by "
+              "hand when told).",
+              "Compare the measured ω_p with eq. (11)'s in Table 1.")),
      PartDef("ii", "Part (ii): the Bode plot and sine tests",
              "The Bode plot of voltage to angle, the coupled natural frequency and damping (eq. 14), and sine "
              "tests at chosen frequencies against the Bode magnitude.", ("sine_test", "bode_sweep"),
-             ("2", "3", "4"), ("the Bode plot with the measured points", "α, x_c and V of each sine test")),
+             ("2", "3", "4"), ("the Bode plot with the measured points", "α, x_c and V of each sine test"),
+             ("Read the model's ω_n and ζ (Tables 2-3) beside the Bode plot.",
+              "Choose an amplitude and a frequency (**3 rad/s**, **ω_n** or **7 rad/s**) and **Run sine test**.",
+              "Or **Run sweep**: one sine test per frequency, the measured points drawn on the Bode plot.",
+              "Compare each measured gain and phase with the model's in Table 4.")),
      PartDef("iii", "Part (iii): a regulator that damps a tapped pendulum",
              "State feedback by pole placement; the pendulum tapped at π/2 rad/s and damped as fast as the "
              "voltage and the track allow.", ("tap_response",), ("5", "6"),
-             ("α, x_c and V, measured and predicted",)),
+             ("α, x_c and V, measured and predicted",),
+             ("Type four poles (or use **Poles from spec**) and press **Compute gains and predict**: K and the "
+              "twin's predicted tap response.",
+              "Change the poles until the prediction settles fast within the voltage and the track; a warning "
+              "says what a design breaks.",
+              "**Run: regulate, then tap**: the run centres the cart, regulates and taps the pendulum.",
+              "Compare the measured response with the prediction (Tables 5-6); **Replay the run beside its "
+              "prediction** to watch both.")),
      PartDef("iv", "Part (iv): integral control, the cart moved 0.5 m",
              "Integral control (eqs. 18-19) moves the cart 0.5 m and settles the pendulum, within the voltage "
-             "and track limits.", ("step_response",), ("7", "8"), ("α, x_c and V, measured and predicted",))))
+             "and track limits.", ("step_response",), ("7", "8"), ("α, x_c and V, measured and predicted",),
+             ("Type five poles, the target and the start, and press **Compute gains and predict**.",
+              "**Run: move the cart**: the cart is moved to the start, then to the target.",
+              "Compare the overshoot, the settling and the final x_c with the prediction (Tables 7-8).",
+              "Write each part's discussion in the field at its end, and open the notebook's **Report**.")),))
 
 CRANE = LabDef(
     "crane", "Crane anti-sway on the gantry: input shaping", "ip02_spg",
@@ -65,7 +88,12 @@ CRANE = LabDef(
              "Design a shaper from the model's swing or a measured free swing; move the cart 0.5 m shaped and as "
              "a step; compare the sway left, the move's time and the voltage with the twin's; sweep the "
              "pendulum's length to see each shaper's robustness.", ("shaped_move",), ("C",),
-             ("α during the move, shaped and as a step", "the sway left against the length error")),))
+             ("α during the move, shaped and as a step", "the sway left against the length error"),
+             ("Choose a shaper (ZV, ZVD, EI, or none for a step) and the move's distance.",
+              "**Preview on the twin**: the sway left with and without the shaper, and its robustness to the "
+              "pendulum's length.",
+              "**Run the move** on the session, then again with another shaper, to fill Table C.",
+              "**Auto-tune: shaper × cart loop** maps how fast each shaper moves within 1° of sway.")),))
 
 INVERTED = LabDef(
     "inverted", "Balance on the inverted pendulum (SIP)", "ip02_sip",
@@ -77,7 +105,11 @@ INVERTED = LabDef(
              "0.1, 0.1), R = 0.02) or pole placement; engage it within 10 deg of upright (the twin starts there; "
              "on a board bring the pendulum up by hand); tap it and compare the recovery with the twin's. A fall "
              "beyond 20 deg, or the travel window, stops the motor.", ("balance_tap",), ("S",),
-             ("α from upright, x_c and V after the tap, measured and predicted",)),))
+             ("α from upright, x_c and V after the tap, measured and predicted",),
+             ("**Open the inverted pendulum (twin)**: the twin's hand holds it a few degrees from upright.",
+              "Set Q and R and **Design the balance (LQR)** (or **Auto-tune Q and R**).",
+              "**Balance**, then **Tap π/2 rad/s**; **Stop and raise it again** to start over.",
+              "**Run the balance test**: the tap's recovery measured beside the twin's, in Table S.")),))
 
 LABS: dict[str, LabDef] = {lab.key: lab for lab in (GANTRY, CRANE, INVERTED)}
 

@@ -224,6 +224,8 @@ def residual_vibration(shaper: Shaper, omega_rad_s: float, zeta: float | None = 
 def sensitivity(shaper: Shaper, ratios: Sequence[float]) -> list[float]:
     """The residual vibration against the actual over the design frequency (the robustness curve).
 
+    Examples
+    --------
     >>> [round(v, 3) for v in sensitivity(zvd(4.7544), [0.8, 1.0, 1.2])]
     [0.095, 0.0, 0.095]
     """

@@ -18,6 +18,7 @@ class PartOut(Strict):
     title: str
     text: str
     runs: list[RunDefOut]
+    steps: list[str]  # what to do next on the page (the page's guide and the student's guide)
     tables: list[str]
     plots: list[str]
 

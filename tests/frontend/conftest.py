@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import struct
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -13,6 +15,31 @@ from ..conftest import running_server
 
 VIEW = {"width": 1280, "height": 800}
 SHOTS = Path(__file__).resolve().parents[2] / "artifacts" / "screenshots"
+# the docs' pictures (docs/img, committed): the browser tests take them where the guide shows them, and write them
+# into docs/img when GANTRY_DOCS_SCREENSHOTS=1 (the maintainer's guide), else beside the other screenshots
+DOC_IMG = Path(__file__).resolve().parents[2] / "docs" / "img"
+DOC_SHOTS = ("overview", "part1-model", "part2-frequency-response", "part3-regulator", "part4-integral", "recordings",
+             "crane", "inverted", "explorer-map", "rig-check", "calibration")
+
+
+def doc_shot(pg: Any, name: str, full_page: bool = True) -> Path:
+    """One of the docs' pictures, taken now: a real PNG of the page at the test's viewport width."""
+    assert name in DOC_SHOTS, f"{name} is not one of the docs' pictures (DOC_SHOTS)"
+    where = DOC_IMG if os.environ.get("GANTRY_DOCS_SCREENSHOTS") == "1" else SHOTS / "docs"
+    where.mkdir(parents=True, exist_ok=True)
+    path = where / f"{name}.png"
+    pg.evaluate("window.scrollTo(0, 0)")
+    pg.screenshot(path=str(path), full_page=full_page)
+    png = path.read_bytes()
+    width, height = struct.unpack(">II", png[16:24])
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and width == pg.viewport_size["width"] and height >= 600, (width, height)
+    if where == DOC_IMG:  # committed: 256 colours (a page is flat colours; a third of the bytes, the same to see)
+        from PIL import Image
+
+        with Image.open(path) as im:
+            im.convert("RGB").quantize(256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE).save(
+                path, optimize=True)
+    return path
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ from urllib.parse import urlparse
 import numpy as np
 import pytest
 
-from .conftest import VIEW, ensure_session, tab
+from .conftest import VIEW, doc_shot, ensure_session, tab
 
 pytestmark = pytest.mark.browser
 
@@ -68,7 +68,7 @@ def test_start_session_and_free_swing_run_fills_table1(page, shots):
     assert row[0] == "omega_p (experimental)"
     assert float(row[1]) == pytest.approx(4.7544, rel=0.01)  # 15 deg swings a little slower than eq. (11)
     assert float(cells(page, "table1", 0)[1]) == pytest.approx(4.7543, abs=2e-4)
-    page.screenshot(path=str(shots / "part1-model.png"), full_page=True)
+    doc_shot(page, "part1-model")  # the docs' picture
 
 
 def test_regulator_table5_prediction_and_tap_run(page, shots):
@@ -98,7 +98,7 @@ def test_regulator_table5_prediction_and_tap_run(page, shots):
                          ".find(r => r.cells[0].innerText.startsWith('peak |α|')).innerText")
     assert float(peak.split("\t")[2]) == pytest.approx(10.79, abs=0.2)
     assert page.locator("#part3-notebook tbody tr td.muted").count() == 0  # Tables 5-6 of the notebook: a row
-    page.screenshot(path=str(shots / "part3-regulator.png"), full_page=True)
+    doc_shot(page, "part3-regulator")  # the docs' picture
 
 
 def test_sine_test_run_puts_a_point_near_the_bode_curve(page, shots):
@@ -121,7 +121,7 @@ def test_sine_test_run_puts_a_point_near_the_bode_curve(page, shots):
     assert float(row[7]) == pytest.approx(model_phase, abs=1.0)
     assert chart_y(page, "chart-bode", 3) == [pytest.approx(float(row[8]), rel=1e-4, abs=0.01)]  # 5 digits shown
     assert abs(float(row[8]) - model_phase) < 30
-    page.screenshot(path=str(shots / "part2-frequency-response.png"), full_page=True)
+    doc_shot(page, "part2-frequency-response")  # the docs' picture
 
 
 def test_integral_table8_moves_the_cart_to_half_a_metre(page, shots):
@@ -133,7 +133,7 @@ def test_integral_table8_moves_the_cart_to_half_a_metre(page, shots):
     row = page.evaluate("Array.from(document.querySelector('#part4-table').rows)"
                         ".find(r => r.cells[0].innerText.startsWith('final x_c')).innerText")
     assert float(row.split("\t")[2]) == pytest.approx(0.5, abs=0.005)
-    page.screenshot(path=str(shots / "part4-integral.png"), full_page=True)
+    doc_shot(page, "part4-integral")  # the docs' picture
 
 
 @pytest.mark.parametrize(("poles", "message"), [("abc, -1, -2", 'could not read "abc" as a pole'),
@@ -189,7 +189,7 @@ def test_recording_downloads_as_csv(page, shots):
     text = Path(dl.value.path()).read_text()
     rows = np.loadtxt(io.StringIO(text), delimiter=",", comments="#", skiprows=2)
     assert abs(len(rows) - 2000) <= 2 and math.isclose(rows[1, 0] - rows[0, 0], 1e-3, rel_tol=1e-6)
-    page.screenshot(path=str(shots / "recordings.png"), full_page=True)
+    doc_shot(page, "recordings")  # the docs' picture
     assert page.errors == []
 
 
@@ -284,7 +284,7 @@ def test_the_rig_check_runs_on_the_twin_and_shows_each_check(page, shots):
     # the twin has no board watchdog, and its physics waits for its loop: the loop's timing is shown, not judged
     assert results == ["passed"] * 5 + ["n/a", "n/a"], page.inner_text("#rc-table")
     assert "positive volts move the cart towards +x" in page.inner_text("#rc-table")
-    page.screenshot(path=str(shots / "rig-check.png"), full_page=True)
+    doc_shot(page, "rig-check")  # the docs' picture
 
 
 def test_calibration_fits_the_notebooks_runs_and_shows_the_error_before_and_after(page, shots):
@@ -304,7 +304,7 @@ def test_calibration_fits_the_notebooks_runs_and_shows_the_error_before_and_afte
         assert float(fitted) == pytest.approx(float(model), rel=0.05), name
     assert page.locator("#cal-runs-table tbody tr").count() >= 1
     assert page.is_hidden("#cal-accept")  # nothing to accept on the twin
-    page.screenshot(path=str(shots / "calibration.png"), full_page=True)
+    doc_shot(page, "calibration")  # the docs' picture
 
 
 def test_the_crane_tab_previews_a_zv_shaper_on_the_twin_and_runs_the_move(page, shots):
@@ -347,7 +347,7 @@ def test_the_crane_tab_previews_a_zv_shaper_on_the_twin_and_runs_the_move(page, 
     page.click("#cr-tune")  # shaper kinds by cart loop: the fastest move within 1 deg of sway, ready to run
     page.wait_for_function("document.getElementById('cr-status').textContent.startsWith('auto-tuned')", timeout=60_000)
     assert page.input_value("#cr-kind") == "zv" and "of sway" in page.inner_text("#cr-status")
-    page.screenshot(path=str(shots / "crane.png"), full_page=True)
+    doc_shot(page, "crane")  # the docs' picture
 
 
 def test_the_inverted_pendulum_tab_designs_balances_and_runs_the_tap_test(page, shots):
@@ -389,7 +389,7 @@ def test_the_inverted_pendulum_tab_designs_balances_and_runs_the_tap_test(page, 
     q_alpha, r = float(page.input_value("#inv-q").split(",")[1]), float(page.input_value("#inv-r"))
     assert page.evaluate("window.gantry.inverted.K") == pytest.approx(
         [float(k) for k in balance_gains(Q=(35.0, q_alpha, 0.1, 0.1), R=r)], rel=1e-6)
-    page.screenshot(path=str(shots / "inverted.png"), full_page=True)
+    doc_shot(page, "inverted")  # the docs' picture
     page.click("#inv-close")
     page.wait_for_function("document.getElementById('inv-open').hidden === false")
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from .conftest import tab
+from .conftest import doc_shot, tab
 
 pytestmark = pytest.mark.browser
 
@@ -43,7 +43,7 @@ def test_the_map_draws_with_progress_and_a_click_loads_the_poles(page, shots):
     assert pins == ["table 7", "table 8"]
     label = page.get_attribute("#ex-chart", "aria-label")
     assert "table 7 breaks" in label and "table 8 feasible" in label
-    page.screenshot(path=str(shots / "explorer-map.png"), full_page=True)
+    doc_shot(page, "explorer-map")  # the docs' picture
 
     # a real click on the first cell (slowest omega_n, slowest extra poles: a feasible corner)
     page.locator("#ex-chart").scroll_into_view_if_needed()

@@ -1,0 +1,32 @@
+"""The docs site's hook (mkdocs.yml): each part's steps in the student's guide come from the labs as data.
+
+``<!-- guide: iii -->`` in a page becomes part (iii)'s steps as a numbered list, from ``gantry_core.labs``:
+the same text the page shows as that part's guide ("what to do next"), so the two cannot say different things.
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+from pathlib import Path
+from typing import Any
+
+from mkdocs.exceptions import PluginError
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # this tree's gantry_core, not an installed one
+
+from gantry_core.labs import LABS
+
+MARK = re.compile(r"<!-- guide: (\w+) -->")
+
+
+def steps(key: str) -> str:
+    """A part's steps as Markdown: a numbered list (its **bold** names the page's controls)."""
+    found = [part for lab in LABS.values() for part in lab.parts if part.key == key]
+    if not found:
+        raise PluginError(f"<!-- guide: {key} --> names no part of gantry_core.labs")
+    return "\n".join(f"{i}. {s}" for i, s in enumerate(found[0].steps, 1))
+
+
+def on_page_markdown(markdown: str, **_: Any) -> str:
+    return MARK.sub(lambda m: steps(m.group(1)), markdown)
