@@ -1,7 +1,8 @@
 """The docs site's hook (mkdocs.yml): each part's steps in the student's guide come from the labs as data.
 
-``<!-- guide: iii -->`` in a page becomes part (iii)'s steps as a numbered list, from ``gantry_core.labs``:
-the same text the page shows as that part's guide ("what to do next"), so the two cannot say different things.
+``<!-- guide: iii -->`` in a page becomes part (iii)'s text and its steps as a numbered list, from
+``gantry_core.labs``: the same text the page shows under the part's heading and as its guide ("what to do next"),
+so the two cannot say different things.
 """
 
 from __future__ import annotations
@@ -20,13 +21,14 @@ from gantry_core.labs import LABS
 MARK = re.compile(r"<!-- guide: (\w+) -->")
 
 
-def steps(key: str) -> str:
-    """A part's steps as Markdown: a numbered list (its **bold** names the page's controls)."""
+def guide(key: str) -> str:
+    """A part's text, then its steps as a numbered list (their **bold** names the page's controls), as Markdown."""
     found = [part for lab in LABS.values() for part in lab.parts if part.key == key]
     if not found:
         raise PluginError(f"<!-- guide: {key} --> names no part of gantry_core.labs")
-    return "\n".join(f"{i}. {s}" for i, s in enumerate(found[0].steps, 1))
+    steps = "\n".join(f"{i}. {s}" for i, s in enumerate(found[0].steps, 1))
+    return f"{found[0].text}\n\n**What to do next:**\n\n{steps}"
 
 
 def on_page_markdown(markdown: str, **_: Any) -> str:
-    return MARK.sub(lambda m: steps(m.group(1)), markdown)
+    return MARK.sub(lambda m: guide(m.group(1)), markdown)

@@ -209,7 +209,8 @@ def test_the_site_builds_strictly_with_each_parts_steps_and_pictures(tmp_path):
     for lab in LABS.values():
         for part in lab.parts:
             assert part.steps, part.key
-            for step in part.steps:  # the hook wrote them in, from gantry_core.labs
+            assert part.text in student, part.key  # the hook wrote them in, from gantry_core.labs
+            for step in part.steps:
                 assert step.replace("**", "") in student, step
     assert "<!-- guide:" not in (site / "student" / "index.html").read_text()
     reference = (site / "reference" / "index.html").read_text()
@@ -218,10 +219,11 @@ def test_the_site_builds_strictly_with_each_parts_steps_and_pictures(tmp_path):
         assert f'id="{name}"' in reference, name  # mkdocstrings documented them
 
 
-def test_each_part_has_its_steps_once_in_the_students_guide():
+def test_each_part_has_its_guide_once_in_the_students_guide_under_its_title():
     text = (ROOT / "docs" / "student.md").read_text()
-    keys = re.findall(r"<!-- guide: (\w+) -->", text)
-    assert keys == [p.key for lab in LABS.values() for p in lab.parts]
+    found = re.findall(r"^## (.+)\n\n<!-- guide: (\w+) -->$", text, flags=re.M)
+    assert found == [(p.title, p.key) for lab in LABS.values() for p in lab.parts]
+    assert len(re.findall("<!-- guide:", text)) == len(found)
 
 
 def test_the_pictures_are_the_ones_the_browser_tests_take():
