@@ -8,6 +8,7 @@ site_dir: site
 strict: true
 theme:
   name: material
+  font: false  # the system's fonts: the site, like the page, fetches nothing from elsewhere
   features: [navigation.sections, navigation.top, toc.follow, content.code.copy]
   palette:
     primary: blue grey

@@ -213,6 +213,8 @@ def test_the_site_builds_strictly_with_each_parts_steps_and_pictures(tmp_path):
             for step in part.steps:
                 assert step.replace("**", "") in student, step
     assert "<!-- guide:" not in (site / "student" / "index.html").read_text()
+    for html in site.rglob("*.html"):  # like the page, the site loads nothing from elsewhere (no web fonts, no CDN)
+        assert not re.search(r'<(script|link)[^>]+(src|href)="https?://', html.read_text()), html
     reference = (site / "reference" / "index.html").read_text()
     for name in ("gantry_core.model.LinearModel", "gantry_core.design.place_gains", "gantry_core.twin.simulate.simulate",
                  "gantry_core.twin.simulate_batch"):
