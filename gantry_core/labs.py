@@ -56,16 +56,18 @@ GANTRY = LabDef(
              "The Bode plot of voltage to angle, the coupled natural frequency and damping (eq. 14), and sine "
              "tests at chosen frequencies against the Bode magnitude.", ("sine_test", "bode_sweep"),
              ("2", "3", "4"), ("the Bode plot with the measured points", "α, x_c and V of each sine test"),
-             ("Read the model's ω_n and ζ (Tables 2-3) beside the Bode plot.",
-              "Choose an amplitude and a frequency (**3 rad/s**, **ω_n** or **7 rad/s**) and **Run sine test**.",
-              "Or **Run sweep**: one sine test per frequency, the measured points drawn on the Bode plot.",
-              "Compare each measured gain and phase with the model's in Table 4.")),
+             ("Read the coupled ω_n at the Bode plot's peak (part (i) gives ω_n and ζ by eq. 14).",
+              "Choose an amplitude and a frequency (**3 rad/s**, **ω_n** or **7 rad/s**) and **Run sine test**: "
+              "the measured gain and phase are a cross on the plot.",
+              "Or **Run sweep**: one sine test per frequency (with its amplitude left empty, the largest the track "
+              "allows at every point).",
+              "Compare each measured gain and phase with the Bode plot's in Table 4.")),
      PartDef("iii", "Part (iii): a regulator that damps a tapped pendulum",
              "State feedback by pole placement; the pendulum tapped at π/2 rad/s and damped as fast as the "
              "voltage and the track allow.", ("tap_response",), ("5", "6"),
              ("α, x_c and V, measured and predicted",),
-             ("Type four poles (or use **Poles from spec**) and press **Compute gains and predict**: K and the "
-              "twin's predicted tap response.",
+             ("Type the poles (a complex pole's conjugate is added), or use **Poles from spec**, and press "
+              "**Compute gains and predict**: K and the twin's predicted tap response.",
               "Change the poles until the prediction settles fast within the voltage and the track; a warning "
               "says what a design breaks.",
               "**Run: regulate, then tap**: the run centres the cart, regulates and taps the pendulum.",
@@ -74,10 +76,11 @@ GANTRY = LabDef(
      PartDef("iv", "Part (iv): integral control, the cart moved 0.5 m",
              "Integral control (eqs. 18-19) moves the cart 0.5 m and settles the pendulum, within the voltage "
              "and track limits.", ("step_response",), ("7", "8"), ("α, x_c and V, measured and predicted",),
-             ("Type five poles, the target and the start, and press **Compute gains and predict**.",
+             ("Type the poles, the target and the start (**from**), and press **Compute gains and predict**.",
               "**Run: move the cart**: the cart is moved to the start, then to the target.",
               "Compare the overshoot, the settling and the final x_c with the prediction (Tables 7-8).",
-              "Write each part's discussion in the field at its end, and open the notebook's **Report**.")),))
+              "Write each part's discussion in the field at its end; the bar under the session has the report "
+              "(PDF, HTML, Jupyter, zip).")),))
 
 CRANE = LabDef(
     "crane", "Crane anti-sway on the gantry: input shaping", "ip02_spg",

@@ -141,8 +141,7 @@ def version(out: str, block: str, base: str | None) -> None:
 
 
 def bad_setting(out: str, block: str, base: str | None) -> None:
-    line, code = out.splitlines()
-    assert line.startswith("gantry-lab: GANTRY_V_MAX: ") and "10" in line and code == "exit 2", out
+    assert [f"# {line}" for line in out.splitlines()] == block.splitlines()[1:]  # the block's comments, exactly
 
 
 def serve_help(out: str, block: str, base: str | None) -> None:
@@ -266,3 +265,15 @@ def test_the_readme_is_short_and_links_into_the_docs():
     ci = (ROOT / ".ci" / "run").read_text()
     for cmd in ("bash scripts/check\n", "bash scripts/check --realtime\n", "bash scripts/check --deep\n"):
         assert cmd in ci, cmd  # the README's tiers are the ones CI runs
+
+
+def test_each_steps_bold_names_a_control_the_page_has():
+    """The guide's **bold** are the page's own words for its buttons and fields (the page and its modules)."""
+    page = " ".join(p.read_text() for p in (ROOT / "frontend").glob("*.*") if p.suffix in (".html", ".js"))
+    controls = re.findall(r"<(?:button|label|summary)[^>]*>\s*([^<]+?)\s*(?:<|\$\{)", page)
+    for chosen in re.findall(r"<button[^>]*>\$\{([^}]*)\}", page):  # a text the module picks: ${reg ? "A" : "B"}
+        controls += re.findall(r'"([^"]+)"', chosen)
+    named = [b for lab in LABS.values() for p in lab.parts for s in p.steps for b in s.split("**")[1::2]]
+    assert len(named) >= 20
+    missing = [b for b in named if not any(c == b or c.startswith(b + " ") for c in controls)]
+    assert missing == []
