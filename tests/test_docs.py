@@ -107,6 +107,7 @@ def sine_run(out: str, block: str, base: str) -> None:
 def explore(out: str, block: str, base: str) -> None:
     head, *cells, last = [json.loads(line) for line in out.splitlines()]
     assert head["cells"] == 400 and last["type"] == "done" and sum(len(c["cells"]) for c in cells) == 400
+    assert head["type"] == "map" and {c["type"] for c in cells} == {"cells"}  # the line types the page names
     pins = {p["name"]: p["feasible"] for p in head["pins"]}
     assert pins == {"table 7": False, "table 8": True}  # the map of part (iv): Table 7 chattered on the rig
 
