@@ -251,7 +251,9 @@ def test_the_configuration_table_lists_every_setting_with_its_default():
                       flags=re.M)
     table = {name.lower(): default.strip() for name, default, _ in rows}
     assert len(table) == len(rows)  # no setting twice
-    assert list(table) == list(Settings.model_fields)  # every one, in the settings class's order
+    missing = [f"GANTRY_{n.upper()}" for n in Settings.model_fields if n not in table]
+    assert missing == [], "a row for each in docs/configuration.md's table, please"
+    assert list(table) == list(Settings.model_fields)  # none that is not a setting, in the settings class's order
     assert table == {name: default_text(name) for name in Settings.model_fields}
     assert all(len(meaning) > 10 for _, _, meaning in rows)
 
