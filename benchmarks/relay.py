@@ -1,6 +1,9 @@
 """The web tier's relay alone: one replica, replay rigs through one real redis-server, observers in other processes.
 
-Run: ``.venv/bin/python benchmarks/relay.py [rigs 10] [observers 200] [seconds 15] [client processes 4]``.
+Run: ``.venv/bin/python benchmarks/relay.py [rigs 10] [observers 200] [seconds 15] [client processes 4]
+[--stall-one]``; with ``--stall-one``, one more observer of the first rig connects to each relay and never reads
+(a 4 KiB receive buffer): it is left out of the figures, which then say whether the others kept their p99, and
+the replica says whether it was dropped to the slow rate.
 
 Every rig is a replay agent (``gantry-lab rig --backend replay``: a recording played at 1 kHz, no physics, 40
 rows every 40 ms, as a rig's loop sends them), so the rigs cost next to nothing and the machine is left to the
@@ -91,6 +94,18 @@ async def clients(urls: list[str], t0: float, t1: float) -> dict[str, Any]:
     return out
 
 
+async def stall(url: str, t1: float) -> None:
+    """An observer that connects and never reads: a small receive buffer, so the relay sees it fall behind."""
+    import websockets
+
+    host, port = url.split("//")[1].split("/")[0].split(":")
+    sock = socket.socket()
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    sock.connect((host, int(port)))
+    async with websockets.connect(url, sock=sock, max_queue=1, open_timeout=60):
+        await asyncio.sleep(max(0.0, t1 - time.time()))
+
+
 def client_main(spec: str) -> None:
     a = json.loads(spec)
     got = asyncio.run(clients(a["urls"], a["t0"], a["t1"]))
@@ -158,14 +173,18 @@ def recording(where: Path, seconds: float = 10.0) -> Path:
     return p
 
 
-def measure(urls: list[str], pid: int, seconds: float, procs: int, agents: list[int]) -> dict[str, Any]:
-    """The observers over ``procs`` client processes; ``pid``'s CPU (and the agents') over the measured window."""
+def measure(urls: list[str], pid: int, seconds: float, procs: int, agents: list[int],
+            stalled: str = "") -> dict[str, Any]:
+    """The observers over ``procs`` client processes; ``pid``'s CPU (and the agents') over the measured window;
+    with ``stalled``, one more observer of that URL that never reads (not in the figures: the others' are)."""
     t0 = time.time() + 3.0 + 0.02 * len(urls)  # everyone connected first
     t1 = t0 + seconds
     parts = [urls[k::procs] for k in range(procs)]
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)}
     ps = [subprocess.Popen([sys.executable, __file__, "--client", json.dumps({"urls": p, "t0": t0, "t1": t1})],
                            stdout=subprocess.PIPE, text=True, env=env) for p in parts if p]
+    # the one that never reads stays connected 30 s past the window, so the replica can be asked of it
+    stall = subprocess.Popen([sys.executable, __file__, "--stall", stalled, str(t1 + 30)], env=env) if stalled else None
     time.sleep(max(0.0, t0 - time.time()))
     c0, a0 = cpu_s(pid), sum(cpu_s(a) for a in agents)
     time.sleep(max(0.0, t1 - time.time()))
@@ -180,7 +199,7 @@ def measure(urls: list[str], pid: int, seconds: float, procs: int, agents: list[
         behind += got["behind"]
         client_cpu += got["cpu_s"]
     return {"lat": np.array(lat), "behind": np.array(behind), "cpu_s": c1 - c0, "frames": len(lat),
-            "seconds": seconds, "client_cpu_s": client_cpu, "agents_cpu_s": a1 - a0}
+            "seconds": seconds, "client_cpu_s": client_cpu, "agents_cpu_s": a1 - a0, "stall": stall}
 
 
 def report(name: str, m: dict[str, Any]) -> None:
@@ -205,7 +224,7 @@ def chunk_us() -> float:
     return 1e6 * (time.perf_counter() - t0) / 2000
 
 
-def main(n_rigs: int, observers: int, seconds: float, procs: int) -> None:
+def main(n_rigs: int, observers: int, seconds: float, procs: int, stall_one: bool = False) -> None:
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))  # everything it started is stopped (finally, below)
     where = Path(tempfile.mkdtemp(prefix="gantry-relay-bench-"))
     env = {**os.environ, "NUMBA_CACHE_DIR": str(Path(tempfile.gettempdir()) / "gantry-tests-numba-cache"),
@@ -233,7 +252,8 @@ def main(n_rigs: int, observers: int, seconds: float, procs: int) -> None:
         procs_ += agents
         while sum(bool((raw := r.hget("gantry:rigs", i)) and json.loads(raw)["ready"]) for i in ids) < n_rigs:
             time.sleep(0.2)
-        print(f"{n_rigs} replay rigs on redis-server, {observers} observers over {procs} client processes, "
+        print(f"{n_rigs} replay rigs on redis-server, {observers} observers over {procs} client processes"
+              f"{' and one that never reads (of ' + ids[0] + ', not in the figures)' if stall_one else ''}, "
               f"{seconds:.0f} s each relay;  {uptime()}")
         watch = [ids[k % n_rigs] for k in range(observers)]
 
@@ -246,10 +266,12 @@ def main(n_rigs: int, observers: int, seconds: float, procs: int) -> None:
         for i in ids:
             r.rpush(f"gantry:rig:{i}:in", json.dumps({"op": "open", "sid": f"bare-{i}", "re": f"bare-{i}"}))
         ref = measure([f"ws://127.0.0.1:{bport}/{i}" for i in watch], bare.pid, seconds, procs,
-                      [a.pid for a in agents])
+                      [a.pid for a in agents], stalled=f"ws://127.0.0.1:{bport}/{ids[0]}" if stall_one else "")
         for i in ids:
             r.rpush(f"gantry:rig:{i}:in", json.dumps({"op": "close", "sid": f"bare-{i}", "re": f"bare-c-{i}"}))
         bare.terminate()
+        if ref["stall"]:
+            ref["stall"].terminate()
         report("bare", ref)
 
         rep = subprocess.Popen([str(EXE), "serve", "--port", "0", "--data-dir", str(where / "A"), "--broker", url],
@@ -273,9 +295,12 @@ def main(n_rigs: int, observers: int, seconds: float, procs: int) -> None:
             sids[i] = resp.json()["id"]
         ws = base.replace("http", "ws", 1)
         got = measure([f"{ws}/api/sessions/{sids[i]}/stream" for i in watch], rep.pid, seconds, procs,
-                      [a.pid for a in agents])
+                      [a.pid for a in agents], stalled=f"{ws}/api/sessions/{sids[ids[0]]}/stream" if stall_one else "")
         report("replica", got)
         slow = sum(httpx.get(base + f"/api/sessions/{sid}").json().get("observers_slow", 0) for sid in sids.values())
+        if got["stall"]:
+            got["stall"].terminate()
+            print(f"  the observer that never read: {'on the slow rate (or past it)' if slow else 'NOT dropped'} at the end")
         numpat = r.execute_command("PUBSUB", "NUMPAT")
         pubsubs = sum(1 for c in r.client_list() if int(c.get("psub", 0)) or int(c.get("sub", 0)))
         print(f"  replica: {slow} observers on the slow rate at the end; Redis: {numpat} pattern subscription(s), "
@@ -304,6 +329,10 @@ if __name__ == "__main__":
         client_main(a[1])
     elif a and a[0] == "--bare":
         bare_main(int(a[1]), a[2])
+    elif a and a[0] == "--stall":
+        asyncio.run(stall(a[1], float(a[2])))
     else:
+        stall_one = "--stall-one" in a  # one more observer that never reads: the others must keep their p99
+        a = [x for x in a if x != "--stall-one"]
         main(int(a[0]) if a else 10, int(a[1]) if len(a) > 1 else 200, float(a[2]) if len(a) > 2 else 15.0,
-             int(a[3]) if len(a) > 3 else 4)
+             int(a[3]) if len(a) > 3 else 4, stall_one)
