@@ -73,25 +73,40 @@ def check_data_dir(path: Path) -> None:
         fail(f"--data-dir {path}: its database {db.name} cannot be opened for writing ({why}); {hint}")
 
 
-def numba_cache_dir(env: Mapping[str, str], kernels: Path) -> Path | None:
+def _writable(where: Path) -> bool:
+    """numba's own test of a cache directory (numba.core.caching._CacheLocator.ensure_cache_path)."""
+    try:
+        where.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=where).close()
+        return True
+    except OSError:
+        return False
+
+
+def numba_cache_dir(env: Mapping[str, str], kernels: Path, last: Path | None = None) -> Path | None:
     """Where the twin's compiled kernels are kept, once per user and machine (not per data directory): an explicit
     ``NUMBA_CACHE_DIR``; else None, numba's own default for ``cache=True`` (``__pycache__`` beside the kernels'
-    source, ``kernels``) when it can be written there; else the user's cache directory."""
+    source, ``kernels``) when it can be written there; else the user's cache directory when it can be; else
+    ``last`` (the server's data directory's, which it has checked) or the temporary directory's. Without one
+    that can be written, numba refuses to decorate the kernels ("no locator available") and nothing starts."""
     if env.get("NUMBA_CACHE_DIR"):
         return Path(env["NUMBA_CACHE_DIR"])
-    try:  # numba's own test (numba.core.caching._CacheLocator.ensure_cache_path)
-        (kernels / "__pycache__").mkdir(exist_ok=True)
-        tempfile.TemporaryFile(dir=kernels / "__pycache__").close()
+    if _writable(kernels / "__pycache__"):
         return None
-    except OSError:
-        return Path(env.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "gantry-lab" / "numba"
+    home = env.get("HOME") or (str(Path.home()) if Path.home().is_absolute() else "")
+    cache = env.get("XDG_CACHE_HOME") or (home and str(Path(home) / ".cache"))
+    user = Path(cache) / "gantry-lab" / "numba" if cache else None
+    if user is not None and user.is_absolute() and _writable(user):
+        return user
+    return last if last is not None else Path(tempfile.gettempdir()) / "gantry-lab-numba"
 
 
-def use_numba_cache() -> None:
+def use_numba_cache(data_dir: Path | None = None) -> None:
     """For this process and the ones it spawns (rig processes, design workers: they inherit the environment)."""
     spec = find_spec("gantry_core")  # the package's location, without importing it (nor numba)
     assert spec is not None and spec.origin is not None
-    where = numba_cache_dir(os.environ, Path(spec.origin).parent / "twin")
+    where = numba_cache_dir(os.environ, Path(spec.origin).parent / "twin",
+                            data_dir / "numba-cache" if data_dir is not None else None)
     if where is not None:
         os.environ["NUMBA_CACHE_DIR"] = str(where.resolve())
 
@@ -212,7 +227,7 @@ def run_serve(args: argparse.Namespace) -> None:
         check_broker(settings.broker)
     if settings.database:
         check_database(settings.database)
-    use_numba_cache()
+    use_numba_cache(settings.data_dir)
 
     from .web.app import create_app
     from .web.serve import make_server
@@ -241,7 +256,16 @@ def exit_now() -> NoReturn:
     on this 2-core machine under load (0.1 s with it skipped), and Ctrl+C is to be done within 2 s."""
     import atexit
     import logging
+    import multiprocessing
 
+    # the design pool's workers are not daemonic: stopped here, in case the lifespan's shutdown did not reach them
+    # (a second Ctrl+C forces uvicorn's exit without it), else multiprocessing's exit function joins them forever
+    # (os._exit skips the threading shutdown that would have told them to stop)
+    left = [p for p in multiprocessing.active_children() if not p.daemon]
+    for p in left:
+        p.terminate()
+    for p in left:
+        p.join(1.0)
     atexit._run_exitfuncs()  # what the interpreter would run at exit (multiprocessing's finalizers, logging's)
     logging.shutdown()
     sys.stdout.flush()

@@ -10,7 +10,10 @@ A slow client never holds back the others, and is dropped to a lower rate:
 once more than ``SLOW_BYTES`` wait unsent for it (about half a second of a
 stream), it gets one samples frame in ``SLOW_EVERY`` (states and events all),
 until it has taken everything; past ``STALLED_BYTES`` it gets nothing more
-until it reads. Each time it gets a samples frame after some were skipped,
+until it reads, but the newest ``KEPT`` of its other messages (states, events,
+notices) are kept and written, in order, before anything else once it reads
+again: a page that only learns its session's state from the stream must not
+miss a trip while it was stalled. Each time it gets a samples frame after some were skipped,
 a ``{"type": "dropped", "frames": n, "every": k}`` just ahead of it says how
 many (``every``: 5 while it is slow, 1 once it has caught up). A client
 on another ASGI server (no writer in its scope) keeps a bounded queue of its
@@ -20,6 +23,7 @@ own that loses its oldest frame when full.
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import json
 import logging
@@ -31,6 +35,7 @@ log = logging.getLogger("gantry.hub")
 SLOW_BYTES = 16 * 1024  # unsent for one client, beside the kernel's NOTSENT_LOWAT (16 KiB): ~0.5-1 s of a stream
 STALLED_BYTES = 64 * 1024  # nothing more for it: a client that stopped reading costs this much memory at most
 SLOW_EVERY = 5  # the slow rate: one samples frame in five (5 a second from a rig's 25)
+KEPT = 64  # a stalled client's states, events and notices kept for it (the newest), a few KiB at most
 
 
 class Writer(Protocol):
@@ -54,6 +59,7 @@ class Subscriber:
         self.told = 0  # of ``dropped``, what the client has been told
         self.slow = False
         self._n = 0  # samples frames since it became slow
+        self.kept: collections.deque[bytes] = collections.deque(maxlen=KEPT)  # not samples, held while stalled
 
     def deliver(self, frame: bytes, samples: bool) -> None:
         """The rule for a slow client, then the frame (one write; never a wait)."""
@@ -67,9 +73,14 @@ class Subscriber:
             log.warning("slow stream client (%d bytes unsent): one samples frame in %d", unsent, SLOW_EVERY)
         if self.slow and samples:
             self._n += 1
+        if unsent > STALLED_BYTES and not samples:
+            self.kept.append(frame)  # for when it reads again
+            return
         if unsent > STALLED_BYTES or (self.slow and samples and self._n % SLOW_EVERY):
             self.dropped += 1
             return
+        while self.kept:
+            self.writer.write_frame(self.kept.popleft())
         if self.dropped != self.told and samples:
             note = {"type": "dropped", "frames": self.dropped - self.told, "every": SLOW_EVERY if self.slow else 1}
             self.writer.write_frame(text_frame(json.dumps(note)))

@@ -48,8 +48,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         try:
             yield
         finally:
-            await lab.shutdown()  # motor off on every rig before the process goes
-            await asyncio.to_thread(app.state.pool.close)
+            try:
+                await lab.shutdown()  # motor off on every rig before the process goes
+            finally:
+                await asyncio.to_thread(app.state.pool.close)
 
     app = FastAPI(title="gantry-lab", version=__version__, lifespan=lifespan, responses=COMMON_ERRORS,
                   docs_url=None, redoc_url=None,  # served by static.mount from local assets, not a CDN

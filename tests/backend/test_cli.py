@@ -11,6 +11,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -81,6 +82,18 @@ def test_the_kernels_are_cached_once_per_user_and_machine_not_per_data_directory
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("HOME", str(tmp_path / "home"))
         assert numba_cache_dir({}, kernels) == tmp_path / "home" / ".cache" / "gantry-lab" / "numba"
+
+
+def test_with_neither_the_package_nor_the_users_cache_writable_the_data_directorys_is_used(tmp_path):
+    kernels = tmp_path / "twin"
+    kernels.mkdir()
+    (kernels / "__pycache__").write_text("not a directory")  # the package cannot be written (even by root)
+    (tmp_path / "xdg").write_text("not a directory either")  # nor the user's cache (a home that is not there)
+    env = {"XDG_CACHE_HOME": str(tmp_path / "xdg"), "HOME": str(tmp_path / "xdg")}
+    # numba would refuse to decorate the kernels ("no locator available"): the server's checked data directory
+    assert numba_cache_dir(env, kernels, tmp_path / "data" / "numba-cache") == tmp_path / "data" / "numba-cache"
+    # and a rig agent, which has no data directory: the temporary directory's
+    assert numba_cache_dir(env, kernels) == Path(tempfile.gettempdir()) / "gantry-lab-numba"
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes into a read-only directory")
