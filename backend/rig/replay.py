@@ -75,7 +75,11 @@ def load(spec: str, db: str | Path | None = None) -> tuple[np.ndarray, str, floa
     if rows.ndim != 2 or rows.shape[1] != 4 or len(rows) < 2:
         raise RecordingError(f"{spec}: a recording needs two or more rows of t_s, x_m, alpha_rad, v")
     rows = rows - np.array([rows[0, 0], 0.0, 0.0, 0.0])  # its time from 0
-    rate = round(1.0 / float(np.median(np.diff(rows[:, 0]))))
+    step = float(np.median(np.diff(rows[:, 0])))
+    if not (np.isfinite(rows).all() and 1e-5 <= step <= 0.1):  # 10 Hz to 100 kHz, numbers throughout
+        raise RecordingError(f"{spec}: its samples must be finite and 0.01 to 100 ms apart in t_s (the median "
+                             f"spacing is {step * 1e3:g} ms)")
+    rate = round(1.0 / step)
     return np.ascontiguousarray(rows, dtype=np.float64), label, float(rate)
 
 

@@ -103,6 +103,12 @@ def test_a_recording_that_is_not_one_is_refused_by_name(tmp_path: Path) -> None:
     bad.write_text("t_s,x_m\n0,1\n0.001,2\n")
     with pytest.raises(RecordingError, match="two or more rows of t_s, x_m, alpha_rad, v"):
         load(str(bad))
+    for rows, why in (("0,0,0,0\n0,0,0,0\n0,0,0,0\n", "the median spacing is 0 ms"),  # no time passes
+                      ("0,0,0,0\n5,0,0,0\n10,0,0,0\n", "the median spacing is 5000 ms"),
+                      ("0,0,0,0\n0.001,nan,0,0\n0.002,0,0,0\n", "must be finite")):
+        bad.write_text("t_s,x_m,alpha_rad,v\n" + rows)
+        with pytest.raises(RecordingError, match=why):
+            load(str(bad))
     with pytest.raises(RecordingError, match="no such file"):
         load(str(tmp_path / "nothing.csv"))
     with pytest.raises(RecordingError, match="no such file"):
