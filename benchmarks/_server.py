@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -13,6 +14,7 @@ from contextlib import contextmanager, suppress
 from pathlib import Path
 
 import httpx
+import redis
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
@@ -64,3 +66,31 @@ def cpu_seconds(pid: int, with_children: bool = True) -> float:
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     own = (int(fields[11]) + int(fields[12])) / CLK_TCK
     return own + (sum(cpu_seconds(c) for c in children(pid)) if with_children else 0.0)
+
+
+def redis_server(where: Path) -> tuple[str, subprocess.Popen[bytes]]:
+    """A real redis-server on a free port (nothing saved, its files in ``where``), answering: (URL, process)."""
+    exe = shutil.which("redis-server")
+    assert exe, "redis-server is not installed (scripts/check installs it)"
+    port = free_port()
+    proc = subprocess.Popen([exe, "--port", str(port), "--bind", "127.0.0.1", "--save", "", "--appendonly", "no",
+                             "--dir", str(where)], stdout=subprocess.DEVNULL)
+    url = f"redis://127.0.0.1:{port}/0"
+    r = redis.Redis.from_url(url)
+    while True:
+        try:
+            r.ping()
+            return url, proc
+        except redis.ConnectionError:
+            time.sleep(0.05)
+
+
+def stop_all(procs: list[subprocess.Popen[bytes]]) -> None:
+    """Every process a benchmark started, the last first: terminated, then killed if it has not gone in 20 s."""
+    for p in reversed(procs):
+        p.terminate()
+    for p in procs:
+        try:
+            p.wait(20)
+        except subprocess.TimeoutExpired:
+            p.kill()

@@ -16,11 +16,11 @@ open the session. Every client is a real websocket in this process (asyncio). Pr
 from __future__ import annotations
 
 import asyncio
+import functools
 import json
 import os
 import re
 import shutil
-import socket
 import subprocess
 import sys
 import tempfile
@@ -31,22 +31,13 @@ import httpx
 import numpy as np
 import redis
 import websockets
+from _server import cpu_seconds, redis_server, stop_all
 
+cpu_s = functools.partial(cpu_seconds, with_children=False)  # a process's own CPU, s, not its children's
 EXE = Path(sys.executable).parent / "gantry-lab"
-TICK = os.sysconf("SC_CLK_TCK")
 STAMPS = re.compile(r'"wall_time_s": ([0-9.]+), "rig_wall_time_s": ([0-9.]+)')
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def cpu_s(pid: int) -> float:
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / TICK
 
 
 def start(args: list[str], log: Path, env: dict[str, str]) -> subprocess.Popen[bytes]:
@@ -109,20 +100,9 @@ def main(n_rigs: int, observers: int, seconds: float) -> None:
     where = Path(tempfile.mkdtemp(prefix="gantry-broker-bench-"))
     env = {**os.environ, "NUMBA_CACHE_DIR": str(Path(tempfile.gettempdir()) / "gantry-tests-numba-cache"),
            "GANTRY_MAX_SESSIONS": "64", "GANTRY_MAX_SESSIONS_PER_CLIENT": "64"}  # every client here is 127.0.0.1
-    port = free_port()
-    exe = shutil.which("redis-server")
-    assert exe, "redis-server is not installed (scripts/check installs it)"
-    procs: list[subprocess.Popen[bytes]] = [subprocess.Popen(
-        [exe, "--port", str(port), "--bind", "127.0.0.1", "--save", "", "--appendonly", "no", "--dir", str(where)],
-        stdout=subprocess.DEVNULL)]
-    url = f"redis://127.0.0.1:{port}/0"
+    url, redis_proc = redis_server(where)
+    procs = [redis_proc]
     r = redis.Redis.from_url(url)
-    while True:
-        try:
-            r.ping()
-            break
-        except redis.ConnectionError:
-            time.sleep(0.05)
     try:
         ids = [f"t{i:02d}" for i in range(n_rigs)]
         agents = [start(["rig", "--id", i, "--broker", url], where / f"{i}.log", env) for i in ids]
@@ -198,13 +178,7 @@ def main(n_rigs: int, observers: int, seconds: float) -> None:
         behind = [i for i, x in zip(ids, rates, strict=True) if x < 0.99]
         print("  no rig fell behind real time" if not behind else f"  behind real time: {behind}")
     finally:
-        for p in reversed(procs):
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(20)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_all(procs)
         shutil.rmtree(where, ignore_errors=True)
 
 

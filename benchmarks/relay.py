@@ -26,6 +26,7 @@ frame each observer was at the end. Then the replica's figures as ratios to the 
 from __future__ import annotations
 
 import asyncio
+import functools
 import json
 import os
 import re
@@ -42,23 +43,14 @@ from typing import Any
 import httpx
 import numpy as np
 import redis
+from _server import cpu_seconds, free_port, redis_server, stop_all
 
+cpu_s = functools.partial(cpu_seconds, with_children=False)  # a process's own CPU, s, not its children's
 EXE = Path(sys.executable).parent / "gantry-lab"
-TICK = os.sysconf("SC_CLK_TCK")
 STAMPS = re.compile(r'"wall_time_s": ?([0-9.]+), ?"rig_wall_time_s": ?([0-9.]+)')
 DECIMATE = 4  # 1 kHz to the streams' 250 Hz, as a session does
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def cpu_s(pid: int) -> float:
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / TICK
 
 
 def uptime() -> str:
@@ -229,20 +221,9 @@ def main(n_rigs: int, observers: int, seconds: float, procs: int, stall_one: boo
     where = Path(tempfile.mkdtemp(prefix="gantry-relay-bench-"))
     env = {**os.environ, "NUMBA_CACHE_DIR": str(Path(tempfile.gettempdir()) / "gantry-tests-numba-cache"),
            "GANTRY_MAX_SESSIONS": "64", "GANTRY_MAX_SESSIONS_PER_CLIENT": "64"}
-    exe = shutil.which("redis-server")
-    assert exe, "redis-server is not installed (scripts/check installs it)"
-    port = free_port()
-    procs_: list[subprocess.Popen[bytes]] = [subprocess.Popen(
-        [exe, "--port", str(port), "--bind", "127.0.0.1", "--save", "", "--appendonly", "no", "--dir", str(where)],
-        stdout=subprocess.DEVNULL)]
-    url = f"redis://127.0.0.1:{port}/0"
+    url, redis_proc = redis_server(where)
+    procs_ = [redis_proc]
     r = redis.Redis.from_url(url)
-    while True:
-        try:
-            r.ping()
-            break
-        except redis.ConnectionError:
-            time.sleep(0.05)
     try:
         rec = recording(where)
         ids = [f"p{i:02d}" for i in range(n_rigs)]
@@ -313,13 +294,7 @@ def main(n_rigs: int, observers: int, seconds: float, procs: int, stall_one: boo
               f"{np.percentile(a, 50) / np.percentile(b, 50):.2f} x, p99 {np.percentile(a, 99) / np.percentile(b, 99):.2f} x;"
               f"  replica p99 {np.percentile(a, 99):.1f} ms (bar <= 50 ms);  {uptime()}")
     finally:
-        for p in reversed(procs_):
-            p.terminate()
-        for p in procs_:
-            try:
-                p.wait(20)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_all(procs_)
         shutil.rmtree(where, ignore_errors=True)
 
 
