@@ -23,7 +23,9 @@ def test_a_frame_is_one_unmasked_text_frame_any_client_reads():
     assert text_frame("x" * 300)[:4] == b"\x81\x7e\x01\x2c"  # 126: a 16-bit length follows
 
 
-@pytest.mark.slow  # its window fills in 10-15 s of the wall's
+# the realtime tier: real sockets filling over 10-15 s of the wall's, with a sleep of a second at the slow rate;
+# the rule itself (slow, stalled, what is kept) is the default tier's, on a backlog the test sets (test_hub.py)
+@pytest.mark.realtime
 def test_a_client_that_stops_reading_is_dropped_to_the_slow_rate_and_the_other_gets_every_frame(client, server):
     made = client.post("/api/sessions", json={"backend": "sim"})
     assert made.status_code == 201, made.text
