@@ -32,6 +32,22 @@ _STARTED = time.monotonic()  # as the tests' collection begins (pytest imports t
 _TEST_START = pytest.StashKey[float]()
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    """The servers the tests start in-process fork their twin rigs and design workers from one warm parent
+    (``start_method="forkserver"``, backend/children.py): that parent starts now, beside the collection, in every
+    process that runs tests (not xdist's controller)."""
+    if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
+        threading.Thread(target=_warm_forkserver, name="forkserver-warm-up", daemon=True).start()
+
+
+def _warm_forkserver() -> None:
+    from backend.children import context
+
+    child = context("forkserver").Process(target=int)
+    child.start()  # returns once the forkserver has imported and warmed backend.preload
+    child.join()
+
+
 @pytest.hookimpl(tryfirst=True)
 def pytest_runtest_setup(item: pytest.Item) -> None:
     item.stash[_TEST_START] = time.monotonic()
@@ -112,6 +128,9 @@ def running_server(data_dir: Path, **settings: object) -> Iterator[str]:
     # stall of that process is not the product's web server going silent (CI saw a sweep's rig cut at 1 s of it).
     # The rig's 1 s promise is tested on real `gantry-lab serve` processes (test_safety's dead or frozen server).
     settings.setdefault("server_timeout_s", 5.0)
+    # the twin's rig processes and the design workers forked from the tests' warm parent (pytest_configure):
+    # milliseconds each instead of a fresh interpreter's seconds; `gantry-lab serve` in test_cli spawns them
+    settings.setdefault("start_method", "forkserver")
     server, sock = make_server(create_app(Settings(data_dir=data_dir, **settings)),  # type: ignore[arg-type]
                                "127.0.0.1", 0, log_level="warning")
     port = sock.getsockname()[1]

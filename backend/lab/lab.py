@@ -98,7 +98,7 @@ class Lab:
 
     def _link(self, kind: str, name: str = "twin-rig") -> RigLink:
         cfg = self.settings.worker_config(kind, server_pid=os.getpid())
-        return RigLink(cfg, self._dispatch, name=name)
+        return RigLink(cfg, self._dispatch, name=name, start_method=self.settings.start_method)
 
     def _dispatch(self, msg: dict[str, Any]) -> None:
         """From a rig process's reader thread: to the session it concerns."""

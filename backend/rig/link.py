@@ -14,7 +14,6 @@ import asyncio
 import contextlib
 import itertools
 import logging
-import multiprocessing as mp
 import pickle
 import threading
 import time
@@ -22,7 +21,7 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any, Protocol
 
-from ..children import without_ctrl_c
+from ..children import context, without_ctrl_c
 from .errors import Refused
 from .messages import urgent as is_urgent
 from .worker import WorkerConfig, main
@@ -47,11 +46,14 @@ class Link(Protocol):
 
 class RigLink:
     def __init__(self, cfg: WorkerConfig, on_message: Callable[[dict[str, Any]], None], name: str = "rig",
-                 relay: bool = False, beat_while: Callable[[], bool] | None = None) -> None:
+                 relay: bool = False, beat_while: Callable[[], bool] | None = None,
+                 start_method: str = "spawn") -> None:
         """``relay``: replies to requests not made here (a rig agent's, from the broker) go to ``on_message``
         too, and so does the rig's "ready". ``beat_while``: the heartbeat is sent only while it says so (an
-        agent beats for its web servers while it hears them), so the rig's own server watch stops the motor."""
-        ctx = mp.get_context("spawn")
+        agent beats for its web servers while it hears them), so the rig's own server watch stops the motor.
+        ``start_method``: how a twin's rig process starts (``children.START_METHODS``); a board's is always
+        spawned, so that it sees the environment as it is now (its SDK's library path)."""
+        ctx = context(start_method if cfg.kind == "sim" else "spawn")
         ours, theirs = ctx.Pipe(duplex=True)
         self.process = ctx.Process(target=main, args=(theirs, cfg), name=f"gantry-{name}", daemon=True)
         with without_ctrl_c():  # the rig stops when its server says so, motors off first: never on a Ctrl+C

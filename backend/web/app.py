@@ -35,7 +35,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         settings.data_dir.mkdir(parents=True, exist_ok=True)
         lab = Lab(settings)
         app.state.lab = lab
-        app.state.pool = DesignPool(settings.design_workers, settings.design_queue)
+        app.state.pool = DesignPool(settings.design_workers, settings.design_queue, settings.start_method)
         app.state.pool.warm()
         await lab.start()
         loop = asyncio.get_running_loop()

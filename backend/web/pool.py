@@ -13,7 +13,6 @@ import asyncio
 import contextlib
 import importlib
 import logging
-import multiprocessing as mp
 import os
 import threading
 import time
@@ -25,7 +24,7 @@ from fastapi import HTTPException
 
 from gantry_core import GantryError
 
-from ..children import without_ctrl_c
+from ..children import context, without_ctrl_c
 from ..errors import LabError
 from .errors import status_of
 
@@ -78,9 +77,10 @@ def _call(fn: Callable[..., Any], args: tuple[Any, ...]) -> tuple[str, Any]:
 
 
 class DesignPool:
-    def __init__(self, workers: int, queue: int) -> None:
+    def __init__(self, workers: int, queue: int, start_method: str = "spawn") -> None:
+        """``start_method``: how the workers start (``children.START_METHODS``)."""
         self.workers, self.capacity = workers, workers + queue
-        self._pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init)
+        self._pool = ProcessPoolExecutor(workers, mp_context=context(start_method), initializer=_init)
         self.inflight = 0
         self.refused = 0
         self._warming: list[Any] = []
