@@ -22,6 +22,12 @@ CHECKS = ("not_a_server_error,status_code_conformance,content_type_conformance,r
 # default tier cannot afford). One fixed seed (it once found a ragged Q giving 500, now a 422), so every machine
 # fuzzes the same cases; a second seed doubled the suite's longest test for no find since
 DEPTHS = {"quick": 8, "deep": 40}
+# the coverage phase (every schema's boundary values: 4,225 requests, 25 s of the quick pass's 35) once in the
+# default tier, as the instructor: the one role every operation's handler answers, where a body's boundary values
+# reach the code; anyone and a student are refused most operations at the door, which their examples and
+# generated cases test. The deep tier runs every phase as every role.
+PHASES = {(depth, who): "examples,coverage,fuzzing" if depth == "deep" or who == "instructor" else "examples,fuzzing"
+          for depth in DEPTHS for who in ("anyone", "instructor", "student")}
 
 
 @pytest.mark.slow
@@ -44,7 +50,7 @@ def test_schemathesis_finds_no_server_error_and_no_nonconforming_response(tmp_pa
             headers = ["-H", f"Authorization: Bearer {token}"]
         run = subprocess.run(
             [str(ST), "run", f"{base}/openapi.json", "--checks", CHECKS, "--max-examples", str(DEPTHS[depth]),
-             "--phases", "examples,coverage,fuzzing", "--request-timeout", "10", "--workers", "2", "--seed", str(seed),
+             "--phases", PHASES[depth, who], "--request-timeout", "10", "--workers", "2", "--seed", str(seed),
              "--generation-database", "none", "--no-color", *headers],  # no example database: the same cases everywhere
             capture_output=True, text=True, timeout=900)
     tail = run.stdout[-6000:]
