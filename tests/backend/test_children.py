@@ -1,0 +1,57 @@
+"""How a server's children start (Settings.start_method): spawned, a fresh interpreter each, or forked from one
+warm parent (the forkserver, which imported and warmed backend.preload); read from /proc, as the OS sees them."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pydantic
+import pytest
+
+from backend.children import context
+from backend.settings import Settings
+
+from ..conftest import running_server, warm
+
+
+def children(pid: int) -> dict[int, str]:
+    """pid → command line of every process whose parent is ``pid`` (not zombies)."""
+    found = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        if int(stat[1]) == pid and stat[0] not in "ZX":
+            found[int(entry.name)] = cmd
+    return found
+
+
+@pytest.mark.parametrize("method", ["spawn", "forkserver"])
+def test_a_servers_twin_rig_and_design_worker_start_as_its_setting_says(tmp_path, method):
+    before = set(children(os.getpid()))
+    with running_server(tmp_path, start_method=method) as base:
+        health = warm(base)
+        assert health["warm_up"] == {"ready": 2, "total": 2}
+        new = {p: c for p, c in children(os.getpid()).items() if p not in before}
+        spawned = [p for p, c in new.items() if "multiprocessing.spawn" in c]
+        if method == "spawn":  # the rig process and the design worker: fresh interpreters, children of the server
+            assert len(spawned) == 2, new
+        else:  # none spawned: both are forks of the tests' forkserver (started once, before this server)
+            assert spawned == [], new
+            servers = [p for p, c in children(os.getpid()).items() if "multiprocessing.forkserver" in c]
+            assert len(servers) == 1, children(os.getpid())
+            forks = children(servers[0])
+            assert len(forks) >= 2, forks  # this server's two (and any other server's of this process)
+            assert all(c == next(iter(forks.values())) for c in forks.values())  # forks: the parent's command line
+
+
+def test_an_unknown_start_method_is_refused_by_name():
+    with pytest.raises(ValueError, match="start method 'fork': expected one of spawn, forkserver"):
+        context("fork")
+    with pytest.raises(pydantic.ValidationError, match="start_method"):
+        Settings(start_method="fork")  # type: ignore[arg-type]
