@@ -65,8 +65,17 @@ class Proc:
 
 
 def replica(url: str, where: Path, name: str, *args: str, **env: str) -> tuple[Proc, str]:
-    p = Proc(["serve", "--port", "0", "--data-dir", str(where / name), "--broker", url, *args], where / f"{name}.log",
-             **env)
+    """A web replica on the broker, once it is warm: its process and its URL."""
+    return replica_ready(start_replica(url, where, name, *args, **env))
+
+
+def start_replica(url: str, where: Path, name: str, *args: str, **env: str) -> Proc:
+    """A web replica starting (``replica_ready`` waits for it): several start side by side, on both cores."""
+    return Proc(["serve", "--port", "0", "--data-dir", str(where / name), "--broker", url, *args],
+                where / f"{name}.log", **env)
+
+
+def replica_ready(p: Proc) -> tuple[Proc, str]:
     deadline = time.monotonic() + 60
     while not (m := re.search(r"http://127\.0\.0\.1:(\d+)/", p.output())):
         assert p.p.poll() is None and time.monotonic() < deadline, p.output()
@@ -78,9 +87,17 @@ def replica(url: str, where: Path, name: str, *args: str, **env: str) -> tuple[P
 
 def agent(url: str, where: Path, rig_id: str, backend: str = "sim", **env: str) -> Proc:
     """A rig agent, once its rig process is ready: a twin rig, or (``quanser-emulated``) the HIL double's board."""
+    return agent_ready(start_agent(url, where, rig_id, backend, **env), url, rig_id)
+
+
+def start_agent(url: str, where: Path, rig_id: str, backend: str = "sim", **env: str) -> Proc:
+    """A rig agent starting (``agent_ready`` waits for its rig process)."""
     name = f"Twin rig {rig_id}" if backend == "sim" else f"Board {rig_id}"
-    p = Proc(["rig", "--id", rig_id, "--name", name, "--backend", backend, "--broker", url],
-             where / f"rig-{rig_id}.log", **env)
+    return Proc(["rig", "--id", rig_id, "--name", name, "--backend", backend, "--broker", url],
+                where / f"rig-{rig_id}.log", **env)
+
+
+def agent_ready(p: Proc, url: str, rig_id: str) -> Proc:
     r = redis.Redis.from_url(url)
     deadline = time.monotonic() + 60
     while not ((raw := r.hget("gantry:rigs", rig_id)) and json.loads(raw)["ready"]):
@@ -94,13 +111,16 @@ def queue_lab(broker: str, postgres: str, where: Path, slot_s: float, call_s: fl
     """Replicas A and B on one new PostgreSQL database and the broker, the twin rig agent q1 with its slot, and a
     class made on A: the replicas' URLs, the class code and where it all is."""
     db = new_database(postgres)
-    procs: list[Proc] = [agent(broker, where, "q1", GANTRY_SLOT_S=str(slot_s))]
+    # started side by side (three interpreters' imports and warm-ups on both cores), then waited for
+    procs: list[Proc] = [start_agent(broker, where, "q1", GANTRY_SLOT_S=str(slot_s))]
     bases = {}
     try:
         for name in ("A", "B"):
-            p, bases[name] = replica(broker, where, name, "--database", db, GANTRY_REPLICA_ID=name,
-                                     GANTRY_TURN_TIMEOUT_S=str(call_s))
-            procs.append(p)
+            procs.append(start_replica(broker, where, name, "--database", db, GANTRY_REPLICA_ID=name,
+                                       GANTRY_TURN_TIMEOUT_S=str(call_s)))
+        agent_ready(procs[0], broker, "q1")
+        for name, p in zip(("A", "B"), procs[1:], strict=True):
+            bases[name] = replica_ready(p)[1]
         code = httpx.post(bases["A"] + "/api/classes", headers=INSTRUCTOR).json()["code"]
         yield {**bases, "code": code, "broker": broker, "where": where, "db": db, "procs": procs}
     finally:

@@ -21,7 +21,17 @@ import httpx
 import pytest
 import redis
 
-from tests.backend.lab_procs import agent, replica, running, start_redis, until
+from tests.backend.lab_procs import (
+    agent,
+    agent_ready,
+    replica,
+    replica_ready,
+    running,
+    start_agent,
+    start_redis,
+    start_replica,
+    until,
+)
 from tests.backend.streams import Stream
 from tests.conftest import INSTRUCTOR
 
@@ -30,8 +40,9 @@ from tests.conftest import INSTRUCTOR
 def lab(broker: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, object]]:
     """Replicas A and B and the rig agent r1, on the broker."""
     where = tmp_path_factory.mktemp("lab")
-    r1 = agent(broker, where, "r1")
-    (a, base_a), (b, base_b) = replica(broker, where, "A"), replica(broker, where, "B")
+    r1, a, b = start_agent(broker, where, "r1"), start_replica(broker, where, "A"), start_replica(broker, where, "B")
+    agent_ready(r1, broker, "r1")
+    (a, base_a), (b, base_b) = replica_ready(a), replica_ready(b)
     yield {"A": base_a, "B": base_b, "where": where, "broker": broker}
     for p in (a, b, r1):
         p.stop()
