@@ -13,7 +13,7 @@ import itertools
 import time
 from typing import Protocol
 
-__all__ = ["REAL", "Clock", "RealClock", "VirtualClock"]
+__all__ = ["REAL", "Clock", "JumpClock", "RealClock", "VirtualClock"]
 
 
 class Clock(Protocol):
@@ -41,6 +41,28 @@ class RealClock:
 
 
 REAL: Clock = RealClock()
+
+
+class JumpClock(RealClock):
+    """The machine's clocks, moved on at once by ``jump``: for an end-to-end test whose sockets, rig processes
+    and hand-overs run on the wall while the lab's own deadlines (a 10-minute slot, a call, a grace) are jumped
+    over, instead of waited for. Its sleeps are real ones (its loop serves real I/O); both clocks move together.
+    A jump is one float's assignment, so any thread may make it (a test beside the server's loop)."""
+
+    def __init__(self) -> None:
+        self.offset_s = 0.0
+
+    def now(self) -> float:
+        return time.monotonic() + self.offset_s
+
+    def wall(self) -> float:
+        return time.time() + self.offset_s
+
+    def jump(self, seconds: float) -> None:
+        """Move both clocks ``seconds`` on (never back: a monotonic clock does not go back)."""
+        if not seconds >= 0:
+            raise ValueError(f"a jump of {seconds} s: a clock only moves on")
+        self.offset_s += seconds
 
 
 class VirtualClock:

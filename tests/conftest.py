@@ -18,6 +18,7 @@ from typing import Any
 import httpx
 import pytest
 
+from backend.clock import REAL, Clock
 from backend.settings import Settings
 from backend.web.app import create_app
 from backend.web.serve import make_server
@@ -121,8 +122,9 @@ def warm(base: str, timeout_s: float = 90.0) -> dict[str, object]:
 
 
 @contextmanager
-def running_server(data_dir: Path, **settings: object) -> Iterator[str]:
-    """The app on a real uvicorn, started exactly as ``gantry-lab serve`` starts it, on a free port."""
+def running_server(data_dir: Path, clock: Clock = REAL, **settings: object) -> Iterator[str]:
+    """The app on a real uvicorn, started exactly as ``gantry-lab serve`` starts it, on a free port; ``clock``: its
+    lab's time (a ``JumpClock`` a test moves past a slot's or a call's end instead of waiting for it)."""
     settings.setdefault("instructor_key", INSTRUCTOR_KEY)
     # this server shares the test process (and its GIL) with pytest, its collector and the tests' own clients: a
     # stall of that process is not the product's web server going silent (CI saw a sweep's rig cut at 1 s of it).
@@ -131,7 +133,7 @@ def running_server(data_dir: Path, **settings: object) -> Iterator[str]:
     # the twin's rig processes and the design workers forked from the tests' warm parent (pytest_configure):
     # milliseconds each instead of a fresh interpreter's seconds; `gantry-lab serve` in test_cli spawns them
     settings.setdefault("start_method", "forkserver")
-    server, sock = make_server(create_app(Settings(data_dir=data_dir, **settings)),  # type: ignore[arg-type]
+    server, sock = make_server(create_app(Settings(data_dir=data_dir, **settings), clock),  # type: ignore[arg-type]
                                "127.0.0.1", 0, log_level="warning")
     port = sock.getsockname()[1]
     thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)

@@ -8,7 +8,6 @@ import logging
 import os
 import secrets
 import sys
-import time
 import uuid
 from typing import Any
 
@@ -17,6 +16,7 @@ from gantry_core.sip import sip_params, sip_rig
 from gantry_core.twin import RigConfig
 
 from ..broker.replica import Broker
+from ..clock import REAL, Clock
 from ..errors import LabError, NotFound, NotSignedIn, SessionStateError, unprocessable
 from ..rig.errors import Refused
 from ..rig.link import RigLink
@@ -37,8 +37,11 @@ log = logging.getLogger("gantry.lab")
 
 
 class Lab:
-    def __init__(self, settings: Settings) -> None:
+    def __init__(self, settings: Settings, clock: Clock = REAL) -> None:
+        """``clock``: the lab's time (its queue's slots and calls, bookings, sessions' activity, sign-in limits);
+        the rig processes keep the machine's own."""
         self.settings = settings
+        self.clock = clock
         self.sessions: dict[str, Session] = {}
         self.storage: Storage | None = None
         self.twin_link: RigLink | None = None
@@ -61,13 +64,14 @@ class Lab:
         self.db = Database(self.settings.database or self.settings.db_path)
         self.storage = Storage(self.db, max_pending_chunks=self.settings.storage_buffer_chunks)
         self.runs = RunManager(RunStore(self.db), board=self.board)
-        self.people = await asyncio.to_thread(People, self.db, self.settings.instructor_key)
+        self.people = await asyncio.to_thread(People, self.db, self.settings.instructor_key, self.clock)
         if self.people.new_key:  # the one time it is shown: only its hash is kept
             print(f"instructor key (shown once; kept hashed in {self.db}; set GANTRY_INSTRUCTOR_KEY "
                   f"to choose your own): {self.people.new_key}", file=sys.stderr, flush=True)
         s = self.settings
-        self.bookings = Bookings(self.db)
-        self.turns = (Turns(self, s.rig_id, s.slot_s, s.turn_timeout_s, self.bookings, grace_s=s.turn_grace_s)
+        self.bookings = Bookings(self.db, self.clock)
+        self.turns = (Turns(self, s.rig_id, s.slot_s, s.turn_timeout_s, self.bookings, grace_s=s.turn_grace_s,
+                            clock=self.clock)
                       if s.backend == "quanser" else None)
         self.twin_link = self._link("sim")  # twin sessions share one rig process, started now (imports take ~2 s)
         if s.broker:
@@ -178,7 +182,7 @@ class Lab:
             raise_refused(exc)
         session = Session(sid, secrets.token_urlsafe(24), link, Hub(self.loop), self.storage, owner, reply["session"],
                           params=rig_params or GantryParams(), rig=sip_rig(self.rig()) if kind == "ip02_sip" else self.rig(),
-                          speed=s.twin_speed if backend == "sim" else 1.0)
+                          speed=s.twin_speed if backend == "sim" else 1.0, clock=self.clock)
         self.sessions[sid] = session
         self._prune()
         await self._own(session)
@@ -218,7 +222,7 @@ class Lab:
             raise_refused(exc)
         assert self.loop is not None and self.storage is not None
         session = Session(sid, secrets.token_urlsafe(24), link, Hub(self.loop), self.storage, owner, reply["session"],
-                          params=params or GantryParams(), rig=rig, rig_id=rig_id)
+                          params=params or GantryParams(), rig=rig, rig_id=rig_id, clock=self.clock)
         self.sessions[sid] = session
         self.broker.publish_session(sid, {"rig": rig_id, "owner": owner, "token_sha256": session.token_sha256,
                                           "home": self.broker.replica_id, "described": reply["session"],
@@ -240,7 +244,7 @@ class Lab:
             return None
         session = Session(sid, "", self.broker.link(rec["rig"]), Hub(self.loop), self.storage, rec["owner"],
                           rec["described"], params=rec["params"], rig=RigConfig(**rec["limits"]), rig_id=rec["rig"],
-                          mirror=True, token_sha256=rec["token_sha256"])
+                          mirror=True, token_sha256=rec["token_sha256"], clock=self.clock)
         broker = self.broker
         session.on_operated = lambda: broker.operated(sid)
         self.sessions[sid] = session
@@ -288,7 +292,7 @@ class Lab:
     async def _expire_idle(self) -> None:
         while True:
             await asyncio.sleep(1.0)
-            now = time.monotonic()
+            now = self.clock.now()
             for session in list(self.sessions.values()):
                 if session.state is State.CLOSED or session.mirror:  # a mirror's own replica expires it
                     continue
@@ -309,7 +313,7 @@ class Lab:
     def queue(self, rig_id: str) -> RigQueue:
         q = self.queues.get(rig_id)
         if q is None:
-            q = self.queues[rig_id] = RigQueue(self, rig_id)
+            q = self.queues[rig_id] = RigQueue(self, rig_id, self.clock)
         return q
 
     async def _tick_queues(self) -> None:

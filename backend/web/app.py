@@ -9,6 +9,7 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 
 from .. import __version__
+from ..clock import REAL, Clock
 from ..schemas.common import ErrorOut
 from ..settings import Settings
 from . import errors, static
@@ -24,7 +25,8 @@ COMMON_ERRORS: dict[int | str, dict[str, object]] = {
 }
 
 
-def create_app(settings: Settings | None = None) -> FastAPI:
+def create_app(settings: Settings | None = None, clock: Clock = REAL) -> FastAPI:
+    """The app; ``clock``: its lab's time (``backend.clock``: tests pass one they can move on)."""
     settings = settings or Settings()
 
     @asynccontextmanager
@@ -33,7 +35,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         from .pool import DesignPool
 
         settings.data_dir.mkdir(parents=True, exist_ok=True)
-        lab = Lab(settings)
+        lab = Lab(settings, clock)
         app.state.lab = lab
         app.state.pool = DesignPool(settings.design_workers, settings.design_queue, settings.start_method)
         app.state.pool.warm()

@@ -5,7 +5,9 @@ from __future__ import annotations
 import asyncio
 import time
 
-from backend.clock import REAL, VirtualClock
+import pytest
+
+from backend.clock import REAL, JumpClock, VirtualClock
 
 
 def test_virtual_sleepers_wake_in_order_at_their_deadlines() -> None:
@@ -58,3 +60,17 @@ def test_a_cancelled_sleeper_does_not_hold_the_clock() -> None:
 def test_the_real_clock_is_the_machines() -> None:
     assert abs(REAL.wall() - time.time()) < 1.0
     assert abs(REAL.now() - time.monotonic()) < 1.0
+
+
+def test_a_jump_clock_keeps_the_machines_pace_and_jumps_both_clocks_on() -> None:
+    clock = JumpClock()
+    m0, w0 = clock.now() - time.monotonic(), clock.wall() - time.time()
+    assert m0 == pytest.approx(0.0, abs=0.05) and w0 == pytest.approx(0.0, abs=0.05)
+    clock.jump(600.0)  # a ten-minute slot, at once
+    assert clock.now() - time.monotonic() == pytest.approx(600.0, abs=0.05)
+    assert clock.wall() - time.time() == pytest.approx(600.0, abs=0.05)
+    with pytest.raises(ValueError, match="only moves on"):
+        clock.jump(-1.0)
+    with pytest.raises(ValueError, match="only moves on"):
+        clock.jump(float("nan"))
+    assert clock.offset_s == 600.0

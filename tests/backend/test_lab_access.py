@@ -9,6 +9,7 @@ from typing import Any
 import httpx
 import pytest
 
+from backend.clock import JumpClock
 from backend.lab.people import People
 
 from ..conftest import INSTRUCTOR, running_server
@@ -97,16 +98,21 @@ def test_classes_and_joining_answer_each_mistake_with_its_own_status(tmp_path):
         assert twin.status_code == 201
 
 
-# the board's slot and call, on the wall clock (the queue's rules in virtual time: tests/backend/test_turns.py):
-# wide enough that a loaded 2-core machine fits a test's steps in a slot and a called student's first request in
-# the call (at 4 s and 3 s it did not always), short enough that the tests that wait for a lapse are quick
-SLOT_S = 10.0
-CALL_S = 6.0
+# the board's slot and call, a class's: nothing lapses by itself while a test's steps run on a loaded machine; a
+# test that wants a slot or a call over jumps the lab's clock past it (the queue's rules in virtual time:
+# tests/backend/test_turns.py)
+SLOT_S = 600.0
+CALL_S = 120.0
 
 
 @pytest.fixture
-def lab(fake_quanser, tmp_path):
-    with running_server(tmp_path, backend="quanser", slot_s=SLOT_S, turn_timeout_s=CALL_S) as base, \
+def clock() -> JumpClock:
+    return JumpClock()
+
+
+@pytest.fixture
+def lab(fake_quanser, tmp_path, clock):
+    with running_server(tmp_path, clock, backend="quanser", slot_s=SLOT_S, turn_timeout_s=CALL_S) as base, \
             httpx.Client(base_url=base, timeout=60) as c:
         code = c.post("/api/classes", headers=INSTRUCTOR).json()["code"]
         yield c, base, code, fake_quanser
@@ -145,7 +151,7 @@ def test_the_board_is_a_students_or_the_instructors_and_nobody_drives_anothers(l
     assert ticket(c, queued.json()["ticket"], ada)["operator_token"] is None
 
 
-def test_the_queue_serves_in_order_expires_slots_skips_the_absent_and_extends_only_while_nobody_waits(lab):
+def test_the_queue_serves_in_order_expires_slots_skips_the_absent_and_extends_only_while_nobody_waits(lab, clock):
     c, base, code, _ = lab
     ada, bob, cy, dee = (student(c, code, n) for n in ("Ada", "Bob", "Cy", "Dee"))
     a = c.post("/api/rigs/board/queue", headers=ada).json()
@@ -156,12 +162,14 @@ def test_the_queue_serves_in_order_expires_slots_skips_the_absent_and_extends_on
     assert next(r for r in c.get("/api/rigs").json() if r["kind"] == "quanser")["queue_length"] == 2
     op = Stream(base, a["session_id"], a["operator_token"])  # Ada operates; her slot runs out
     try:
+        clock.jump(SLOT_S)
         over = until(c, a["ticket"], ada, "done", 30)
         assert "slot is over" in over["reason"]
     finally:
         op.close()
     got_b = until(c, b["ticket"], bob, "granted")  # Bob is called and never shows up: his turn passes
     assert ticket(c, cc["ticket"], cy)["position"] == 1
+    clock.jump(CALL_S)
     gone = until(c, b["ticket"], bob, "expired", 30)
     assert f"nobody operated the rig within {CALL_S:g} s" in gone["reason"]
     assert c.get(f"/api/sessions/{got_b['session_id']}").json()["state"] == "closed"
@@ -272,7 +280,7 @@ def iso(wall: float) -> str:
     return datetime.fromtimestamp(wall, tz=UTC).isoformat()
 
 
-def test_bookings_refuse_overlaps_and_bad_slots_and_go_ahead_of_the_queue(lab):
+def test_bookings_refuse_overlaps_and_bad_slots_and_go_ahead_of_the_queue(lab, clock):
     c, base, code, _ = lab
     ada, bob, cy = (student(c, code, n) for n in ("Ada", "Bob", "Cy"))
     now = time.time()
@@ -311,11 +319,12 @@ def test_bookings_refuse_overlaps_and_bad_slots_and_go_ahead_of_the_queue(lab):
     op_b = Stream(base, b["session_id"], b["operator_token"])
     try:
         cc = c.post("/api/rigs/board/queue", headers=cy).json()
-        soon = time.time()
+        soon = clock.wall()
         r = c.post("/api/bookings", json={"rig_id": "board", "start": iso(soon + 4), "end": iso(soon + 24)}, headers=ada)
         assert r.status_code == 201, r.text
         a = c.post("/api/rigs/board/queue", headers=ada).json()
         assert (ticket(c, cc["ticket"], cy)["position"], a["position"]) == (1, 2)
+        clock.jump(4.0)  # Ada's booking begins
         ended = until(c, b["ticket"], bob, "done", 30)
         assert "booked from now by Ada" in ended["reason"]
     finally:
@@ -323,7 +332,7 @@ def test_bookings_refuse_overlaps_and_bad_slots_and_go_ahead_of_the_queue(lab):
     got = until(c, a["ticket"], ada, "granted")  # Ada, booked, goes ahead of Cy
     op_a = Stream(base, got["session_id"], got["operator_token"])
     try:
-        assert got["slot_left_s"] == pytest.approx(24 - (time.time() - soon), abs=2.5)  # to her booking's end (past a slot)
+        assert got["slot_left_s"] == pytest.approx(24 - (clock.wall() - soon), abs=2.5)  # to her booking's end (past a slot)
         assert ticket(c, cc["ticket"], cy)["state"] == "waiting"
     finally:
         op_a.close()
