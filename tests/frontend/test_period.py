@@ -12,13 +12,16 @@ from typing import Any
 import httpx
 import pytest
 
+from backend.clock import JumpClock
+
 from ..backend.conftest import commissioned
+from ..backend.lab_procs import until as lab_until
 from ..backend.test_lab_access import ticket, until
 from ..conftest import INSTRUCTOR, INSTRUCTOR_KEY, running_server
 from .conftest import VIEW
 
-GRACE_S = 8.0  # a reload of the page on this loaded VM takes 2-4 s: the grace is twice that and more
-SLOT_S = 60.0  # longer than any turn here lasts, so that only what the test does ends a turn
+GRACE_S = 60.0  # a class's: the lab's clock jumps past it where the test wants it over (a reload takes 2-4 s)
+SLOT_S = 1200.0  # the default, longer than any turn here lasts and its jumps: only what the test does ends a turn
 BOARD = "q2_usb:0 (emulated)"
 SERIOUS = ("end_stop", "watchdog", "plant_error", "stall", "rig_lost")
 
@@ -36,16 +39,17 @@ def text(pg: Any, sel: str, part: str, timeout_ms: float = 30_000) -> None:
 def period(tmp_path, monkeypatch):
     commissioned(tmp_path, BOARD)  # the emulated board passed commissioning: the hand-over centres the cart
     # the board's clock in lockstep: no stall of this VM can expire its watchdog, so a trip or a flag is the
-    # queue's own (the grace and the slots are still the server's wall clock)
+    # queue's own; the lab's clock is one the test jumps past a grace instead of waiting for it
     monkeypatch.setenv("GANTRY_HIL_DOUBLE_LOCKSTEP", "1")
     monkeypatch.setenv("GANTRY_HIL_DOUBLE_SPEED", "8")
-    with running_server(tmp_path, backend="quanser", quanser_sdk="emulated", slot_s=SLOT_S, turn_timeout_s=30.0,
-                        turn_grace_s=GRACE_S) as base, httpx.Client(base_url=base, timeout=60) as c:
-        yield c, base, c.post("/api/classes", headers=INSTRUCTOR).json()["code"]
+    clock = JumpClock()
+    with running_server(tmp_path, clock, backend="quanser", quanser_sdk="emulated", slot_s=SLOT_S,
+                        turn_timeout_s=30.0, turn_grace_s=GRACE_S) as base, httpx.Client(base_url=base, timeout=60) as c:
+        yield c, base, c.post("/api/classes", headers=INSTRUCTOR).json()["code"], clock
 
 
 def test_a_class_period_queue_hand_over_closed_tab_reload_booking_and_the_instructors_stop(browser, period):
-    c, base, code = period
+    c, base, code, clock = period
     errors: list[str] = []
     contexts: list[Any] = []
 
@@ -125,10 +129,11 @@ def test_a_class_period_queue_hand_over_closed_tab_reload_booking_and_the_instru
         # Bob closes his tab: after the grace (not before), the turn passes to Cy
         contexts.remove(bob.context)
         bob.context.close()
-        gone = time.monotonic()
+        lab_until(lambda: not c.get(f"/api/sessions/{b_sid}").json()["operator_connected"], 20)
+        time.sleep(1.0)  # two of the queue's half-second looks find him gone: it is still his turn
+        assert ticket(c, b_ticket, who["Bob"])["state"] == "granted" and board(c)["holder"]["name"] == "Bob"
+        clock.jump(GRACE_S)
         c_sid = operating(cy)
-        waited = time.monotonic() - gone
-        assert waited >= GRACE_S - 0.5, waited  # the lower bound only: how long after it is this VM's load
         assert c_sid not in (a_sid, b_sid)
         over = ticket(c, b_ticket, who["Bob"])
         assert over["state"] == "expired" and f"gone for {GRACE_S:g} s" in over["reason"], over
@@ -137,7 +142,6 @@ def test_a_class_period_queue_hand_over_closed_tab_reload_booking_and_the_instru
 
         # Cy reloads her page within the grace: the page finds her turn again, and it outlasts a whole grace
         cy.reload()
-        reloaded = time.monotonic()
         ready(cy)
         operating(cy, c_sid)
         text(cy, "#turn-info", "your turn")
@@ -147,11 +151,11 @@ def test_a_class_period_queue_hand_over_closed_tab_reload_booking_and_the_instru
         ada.click("#start-hw")
         text(ada, "#turn-info", "place 1")
         ada.wait_for_function(f"window.gantry.live.session && window.gantry.live.session.id === '{c_sid}'")
-        while time.monotonic() < reloaded + GRACE_S + 1.0:  # past the grace since the reload's close: still Cy's
-            assert ticket(c, c_ticket, who["Cy"])["state"] == "granted"
-            time.sleep(0.25)
+        clock.jump(GRACE_S + 1.0)  # past a grace since the reload's close: still Cy's, her page there again
+        time.sleep(1.0)  # two of the queue's looks
+        assert ticket(c, c_ticket, who["Cy"])["state"] == "granted"
         assert board(c)["holder"]["name"] == "Cy"
-        now = datetime.now(UTC)
+        now = datetime.fromtimestamp(clock.wall(), UTC)
         booked = c.post("/api/bookings", json={"rig_id": "board", "start": now.isoformat(),
                                                "end": (now + timedelta(minutes=10)).isoformat()}, headers=who["Ada"])
         assert booked.status_code == 201, booked.text
