@@ -93,7 +93,10 @@ def main(channel: Any, cfg: WorkerConfig) -> None:
     # watchdog cuts the motor after 100 ms of a stalled loop
     gc.collect()
     gc.freeze()
-    out = Outbox(channel)
+    # 20 s of the wall's samples waiting for a slow or stalled server (500 chunks of 40 at 1 kHz), for a twin run
+    # faster than real time too, up to 4x (2,000 chunks at most, as the server's own storage buffer): at 20x, 500
+    # chunks were a second of the wall, and a loaded machine's test server once stalled its reader longer
+    out = Outbox(channel, max_chunks=int(500 * min(max(cfg.twin_speed, 1.0), 4.0)))
     out.control({"type": "ready"})  # the kernels are loaded: the server may call itself warm
     watch = ServerWatch(cfg.server_timeout_s, cfg.server_pid)
     sessions: dict[str, RigSession] = {}
