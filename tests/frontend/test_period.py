@@ -5,7 +5,6 @@ booking takes it; the instructor stops one session from the room; at the end the
 
 from __future__ import annotations
 
-import time
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
@@ -85,6 +84,13 @@ def test_a_class_period_queue_hand_over_closed_tab_reload_booking_and_the_instru
         assert sid is None or got == sid
         return str(got)
 
+    def looks(asker: dict[str, str], theirs: str) -> None:
+        """Two of the queue's looks at its holder now, not its half-second ticks waited for: a waiting student
+        asking again gets the same ticket, and each ask has the queue look (``Turns.join``: ``poke``)."""
+        for _ in range(2):
+            again = c.post("/api/rigs/board/queue", headers=asker)
+            assert again.status_code in (200, 201) and again.json()["ticket"] == theirs, again.text
+
     try:
         room = page("/instructor")
         room.fill("#key", INSTRUCTOR_KEY)
@@ -130,9 +136,11 @@ def test_a_class_period_queue_hand_over_closed_tab_reload_booking_and_the_instru
         contexts.remove(bob.context)
         bob.context.close()
         lab_until(lambda: not c.get(f"/api/sessions/{b_sid}").json()["operator_connected"], 20)
-        time.sleep(1.0)  # two of the queue's half-second looks find him gone: it is still his turn
+        looks(who["Cy"], c_ticket)  # the queue's looks find him gone
+        clock.jump(GRACE_S - 1.0)
+        looks(who["Cy"], c_ticket)  # gone for all but a second of the grace: it is still his turn
         assert ticket(c, b_ticket, who["Bob"])["state"] == "granted" and board(c)["holder"]["name"] == "Bob"
-        clock.jump(GRACE_S)
+        clock.jump(1.0)
         c_sid = operating(cy)
         assert c_sid not in (a_sid, b_sid)
         over = ticket(c, b_ticket, who["Bob"])
@@ -152,7 +160,7 @@ def test_a_class_period_queue_hand_over_closed_tab_reload_booking_and_the_instru
         text(ada, "#turn-info", "place 1")
         ada.wait_for_function(f"window.gantry.live.session && window.gantry.live.session.id === '{c_sid}'")
         clock.jump(GRACE_S + 1.0)  # past a grace since the reload's close: still Cy's, her page there again
-        time.sleep(1.0)  # two of the queue's looks
+        looks(who["Ada"], ada.evaluate("window.gantry.turn.ticket.ticket"))
         assert ticket(c, c_ticket, who["Cy"])["state"] == "granted"
         assert board(c)["holder"]["name"] == "Cy"
         now = datetime.fromtimestamp(clock.wall(), UTC)
