@@ -15,6 +15,7 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from multiprocessing.context import ForkServerContext, SpawnContext
+from typing import Literal, get_args
 
 # The two ways a child starts (Settings.start_method, GANTRY_START_METHOD):
 # - "spawn" (the default): a fresh interpreter each, that imports numpy, numba, python-control and the twin and
@@ -24,7 +25,8 @@ from multiprocessing.context import ForkServerContext, SpawnContext
 #   from numba's cache), which blocks the thread starting it; a child sees the environment as it was when the
 #   parent started, so a board's rig process (its SDK's library path, the board double's settings) is always
 #   spawned, whatever the setting (backend.rig.link).
-START_METHODS = ("spawn", "forkserver")
+StartMethod = Literal["spawn", "forkserver"]
+START_METHODS: tuple[str, ...] = get_args(StartMethod)
 PRELOAD = ["backend.preload"]
 
 

@@ -8,6 +8,8 @@ from typing import TYPE_CHECKING, Literal
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from .children import StartMethod
+
 if TYPE_CHECKING:
     from gantry_core.twin import RigConfig
 
@@ -82,7 +84,7 @@ class Settings(BaseSettings):
     replica_id: str = Field("", pattern=r"^[A-Za-z0-9_-]{0,40}$", description="this replica's name (default: random)")
     design_workers: int = Field(1, ge=1, le=64)
     design_queue: int = Field(4, ge=0, le=1000)
-    start_method: Literal["spawn", "forkserver"] = Field(
+    start_method: StartMethod = Field(
         "spawn", description="how the twin's rig processes and the design workers start: spawn (a fresh "
                              "interpreter each, seconds) or forkserver (forks of one parent that imported and warmed "
                              "the twin once: milliseconds each, after that parent's own warm-up)")
