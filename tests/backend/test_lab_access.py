@@ -234,7 +234,8 @@ def test_between_two_students_the_cart_goes_back_to_its_start_and_a_serious_trip
         op.close()
     board = next(r for r in c.get("/api/rigs").json() if r["kind"] == "quanser")
     assert board["state"] == "tripped" and board["flag"].startswith("watchdog")
-    time.sleep(1.0)  # two of the queue's half-second ticks
+    for _ in range(2):  # two of the queue's looks now (each ask again is one: Turns.join), not two ticks slept for
+        assert c.post("/api/rigs/board/queue", headers=ada).json()["ticket"] == ada2["ticket"]
     assert ticket(c, ada2["ticket"], ada)["state"] == "waiting"  # nobody is called onto a flagged rig
     assert c.post("/api/rigs/board/clear", headers=ada).status_code == 403
     assert c.post("/api/rigs/board/clear", headers=INSTRUCTOR).status_code == 200
