@@ -1,5 +1,6 @@
 // The live session: websocket stream, operator/observer role, state and events; the live strips and the rig
-// drawn at the display's frame rate (requestAnimationFrame), from the full-rate samples kept here.
+// drawn at the display's frame rate (requestAnimationFrame), from the full-rate samples kept here; for a
+// reader who asked their system for less motion (prefers-reduced-motion), four times a second instead.
 import { post } from "./api.js";
 import { RigView, stateAt } from "./rig.js";
 import { StripChart } from "./strip.js";
@@ -7,6 +8,10 @@ import { StripChart } from "./strip.js";
 const WINDOW_S = 30;
 const KEEP_S = 600; // samples kept in the page for the live charts (pause never loses data)
 const LAG_S = 0.08; // the rig is drawn this far behind the newest sample, so there is a sample either side
+// prefers-reduced-motion: the strips step and the cart moves four times a second, not scrolling at the frame
+// rate (WCAG 2.3.3); the page then draws a sixteenth of the frames (a headless browser's CPU in the tests too)
+const REDUCED_FRAME_MS = 250;
+const REDUCED = window.matchMedia("(prefers-reduced-motion: reduce)");
 
 export class Live {
   constructor() {
@@ -127,7 +132,11 @@ export class LiveView {
     this.shown = null; // the session time the rig shows (runs at the stream's rate, LAG_S behind)
     this.wall = null;
     new ResizeObserver(() => this.invalidate()).observe(document.getElementById("live"));
-    const tick = (now) => { this.frames++; this.frame(now); requestAnimationFrame(tick); };
+    this.drawn = -Infinity; // when the last frame was drawn (ms, the frame clock)
+    const tick = (now) => {
+      if (!REDUCED.matches || now - this.drawn >= REDUCED_FRAME_MS - 1) { this.drawn = now; this.frames++; this.frame(now); }
+      requestAnimationFrame(tick);
+    };
     requestAnimationFrame(tick);
   }
 

@@ -214,6 +214,9 @@ class CspBypassing:
 
     def new_context(self, **options: object) -> object:
         options.setdefault("bypass_csp", True)
+        # a reader who asked for less motion: the live view draws 4 frames a second, not 60 (36 % of a core for
+        # Chromium with a live session, 21 % so); test_layout checks both rates, and benchmarks/page.py the 60 fps
+        options.setdefault("reduced_motion", "reduce")
         context = self._browser.new_context(**options)  # type: ignore[attr-defined]
         context.on("page", self._watch)
         return context

@@ -204,6 +204,26 @@ def test_the_live_view_draws_by_columns_and_the_rig_only_when_it_moves(page):
     page.evaluate("window.gantry.live.command({type: 'stop'})")
 
 
+def test_the_live_view_draws_at_the_frame_rate_or_four_times_a_second_for_less_motion(page):
+    ensure_session(page)
+    view = "window.gantry.view"
+
+    def rate(seconds: float = 2.0) -> float:
+        f0 = page.evaluate(f"{view}.frames")
+        page.wait_for_timeout(1000 * seconds)
+        return (page.evaluate(f"{view}.frames") - f0) / seconds
+
+    try:
+        page.emulate_media(reduced_motion="no-preference")
+        full = rate()
+        page.emulate_media(reduced_motion="reduce")  # (the tests' contexts ask for less motion)
+        less = rate()
+    finally:
+        page.emulate_media(reduced_motion="reduce")
+    assert full >= 10, full  # headless Chromium draws 60 a second on a quiet machine, fewer on a loaded one
+    assert 2 <= less <= 4.5, less
+
+
 def test_the_bode_plots_share_one_frequency_axis_and_presets_carry_units(page):
     tab(page, "part2")
     page.wait_for_function("document.getElementById('chart-bode').layout")
