@@ -19,7 +19,8 @@ from pathlib import Path
 import httpx
 import redis
 
-from tests.conftest import INSTRUCTOR, cli_env, free_port, new_database, warm
+from backend.clock import JumpClock
+from tests.conftest import INSTRUCTOR, cli_env, free_port, new_database, running_server, warm
 
 COMMAND = Path(sys.executable).parent / "gantry-lab"
 
@@ -109,23 +110,29 @@ def agent_ready(p: Proc, url: str, rig_id: str) -> Proc:
 @contextlib.contextmanager
 def queue_lab(broker: str, postgres: str, where: Path, slot_s: float, call_s: float) -> Iterator[dict[str, object]]:
     """Replicas A and B on one new PostgreSQL database and the broker, the twin rig agent q1 with its slot, and a
-    class made on A: the replicas' URLs, the class code and where it all is."""
+    class made on A: the replicas' URLs, the class code, the lab's clock and where it all is.
+
+    The agent is a real ``gantry-lab rig`` process. The replicas are real servers (uvicorn, the app as
+    ``gantry-lab serve --broker`` makes it) in the test's process, sharing one ``JumpClock``: the queue's
+    slot ends and calls are wall-clock seconds both replicas read, so a jump of the clock moves them on
+    alike, and a test jumps past a call or a slot instead of waiting for it. (test_broker.py and
+    test_broker_faults.py have replicas as processes of their own, killed, frozen and cut off.)"""
     db = new_database(postgres)
-    # started side by side (three interpreters' imports and warm-ups on both cores), then waited for
-    procs: list[Proc] = [start_agent(broker, where, "q1", GANTRY_SLOT_S=str(slot_s))]
-    bases = {}
+    clock = JumpClock()
+    q1 = start_agent(broker, where, "q1", GANTRY_SLOT_S=str(slot_s))  # its interpreter starts beside the replicas
     try:
-        for name in ("A", "B"):
-            procs.append(start_replica(broker, where, name, "--database", db, GANTRY_REPLICA_ID=name,
-                                       GANTRY_TURN_TIMEOUT_S=str(call_s)))
-        agent_ready(procs[0], broker, "q1")
-        for name, p in zip(("A", "B"), procs[1:], strict=True):
-            bases[name] = replica_ready(p)[1]
-        code = httpx.post(bases["A"] + "/api/classes", headers=INSTRUCTOR).json()["code"]
-        yield {**bases, "code": code, "broker": broker, "where": where, "db": db, "procs": procs}
+        with contextlib.ExitStack() as stack:
+            bases = {name: stack.enter_context(running_server(
+                where / name, clock, broker=broker, database=db, replica_id=name, turn_timeout_s=call_s,
+                turn_grace_s=3600.0))  # the holders here speak HTTP, no page open: not what ends their turns
+                for name in ("A", "B")}
+            agent_ready(q1, broker, "q1")
+            for base in bases.values():
+                warm(base)
+            code = httpx.post(bases["A"] + "/api/classes", headers=INSTRUCTOR).json()["code"]
+            yield {**bases, "code": code, "broker": broker, "where": where, "db": db, "clock": clock}
     finally:
-        for p in procs:
-            p.stop()
+        q1.stop()
 
 
 def join(base: str, code: str, name: str) -> dict[str, str]:

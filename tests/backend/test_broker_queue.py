@@ -1,5 +1,7 @@
 """The queue of a rig agent's rig, shared by two web replicas through one real Redis, with the students in one
-real PostgreSQL (a token issued by one replica is known to the other). Each is a real ``gantry-lab`` process.
+real PostgreSQL (a token issued by one replica is known to the other). The agent is a real ``gantry-lab rig``
+process; the replicas are real servers sharing one lab clock that the tests jump past a call or a slot
+(lab_procs.queue_lab), with a class's times: a 10-minute slot, a 2-minute call.
 
 The queue's rules are the board's (tests/backend/test_lab_access.py has them on one server's board); here they must hold
 whichever replica a student asks: a FIFO queue, a slot per turn (the rig's own, set on the agent), a call
@@ -24,15 +26,13 @@ from tests.backend.lab_procs import agent, join, listed, queue_lab, replica, run
 from tests.backend.streams import Stream
 from tests.conftest import INSTRUCTOR
 
-# wide enough for a loaded 2-core machine: Ada's steps fit in her slot, a called student's first request lands
-# within the call (at 8 s and 3 s they did not always)
-SLOT_S = 15.0
-CALL_S = 6.0  # the turn's timeout: a called student who does not operate the rig within it loses the turn
+SLOT_S = 600.0  # a class's: the tests jump the replicas' clock past it (no step here takes minutes)
+CALL_S = 120.0  # the turn's timeout: a called student who does not operate the rig within it loses the turn
 
 
 @pytest.fixture(scope="module")
 def qlab(broker: str, postgres: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, object]]:
-    """Replicas A and B on one PostgreSQL and the broker, and the twin rig agent q1 with an 8 s slot."""
+    """Replicas A and B on one PostgreSQL and the broker, their clock, and the twin rig agent q1 with its slot."""
     with queue_lab(broker, postgres, tmp_path_factory.mktemp("qlab"), SLOT_S, CALL_S) as lab:
         yield lab
 
@@ -46,6 +46,14 @@ def ticket(base: str, tid: str, who: dict[str, str]) -> dict[str, object]:
     return r.json()
 
 
+def looks(qlab: dict[str, object], who: dict[str, str], tid: str) -> None:
+    """The queue looks now, on both replicas (one is its clerk, one holds the turn), instead of its half-second
+    ticks being waited for: a student asking again gets the same ticket, and each ask has the queue look."""
+    for base in (str(qlab["A"]), str(qlab["B"])):
+        again = httpx.post(base + "/api/rigs/q1/queue", headers=who, timeout=10)
+        assert again.status_code in (200, 201) and again.json()["ticket"] == tid, again.text
+
+
 def home_of(url: str, sid: str) -> str:
     raw = redis.Redis.from_url(url).get(f"gantry:session:{sid}")
     assert raw is not None
@@ -53,7 +61,7 @@ def home_of(url: str, sid: str) -> str:
 
 
 def test_the_queue_of_an_agents_rig_serves_in_order_whichever_replica_is_asked(qlab):
-    a, b, code = str(qlab["A"]), str(qlab["B"]), str(qlab["code"])
+    a, b, code, clock = str(qlab["A"]), str(qlab["B"]), str(qlab["code"]), qlab["clock"]
     base = {"A": a, "B": b}
     ada, bob, cy = join(a, code, "Ada"), join(b, code, "Bob"), join(a, code, "Cy")
     # Ada takes the free rig at once on B: a turn of the queue (with its slot), not a bare session
@@ -95,7 +103,6 @@ def test_the_queue_of_an_agents_rig_serves_in_order_whichever_replica_is_asked(q
         assert extend.status_code == 409 and "2 student(s) wait" in extend.json()["detail"]
         left = httpx.delete(a + f"/api/sessions/{sid}", headers={"Authorization": f"Bearer {token}"}, timeout=70)
         assert left.status_code == 200, left.text
-        handed = time.monotonic()  # Bob is called after this
         assert abs(watch.x[-1]) < 0.01, watch.x[-1]  # centred by the hand-over before it closed
     finally:
         watch.close()
@@ -106,9 +113,13 @@ def test_the_queue_of_an_agents_rig_serves_in_order_whichever_replica_is_asked(q
     assert granted["operator_token"] and granted["slot_left_s"] > SLOT_S - 2.5  # type: ignore[operator]  # a slot of his own, not Ada's rest
     assert ticket(a, bob_t, cy)["operator_token"] is None
     assert ticket(a, cy_t, cy)["position"] == 1
-    gone = until(lambda: (v := ticket(a, bob_t, bob))["state"] != "granted" and v, CALL_S + 20, step_s=0.1)
+    clock.jump(CALL_S - 1.0)  # type: ignore[attr-defined]
+    looks(qlab, cy, cy_t)
+    assert ticket(a, bob_t, bob)["state"] == "granted"  # not before the call's time
+    clock.jump(1.0)  # type: ignore[attr-defined]
+    looks(qlab, cy, cy_t)
+    gone = until(lambda: (v := ticket(a, bob_t, bob))["state"] != "granted" and v, 10, step_s=0.05)
     assert gone["state"] == "expired" and "nobody operated" in gone["reason"]
-    assert time.monotonic() - handed > CALL_S - 1.5  # not before the call's time (a tick may call him as DELETE answers)
     # Cy is called; she operates through the replica that is not her session's: the call counts as answered
     mine = until(lambda: (v := ticket(b, cy_t, cy))["state"] == "granted" and v, 20, step_s=0.1)
     csid, ctoken = str(mine["session_id"]), str(mine["operator_token"])
@@ -116,10 +127,13 @@ def test_the_queue_of_an_agents_rig_serves_in_order_whichever_replica_is_asked(q
     beat = httpx.post(other + f"/api/sessions/{csid}/heartbeat", headers={"Authorization": f"Bearer {ctoken}"})
     assert beat.status_code == 200, beat.text
     assert httpx.post(other + f"/api/tickets/{cy_t}/extend", headers=cy, timeout=5).status_code == 200  # nobody waits
-    extended = time.monotonic()  # the slot's end is a whole slot from a moment before this
-    done = until(lambda: (v := ticket(other, cy_t, cy))["state"] != "granted" and v, SLOT_S + 20, step_s=0.1)
+    clock.jump(SLOT_S - 1.0)  # type: ignore[attr-defined]  # a whole slot from the extension: all but a second
+    looks(qlab, cy, cy_t)  # (the holder asking again is her granted ticket, and a look)
+    assert ticket(other, cy_t, cy)["state"] == "granted"
+    clock.jump(1.0)  # type: ignore[attr-defined]
+    looks(qlab, cy, cy_t)
+    done = until(lambda: (v := ticket(other, cy_t, cy))["state"] != "granted" and v, 10, step_s=0.05)
     assert done["state"] == "done" and "slot is over" in done["reason"], done
-    assert SLOT_S - 1.0 < time.monotonic() - extended < SLOT_S + 5.0  # a whole slot from the extension
     until(lambda: rig(a)["state"] == "free" and rig(b)["state"] == "free", 10, step_s=0.1)
     assert rig(a)["queue_length"] == 0
 
@@ -129,12 +143,12 @@ def iso(wall: float) -> str:
 
 
 def test_a_booking_of_an_agents_rig_comes_before_its_queue_on_every_replica(qlab):
-    a, b, code = str(qlab["A"]), str(qlab["B"]), str(qlab["code"])
+    a, b, code, clock = str(qlab["A"]), str(qlab["B"]), str(qlab["code"]), qlab["clock"]
     ivy, jo, hal = join(a, code, "Ivy"), join(b, code, "Jo"), join(a, code, "Hal")
     r = httpx.post(a + "/api/sessions", json={"rig": "q1"}, headers=ivy, timeout=20)
     assert r.status_code == 201, r.text
     tj = httpx.post(b + "/api/rigs/q1/queue", headers=jo, timeout=10).json()
-    start = time.time() + 6.0  # after the steps below, on a loaded machine too
+    start = clock.wall() + 60.0  # type: ignore[attr-defined]  # a minute from now: the clock jumps to it
     booked = httpx.post(b + "/api/bookings", json={"rig_id": "q1", "start": iso(start), "end": iso(start + 60)},
                         headers=hal, timeout=10)
     assert booked.status_code == 201, booked.text
@@ -143,15 +157,20 @@ def test_a_booking_of_an_agents_rig_comes_before_its_queue_on_every_replica(qlab
     assert overlap.status_code == 409 and "Hal" not in overlap.json()["detail"]  # a name is the instructor's to see
     # Ivy's turn (granted before the booking) ends where the booking begins
     ivy_t = str(httpx.get(a + "/api/rigs/q1/queue", headers=INSTRUCTOR).json()["holder"]["ticket"])
-    over = until(lambda: (v := ticket(b, ivy_t, ivy))["state"] != "granted" and v, 20, step_s=0.1)
+    clock.jump(start - 1.0 - clock.wall())  # type: ignore[attr-defined]
+    looks(qlab, jo, str(tj["ticket"]))
+    assert ticket(b, ivy_t, ivy)["state"] == "granted"  # not before the booking begins
+    clock.jump(1.0)  # type: ignore[attr-defined]
+    looks(qlab, jo, str(tj["ticket"]))
+    over = until(lambda: (v := ticket(b, ivy_t, ivy))["state"] != "granted" and v, 10, step_s=0.05)
     assert over["state"] == "done" and "booked from now by Hal" in over["reason"], over
-    assert start - 0.5 < time.time() < start + 5.0  # where the booking begins, before her slot's end (about +9 s)
+    assert clock.wall() < start + 5.0  # type: ignore[attr-defined]  # where the booking begins, not her slot's end
     # in the booked slot only its owner is called, though Jo waited first
     th = httpx.post(a + "/api/rigs/q1/queue", headers=hal, timeout=10).json()
     assert until(lambda: ticket(b, str(th["ticket"]), hal)["state"] == "granted", 20, step_s=0.1)
     assert ticket(a, str(tj["ticket"]), jo)["state"] == "waiting"
     assert httpx.delete(b + f"/api/tickets/{th['ticket']}", headers=hal, timeout=70).status_code == 200
-    time.sleep(1.0)  # two of the clerk's half-second ticks
+    looks(qlab, jo, str(tj["ticket"]))  # the clerk looks (on one replica or the other)
     assert ticket(a, str(tj["ticket"]), jo)["state"] == "waiting"  # the booking still runs
     assert httpx.delete(a + f"/api/bookings/{booked.json()['id']}", headers=hal, timeout=10).status_code == 200
     assert until(lambda: ticket(b, str(tj["ticket"]), jo)["state"] == "granted", 20, step_s=0.1)

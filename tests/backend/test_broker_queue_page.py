@@ -1,11 +1,11 @@
 """The page in the queue of a rig agent's rig, on the replica that is not the one that calls it: it watches the
-rig while it waits, hears its call, and operates the next session (real ``gantry-lab`` processes, one real
-Redis, one real PostgreSQL, a real Chromium).
+rig while it waits, hears its call, and operates the next session (a real ``gantry-lab rig`` agent, two real
+replicas (lab_procs.queue_lab), one real Redis, one real PostgreSQL, a real Chromium).
 
-The lab is its own, not test_broker_queue's: there a called student has 3 s to operate the rig (its test of
-a call nobody answers waits for it), which a browser on a loaded 2-core machine can miss (CI's failure of
-stop 33: the page was still not operating 20 s after the call). Here the call waits 30 s, as a class's would
-wait a minute, and the slot lasts long enough to end the turn from the page.
+The lab is its own, not test_broker_queue's: there the clock jumps past a call nobody answers. Here nothing
+jumps: the call waits 30 s of the wall, as a class's would wait a minute, for a browser on a loaded 2-core
+machine to answer it (CI's failure of stop 33, with a 3 s call: the page was still not operating 20 s after
+it), and the slot lasts long enough to end the turn from the page.
 """
 
 from __future__ import annotations
