@@ -103,7 +103,8 @@ def test_sine_predicted_to_leave_the_window_is_refused_with_its_travel(session):
 def test_worn_twin_trips_the_window_before_the_stop_then_409_until_reset(tmp_path):
     """The rig's physics differ from the model its envelope predicts with (B_eq 2 instead of 5.4): the
     prediction lets a 6 V, 3 rad/s sine through, the window and its coasting guard stop the cart in time."""
-    with running_server(tmp_path, twin_overrides={"B_eq": 2.0}) as base, httpx.Client(base_url=base, timeout=30) as c:
+    with running_server(tmp_path, twin_overrides={"B_eq": 2.0}, twin_speed=4.0) as base, \
+            httpx.Client(base_url=base, timeout=30) as c:
         s = c.post("/api/sessions", json={"backend": "sim"}).json()
         st = Stream(base, s["id"], s["operator_token"])
         h = auth(s["operator_token"])

@@ -19,6 +19,7 @@ TABLE5 = [40.13, -63.95, 19.30, 2.16]
 def tapped(tmp_path, overrides, **settings):  # type: ignore[no-untyped-def]
     """Regulate, tap, watch for 3 s of session time: (the tap's time, the stream's shadow_residual events, the
     shadow messages)."""
+    settings.setdefault("twin_speed", 4.0)  # the twin's seconds at 4 a second: its physics are the same
     with running_server(tmp_path, twin_overrides=overrides, **settings) as base, \
             httpx.Client(base_url=base, timeout=30) as c:
         s = c.post("/api/sessions", json={}).json()
