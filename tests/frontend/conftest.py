@@ -50,8 +50,9 @@ def shots() -> Path:
 
 @pytest.fixture(scope="module")
 def base(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    # the twin at 4 times real time: the runs' 24 s transients take 6 s, the page is the same at any speed
-    with running_server(tmp_path_factory.mktemp("browser"), twin_speed=4.0) as url:
+    # the twin at 8 times real time: the runs' 24 s transients take 3 s, the page is the same at any speed (a
+    # page with an idle session, its rig and its server: 43 % of a core at 4x, 54 % at 8x, drawn for less motion)
+    with running_server(tmp_path_factory.mktemp("browser"), twin_speed=8.0) as url:
         yield url
 
 
