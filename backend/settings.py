@@ -68,6 +68,11 @@ class Settings(BaseSettings):
     twin_overrides: dict[str, float] = Field(default_factory=dict)
     # the twin's clock against the wall's: 10 runs a 4-minute Bode sweep in 24 s (a student at home, the tests)
     twin_speed: float = Field(1.0, ge=1.0, le=20.0)
+    # a twin's rig process ahead of everything else on the machine as a board's is ("rig": nice -10), or at the
+    # machine's own priority ("normal"): a twin that falls behind the wall only streams later (its physics are
+    # in its own time), and a server of many twins (a class at home) keeps the web server that streams them
+    # level with them. A board's rig process is always ahead.
+    twin_priority: Literal["rig", "normal"] = "rig"
     cpu_budget_steps: int = Field(30_000_000, ge=1000)
     # web hardening (see backend/web/guard.py and backend/web/serve.py)
     allowed_hosts: list[str] = Field(default_factory=list, description="extra Host names (loopback and --host always)")
@@ -116,7 +121,8 @@ class Settings(BaseSettings):
                                             "cart_sign": self.quanser_cart_encoder_sign,
                                             "pendulum_sign": self.quanser_pendulum_encoder_sign,
                                             "k_ec": self.quanser_k_ec, "amplifier_gain": self.quanser_amplifier_gain},
-                            twin_speed=self.twin_speed if kind == "sim" else 1.0)
+                            twin_speed=self.twin_speed if kind == "sim" else 1.0,
+                            ahead=kind != "sim" or self.twin_priority == "rig")
 
     @property
     def db_path(self) -> Path:

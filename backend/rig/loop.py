@@ -56,8 +56,9 @@ class RigSession:
 
     def __init__(self, sid: str, plant: Plant, rig: RigConfig, params: GantryParams, out: Outbox,
                  server: ServerWatch, stream_rate_hz: float, liveness_timeout_s: float, clock: Clock = REAL,
-                 imperfection: dict[str, Any] | None = None, kind: str = "ip02_spg") -> None:
+                 imperfection: dict[str, Any] | None = None, kind: str = "ip02_spg", ahead: bool = True) -> None:
         self.kind = kind  # the rig's make-up: "ip02_spg" (the gantry's hanging pendulum) or "ip02_sip" (inverted)
+        self.ahead = ahead  # the loop's thread at the rig's priority (Settings.twin_priority: a twin's may not be)
         self.clock = clock  # the liveness's (the operator's heartbeats, the server's); the loop is paced by its plant
         self.id, self.plant, self.rig, self.params, self.out, self.server = sid, plant, rig, params, out, server
         self.backend = plant.kind
@@ -265,7 +266,8 @@ class RigSession:
         return ""
 
     def _run(self) -> None:
-        raise_this_thread()
+        if self.ahead:
+            raise_this_thread()
         n = self._per_message
         buf = np.zeros((n, 4))
         i = 0

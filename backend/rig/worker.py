@@ -53,6 +53,7 @@ class WorkerConfig:
     quanser_sdk: str = "installed"  # or "emulated": the package's double of the SDK
     quanser_wiring: dict[str, float] = field(default_factory=dict)  # QuanserPlant's signs, K_EC, amplifier gain
     twin_speed: float = 1.0  # the twin's clock against the wall's (>1: faster than real time)
+    ahead: bool = True  # the loop ahead of everything else on the machine (nice -10); a board's always is
 
 
 def _plant(cfg: WorkerConfig, params: GantryParams) -> Plant:
@@ -84,7 +85,8 @@ def raise_priority() -> None:
 def main(channel: Any, cfg: WorkerConfig) -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s rig %(levelname)s %(message)s")
     sys.setswitchinterval(0.001)  # the channel's reader must not wait 5 ms turns behind a loop for the GIL
-    raise_priority()
+    if cfg.ahead:
+        raise_priority()
     warm_up(cfg)
     # everything imported so far (numpy, numba, the twin's kernels: millions of objects; python-control and
     # scipy.signal are not, and nothing here may import them later, after the freeze: tests/backend/
@@ -138,7 +140,7 @@ def main(channel: Any, cfg: WorkerConfig) -> None:
             if kind == "ip02_sip" and hasattr(plant, "hold_up"):  # the twin's inverted pendulum, held up by hand
                 plant.hold_up(math.pi + math.radians(float(msg.get("alpha0_deg") or 0.0)))
             s = RigSession(msg["sid"], plant, rig_cfg, params, out, watch, cfg.stream_rate_hz, cfg.liveness_timeout_s,
-                           imperfection=imperfection, kind=kind)
+                           imperfection=imperfection, kind=kind, ahead=cfg.ahead)
             s.shadow_trip = cfg.shadow_trip
             sessions[s.id] = s
             return {"session": s.describe()}

@@ -55,3 +55,24 @@ def test_an_unknown_start_method_is_refused_by_name():
         context("fork")
     with pytest.raises(pydantic.ValidationError, match="start_method"):
         Settings(start_method="fork")  # type: ignore[arg-type]
+
+
+def nice(pid: int) -> int:
+    return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[16])
+
+
+@pytest.mark.parametrize(("priority", "rig_nice"), [("rig", -10), ("normal", 0)])
+def test_a_twins_rig_process_is_ahead_of_the_machine_unless_the_setting_says_normal(tmp_path, priority, rig_nice):
+    """The design worker always yields (nice 10); the twin's rig process is at the rig's -10 (the product's
+    default) or, with twin_priority="normal", at the machine's own 0. (A board's is always ahead: Settings.
+    worker_config, checked below without a board.)"""
+    servers = [p for p, c in children(os.getpid()).items() if "multiprocessing.forkserver" in c]
+    assert len(servers) == 1, children(os.getpid())
+    before = set(children(servers[0]))
+    with running_server(tmp_path, twin_priority=priority) as base:
+        warm(base)
+        new = [p for p in children(servers[0]) if p not in before]
+        assert sorted(nice(p) for p in new) == sorted([rig_nice, 10]), {p: nice(p) for p in new}
+    s = Settings(twin_priority=priority)  # type: ignore[arg-type]
+    assert s.worker_config("sim", None).ahead is (priority == "rig")
+    assert s.worker_config("quanser", None).ahead is True
