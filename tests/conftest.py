@@ -36,14 +36,7 @@ _TEST_START = pytest.StashKey[float]()
 def pytest_configure(config: pytest.Config) -> None:
     """The servers the tests start in-process fork their twin rigs and design workers from one warm parent
     (``start_method="forkserver"``, backend/children.py): that parent starts now, beside the collection, in every
-    process that runs tests (not xdist's controller).
-
-    In the default tier a twin's rig process runs at the machine's own priority (GANTRY_TWIN_PRIORITY=normal,
-    for the in-process servers and the commands alike): nothing there is about a twin's real time, and twins
-    at 8-16x real time ahead of everything (nice -10) starved the browser and the servers beside them on a
-    loaded 2-core machine. The realtime tier keeps the rig's priority, the product's default."""
-    if config.getoption("markexpr", "") == "not realtime and not deep":
-        os.environ.setdefault("GANTRY_TWIN_PRIORITY", "normal")
+    process that runs tests (not xdist's controller)."""
     if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
         threading.Thread(target=_warm_forkserver, name="forkserver-warm-up", daemon=True).start()
 
