@@ -122,7 +122,7 @@ class Settings(BaseSettings):
                                             "pendulum_sign": self.quanser_pendulum_encoder_sign,
                                             "k_ec": self.quanser_k_ec, "amplifier_gain": self.quanser_amplifier_gain},
                             twin_speed=self.twin_speed if kind == "sim" else 1.0,
-                            ahead=kind != "sim" or self.twin_priority == "rig")
+                            twin_ahead=self.twin_priority == "rig")
 
     @property
     def db_path(self) -> Path:

@@ -53,7 +53,12 @@ class WorkerConfig:
     quanser_sdk: str = "installed"  # or "emulated": the package's double of the SDK
     quanser_wiring: dict[str, float] = field(default_factory=dict)  # QuanserPlant's signs, K_EC, amplifier gain
     twin_speed: float = 1.0  # the twin's clock against the wall's (>1: faster than real time)
-    ahead: bool = True  # the loop ahead of everything else on the machine (nice -10); a board's always is
+    twin_ahead: bool = True  # a twin's loop ahead of the machine (Settings.twin_priority "rig"), or level with it
+
+    @property
+    def ahead(self) -> bool:
+        """The loop ahead of everything else on the machine (nice -10): a board's always, a twin's if so set."""
+        return self.kind != "sim" or self.twin_ahead
 
 
 def _plant(cfg: WorkerConfig, params: GantryParams) -> Plant:

@@ -10,6 +10,7 @@ import pydantic
 import pytest
 
 from backend.children import context
+from backend.rig.worker import WorkerConfig
 from backend.settings import Settings
 
 from ..conftest import running_server, warm
@@ -76,3 +77,4 @@ def test_a_twins_rig_process_is_ahead_of_the_machine_unless_the_setting_says_nor
     s = Settings(twin_priority=priority)  # type: ignore[arg-type]
     assert s.worker_config("sim", None).ahead is (priority == "rig")
     assert s.worker_config("quanser", None).ahead is True
+    assert WorkerConfig(kind="quanser", twin_ahead=False).ahead is True  # whoever builds a board's configuration
