@@ -17,13 +17,16 @@ import time
 from collections.abc import Iterator
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import cast
 
 import httpx
 import pytest
 import redis
 
+from backend.clock import JumpClock
 from tests.backend.lab_procs import agent, join, listed, queue_lab, replica, running, until
 from tests.backend.streams import Stream
+from tests.backend.test_lab_access import asks_again
 from tests.conftest import INSTRUCTOR
 
 SLOT_S = 600.0  # a class's: the tests jump the replicas' clock past it (no step here takes minutes)
@@ -47,11 +50,10 @@ def ticket(base: str, tid: str, who: dict[str, str]) -> dict[str, object]:
 
 
 def looks(qlab: dict[str, object], who: dict[str, str], tid: str) -> None:
-    """The queue looks now, on both replicas (one is its clerk, one holds the turn), instead of its half-second
-    ticks being waited for: a student asking again gets the same ticket, and each ask has the queue look."""
+    """The queue looks now on both replicas (one is its clerk, one holds the turn): a student asks again on each."""
     for base in (str(qlab["A"]), str(qlab["B"])):
-        again = httpx.post(base + "/api/rigs/q1/queue", headers=who, timeout=10)
-        assert again.status_code in (200, 201) and again.json()["ticket"] == tid, again.text
+        with httpx.Client(base_url=base, timeout=10) as c:
+            asks_again(c, "q1", who, tid, times=1)
 
 
 def home_of(url: str, sid: str) -> str:
@@ -61,7 +63,7 @@ def home_of(url: str, sid: str) -> str:
 
 
 def test_the_queue_of_an_agents_rig_serves_in_order_whichever_replica_is_asked(qlab):
-    a, b, code, clock = str(qlab["A"]), str(qlab["B"]), str(qlab["code"]), qlab["clock"]
+    a, b, code, clock = str(qlab["A"]), str(qlab["B"]), str(qlab["code"]), cast(JumpClock, qlab["clock"])
     base = {"A": a, "B": b}
     ada, bob, cy = join(a, code, "Ada"), join(b, code, "Bob"), join(a, code, "Cy")
     # Ada takes the free rig at once on B: a turn of the queue (with its slot), not a bare session
@@ -113,10 +115,10 @@ def test_the_queue_of_an_agents_rig_serves_in_order_whichever_replica_is_asked(q
     assert granted["operator_token"] and granted["slot_left_s"] > SLOT_S - 2.5  # type: ignore[operator]  # a slot of his own, not Ada's rest
     assert ticket(a, bob_t, cy)["operator_token"] is None
     assert ticket(a, cy_t, cy)["position"] == 1
-    clock.jump(CALL_S - 1.0)  # type: ignore[attr-defined]
+    clock.jump(CALL_S - 1.0)
     looks(qlab, cy, cy_t)
     assert ticket(a, bob_t, bob)["state"] == "granted"  # not before the call's time
-    clock.jump(1.0)  # type: ignore[attr-defined]
+    clock.jump(1.0)
     looks(qlab, cy, cy_t)
     gone = until(lambda: (v := ticket(a, bob_t, bob))["state"] != "granted" and v, 10, step_s=0.05)
     assert gone["state"] == "expired" and "nobody operated" in gone["reason"]
@@ -127,10 +129,10 @@ def test_the_queue_of_an_agents_rig_serves_in_order_whichever_replica_is_asked(q
     beat = httpx.post(other + f"/api/sessions/{csid}/heartbeat", headers={"Authorization": f"Bearer {ctoken}"})
     assert beat.status_code == 200, beat.text
     assert httpx.post(other + f"/api/tickets/{cy_t}/extend", headers=cy, timeout=5).status_code == 200  # nobody waits
-    clock.jump(SLOT_S - 1.0)  # type: ignore[attr-defined]  # a whole slot from the extension: all but a second
+    clock.jump(SLOT_S - 1.0)  # a whole slot from the extension: all but a second
     looks(qlab, cy, cy_t)  # (the holder asking again is her granted ticket, and a look)
     assert ticket(other, cy_t, cy)["state"] == "granted"
-    clock.jump(1.0)  # type: ignore[attr-defined]
+    clock.jump(1.0)
     looks(qlab, cy, cy_t)
     done = until(lambda: (v := ticket(other, cy_t, cy))["state"] != "granted" and v, 10, step_s=0.05)
     assert done["state"] == "done" and "slot is over" in done["reason"], done
@@ -143,12 +145,12 @@ def iso(wall: float) -> str:
 
 
 def test_a_booking_of_an_agents_rig_comes_before_its_queue_on_every_replica(qlab):
-    a, b, code, clock = str(qlab["A"]), str(qlab["B"]), str(qlab["code"]), qlab["clock"]
+    a, b, code, clock = str(qlab["A"]), str(qlab["B"]), str(qlab["code"]), cast(JumpClock, qlab["clock"])
     ivy, jo, hal = join(a, code, "Ivy"), join(b, code, "Jo"), join(a, code, "Hal")
     r = httpx.post(a + "/api/sessions", json={"rig": "q1"}, headers=ivy, timeout=20)
     assert r.status_code == 201, r.text
     tj = httpx.post(b + "/api/rigs/q1/queue", headers=jo, timeout=10).json()
-    start = clock.wall() + 60.0  # type: ignore[attr-defined]  # a minute from now: the clock jumps to it
+    start = clock.wall() + 60.0  # a minute from now: the clock jumps to it
     booked = httpx.post(b + "/api/bookings", json={"rig_id": "q1", "start": iso(start), "end": iso(start + 60)},
                         headers=hal, timeout=10)
     assert booked.status_code == 201, booked.text
@@ -157,14 +159,14 @@ def test_a_booking_of_an_agents_rig_comes_before_its_queue_on_every_replica(qlab
     assert overlap.status_code == 409 and "Hal" not in overlap.json()["detail"]  # a name is the instructor's to see
     # Ivy's turn (granted before the booking) ends where the booking begins
     ivy_t = str(httpx.get(a + "/api/rigs/q1/queue", headers=INSTRUCTOR).json()["holder"]["ticket"])
-    clock.jump(start - 1.0 - clock.wall())  # type: ignore[attr-defined]
+    clock.jump(start - 1.0 - clock.wall())
     looks(qlab, jo, str(tj["ticket"]))
     assert ticket(b, ivy_t, ivy)["state"] == "granted"  # not before the booking begins
-    clock.jump(1.0)  # type: ignore[attr-defined]
+    clock.jump(1.0)
     looks(qlab, jo, str(tj["ticket"]))
     over = until(lambda: (v := ticket(b, ivy_t, ivy))["state"] != "granted" and v, 10, step_s=0.05)
     assert over["state"] == "done" and "booked from now by Hal" in over["reason"], over
-    assert clock.wall() < start + 5.0  # type: ignore[attr-defined]  # where the booking begins, not her slot's end
+    assert clock.wall() < start + 5.0  # where the booking begins, not her slot's end
     # in the booked slot only its owner is called, though Jo waited first
     th = httpx.post(a + "/api/rigs/q1/queue", headers=hal, timeout=10).json()
     assert until(lambda: ticket(b, str(th["ticket"]), hal)["state"] == "granted", 20, step_s=0.1)

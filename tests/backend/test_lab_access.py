@@ -33,6 +33,14 @@ def ticket(c: httpx.Client, tid: str, who: dict[str, str]) -> dict[str, Any]:
     return r.json()
 
 
+def asks_again(c: httpx.Client, rig: str, who: dict[str, str], tid: str, times: int = 2) -> None:
+    """The queue's looks now, not its half-second ticks waited for: a student asking again for the rig gets the
+    same ticket, and each ask has the queue look (``Turns.join`` and ``AgentQueue.join`` poke it)."""
+    for _ in range(times):
+        again = c.post(f"/api/rigs/{rig}/queue", headers=who)
+        assert again.status_code in (200, 201) and again.json()["ticket"] == tid, again.text
+
+
 def until(c: httpx.Client, tid: str, who: dict[str, str], state: str, timeout_s: float = 40) -> dict[str, Any]:
     deadline = time.monotonic() + timeout_s
     while (t := ticket(c, tid, who))["state"] != state:
@@ -234,8 +242,7 @@ def test_between_two_students_the_cart_goes_back_to_its_start_and_a_serious_trip
         op.close()
     board = next(r for r in c.get("/api/rigs").json() if r["kind"] == "quanser")
     assert board["state"] == "tripped" and board["flag"].startswith("watchdog")
-    for _ in range(2):  # two of the queue's looks now (each ask again is one: Turns.join), not two ticks slept for
-        assert c.post("/api/rigs/board/queue", headers=ada).json()["ticket"] == ada2["ticket"]
+    asks_again(c, "board", ada, ada2["ticket"])  # two of the queue's looks now, not two ticks slept for
     assert ticket(c, ada2["ticket"], ada)["state"] == "waiting"  # nobody is called onto a flagged rig
     assert c.post("/api/rigs/board/clear", headers=ada).status_code == 403
     assert c.post("/api/rigs/board/clear", headers=INSTRUCTOR).status_code == 200

@@ -15,7 +15,7 @@ from backend.clock import JumpClock
 
 from ..backend.conftest import commissioned
 from ..backend.lab_procs import until as lab_until
-from ..backend.test_lab_access import ticket, until
+from ..backend.test_lab_access import asks_again, ticket, until
 from ..conftest import INSTRUCTOR, INSTRUCTOR_KEY, running_server
 from .conftest import VIEW
 
@@ -84,13 +84,6 @@ def test_a_class_period_queue_hand_over_closed_tab_reload_booking_and_the_instru
         assert sid is None or got == sid
         return str(got)
 
-    def looks(asker: dict[str, str], theirs: str) -> None:
-        """Two of the queue's looks at its holder now, not its half-second ticks waited for: a waiting student
-        asking again gets the same ticket, and each ask has the queue look (``Turns.join``: ``poke``)."""
-        for _ in range(2):
-            again = c.post("/api/rigs/board/queue", headers=asker)
-            assert again.status_code in (200, 201) and again.json()["ticket"] == theirs, again.text
-
     try:
         room = page("/instructor")
         room.fill("#key", INSTRUCTOR_KEY)
@@ -136,9 +129,9 @@ def test_a_class_period_queue_hand_over_closed_tab_reload_booking_and_the_instru
         contexts.remove(bob.context)
         bob.context.close()
         lab_until(lambda: not c.get(f"/api/sessions/{b_sid}").json()["operator_connected"], 20)
-        looks(who["Cy"], c_ticket)  # the queue's looks find him gone
+        asks_again(c, "board", who["Cy"], c_ticket)  # the queue's looks find him gone
         clock.jump(GRACE_S - 1.0)
-        looks(who["Cy"], c_ticket)  # gone for all but a second of the grace: it is still his turn
+        asks_again(c, "board", who["Cy"], c_ticket)  # gone for all but a second of the grace: it is still his turn
         assert ticket(c, b_ticket, who["Bob"])["state"] == "granted" and board(c)["holder"]["name"] == "Bob"
         clock.jump(1.0)
         c_sid = operating(cy)
@@ -160,7 +153,7 @@ def test_a_class_period_queue_hand_over_closed_tab_reload_booking_and_the_instru
         text(ada, "#turn-info", "place 1")
         ada.wait_for_function(f"window.gantry.live.session && window.gantry.live.session.id === '{c_sid}'")
         clock.jump(GRACE_S + 1.0)  # past a grace since the reload's close: still Cy's, her page there again
-        looks(who["Ada"], ada.evaluate("window.gantry.turn.ticket.ticket"))
+        asks_again(c, "board", who["Ada"], ada.evaluate("window.gantry.turn.ticket.ticket"))
         assert ticket(c, c_ticket, who["Cy"])["state"] == "granted"
         assert board(c)["holder"]["name"] == "Cy"
         now = datetime.fromtimestamp(clock.wall(), UTC)
