@@ -107,7 +107,7 @@ export class Explorer {
     showError(this.$("error"));
     const body = this.body();
     if (!body) return;
-    this.head = null; this.cells = [];
+    this.head = null; this.cells = []; this.painted = Promise.resolve();
     this.$("progress").value = 0; this.$("status").textContent = "starting the twin runs…";
     this.$("draw").disabled = true;
     try {
@@ -118,8 +118,10 @@ export class Explorer {
           this.$("progress").value = msg.progress;
           this.$("status").textContent = `${Math.round(100 * msg.progress)} % of ${this.head.cells} designs`;
           this.paint();
-        } else if (msg.type === "done") this.$("status").textContent = `${msg.runs} twin runs in ${fmt(msg.elapsed_s, 2)} s`;
-        else if (msg.type === "error") throw new ApiError(msg.status, String(msg.detail), []);
+        } else if (msg.type === "done") {  // said once the map shows every cell (the last paint drawn)
+          const said = `${msg.runs} twin runs in ${fmt(msg.elapsed_s, 2)} s`;
+          this.painted.then(() => { this.$("status").textContent = said; });
+        } else if (msg.type === "error") throw new ApiError(msg.status, String(msg.detail), []);
       });
     } catch (err) { showError(this.$("error"), err); this.$("status").textContent = ""; }
     this.$("draw").disabled = false;
@@ -155,7 +157,7 @@ export class Explorer {
     const layout = { margin: { l: 60, r: 10, t: 10, b: 45 }, showlegend: true, legend: { orientation: "h", y: -0.2 },
       xaxis: { title: { text: AXES[h.x.param] } }, yaxis: { title: { text: AXES[h.y.param] } } };
     const el = this.$("chart");
-    plot(el.id, traces, layout).then(() => this.clicks(el));
+    this.painted = plot(el.id, traces, layout).then(() => this.clicks(el), (err) => showError(this.$("error"), err));
     this.$("chart").setAttribute("aria-label", `map of ${h.cells} designs, ${bad.x.length} of the computed ones break a limit; ` +
       pins.map((p) => `${p.name} ${p.feasible ? "feasible" : `breaks ${p.broken.join(", ")}`}`).join("; "));
   }

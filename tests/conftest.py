@@ -198,6 +198,9 @@ def browser() -> Iterator[object]:
         b.close()
 
 
+WAIT_MS = 90_000  # Playwright's own default is 30 s
+
+
 class CspBypassing:
     """The browser, its contexts bypassing the server's Content-Security-Policy unless asked not to: Playwright
     polls wait_for_function's expressions with eval, which the policy refuses (tooling, not the page;
@@ -218,6 +221,9 @@ class CspBypassing:
         # Chromium with a live session, 21 % so); test_layout checks both rates, and benchmarks/page.py the 60 fps
         options.setdefault("reduced_motion", "reduce")
         context = self._browser.new_context(**options)  # type: ignore[attr-defined]
+        # a wait's bound sized for a machine at a third of its CPU (two CPU hogs beside the suite: a page's first
+        # load took over Playwright's 30 s there); every wait is for an event, so a quiet machine waits no longer
+        context.set_default_timeout(WAIT_MS)
         context.on("page", self._watch)
         return context
 

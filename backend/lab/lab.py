@@ -91,7 +91,7 @@ class Lab:
 
     async def commissioned(self, session: Session) -> dict[str, Any] | None:
         """Tell a new board session what the rig's last commissioning found (until it passed, no law)."""
-        last = await asyncio.to_thread(self.runs.store.latest_commission, session.board_key or self.board)
+        last = await self.runs.latest_commission(session.board_key or self.board)
         if last and last["result"].get("passed"):
             await session.command({"type": "commissioned", "passed": True})
         return last

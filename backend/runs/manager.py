@@ -271,6 +271,14 @@ class RunManager:
             raise NotFound(f"no run {rid!r}")
         return self._public(found)
 
+    async def latest_commission(self, board: str) -> dict[str, Any] | None:
+        """The board's last finished commissioning run, a copy whose write is still to land included: a run
+        ended from its kept copy (the database busy or out) already opens or shuts the rig's gate."""
+        stored = await asyncio.to_thread(self.store.latest_commission, board)
+        kept = [run for _, run in self.unsaved.values() if run["plan"] == "commission" and run["state"] == "done"
+                and run["backend"] == "quanser" and (run["result"] or {}).get("board") == board]
+        return max(kept + ([stored] if stored else []), key=lambda run: run["created_at"], default=None)
+
     async def list(self, session_id: str | None, notebook_id: str | None) -> list[dict[str, Any]]:
         stored = await asyncio.to_thread(self.store.runs, session_id, notebook_id)
         live = {rid: run for rid, (_, run) in self.unsaved.items()} | {run["id"]: run for run, _ in self.active.values()}

@@ -8,6 +8,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -17,6 +18,7 @@ import httpx
 import numpy as np
 import pytest
 
+from backend.clock import JumpClock
 from gantry_core import LinearModel, frequency_response, pendulum_frequency
 from gantry_core.twin import RigConfig
 
@@ -279,13 +281,25 @@ def test_an_unattended_run_is_for_the_twin_only(fake_quanser, tmp_path: Path):
 
 def test_a_run_on_a_frozen_rig_fails_saying_its_samples_stopped(tmp_path: Path, monkeypatch):
     """The rig process frozen (SIGSTOP) mid-run, its session neither tripped nor closed as the server sees it:
-    the run does not wait for ever on a clock that has stopped; it fails, naming what it was doing. (The
-    server runs in this process: its 10 s of silence is cut to 3 s here.)"""
+    the run does not wait for ever on a clock that has stopped; it fails, naming what it was doing. The lab's
+    clock is jumped past the 10 s of silence instead of waiting for them; the rig is woken once the run has seen
+    the silence, so the run's end (motor off, recording stopped) is answered, not waited out (2 s each)."""
     from backend.runs import context
 
-    monkeypatch.setattr(context, "CLOCK_STALL_S", 3.0)
+    saw_silence = threading.Event()
+    moving = context.RunContext._clock_moving
+
+    def watched(self: context.RunContext) -> None:  # the run's own check, told to the test when it fails
+        try:
+            moving(self)
+        except context.RunFailedError:
+            saw_silence.set()
+            raise
+
+    monkeypatch.setattr(context.RunContext, "_clock_moving", watched)
+    clock = JumpClock()
     before = set(multiprocessing.active_children())
-    with running_server(tmp_path, twin_speed=4.0) as base, httpx.Client(base_url=base, timeout=30) as c:
+    with running_server(tmp_path, clock, twin_speed=4.0) as base, httpx.Client(base_url=base, timeout=30) as c:
         rig = next(p for p in multiprocessing.active_children() if p not in before and p.name == "gantry-twin-rig")
         o = Op(c, base, unattended=True)
         try:
@@ -295,19 +309,19 @@ def test_a_run_on_a_frozen_rig_fails_saying_its_samples_stopped(tmp_path: Path, 
             # run fails on the unanswered command (seen once in CI), not on the stopped clock this test is about
             time.sleep(0.2)
             os.kill(rig.pid, signal.SIGSTOP)
-            frozen = time.monotonic()
-            step = c.get(f"/api/runs/{rid}").json()["step"]  # re-centring, or already waiting for the rest after it
-            assert step in ("re-centring the cart", "waiting for the pendulum to come to rest"), step
             try:
-                run = o.finish(rid, 30)
+                step = c.get(f"/api/runs/{rid}").json()["step"]  # re-centring, or waiting for the rest after it
+                assert step in ("re-centring the cart", "waiting for the pendulum to come to rest"), step
+                assert not saw_silence.wait(0.3)  # a moment's silence is not a stopped clock
+                clock.jump(context.CLOCK_STALL_S + 1.0)
+                assert saw_silence.wait(5), "the run never noticed that its samples had stopped"
             finally:
                 os.kill(rig.pid, signal.SIGCONT)
-            took = time.monotonic() - frozen
+            run = o.finish(rid, 30)
         finally:
             o.close()
     assert run["state"] == "failed", run
-    assert "no samples from the rig for 3 s" in run["reason"] and f"while {step})" in run["reason"], run["reason"]
-    assert 3 <= took < 30, took  # it ended (not hung): CLOCK_STALL_S, then the motor-off and record-stop requests' 2 s each
+    assert "no samples from the rig for 11 s" in run["reason"] and f"while {step})" in run["reason"], run["reason"]
     assert run["step"] is None and run["result"] is None
 
 

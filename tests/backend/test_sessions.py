@@ -16,6 +16,9 @@ import pytest
 from scipy.io import loadmat
 from websockets.sync.client import connect as ws_connect
 
+from backend.clock import JumpClock
+from backend.settings import Settings
+
 from ..conftest import running_server
 from .streams import Stream, stored_whole
 
@@ -269,16 +272,21 @@ def test_slow_client_loses_old_frames_is_told_and_slows_nobody(session, client, 
 
 
 def test_idle_session_expires_and_closes(tmp_path):
-    """No operator and no command for idle_timeout_s: the session closes (motor off, loop stopped, rig free)."""
-    with running_server(tmp_path, idle_timeout_s=2.0) as base, httpx.Client(base_url=base, timeout=30) as c:
+    """No operator and no command for idle_timeout_s: the session closes (motor off, loop stopped, rig free).
+    The lab's clock is jumped over the 15 idle minutes; the reaper looks every second of the wall."""
+    clock = JumpClock()
+    with running_server(tmp_path, clock) as base, httpx.Client(base_url=base, timeout=30) as c:
         s = c.post("/api/sessions", json={"backend": "sim"}).json()
         c.post(f"/api/sessions/{s['id']}/commands", json={"type": "release", "alpha0_deg": 5},
                headers=auth(s["operator_token"]))
         watcher = Stream(base, s["id"])  # an observer does not keep a session alive
         try:
+            watcher.wait(lambda st: len(st.t) > 20, 10, "the first samples")
+            clock.jump(Settings().idle_timeout_s - 10)
+            time.sleep(1.0)  # a look of the reaper's
+            assert c.get(f"/api/sessions/{s['id']}").json()["state"] != "closed"  # 10 s short of idle
+            clock.jump(11)
             watcher.wait(lambda st: any(m["state"] == "closed" for m in st.of("state")), 10, "the session to expire")
-            closed = next(m for m in watcher.of("state") if m["state"] == "closed")
-            assert 1.9 < closed["t_s"] < 8.0, closed["t_s"]  # expired after 2 s idle (the reaper looks every 1 s)
             assert c.get(f"/api/sessions/{s['id']}").json()["state"] == "closed"
             r = c.post(f"/api/sessions/{s['id']}/commands", json={"type": "stop"}, headers=auth(s["operator_token"]))
             assert r.status_code == 409

@@ -107,7 +107,7 @@ async def rig_commissioning(request: Request) -> dict[str, Any]:
     its last commissioning run's checks (each passed or failed, with the sentence that says what to fix)."""
     lab = lab_of(request)
     board = lab.settings.backend == "quanser"
-    last = await asyncio.to_thread(lab.runs.store.latest_commission, lab.board) if board else None
+    last = await lab.runs.latest_commission(lab.board) if board else None
     return {"board": lab.board if board else None, "required": board,
             "passed": bool(last["result"]["passed"]) if last else (None if board else True),
             "run_id": last["id"] if last else None, "checks": last["result"]["checks"] if last else []}
