@@ -208,7 +208,7 @@ def test_the_live_view_draws_at_the_frame_rate_or_four_times_a_second_for_less_m
     ensure_session(page)
     view = "window.gantry.view"
 
-    def rate(seconds: float = 2.0) -> float:
+    def rate(seconds: float = 1.0) -> float:
         f0 = page.evaluate(f"{view}.frames")
         page.wait_for_timeout(1000 * seconds)
         return (page.evaluate(f"{view}.frames") - f0) / seconds
@@ -220,8 +220,9 @@ def test_the_live_view_draws_at_the_frame_rate_or_four_times_a_second_for_less_m
         less = rate()
     finally:
         page.emulate_media(reduced_motion="reduce")
-    # headless Chromium draws 60 a second on a quiet machine (fewer on a loaded one); 4 for less motion
-    assert full > 1.5 * less and 1 <= less <= 4.5, (full, less)
+    # headless Chromium draws 60 a second on a quiet machine (fewer on a loaded one); 4 for less motion (a second's
+    # window may hold a fifth)
+    assert full > 1.5 * less and 1 <= less <= 5, (full, less)
 
 
 def test_the_bode_plots_share_one_frequency_axis_and_presets_carry_units(page):
