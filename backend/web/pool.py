@@ -18,6 +18,7 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
 
 from fastapi import HTTPException
@@ -80,11 +81,27 @@ class DesignPool:
     def __init__(self, workers: int, queue: int, start_method: str = "spawn") -> None:
         """``start_method``: how the workers start (``children.START_METHODS``)."""
         self.workers, self.capacity = workers, workers + queue
-        self._pool = ProcessPoolExecutor(workers, mp_context=context(start_method), initializer=_init)
+        self._start_method = start_method
+        self._pool = self._new_pool()
+        self.renewed = 0  # pools replaced after a worker died
         self.inflight = 0
         self.refused = 0
         self._warming: list[Any] = []
         self._stopping: asyncio.Future[None] | None = None  # set when the server is asked to stop
+
+    def _new_pool(self) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(self.workers, mp_context=context(self._start_method), initializer=_init)
+
+    def _renew(self, broken: ProcessPoolExecutor) -> None:
+        """A worker died (killed, out of memory, its forkserver gone): the executor is broken for good, and every
+        later request would fail with it. A new pool takes its place, warming up; the broken one is let go."""
+        if self._pool is not broken:  # renewed already, by a request that met the same death
+            return
+        log.error("a design worker died: its pool is replaced by a new one, warming up")
+        self.renewed += 1
+        self._pool = self._new_pool()
+        self.warm()
+        threading.Thread(target=_stop, args=(broken,), name="gantry-pool-stop", daemon=True).start()  # not in the loop
 
     def warm(self) -> None:
         """Start the workers now, in the background: each warms up (:func:`warm_up`) before its first job."""
@@ -114,13 +131,19 @@ class DesignPool:
         loop = asyncio.get_running_loop()
         if self._stopping is None:
             self._stopping = loop.create_future()
+        pool = self._pool
         try:
-            job = loop.run_in_executor(self._pool, _call, fn, args)
+            job = loop.run_in_executor(pool, _call, fn, args)
             await asyncio.wait((job, self._stopping), return_when=asyncio.FIRST_COMPLETED)
             if not job.done():  # a worker still warming up would hold the server's exit up for seconds
                 job.cancel()
                 raise HTTPException(503, detail="the server is stopping")
             kind, value = job.result()
+        except BrokenProcessPool:  # never a 500: the request is refused as a busy one, and the pool renewed
+            self._renew(pool)
+            raise HTTPException(503, detail="a design worker stopped while this request waited for it; new workers "
+                                            "are starting: try again in a few seconds",
+                                headers={"Retry-After": "5"}) from None
         finally:
             self.inflight -= 1
         if kind == "http":
@@ -138,12 +161,16 @@ class DesignPool:
     def close(self) -> None:
         """Stop the workers now: they hold nothing worth waiting for, and one still warming up (tens of seconds
         at its low priority on a busy machine) would hold up the server's exit."""
-        # the executor has no public way to stop them, and forgets them in shutdown(): taken first (else the
-        # interpreter's exit joins its thread, which waits for every worker to finish warming up)
-        procs = list((self._pool._processes or {}).values())
-        self._pool.shutdown(wait=False, cancel_futures=True)
-        for proc in procs:
-            with contextlib.suppress(OSError):
-                proc.terminate()
-        for proc in procs:
-            proc.join(5)
+        _stop(self._pool)
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    # the executor has no public way to stop its workers, and forgets them in shutdown(): taken first (else the
+    # interpreter's exit joins its thread, which waits for every worker to finish warming up)
+    procs = list((pool._processes or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        with contextlib.suppress(OSError):
+            proc.terminate()
+    for proc in procs:
+        proc.join(5)

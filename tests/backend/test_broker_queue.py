@@ -31,6 +31,7 @@ from tests.conftest import INSTRUCTOR
 
 SLOT_S = 600.0  # a class's: the tests jump the replicas' clock past it (no step here takes minutes)
 CALL_S = 120.0  # the turn's timeout: a called student who does not operate the rig within it loses the turn
+MARGIN_S = 10.0  # a jump stops this short of a deadline ('not yet'), then goes this and a second past it
 
 
 @pytest.fixture(scope="module")
@@ -112,13 +113,16 @@ def test_the_queue_of_an_agents_rig_serves_in_order_whichever_replica_is_asked(q
     assert 0 < kept.pttl(f"gantry:ticket:{ada_t}") <= 7200_000  # an ended one is kept two hours
     # Bob is called (by whichever replica calls), his token to him only; he never shows up: the turn passes on
     granted = until(lambda: (v := ticket(b, bob_t, bob))["state"] == "granted" and v, 15, step_s=0.1)
+    called = time.monotonic()  # his call began before this (its end is no later than CALL_S from now)
     assert granted["operator_token"] and granted["slot_left_s"] > SLOT_S - 2.5  # type: ignore[operator]  # a slot of his own, not Ada's rest
     assert ticket(a, bob_t, cy)["operator_token"] is None
     assert ticket(a, cy_t, cy)["position"] == 1
-    clock.jump(CALL_S - 1.0)
+    # MARGIN_S before the call's end, as the test's own clock counts it (a loaded machine takes seconds between
+    # the jump and the look: the margin is for that), then past it
+    clock.jump(CALL_S - MARGIN_S - (time.monotonic() - called))
     looks(qlab, cy, cy_t)
     assert ticket(a, bob_t, bob)["state"] == "granted"  # not before the call's time
-    clock.jump(1.0)
+    clock.jump(MARGIN_S + 1.0)
     looks(qlab, cy, cy_t)
     gone = until(lambda: (v := ticket(a, bob_t, bob))["state"] != "granted" and v, 10, step_s=0.05)
     assert gone["state"] == "expired" and "nobody operated" in gone["reason"]
@@ -129,10 +133,11 @@ def test_the_queue_of_an_agents_rig_serves_in_order_whichever_replica_is_asked(q
     beat = httpx.post(other + f"/api/sessions/{csid}/heartbeat", headers={"Authorization": f"Bearer {ctoken}"})
     assert beat.status_code == 200, beat.text
     assert httpx.post(other + f"/api/tickets/{cy_t}/extend", headers=cy, timeout=5).status_code == 200  # nobody waits
-    clock.jump(SLOT_S - 1.0)  # a whole slot from the extension: all but a second
+    extended = time.monotonic()
+    clock.jump(SLOT_S - MARGIN_S - (time.monotonic() - extended))  # a whole slot from the extension, all but a margin
     looks(qlab, cy, cy_t)  # (the holder asking again is her granted ticket, and a look)
     assert ticket(other, cy_t, cy)["state"] == "granted"
-    clock.jump(1.0)
+    clock.jump(MARGIN_S + 1.0)
     looks(qlab, cy, cy_t)
     done = until(lambda: (v := ticket(other, cy_t, cy))["state"] != "granted" and v, 10, step_s=0.05)
     assert done["state"] == "done" and "slot is over" in done["reason"], done
@@ -159,14 +164,14 @@ def test_a_booking_of_an_agents_rig_comes_before_its_queue_on_every_replica(qlab
     assert overlap.status_code == 409 and "Hal" not in overlap.json()["detail"]  # a name is the instructor's to see
     # Ivy's turn (granted before the booking) ends where the booking begins
     ivy_t = str(httpx.get(a + "/api/rigs/q1/queue", headers=INSTRUCTOR).json()["holder"]["ticket"])
-    clock.jump(start - 1.0 - clock.wall())
+    clock.jump(start - MARGIN_S - clock.wall())
     looks(qlab, jo, str(tj["ticket"]))
     assert ticket(b, ivy_t, ivy)["state"] == "granted"  # not before the booking begins
-    clock.jump(1.0)
+    clock.jump(MARGIN_S + 1.0)
     looks(qlab, jo, str(tj["ticket"]))
     over = until(lambda: (v := ticket(b, ivy_t, ivy))["state"] != "granted" and v, 10, step_s=0.05)
     assert over["state"] == "done" and "booked from now by Hal" in over["reason"], over
-    assert clock.wall() < start + 5.0  # where the booking begins, not her slot's end
+    assert clock.wall() < start + MARGIN_S + 5.0  # where the booking begins, not her slot's end
     # in the booked slot only its owner is called, though Jo waited first
     th = httpx.post(a + "/api/rigs/q1/queue", headers=hal, timeout=10).json()
     assert until(lambda: ticket(b, str(th["ticket"]), hal)["state"] == "granted", 20, step_s=0.1)

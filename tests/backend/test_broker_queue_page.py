@@ -56,8 +56,7 @@ def test_the_page_queues_a_student_for_a_lab_rig_in_use_and_hands_it_over(plab, 
         fay_t = str(httpx.get(a + "/api/rigs/q1/queue", headers=INSTRUCTOR).json()["holder"]["ticket"])
         assert httpx.delete(a + f"/api/tickets/{fay_t}", headers=fay, timeout=70).status_code == 200
         try:
-            pg.wait_for_function("window.gantry.live.role === 'operator' && window.gantry.live.t.length > 100",
-                                 timeout=30_000)
+            pg.wait_for_function("window.gantry.live.role === 'operator' && window.gantry.live.t.length > 100")
         except Exception as exc:
             heard = pg.evaluate("window.gantry.turn.heard")
             live = pg.evaluate("[window.gantry.live.role, window.gantry.live.t.length, "

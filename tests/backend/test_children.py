@@ -78,3 +78,27 @@ def test_a_twins_rig_process_is_ahead_of_the_machine_unless_the_setting_says_nor
     assert s.worker_config("sim", None).ahead is (priority == "rig")
     assert s.worker_config("quanser", None).ahead is True
     assert WorkerConfig(kind="quanser", twin_ahead=False).ahead is True  # whoever builds a board's configuration
+
+
+def test_a_killed_design_worker_is_a_503_and_a_new_pool_takes_the_next_request(tmp_path):
+    """A design worker killed (the OOM killer, a stray kill): the request it broke is a 503 that says to try again,
+    never a 500, and the server does not stay broken: a new pool warms up and answers (gains as the report's)."""
+    import signal
+
+    import httpx
+
+    servers = [p for p, c in children(os.getpid()).items() if "multiprocessing.forkserver" in c]
+    before = set(children(servers[0]))
+    body = {"controller": "regulator", "poles": ["-1.8182+1.9067j", "-1.8182-1.9067j", -10, -20]}
+    with running_server(tmp_path) as base, httpx.Client(base_url=base, timeout=60) as c:
+        warm(base)
+        assert c.post("/api/gains", json=body).status_code == 200
+        worker = next(p for p in children(servers[0]) if p not in before and nice(p) == 10)
+        os.kill(worker, signal.SIGKILL)
+        broken = c.post("/api/gains", json=body)
+        assert broken.status_code == 503 and "try again" in broken.json()["detail"], broken.text
+        assert int(broken.headers["Retry-After"]) >= 1
+        assert warm(base)["warm_up"] == {"ready": 2, "total": 2}  # the new worker warmed up
+        again = c.post("/api/gains", json=body)
+        assert again.status_code == 200, again.text
+        assert again.json()["K"] == pytest.approx([40.13, -63.95, 19.30, 2.166], abs=0.01)  # the report's Table 5

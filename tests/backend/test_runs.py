@@ -106,6 +106,7 @@ def metric(run: dict, name: str) -> tuple[float, float]:
 
 
 @pytest.mark.slow
+@pytest.mark.realtime  # two CPU hogs for the run's 10 s: a load test (the default tier's other worker would share them)
 def test_a_tap_run_under_full_cpu_load_measures_what_the_twin_predicts(client, server):
     """Both cores busy for the whole run: the window still starts at the tap's own sample."""
     with cpu_hogs(2):

@@ -74,7 +74,7 @@ def test_the_instructor_sees_every_rig_and_stops_and_ends_a_students_session(bro
             while c.get(f"/api/tickets/{bob_t['ticket']}", headers=bob).json()["state"] != "granted":
                 assert time.monotonic() < deadline, "Bob was not called after the instructor ended Ada's session"
                 time.sleep(0.2)
-            pg.wait_for_function(f"document.querySelector('{row}').innerText.includes('Bob')", timeout=10_000)
+            pg.wait_for_function(f"document.querySelector('{row}').innerText.includes('Bob')")
             assert any("the instructor ended this session" in m.get("detail", "") for m in op.of("notice"))
             assert c.get(f"/api/tickets/{s['ticket']['ticket']}", headers=ada).json()["reason"] == \
                 "the instructor ended your turn"

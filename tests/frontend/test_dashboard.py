@@ -63,7 +63,7 @@ def test_start_session_and_free_swing_run_fills_table1(page, shots):
     page.click("#swing-run")  # "running…" at once; its result when the run is done (the table may hold an
     # earlier test's swing already: in a random order the page's notebook has seen one)
     page.wait_for_function("document.getElementById('swing-status').textContent.includes('ω_p =')"
-                           " && document.querySelector('#table1 tbody').rows.length >= 2", timeout=30_000)
+                           " && document.querySelector('#table1 tbody').rows.length >= 2")
     row = cells(page, "table1", 1)
     assert row[0] == "omega_p (experimental)"
     assert float(row[1]) == pytest.approx(4.7544, rel=0.01)  # 15 deg swings a little slower than eq. (11)
@@ -178,11 +178,11 @@ def test_recording_downloads_as_csv(page, shots):
     page.fill("#rec-label", "browser <i>run</i>")  # markup in a label is shown, not run
     page.fill("#rec-length", "2")
     page.click("#record")
-    page.wait_for_function("document.getElementById('rec-status').innerText.includes('stopped')", timeout=10_000)
+    page.wait_for_function("document.getElementById('rec-status').innerText.includes('stopped')")
     # the list the page loads as the recording stops has its end (the server waits for its writer, however
     # loaded: before, a list loaded a moment too early said "recording…" until the next reload)
     page.wait_for_function("(document.querySelector('#rec-table tbody tr td:nth-child(3)') || {}).textContent "
-                           "=== '2.0'", timeout=10_000)
+                           "=== '2.0'")
     assert page.inner_text("#rec-table tbody tr td:nth-child(2)") == "browser <i>run</i>"
     with page.expect_download() as dl:
         page.click("#rec-table a:has-text('CSV')")
@@ -206,10 +206,10 @@ def test_keyboard_only_and_escape_interrupts_a_sine_run_which_is_not_measured(pa
     page.fill("#sine-omega", "3")
     page.focus("#run-sine")
     page.keyboard.press("Enter")
-    page.wait_for_function("window.gantry.live.session.mode === 'sine'", timeout=30_000)
+    page.wait_for_function("window.gantry.live.session.mode === 'sine'")
     page.wait_for_timeout(500)
     page.keyboard.press("Escape")  # STOP, from anywhere on the page
-    page.wait_for_function("document.getElementById('sine-error').innerText.includes('interrupted')", timeout=10_000)
+    page.wait_for_function("document.getElementById('sine-error').innerText.includes('interrupted')")
     assert "the motor was stopped" in page.inner_text("#sine-error")
     assert page.evaluate("window.gantry.live.session.mode") == "off"
     page.wait_for_timeout(500)
@@ -232,7 +232,7 @@ def test_a_reload_brings_back_the_notebook_and_the_operator(page, base, shots):
     page.fill("#sine-amp", "0.5")
     page.fill("#sine-omega", "3")
     page.click("#run-sine")
-    page.wait_for_function("window.gantry.live.session.mode === 'sine'", timeout=30_000)
+    page.wait_for_function("window.gantry.live.session.mode === 'sine'")
     page.reload()
     page.wait_for_function("window.gantry.live.role === 'operator' && window.gantry.notebook.data !== null")
     assert page.evaluate("[window.gantry.live.session.id, window.gantry.notebook.id]") == [sid, nid]
@@ -321,7 +321,7 @@ def test_the_crane_tab_previews_a_zv_shaper_on_the_twin_and_runs_the_move(page, 
     assert "between 0.05 and 0.55" in page.inner_text("#cr-distance-error")
     page.fill("#cr-distance", "0.5")
     page.click("#cr-preview")
-    page.wait_for_function("document.querySelectorAll('#cr-preview-table tbody tr').length === 2", timeout=30_000)
+    page.wait_for_function("document.querySelectorAll('#cr-preview-table tbody tr').length === 2")
     rows = page.evaluate("Array.from(document.querySelectorAll('#cr-preview-table tbody tr')).map(r => "
                          "Array.from(r.cells).map(c => c.innerText))")
     s = zv(*crane_mode(LinearModel.from_params()))

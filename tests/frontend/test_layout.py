@@ -193,7 +193,7 @@ def test_the_live_view_draws_by_columns_and_the_rig_only_when_it_moves(page):
     d0, t0 = page.evaluate(f"[{view}.strips[0][0].draws, window.gantry.live.latestT]")
     page.evaluate("() => window.gantry.live.command({type: 'release', alpha0_deg: 10})")  # answered
     # the α strip grows to show a 10 deg swing (however long a loaded machine takes to stream it)
-    page.wait_for_function(f"{view}.strips[0][0].range[1] >= 10", timeout=15_000)
+    page.wait_for_function(f"{view}.strips[0][0].range[1] >= 10")
     f_swing, rig_swing = page.evaluate(f"[{view}.frames, {view}.rig.draws]")
     page.wait_for_timeout(1000)
     d1, f1, t1, rig1 = page.evaluate(f"[{view}.strips[0][0].draws, {view}.frames, window.gantry.live.latestT, {view}.rig.draws]")
@@ -209,9 +209,14 @@ def test_the_live_view_draws_at_the_frame_rate_or_four_times_a_second_for_less_m
     view = "window.gantry.view"
 
     def rate(seconds: float = 1.0) -> float:
+        """Frames a second of the page's own clock, counted from a frame drawn at the new preference (a loaded
+        machine took over a second to draw the first one after the switch)."""
         f0 = page.evaluate(f"{view}.frames")
+        page.wait_for_function(f"{view}.frames > {f0}")
+        f1, t1 = page.evaluate(f"[{view}.frames, performance.now()]")
         page.wait_for_timeout(1000 * seconds)
-        return (page.evaluate(f"{view}.frames") - f0) / seconds
+        f2, t2 = page.evaluate(f"[{view}.frames, performance.now()]")
+        return float((f2 - f1) / ((t2 - t1) / 1000))
 
     try:
         page.emulate_media(reduced_motion="no-preference")

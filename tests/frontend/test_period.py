@@ -5,6 +5,7 @@ booking takes it; the instructor stops one session from the room; at the end the
 
 from __future__ import annotations
 
+import time
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
@@ -16,10 +17,11 @@ from backend.clock import JumpClock
 from ..backend.conftest import commissioned
 from ..backend.lab_procs import until as lab_until
 from ..backend.test_lab_access import asks_again, ticket, until
-from ..conftest import INSTRUCTOR, INSTRUCTOR_KEY, running_server
+from ..conftest import INSTRUCTOR, INSTRUCTOR_KEY, WAIT_MS, running_server
 from .conftest import VIEW
 
 GRACE_S = 60.0  # a class's: the lab's clock jumps past it where the test wants it over (a reload takes 2-4 s)
+MARGIN_S = 10.0  # a jump stops this short of the grace's end ('not yet'), then goes this and a second past it
 SLOT_S = 1200.0  # the default, longer than any turn here lasts and its jumps: only what the test does ends a turn
 BOARD = "q2_usb:0 (emulated)"
 SERIOUS = ("end_stop", "watchdog", "plant_error", "stall", "rig_lost")
@@ -29,7 +31,7 @@ def board(c: httpx.Client) -> dict[str, Any]:
     return next(r for r in c.get("/api/rigs").json() if r["kind"] == "quanser")
 
 
-def text(pg: Any, sel: str, part: str, timeout_ms: float = 30_000) -> None:
+def text(pg: Any, sel: str, part: str, timeout_ms: float = WAIT_MS) -> None:
     pg.wait_for_function("([s, p]) => (document.querySelector(s) || {textContent: ''}).textContent.includes(p)",
                          arg=[sel, part], timeout=timeout_ms)
 
@@ -79,7 +81,7 @@ def test_a_class_period_queue_hand_over_closed_tab_reload_booking_and_the_instru
     def operating(pg: Any, sid: str | None = None) -> str:
         pg.wait_for_function("window.gantry.live.role === 'operator' && window.gantry.live.session "
                              "&& window.gantry.live.session.backend === 'quanser' "
-                             "&& window.gantry.live.session.state !== 'closed'", timeout=40_000)
+                             "&& window.gantry.live.session.state !== 'closed'")
         got = pg.evaluate("window.gantry.live.session.id")
         assert sid is None or got == sid
         return str(got)
@@ -117,7 +119,7 @@ def test_a_class_period_queue_hand_over_closed_tab_reload_booking_and_the_instru
 
         # End my turn: the hand-over, and Bob's page is called over his ticket's stream
         ada.click("#leave-turn")
-        text(ada, "#turn-info", "the student ended the turn", 40_000)
+        text(ada, "#turn-info", "the student ended the turn")
         b_sid = operating(bob)
         assert b_sid != a_sid
         text(bob, "#turn-info", "your turn")
@@ -129,11 +131,13 @@ def test_a_class_period_queue_hand_over_closed_tab_reload_booking_and_the_instru
         contexts.remove(bob.context)
         bob.context.close()
         lab_until(lambda: not c.get(f"/api/sessions/{b_sid}").json()["operator_connected"], 20)
+        gone = time.monotonic()  # he was gone before this: his grace ends no later than GRACE_S from now
         asks_again(c, "board", who["Cy"], c_ticket)  # the queue's looks find him gone
-        clock.jump(GRACE_S - 1.0)
-        asks_again(c, "board", who["Cy"], c_ticket)  # gone for all but a second of the grace: it is still his turn
+        # MARGIN_S short of the grace's end (a loaded machine takes seconds between the jump and the look)
+        clock.jump(GRACE_S - MARGIN_S - (time.monotonic() - gone))
+        asks_again(c, "board", who["Cy"], c_ticket)  # gone for all but the margin of the grace: still his turn
         assert ticket(c, b_ticket, who["Bob"])["state"] == "granted" and board(c)["holder"]["name"] == "Bob"
-        clock.jump(1.0)
+        clock.jump(MARGIN_S + 1.0)
         c_sid = operating(cy)
         assert c_sid not in (a_sid, b_sid)
         over = ticket(c, b_ticket, who["Bob"])
@@ -160,7 +164,7 @@ def test_a_class_period_queue_hand_over_closed_tab_reload_booking_and_the_instru
         booked = c.post("/api/bookings", json={"rig_id": "board", "start": now.isoformat(),
                                                "end": (now + timedelta(minutes=10)).isoformat()}, headers=who["Ada"])
         assert booked.status_code == 201, booked.text
-        text(cy, "#turn-info", "the rig is booked from now by Ada", 40_000)
+        text(cy, "#turn-info", "the rig is booked from now by Ada")
         a2_sid = operating(ada)
         assert a2_sid not in (a_sid, b_sid, c_sid)
         text(ada, "#turn-info", "your turn")
@@ -176,7 +180,7 @@ def test_a_class_period_queue_hand_over_closed_tab_reload_booking_and_the_instru
 
         # Ada ends her turn: the board is free, and no session of the period tripped it or flagged it
         ada.click("#leave-turn")
-        text(ada, "#turn-info", "the student ended the turn", 40_000)
+        text(ada, "#turn-info", "the student ended the turn")
         text(room, row + " .rig-state", "free")
         rig = board(c)
         assert (rig["state"], rig["flag"], rig["holder"], rig["queue_length"]) == ("free", None, None, 0), rig

@@ -38,22 +38,21 @@ def test_a_student_joins_queues_behind_another_and_gets_the_board_when_it_is_han
         pg.wait_for_function(f"window.gantry.live.session && window.gantry.live.session.id === '{held.json()['id']}'")
         assert pg.evaluate("window.gantry.live.role") == "observer" and "watching the rig" in pg.inner_text("#turn-info")
         assert c.delete(f"/api/sessions/{held.json()['id']}", headers=ada).status_code == 200  # Ada is done
-        pg.wait_for_function("document.getElementById('turn-info').textContent.includes('your turn')", timeout=40_000)
+        pg.wait_for_function("document.getElementById('turn-info').textContent.includes('your turn')")
         pg.wait_for_function("window.gantry.live.role === 'operator' && window.gantry.live.session.backend === 'quanser'")
         assert pg.evaluate("window.gantry.turn.pushed") is True  # the turn came over the ticket's stream
         board = next(r for r in c.get("/api/rigs").json() if r["kind"] == "quanser")
         assert board["holder"]["name"] == "Bob" and board["state"] == "in_use"
         pg.click("#leave-turn")  # End my turn
-        pg.wait_for_function("document.getElementById('turn-info').textContent.includes('the student ended the turn')",
-                             timeout=40_000)
+        pg.wait_for_function("document.getElementById('turn-info').textContent.includes('the student ended the turn')")
         assert next(r for r in c.get("/api/rigs").json() if r["kind"] == "quanser")["state"] == "free"
         # a session Bob opened elsewhere (another tab, a script) is listed on his page, with End
         bob = {"Authorization": "Bearer " + pg.evaluate("localStorage.getItem('gantry-person')")}
         twin = c.post("/api/sessions", json={"backend": "sim"}, headers=bob).json()
         mine = f"#my-sessions [data-session='{twin['id']}'] button[data-end]"
-        pg.wait_for_selector(mine, timeout=15_000)
+        pg.wait_for_selector(mine)
         pg.click(mine)
-        pg.wait_for_function(f"!document.querySelector(\"{mine}\")", timeout=15_000)
+        pg.wait_for_function(f"!document.querySelector(\"{mine}\")")
         assert c.get(f"/api/sessions/{twin['id']}").json()["state"] == "closed"
         assert errors == []
         context.close()

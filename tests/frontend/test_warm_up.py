@@ -30,9 +30,9 @@ def test_the_page_says_it_is_warming_up_with_its_progress_until_warm(browser, ba
         pg.route("**/api/health", health)
         pg.goto(base + "/")
         note = pg.locator("#warm-up")
-        note.wait_for(state="visible", timeout=10_000)
+        note.wait_for(state="visible")
         assert note.text_content() == f"warming up (first start only): kernels ready {total - 1} of {total}"
         assert note.get_attribute("role") == "status"  # a screen reader hears it too
         assert axe_violations(pg) == []
-        note.wait_for(state="hidden", timeout=10_000)  # warm: the page polls /api/health each second until then
+        note.wait_for(state="hidden")  # warm: the page polls /api/health each second until then
         assert cold == [0] and errors == []
