@@ -532,7 +532,8 @@ def test_a_locked_database_never_stalls_the_loop_and_shows_as_a_gap(tmp_path):
 
 
 def test_idle_sessions_store_nothing(tmp_path):
-    with running_server(tmp_path) as base, httpx.Client(base_url=base, timeout=30) as c:
+    # the twin at 4x: its 3 s of samples in under a second of the wall's (what is stored is the same at any speed)
+    with running_server(tmp_path, twin_speed=4.0) as base, httpx.Client(base_url=base, timeout=30) as c:
         s = c.post("/api/sessions", json={}).json()
         st = Stream(base, s["id"], s["operator_token"])
         st.wait(lambda x: x.t and x.t[-1] > 3.0, 10, "3 s of samples")

@@ -8,6 +8,8 @@ import logging
 import math
 import socket
 import time
+from collections.abc import Iterator
+from typing import Any
 from urllib.parse import urlparse
 
 import httpx
@@ -30,8 +32,7 @@ def auth(token: str) -> dict[str, str]:
     return {"Authorization": f"Bearer {token}"}
 
 
-@pytest.fixture
-def session(client: httpx.Client, server: str):
+def opened(client: httpx.Client, server: str) -> Iterator[dict[str, Any]]:
     r = client.post("/api/sessions", json={"backend": "sim"})
     assert r.status_code == 201, r.text
     s = r.json()
@@ -42,6 +43,26 @@ def session(client: httpx.Client, server: str):
     yield s
     stream.close()
     client.delete(f"/api/sessions/{s['id']}", headers=auth(s["operator_token"]))
+
+
+@pytest.fixture
+def session(client: httpx.Client, server: str) -> Iterator[dict[str, Any]]:
+    """A twin session at the wall's pace (the realtime tests' streams and backpressure are about that pace)."""
+    yield from opened(client, server)
+
+
+@pytest.fixture(scope="module")
+def fast(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[httpx.Client, str]]:
+    with running_server(tmp_path_factory.mktemp("fast"), twin_speed=4.0) as base, \
+            httpx.Client(base_url=base, timeout=30) as c:
+        yield c, base
+
+
+@pytest.fixture
+def quick(fast: tuple[httpx.Client, str]) -> Iterator[dict[str, Any]]:
+    """A twin session at 4 times the wall's pace: a tap's 4 s or a move's 5 s of the twin in about a second of the
+    wall's (its samples, and so what the tests read of them, are the same at any speed)."""
+    yield from opened(*fast)
 
 
 @pytest.mark.realtime  # the twin's pacing: 25 messages a second of the wall's
@@ -72,7 +93,8 @@ def test_regulate_from_the_start_position_is_refused_for_lack_of_room(session):
     assert "room" in msg and "'centre'" in msg and r.json()["detail"][0]["loc"] == ["body", "K"]
 
 
-def test_regulate_table5_and_tap_returns_alpha_to_zero(session):
+def test_regulate_table5_and_tap_returns_alpha_to_zero(quick):
+    session = quick
     st = session["stream"]
     centre(session)
     r = session["cmd"]({"type": "regulate", "K": K5})
@@ -86,7 +108,8 @@ def test_regulate_table5_and_tap_returns_alpha_to_zero(session):
     assert max(abs(a) for a in alpha) < math.radians(0.5)
 
 
-def test_track_table8_settles_at_half_a_metre(session):
+def test_track_table8_settles_at_half_a_metre(quick):
+    session = quick
     st = session["stream"]
     assert session["cmd"]({"type": "track", "K": K8, "target_m": 0.5}).status_code == 200
     t0 = st.t[-1]
@@ -205,7 +228,7 @@ def test_invalid_commands(session, body, status):
 
 
 def test_record_download_and_survive_restart(tmp_path):
-    with running_server(tmp_path) as base, httpx.Client(base_url=base, timeout=30) as c:
+    with running_server(tmp_path, twin_speed=4.0) as base, httpx.Client(base_url=base, timeout=30) as c:
         s = c.post("/api/sessions", json={"backend": "sim"}).json()
         op = Stream(base, s["id"], s["operator_token"])
         h = auth(s["operator_token"])

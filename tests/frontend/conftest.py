@@ -49,10 +49,13 @@ def shots() -> Path:
 
 
 @pytest.fixture(scope="module")
-def base(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    # the twin at 8 times real time: the runs' 24 s transients take 3 s, the page is the same at any speed (a
-    # page with an idle session, its rig and its server: 43 % of a core at 4x, 54 % at 8x, drawn for less motion)
-    with running_server(tmp_path_factory.mktemp("browser"), twin_speed=8.0) as url:
+def base(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    # the twin at 8 times real time: the runs' 24 s transients take 3 s, the page is the same at any speed. A
+    # module whose tests run nothing on the twin says TWIN_SPEED = 1.0: an idle twin at 8x is a rig process at
+    # nice -10 using half a core, and a page and a server moving 8x its data (the layout walk beside two CPU
+    # hogs took a minute a tab so)
+    speed = float(getattr(request.module, "TWIN_SPEED", 8.0))
+    with running_server(tmp_path_factory.mktemp("browser"), twin_speed=speed) as url:
         yield url
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import pytest
 
 pytestmark = pytest.mark.browser
+TWIN_SPEED = 1.0  # nothing here runs on the twin: its session idles at the wall's pace (conftest.base)
 
 
 @pytest.mark.parametrize(("path", "ready"), [

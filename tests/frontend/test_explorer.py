@@ -7,6 +7,7 @@ import pytest
 from .conftest import doc_shot, tab
 
 pytestmark = pytest.mark.browser
+TWIN_SPEED = 1.0  # nothing here runs on the twin: its session idles at the wall's pace (conftest.base)
 
 # every value the bar was given: a callback comes once for all the changes of a task (chunks that arrive in one
 # read are drawn in one), so each change's value is read from the records (the next one's old value), not the bar

@@ -12,6 +12,7 @@ from .conftest import doc_shot, ensure_session, tab
 from .test_layout import axe_violations
 
 pytestmark = pytest.mark.browser
+TWIN_SPEED = 1.0  # nothing here runs on the twin: its session idles at the wall's pace (conftest.base)
 
 SECTION = {"i": "part1", "ii": "part2", "iii": "part3", "iv": "part4", "crane": "crane", "balance": "inverted"}
 

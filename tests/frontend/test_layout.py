@@ -15,6 +15,7 @@ from ..conftest import browser_page
 from .conftest import ensure_session, tab
 
 pytestmark = pytest.mark.browser
+TWIN_SPEED = 1.0  # nothing here runs on the twin: its session idles at the wall's pace (conftest.base)
 
 AXE = Path(__file__).resolve().parents[2] / "node_modules" / "axe-core" / "axe.min.js"
 WIDTHS = {"1440": (1440, 900), "1024": (1024, 768), "390": (390, 844)}
