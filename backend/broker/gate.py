@@ -88,11 +88,17 @@ class Gate:
             except redis.RedisError as exc:
                 self._failed = str(exc) or type(exc).__name__
                 self._probe.disconnect()
+            except (AttributeError, OSError, ValueError):
+                # close() disconnects the probe from another thread, under a read in flight: redis-py's reader
+                # then finds its buffer gone (CI saw the AttributeError escape the thread at a server's stop)
+                if not self._stop.is_set():
+                    raise
+                return
             finally:
                 self._sent_s = None
             self._stop.wait(PROBE_S)
 
     def close(self) -> None:
-        self._stop.set()
+        self._stop.set()  # before the disconnect: the probe thread then ends quietly on what that does to its read
         self._probe.disconnect()
         self.client.close()

@@ -106,7 +106,7 @@ def test_settle_waits_for_what_was_handed_to_the_writer_before_it_not_for_an_emp
         assert st.settle(0.3) is False  # nothing written yet: settle says so when its time is up
         assert st.recording("rec1") is None
         go.set()
-        assert st.settle(5.0) is True
+        assert st.settle(30.0) is True  # at once on a quiet machine; beside two CPU hogs PostgreSQL took over 5 s
         rec = st.recording("rec1")
         assert rec is not None and rec["complete"]
         assert st.recording_samples(rec).shape == (2000, 4)

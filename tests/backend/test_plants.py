@@ -168,8 +168,15 @@ def auth(token: str) -> dict[str, str]:
     return {"Authorization": f"Bearer {token}"}
 
 
+# the operator's liveness at 3 s, not 0.5, in this file's servers: the operator beats from a thread of the process that
+# also runs the server and pytest (beside two CPU hogs it was starved past 0.5 s, and the board stopped, as it must);
+# the 0.5 s promise is the realtime tier's, on real processes (test_safety)
+LIVENESS_S = 3.0
+
+
 def test_quanser_session_through_the_server(fake_quanser, tmp_path):
-    with running_server(tmp_path, backend="quanser") as base, httpx.Client(base_url=base, timeout=30) as c:
+    with running_server(tmp_path, backend="quanser", liveness_timeout_s=LIVENESS_S) as base, \
+            httpx.Client(base_url=base, timeout=30) as c:
         s = c.post("/api/sessions", json={"backend": "quanser"}, headers=INSTRUCTOR).json()
         assert s["backend"] == "quanser"
         second = c.post("/api/sessions", json={"backend": "quanser"}, headers=INSTRUCTOR)
@@ -190,7 +197,8 @@ def test_quanser_session_through_the_server(fake_quanser, tmp_path):
 
 
 def test_server_shutdown_while_driving_the_board_leaves_it_at_zero_volts(fake_quanser, tmp_path):
-    with running_server(tmp_path, backend="quanser") as base, httpx.Client(base_url=base, timeout=30) as c:
+    with running_server(tmp_path, backend="quanser", liveness_timeout_s=LIVENESS_S) as base, \
+            httpx.Client(base_url=base, timeout=30) as c:
         _, op = driven_board(c, base, fake_quanser)
         op.wait(lambda st: any(abs(v) > 0.5 for v in st.v[-20:]), 15, "the motor driven, on the stream")
         op.close()
