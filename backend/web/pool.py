@@ -83,7 +83,6 @@ class DesignPool:
         self.workers, self.capacity = workers, workers + queue
         self._start_method = start_method
         self._pool = self._new_pool()
-        self.renewed = 0  # pools replaced after a worker died
         self.inflight = 0
         self.refused = 0
         self._warming: list[Any] = []
@@ -98,7 +97,6 @@ class DesignPool:
         if self._pool is not broken:  # renewed already, by a request that met the same death
             return
         log.error("a design worker died: its pool is replaced by a new one, warming up")
-        self.renewed += 1
         self._pool = self._new_pool()
         self.warm()
         threading.Thread(target=_stop, args=(broken,), name="gantry-pool-stop", daemon=True).start()  # not in the loop
